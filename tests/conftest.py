@@ -1,0 +1,42 @@
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "osmesa")
+
+from throwing.spec import DEFAULT_SPEC  # noqa: E402
+
+
+def run_cli(*args, check=None, timeout=300):
+    """Run `throwing ARGS...` in a subprocess; returns CompletedProcess (text)."""
+    proc = subprocess.run([sys.executable, "-m", "throwing", *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout)
+    if check is not None:
+        assert proc.returncode == check, proc.stderr + proc.stdout
+    return proc
+
+
+@pytest.fixture
+def cli():
+    return run_cli
+
+
+def random_motions(n, seed=0, weight_range=None, spec=DEFAULT_SPEC):
+    rng = np.random.default_rng(seed)
+    wr = spec.weight_range if weight_range is None else weight_range
+    th = rng.uniform(spec.array("joint_min"), spec.array("joint_max"), (n, 3))
+    w = rng.uniform(wr[0], wr[1], (n, 3, spec.n_primitives))
+    return th, w
+
+
+@pytest.fixture(scope="session")
+def valid_motions():
+    """A few hundred valid throws (analytic backend), from uniform candidates."""
+    from throwing import analytic
+
+    th, w = random_motions(60_000, seed=123)
+    r = analytic.simulate(th, w)
+    return th[r["valid"]], w[r["valid"]]

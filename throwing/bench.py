@@ -1,0 +1,145 @@
+"""`throwing bench`: throughput of each stage beside a baseline measured in the same run.
+
+Every row reports a rate and the rate of its baseline (a naive per-motion Python loop,
+a per-step MuJoCo loop, ...) measured now, on this machine, so the ratio is meaningful
+even on a noisy shared machine. Goals are checked here, never in timed tests.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import numpy as np
+
+from . import analytic, kinematics
+from .spec import DEFAULT_SPEC, TaskSpec
+
+
+def naive_simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC):
+    """Baseline: the same equations, one motion at a time (numpy over the time axis only)."""
+    out = np.full(len(theta_init), np.nan)
+    for i in range(len(theta_init)):
+        q, qd, qdd = kinematics.joint_trajectory(theta_init[i:i + 1], weights[i:i + 1], spec)
+        m = kinematics.contact_margin(q, qd, qdd, spec)[0]
+        neg = np.flatnonzero(m < 0)
+        if len(neg):
+            k = neg[0]
+            p, v, _ = kinematics.tip_state(q[..., k], qd[..., k], qdd[..., k], spec)
+            out[i] = analytic.landing(p, v, spec.gravity)[0][0]
+    return out
+
+
+def _rate(fn, n, min_seconds=0.5):
+    """Items per second of fn() processing n items, repeated for at least min_seconds."""
+    fn()  # warm up
+    reps, t0 = 0, time.perf_counter()
+    while True:
+        fn()
+        reps += 1
+        el = time.perf_counter() - t0
+        if el >= min_seconds:
+            return n * reps / el
+
+
+def _candidates(n, weight_range, seed=0, spec=DEFAULT_SPEC):
+    from training.dataset import sample_candidates
+
+    return sample_candidates(np.random.default_rng(seed), n, weight_range, spec)
+
+
+def bench_analytic(n=100_000, n_naive=300):
+    th, w = _candidates(n, DEFAULT_SPEC.weight_range)
+    fast = _rate(lambda: analytic.simulate(th, w), n)
+    naive = _rate(lambda: naive_simulate(th[:n_naive], w[:n_naive]), n_naive)
+    return {"name": "analytic simulate", "unit": "motions/s", "rate": fast, "baseline": naive,
+            "baseline_name": "per-motion Python loop", "goal": 200_000, "n": n}
+
+
+def bench_screen(n_chunks=None, workers=None):
+    """Dataset screening with the generator's own worker pool, and valid motions/s per recipe."""
+    import multiprocessing as mp
+
+    from training import dataset
+
+    workers = workers or os.cpu_count() or 1
+    n_chunks = n_chunks or 4 * workers
+    rows = []
+    th, w = _candidates(2000, DEFAULT_SPEC.weight_range)
+    naive = _rate(lambda: naive_simulate(th[:300], w[:300]), 300)
+    with mp.get_context("spawn").Pool(workers, initializer=dataset._worker_init) as pool:
+        for recipe, wr in dataset.RECIPES.items():
+            jobs = [(0, c, wr, DEFAULT_SPEC) for c in range(n_chunks)]
+            pool.map(dataset.screen_chunk, jobs[:workers])  # warm up the workers
+            t0 = time.perf_counter()
+            valid = sum(len(x) for _, _, x in pool.map(dataset.screen_chunk, jobs))
+            el = time.perf_counter() - t0
+            cand = n_chunks * dataset.CHUNK / el
+            if recipe == "uniform":
+                rows.append({"name": "dataset screening", "unit": "candidates/s", "rate": cand,
+                             "baseline": naive, "baseline_name": "per-motion Python loop",
+                             "goal": 1_000_000, "n": n_chunks * dataset.CHUNK})
+            rows.append({"name": f"valid motions ({recipe} recipe)", "unit": "motions/s",
+                         "rate": valid / el, "baseline": naive * valid / (n_chunks * dataset.CHUNK),
+                         "baseline_name": "per-motion Python loop", "goal": None,
+                         "valid_rate": valid / (n_chunks * dataset.CHUNK)})
+    return rows
+
+
+#: Extra benchmark rows from later stages: name -> "module:function" returning a row or rows.
+EXTRA = {}
+
+
+def run(quick=False):
+    rows = [bench_analytic(n=20_000 if quick else 100_000, n_naive=100 if quick else 300)]
+    rows += bench_screen(n_chunks=2 if quick else None)
+    for name, target in EXTRA.items():
+        mod, fn = target.split(":")
+        import importlib
+
+        try:
+            res = getattr(importlib.import_module(mod), fn)(quick=quick)
+        except ImportError as e:  # a stage that is not installed
+            res = {"name": name, "error": str(e)}
+        rows += res if isinstance(res, list) else [res]
+    for r in rows:
+        if r.get("baseline"):
+            r["ratio"] = r["rate"] / r["baseline"]
+        if r.get("goal"):
+            r["meets_goal"] = bool(r["rate"] >= r["goal"])
+    return {"machine": {"cpus": os.cpu_count()}, "quick": quick, "rows": rows}
+
+
+def format_table(result) -> str:
+    lines = [f"{'benchmark':<34} {'rate':>14} {'baseline':>12} {'ratio':>8} {'goal':>10}  unit / baseline"]
+    for r in result["rows"]:
+        if "error" in r:
+            lines.append(f"{r['name']:<34} skipped: {r['error']}")
+            continue
+        goal = f"{r['goal']:,.0f}" if r.get("goal") else "-"
+        mark = "" if r.get("goal") is None else (" ok" if r["meets_goal"] else " MISSED")
+        lines.append(f"{r['name']:<34} {r['rate']:>14,.1f} {r['baseline']:>12,.1f} "
+                     f"{r.get('ratio', float('nan')):>7.1f}x {goal:>10}{mark}  {r['unit']} / {r['baseline_name']}")
+    return "\n".join(lines)
+
+
+def cmd_bench(args):
+    from . import fileio
+
+    if args.out:
+        fileio.check_writable(args.out)
+    result = run(quick=args.quick)
+    if args.out:
+        fileio.save_json(args.out, result)
+    print(json.dumps(result, indent=2) if args.json else format_table(result))
+
+
+def register(sub):
+    p = sub.add_parser("bench", help="measure throughput of each stage against baselines",
+                       description="Measure each stage's throughput beside a baseline measured in the "
+                                   "same run (naive per-motion loop, per-step MuJoCo loop, ...).")
+    p.add_argument("--quick", action="store_true", help="small sizes (a smoke run, not for quoting)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of the table")
+    p.add_argument("--out", help="also write the JSON to this file")
+    p.set_defaults(func=cmd_bench)

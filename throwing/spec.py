@@ -1,0 +1,158 @@
+"""The task specification: the single source of truth for geometry, limits and timing.
+
+Every part of the project (simulators, MJCF model, objectives, dataset generator,
+`throwing config --json`) reads :data:`DEFAULT_SPEC` or a :class:`TaskSpec` passed in.
+No number of the task is typed anywhere else.
+
+Conventions (fixed): planar, x forward (the throwing direction), z up; shoulder at
+(0, shoulder_height); theta_0 is measured from +x towards +z, theta_1 and theta_2 are
+relative to the previous link; the bowl centre is the tip of link 3; the bowl's opening
+normal n_e is the direction of link 3 rotated by ``bowl_normal_offset`` (CCW positive).
+The floor is z = 0, which is also the landing plane of the analytic simulator.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Bumped whenever a field is added/removed or a meaning changes; files record it.
+SPEC_VERSION = 1
+
+
+def _deg(values):
+    return tuple(math.radians(v) for v in values)
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """Geometry, limits and timing of the throwing task (SI units, radians)."""
+
+    link_lengths: tuple[float, float, float] = (0.30, 0.30, 0.18)
+    """Length of links 1-3 [m]; the sum (0.78 m) is the paper's reach."""
+    shoulder_height: float = 0.9
+    """Height of the shoulder joint above the floor / landing plane z = 0 [m]."""
+    gravity: float = 9.81
+    """Magnitude of gravity, acting along -z [m/s^2]."""
+    duration: float = 1.0
+    """Length T of every motion [s] (paper: 1.0 s)."""
+    n_primitives: int = 10
+    """Number J of S-curve primitives per joint (paper: 10)."""
+    dt: float = 0.005
+    """Sampling interval of the analytic simulator and the objectives [s]."""
+    joint_min: tuple[float, float, float] = _deg((-45.0, -45.0, -90.0))
+    """Lower joint-angle limits [rad] (paper Table I)."""
+    joint_max: tuple[float, float, float] = _deg((105.0, 105.0, 90.0))
+    """Upper joint-angle limits [rad] (paper Table I)."""
+    velocity_min: tuple[float, float, float] = _deg((-120.0, -180.0, -180.0))
+    """Lower joint-velocity limits [rad/s] (paper Table I)."""
+    velocity_max: tuple[float, float, float] = _deg((120.0, 180.0, 180.0))
+    """Upper joint-velocity limits [rad/s] (paper Table I)."""
+    bowl_normal_offset: float = -math.pi / 2
+    """Angle from the direction of link 3 to the bowl's opening normal n_e [rad, CCW+]."""
+    target_range: tuple[float, float] = (0.8, 1.4)
+    """Range of flying distances that count as a valid throw [m] (paper)."""
+    weight_range: tuple[float, float] = (-0.6, 0.6)
+    """Uniform range of primitive weights for dataset sampling [rad] (paper: [-2, 2))."""
+    ball_radius: float = 0.02
+    """Radius of the ball [m] (used by the MuJoCo model and renders)."""
+    ball_mass: float = 0.02
+    """Mass of the ball [kg] (MuJoCo model)."""
+    bowl_radius: float = 0.035
+    """Inner radius of the hemispherical bowl [m] (MuJoCo model and renders)."""
+    # ---------------------------------------------- MuJoCo model (models/, throwing.model)
+    mj_timestep: float = 0.0005
+    """MuJoCo integration step [s]; dt must be a whole multiple of it."""
+    bowl_segments: int = 9
+    """Convex box segments along the bowl's half-circle cross-section (MuJoCo model)."""
+    bowl_wall: float = 0.004
+    """Wall thickness of the bowl's segments [m] (MuJoCo model and renders)."""
+    link_radius: float = 0.015
+    """Radius of the links' capsules [m] (MuJoCo model and renders)."""
+    contact_solref: tuple[float, float] = (0.002, 1.0)
+    """MuJoCo solref of the ball's contacts: (time constant [s], damping ratio)."""
+    contact_solimp: tuple[float, float, float] = (0.95, 0.99, 0.001)
+    """MuJoCo solimp of the ball's contacts: (d0, dwidth, width [m])."""
+    contact_friction: float = 0.0
+    """Sliding friction coefficient ball-bowl / ball-floor (0: frictionless, condim 1)."""
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def n_joints(self) -> int:
+        return len(self.link_lengths)
+
+    @property
+    def n_samples(self) -> int:
+        """Number of sample times t_k = k dt, k = 0 .. T/dt (inclusive)."""
+        return int(round(self.duration / self.dt)) + 1
+
+    @property
+    def times(self) -> np.ndarray:
+        """Sample times t_k, shape (n_samples,) [s]."""
+        return np.arange(self.n_samples) * self.dt
+
+    @property
+    def reach(self) -> float:
+        return float(sum(self.link_lengths))
+
+    @property
+    def motion_dim(self) -> int:
+        """Length of a flattened motion (theta_init, weights): 3 + 3 J = 33."""
+        return self.n_joints * (1 + self.n_primitives)
+
+    def array(self, name: str) -> np.ndarray:
+        """A tuple field as a float64 array."""
+        return np.asarray(getattr(self, name), dtype=np.float64)
+
+    # ------------------------------------------------------------------ I/O
+    def to_dict(self) -> dict:
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        d = {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+        d["spec_version"] = SPEC_VERSION
+        return d
+
+    def to_json(self, **kw) -> str:
+        return json.dumps(self.to_dict(), **kw)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TaskSpec":
+        d = dict(d)
+        version = d.pop("spec_version", None)
+        if version != SPEC_VERSION:
+            raise ValueError(f"spec version {version} does not match this code's version {SPEC_VERSION}")
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"unknown spec fields: {sorted(unknown)}")
+        d = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()}
+        return cls(**d)
+
+    def fingerprint(self) -> str:
+        """Short hash identifying this spec; stored in every file the project writes."""
+        return hashlib.sha256(self.to_json(sort_keys=True).encode()).hexdigest()[:16]
+
+    def replace(self, **changes) -> "TaskSpec":
+        return dataclasses.replace(self, **changes)
+
+    def __post_init__(self):
+        if self.shoulder_height <= self.reach:
+            # The analytic landing solve assumes the tip never goes below the floor.
+            raise ValueError("shoulder_height must exceed the arm's reach")
+        steps = self.duration / self.dt
+        if abs(steps - round(steps)) > 1e-9:
+            raise ValueError("duration must be a whole number of dt")
+        sub = self.dt / self.mj_timestep
+        if abs(sub - round(sub)) > 1e-9:
+            raise ValueError("dt must be a whole number of mj_timestep")
+
+
+DEFAULT_SPEC = TaskSpec()
+"""The project's task specification; see docs/reproduction.md for how it was chosen."""
+
+PAPER_WEIGHT_RANGE = (-2.0, 2.0)
+"""The paper's weight range [-2, 2), selectable as a dataset recipe."""
