@@ -34,7 +34,7 @@ PAPER_SIZE = 282_500
 #: Candidates per chunk (one unit of work and of determinism).
 CHUNK = 1 << 17
 #: Seconds between progress saves.
-SAVE_EVERY = 10.0
+SAVE_EVERY = 30.0
 DATASET_FORMAT = 1
 
 
@@ -171,10 +171,14 @@ def diversity(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, weight_range=N
             "uniform_std": float(np.sqrt(1 / 12)), "n_subset": int(len(sub))}
 
 
-def situation_shares(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, names=("l1", "l2")):
-    """Share of motions whose kinematic objective is zero for each built-in situation."""
+def situation_shares(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, names=("l1", "l2"), n=20_000, seed=0):
+    """Share of motions whose kinematic objective is zero for each built-in situation
+    (estimated on a random subset of at most n motions)."""
     from search import objective, situations
 
+    if len(theta_init) > n:
+        sel = np.random.default_rng(seed).choice(len(theta_init), n, replace=False)
+        theta_init, weights = theta_init[sel], weights[sel]
     out = {}
     for name in names:
         sit = situations.load(name)
