@@ -22,6 +22,10 @@ COMMAND_MODULES = (
     "throwing.cli",
     "training.dataset",
     "throwing.bench",
+    "training.cgan",
+    "search.cli",
+    "throwing.compare",
+    "throwing.render",
 )
 
 

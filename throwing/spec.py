@@ -63,23 +63,29 @@ class TaskSpec:
     """Radius of the ball [m] (used by the MuJoCo model and renders)."""
     ball_mass: float = 0.02
     """Mass of the ball [kg] (MuJoCo model)."""
-    bowl_radius: float = 0.035
-    """Inner radius of the hemispherical bowl [m] (MuJoCo model and renders)."""
+    bowl_radius: float = 0.1
+    """Radius of curvature of the bowl's inner surface [m] (MuJoCo model and renders): a
+    shallow dish; see docs/reproduction.md "MuJoCo backend" for why it is not a deep cup."""
     # ---------------------------------------------- MuJoCo model (models/, throwing.model)
-    mj_timestep: float = 0.0005
+    mj_timestep: float = 0.0025
     """MuJoCo integration step [s]; dt must be a whole multiple of it."""
-    bowl_segments: int = 9
+    bowl_segments: int = 3
     """Convex box segments along the bowl's half-circle cross-section (MuJoCo model)."""
     bowl_wall: float = 0.004
     """Wall thickness of the bowl's segments [m] (MuJoCo model and renders)."""
+    bowl_arc: float = 0.3
+    """Half-angle of the bowl's circular arc [rad] (pi/2 would be a half circle)."""
+    ball_spin: bool = True
+    """Whether the MuJoCo ball may spin (a hinge about -y); rolling friction then holds it."""
     link_radius: float = 0.015
     """Radius of the links' capsules [m] (MuJoCo model and renders)."""
-    contact_solref: tuple[float, float] = (0.002, 1.0)
+    contact_solref: tuple[float, float] = (0.005, 1.0)
     """MuJoCo solref of the ball's contacts: (time constant [s], damping ratio)."""
     contact_solimp: tuple[float, float, float] = (0.95, 0.99, 0.001)
     """MuJoCo solimp of the ball's contacts: (d0, dwidth, width [m])."""
-    contact_friction: float = 0.0
-    """Sliding friction coefficient ball-bowl / ball-floor (0: frictionless, condim 1)."""
+    contact_friction: tuple[float, float, float] = (20.0, 0.1, 0.5)
+    """Ball contacts' friction: (sliding [1], torsional [m], rolling [m]); condim 1 / 3 / 6
+    when all are 0 / only sliding is non-zero / otherwise."""
 
     # ------------------------------------------------------------------ derived
     @property
@@ -133,8 +139,13 @@ class TaskSpec:
         return cls(**d)
 
     def fingerprint(self) -> str:
-        """Short hash identifying this spec; stored in every file the project writes."""
-        return hashlib.sha256(self.to_json(sort_keys=True).encode()).hexdigest()[:16]
+        """Short hash of the task fields (:data:`TASK_FIELDS`); stored in every file the
+        project writes. MuJoCo model details (contact parameters, bowl shape) are left out,
+        so tuning the model does not invalidate datasets and generators."""
+        d = self.to_dict()
+        task = {k: d[k] for k in TASK_FIELDS}
+        task["spec_version"] = SPEC_VERSION
+        return hashlib.sha256(json.dumps(task, sort_keys=True).encode()).hexdigest()[:16]
 
     def replace(self, **changes) -> "TaskSpec":
         return dataclasses.replace(self, **changes)
@@ -150,6 +161,11 @@ class TaskSpec:
         if abs(sub - round(sub)) > 1e-9:
             raise ValueError("dt must be a whole number of mj_timestep")
 
+
+#: The fields that define the task (the analytic simulator, datasets, objectives).
+TASK_FIELDS = ("link_lengths", "shoulder_height", "gravity", "duration", "n_primitives", "dt",
+               "joint_min", "joint_max", "velocity_min", "velocity_max", "bowl_normal_offset",
+               "target_range", "weight_range")
 
 DEFAULT_SPEC = TaskSpec()
 """The project's task specification; see docs/reproduction.md for how it was chosen."""

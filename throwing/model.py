@@ -1,0 +1,497 @@
+"""The MJCF model of the arm, bowl and ball, generated from the task specification.
+
+``models/arm.xml`` (the robot) and ``models/scene.xml`` (floor, lights, camera, ball;
+it includes the robot) are written by this module from a :class:`TaskSpec`, so no number
+of the task is typed twice: ``python -m throwing.model`` rewrites them, and
+``python -m throwing.model --check`` (and the tests) verify that the files on disk match
+:data:`DEFAULT_SPEC`.
+
+At run time :func:`build` composes the scene with ``dm_control.mjcf``: it loads the scene
+(without its ``<include>``), attaches the robot from ``arm.xml`` (names gain the prefix
+``arm/``), adds the backend's contact sensors and, when given, a situation's constraint
+geoms (visual only: the constraints bind the arm, never the ball's flight).
+
+Model (x-z plane, y is the hinge axis, see docs/reproduction.md "MuJoCo backend"):
+- three hinges with axis (0, -1, 0), so a positive angle turns +x towards +z, as the spec's
+  angle convention; ranges from ``joint_min`` / ``joint_max``;
+- the bowl at the tip of link 3: ``bowl_segments`` boxes along a half circle whose centre
+  is the tip, opening along n_e; its inner radius is ``bowl_radius``. The seated ball's
+  centre is the tip (the analytic mass point);
+- the ball: a sphere on planar joints (slide x, slide z, hinge about -y), qpos = (x, z, spin);
+- each joint has a large armature ``ARMATURE`` and a ``general`` actuator implementing
+  feedforward + PD: force = KP ctrl - KP q - KV qd, where the backend sets
+  ctrl = q* + (ARMATURE a_ff + KV qd*) / KP. The arm is then a (nearly) kinematic driver:
+  the 20 g ball changes its acceleration by ~1e-6 of the commanded one.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+import sys
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import UserError
+from .spec import DEFAULT_SPEC, TaskSpec
+
+# Off-screen rendering needs MUJOCO_GL before mujoco is first imported; OSMesa is the
+# project's default (EGL: set MUJOCO_GL=egl). Simulation does not depend on it.
+if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+    os.environ["MUJOCO_GL"] = "osmesa"
+
+MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+ARM_FILE = "arm.xml"
+SCENE_FILE = "scene.xml"
+PREFIX = "arm/"
+
+#: Joint armature [kg m^2]: makes the arm insensitive to the ball's contact forces.
+ARMATURE = 100.0
+#: Feedback bandwidth of the joint PD [rad/s] (critically damped): KP = A w^2, KV = 2 A w.
+PD_OMEGA = 60.0
+KP = ARMATURE * PD_OMEGA**2
+KV = 2.0 * ARMATURE * PD_OMEGA
+#: Post-solve iterations of MuJoCo's no-slip solver (0: off). Not needed: with rolling
+#: friction the held ball creeps < 0.2 mm over a throw (measured).
+NOSLIP_ITERATIONS = 0
+#: Mass of each link [kg] (irrelevant to the motion, which the actuators prescribe).
+LINK_MASS = 0.2
+#: Collision bits: the ball (1) collides with the arm (2) and the floor (1); the arm
+#: collides with nothing else (no self-collision, and it never reaches the floor).
+BALL_BITS, ARM_BITS = (1, 3), (2, 0)
+
+
+def _f(x: float) -> str:
+    """A number for MJCF: shortest repr that round-trips (exactly the spec's value)."""
+    x = float(x)
+    if x == 0:
+        return "0"
+    return repr(x)
+
+
+def _v(*xs) -> str:
+    return " ".join(_f(x) for x in xs)
+
+
+def contact_condim(spec: TaskSpec = DEFAULT_SPEC) -> int:
+    """MuJoCo condim of the ball's contacts: 1 frictionless, 3 sliding, 6 with rolling."""
+    mu, tor, roll = spec.contact_friction
+    return 1 if mu == 0 else (3 if tor == 0 and roll == 0 else 6)
+
+
+def bowl_segments(spec: TaskSpec = DEFAULT_SPEC):
+    """Box segments of the bowl in the bowl frame (local +z = opening normal n_e).
+
+    The half circle below the opening is split into ``bowl_segments`` equal arcs; each
+    box's inner face is tangent to the circle of radius ``bowl_radius`` at the arc's
+    middle, so the inner faces form a regular polygon whose normals point at its centre.
+    The circle's centre sits (bowl_radius - ball_radius) above the tip along n_e, so a
+    seated ball's centre is exactly the tip (the analytic mass point).
+    Returns a list of (pos (3,), euler_y [rad], half_size (3,)).
+    """
+    m = spec.bowl_segments
+    r_in, t = spec.bowl_radius, spec.bowl_wall
+    arc = 2 * spec.bowl_arc / m
+    half_chord = (r_in + t) * math.tan(arc / 2)  # covers the outer corners, no gaps
+    out = []
+    for i in range(m):
+        g = -spec.bowl_arc + (i + 0.5) * arc  # from -bowl_arc to +bowl_arc around -z
+        u = (math.sin(g), 0.0, -math.cos(g))
+        d = r_in + t / 2
+        pos = (d * u[0], 0.0, d * u[2] + r_in - spec.ball_radius)
+        # A rotation about +y by b maps local z to (sin b, 0, cos b) = u  ->  b = pi - g.
+        out.append((pos, math.pi - g, (half_chord, bowl_half_width(spec), t / 2)))
+    return out
+
+
+def bowl_half_width(spec: TaskSpec = DEFAULT_SPEC) -> float:
+    """Half-width of the bowl's rim across the plane (y) [m]: round when seen from above."""
+    return (spec.bowl_radius + spec.bowl_wall) * math.sin(spec.bowl_arc)
+
+
+def bowl_extent(spec: TaskSpec = DEFAULT_SPEC) -> float:
+    """Largest distance of a bowl-segment corner from the tip in the x-z plane [m]."""
+    best = 0.0
+    for (px, _, pz), b, (hx, _, hz) in bowl_segments(spec):
+        c, s = math.cos(b), math.sin(b)
+        for sx in (-hx, hx):
+            for sz in (-hz, hz):
+                # Rotation about +y by b: (x, z) -> (x c + z s, -x s + z c).
+                best = max(best, math.hypot(px + sx * c + sz * s, pz - sx * s + sz * c))
+    return best
+
+
+def bowl_euler(spec: TaskSpec = DEFAULT_SPEC) -> float:
+    """Rotation about +y of the bowl frame in link 3's frame so that local +z is n_e [rad].
+
+    In link 3's frame n_e = (cos o, 0, sin o) with o = bowl_normal_offset (the hinge axis is
+    -y, so CCW in the x-z plane is a negative rotation about +y): b = pi / 2 - o.
+    """
+    return math.pi / 2 - spec.bowl_normal_offset
+
+
+def arm_xml(spec: TaskSpec = DEFAULT_SPEC) -> str:
+    """The robot's MJCF text (Menagerie style) for `spec`."""
+    L = spec.link_lengths
+    lo, hi = spec.joint_min, spec.joint_max
+    rl = spec.link_radius
+    # Link 3's capsule ends 2 mm short of the seated ball (it would otherwise cut into it).
+    # Link 3 is drawn from its joint to the underside of the bowl: the kinematic tip (the
+    # seated ball's centre) lies on the joint-tip line, so a straight link would stand in
+    # the ball's way on the bowl's surface. Bowl underside = tip - (ball + wall + link) n_e.
+    o = spec.bowl_normal_offset
+    d3 = spec.ball_radius + spec.bowl_wall + rl
+    l3_end = (L[2] - d3 * math.cos(o), 0.0, -d3 * math.sin(o))
+    w = io.StringIO()
+    p = lambda s="": w.write(s + "\n")
+    p(f'<!-- Generated by throwing.model from the task specification (fingerprint '
+      f'{spec.fingerprint()}). -->')
+    p('<!-- Do not edit: change throwing/spec.py and run `python -m throwing.model`. -->')
+    p('<mujoco model="throwing_arm">')
+    p('  <compiler angle="radian" autolimits="true"/>')
+    p()
+    p('  <default>')
+    p('    <default class="arm">')
+    p(f'      <joint axis="0 -1 0" armature="{_f(ARMATURE)}" damping="0"/>')
+    p(f'      <general gaintype="fixed" biastype="affine" gainprm="{_f(KP)}" '
+      f'biasprm="0 {_f(-KP)} {_f(-KV)}"/>')
+    p('      <default class="visual">')
+    p('        <geom type="capsule" contype="0" conaffinity="0" group="2" density="0" '
+      'material="link"/>')
+    p('      </default>')
+    p('      <default class="collision">')
+    p(f'        <geom type="capsule" contype="{ARM_BITS[0]}" conaffinity="{ARM_BITS[1]}" '
+      f'group="3" density="0"/>')
+    p('        <default class="bowl">')
+    p('          <!-- the bowl is drawn with its collision shape, which is what the ball feels -->')
+    p('          <geom type="box" group="2" material="bowl"/>')
+    p('        </default>')
+    p('      </default>')
+    p('    </default>')
+    p('  </default>')
+    p()
+    p('  <asset>')
+    p('    <material name="link" rgba="0.4 0.5 0.65 1"/>')
+    p('    <material name="joint" rgba="0.25 0.25 0.3 1"/>')
+    p('    <material name="bowl" rgba="0.2 0.45 0.8 1"/>')
+    p('  </asset>')
+    p()
+    p('  <worldbody>')
+    p('    <body name="base" childclass="arm">')
+    p(f'      <geom name="pedestal" class="visual" fromto="0 0 0 0 0 {_f(spec.shoulder_height)}" '
+      f'size="{_f(2 * rl)}" material="joint"/>')
+    body_pos = ["0 0 " + _f(spec.shoulder_height), _v(L[0], 0, 0), _v(L[1], 0, 0)]
+    indent = "      "
+    for i in range(3):
+        p(f'{indent}<body name="link{i + 1}" pos="{body_pos[i]}">')
+        p(f'{indent}  <joint name="joint{i + 1}" range="{_v(lo[i], hi[i])}"/>')
+        p(f'{indent}  <inertial pos="{_v(L[i] / 2, 0, 0)}" mass="{_f(LINK_MASS)}" '
+          f'diaginertia="{_v(1e-4, LINK_MASS * L[i] ** 2 / 12, LINK_MASS * L[i] ** 2 / 12)}"/>')
+        p(f'{indent}  <geom name="joint{i + 1}" class="visual" type="cylinder" '
+          f'fromto="0 -{_f(2 * rl)} 0 0 {_f(2 * rl)} 0" size="{_f(1.6 * rl)}" material="joint"/>')
+        end = (L[i], 0, 0) if i < 2 else l3_end
+        p(f'{indent}  <geom name="link{i + 1}" class="visual" fromto="{_v(0, 0, 0, *end)}" '
+          f'size="{_f(rl)}"/>')
+        p(f'{indent}  <geom name="link{i + 1}_collision" class="collision" '
+          f'fromto="{_v(0, 0, 0, *end)}" size="{_f(rl)}"/>')
+        indent += "  "
+    p(f'{indent}<body name="bowl" pos="{_v(L[2], 0, 0)}" euler="{_v(0, bowl_euler(spec), 0)}">')
+    p(f'{indent}  <site name="bowl_centre" size="{_f(spec.ball_radius / 4)}" group="4"/>')
+    for k, (pos, eul, half) in enumerate(bowl_segments(spec)):
+        p(f'{indent}  <geom name="bowl{k}" class="bowl" pos="{_v(*pos)}" euler="{_v(0, eul, 0)}" '
+          f'size="{_v(*half)}"/>')
+    p(f'{indent}</body>')
+    for i in reversed(range(3)):
+        indent = indent[:-2]
+        p(f'{indent}</body>')
+    p('    </body>')
+    p('  </worldbody>')
+    p()
+    p('  <actuator>')
+    for i in range(3):
+        p(f'    <general name="joint{i + 1}" class="arm" joint="joint{i + 1}"/>')
+    p('  </actuator>')
+    p('</mujoco>')
+    return w.getvalue()
+
+
+def scene_xml(spec: TaskSpec = DEFAULT_SPEC) -> str:
+    """The scene's MJCF text for `spec`: includes arm.xml; floor, lights, camera, ball."""
+    r = spec.ball_radius
+    fr = spec.contact_friction
+    condim = contact_condim(spec)
+    solref = _v(*spec.contact_solref)
+    solimp = _v(*spec.contact_solimp)
+    cx = 0.6  # camera and light aim: between the shoulder and the far end of the targets
+    w = io.StringIO()
+    p = lambda s="": w.write(s + "\n")
+    p(f'<!-- Generated by throwing.model from the task specification (fingerprint '
+      f'{spec.fingerprint()}). -->')
+    p('<!-- Do not edit: change throwing/spec.py and run `python -m throwing.model`. -->')
+    p('<mujoco model="throwing_scene">')
+    p(f'  <include file="{ARM_FILE}"/>')
+    p()
+    p('  <compiler angle="radian" autolimits="true"/>')
+    noslip = f' noslip_iterations="{NOSLIP_ITERATIONS}"' if NOSLIP_ITERATIONS else ""
+    p(f'  <option timestep="{_f(spec.mj_timestep)}" gravity="0 0 {_f(-spec.gravity)}" '
+      f'integrator="Euler" cone="elliptic"{noslip}/>')
+    p(f'  <statistic center="{_v(cx, 0, spec.shoulder_height / 2)}" extent="1.5"/>')
+    p()
+    p('  <visual>')
+    p('    <headlight diffuse="0.6 0.6 0.6" ambient="0.3 0.3 0.3" specular="0 0 0"/>')
+    p('    <global offwidth="1280" offheight="720"/>')
+    p('  </visual>')
+    p()
+    p('  <default>')
+    p('    <default class="scene">')
+    p(f'      <geom contype="{BALL_BITS[0]}" conaffinity="1" condim="{condim}" '
+      f'friction="{_v(*fr)}" solref="{solref}" solimp="{solimp}"/>')
+    p('    </default>')
+    p('  </default>')
+    p()
+    p('  <asset>')
+    p('    <texture type="skybox" builtin="gradient" rgb1="0.9 0.93 0.97" rgb2="1 1 1" '
+      'width="512" height="512"/>')
+    p('    <texture type="2d" name="groundplane" builtin="checker" mark="edge" '
+      'rgb1="0.85 0.87 0.9" rgb2="0.78 0.8 0.84" markrgb="0.6 0.6 0.6" width="300" height="300"/>')
+    p('    <material name="groundplane" texture="groundplane" texuniform="true" texrepeat="10 10"/>')
+    p('    <material name="ball" rgba="0.9 0.3 0.1 1"/>')
+    p('  </asset>')
+    p()
+    p('  <worldbody>')
+    p(f'    <light pos="{_v(cx, -2, 3)}" dir="0 0.55 -0.83" directional="true" castshadow="false"/>')
+    p('    <geom name="floor" class="scene" type="plane" size="0 0 0.05" material="groundplane"/>')
+    p(f'    <camera name="side" pos="{_v(cx - 0.05, -2.9, (spec.shoulder_height + spec.reach) / 2 + 0.15)}" '
+      'xyaxes="1 0 0 0 0 1" fovy="42"/>')
+    p('    <body name="ball">')
+    p('      <joint name="ball_x" type="slide" axis="1 0 0"/>')
+    p('      <joint name="ball_z" type="slide" axis="0 0 1"/>')
+    if spec.ball_spin:
+        p('      <joint name="ball_spin" type="hinge" axis="0 -1 0"/>')
+    p(f'      <geom name="ball" class="scene" type="sphere" size="{_f(r)}" mass="{_f(spec.ball_mass)}" '
+      f'conaffinity="{BALL_BITS[1]}" material="ball"/>')
+    p('    </body>')
+    p('  </worldbody>')
+    p('</mujoco>')
+    return w.getvalue()
+
+
+def write_model_files(spec: TaskSpec = DEFAULT_SPEC, model_dir=MODELS_DIR):
+    """(Re)write arm.xml and scene.xml in `model_dir` from `spec`."""
+    from .fileio import atomic_write
+
+    model_dir = Path(model_dir)
+    model_dir.mkdir(parents=True, exist_ok=True)
+    for name, text in ((ARM_FILE, arm_xml(spec)), (SCENE_FILE, scene_xml(spec))):
+        atomic_write(model_dir / name, lambda tmp, text=text: Path(tmp).write_text(text))
+
+
+def check_model_files(spec: TaskSpec = DEFAULT_SPEC, model_dir=MODELS_DIR) -> list[str]:
+    """Names of the model files in `model_dir` that differ from what `spec` generates."""
+    bad = []
+    for name, text in ((ARM_FILE, arm_xml(spec)), (SCENE_FILE, scene_xml(spec))):
+        path = Path(model_dir) / name
+        if not path.exists() or path.read_text() != text:
+            bad.append(str(path))
+    return bad
+
+
+# ---------------------------------------------------------------------------- building
+@dataclass
+class Situation:
+    """A situation's constraints on the arm (None: absent), drawn as visual geoms [m]."""
+
+    behind_x_min: float | None = None
+    front_x_max: float | None = None
+    floor_min_height: float | None = None
+
+    @classmethod
+    def of(cls, s) -> "Situation":
+        if s is None:
+            return cls()
+        if isinstance(s, cls):
+            return s
+        if isinstance(s, dict):
+            return cls(**{k: s.get(k) for k in ("behind_x_min", "front_x_max", "floor_min_height")})
+        return cls(**{k: getattr(s, k, None) for k in ("behind_x_min", "front_x_max",
+                                                       "floor_min_height")})
+
+    def any(self) -> bool:
+        return any(v is not None for v in (self.behind_x_min, self.front_x_max,
+                                           self.floor_min_height))
+
+
+@dataclass
+class Model:
+    """A compiled scene and the indices the backend and renderer need."""
+
+    model: object  # mujoco.MjModel
+    spec: TaskSpec
+    arm_qpos: np.ndarray = field(default=None)  # (3,) qpos addresses of the joints
+    arm_dof: np.ndarray = field(default=None)  # (3,) dof addresses
+    ball_qpos: np.ndarray = field(default=None)  # (2,) x, z
+    ball_dof: np.ndarray = field(default=None)
+    sensor_bowl: int = -1  # sensordata address: contacts ball-bowl (count)
+    sensor_arm: int = -1  # contacts ball-any arm geom (count)
+    bowl_body: int = -1
+    camera: int = -1
+    xml: str = ""
+
+
+def _load_xml(path: Path, what: str):
+    from dm_control import mjcf
+
+    if not path.exists():
+        raise UserError(f"MJCF {what} file {path} does not exist (regenerate with "
+                        f"'python -m throwing.model')")
+    try:
+        return ET.fromstring(path.read_text())
+    except ET.ParseError as e:
+        raise UserError(f"MJCF {what} file {path} is not valid XML ({e})") from None
+
+
+def _mjcf_from_text(text: str, model_dir, what: str):
+    from dm_control import mjcf
+
+    try:
+        return mjcf.from_xml_string(text, model_dir=str(model_dir) if model_dir else None)
+    except Exception as e:  # dm_control raises many types on schema violations
+        msg = str(e).strip().splitlines()[0] if str(e).strip() else e.__class__.__name__
+        raise UserError(f"MJCF {what} is invalid: {msg}") from None
+
+
+def build(spec: TaskSpec = DEFAULT_SPEC, situation=None, model_dir=MODELS_DIR) -> Model:
+    """Compose and compile the scene with dm_control.mjcf.
+
+    Args:
+        spec: the task specification. With ``model_dir`` given, the files there are used
+            and must match `spec` (UserError otherwise); with ``model_dir=None`` the MJCF
+            is generated in memory from `spec` (for specs other than the default).
+        situation: optional :class:`Situation` (or dict / object with behind_x_min,
+            front_x_max, floor_min_height [m]) drawn as translucent visual geoms.
+    Returns: a :class:`Model`. Raises UserError for missing / broken / mismatched files.
+    """
+    import mujoco
+    from dm_control import mjcf
+
+    if model_dir is not None:
+        model_dir = Path(model_dir)
+        arm_root = _load_xml(model_dir / ARM_FILE, "robot")
+        scene_root = _load_xml(model_dir / SCENE_FILE, "scene")
+        bad = check_model_files(spec, model_dir)
+        arm_text = ET.tostring(arm_root, encoding="unicode")
+        scene_el = scene_root
+        if bad:
+            raise UserError(f"MJCF file(s) {', '.join(bad)} do not match the task specification "
+                            f"(regenerate with 'python -m throwing.model')")
+    else:
+        arm_text = arm_xml(spec)
+        scene_el = ET.fromstring(scene_xml(spec))
+    for inc in scene_el.findall("include"):
+        scene_el.remove(inc)
+    robot = _mjcf_from_text(arm_text, model_dir, "robot")
+    scene = _mjcf_from_text(ET.tostring(scene_el, encoding="unicode"), model_dir, "scene")
+    robot.model = PREFIX.rstrip("/")
+    scene.attach(robot)
+    ball = scene.find("body", "ball")
+    bowl = robot.find("body", "bowl")
+    base = robot.find("body", "base")
+    if ball is None or bowl is None or base is None:
+        raise UserError("MJCF is missing the 'ball', 'bowl' or 'base' body")
+    _explicit_pairs(scene, robot, spec)
+    scene.sensor.add("contact", name="ball_bowl", body1=ball, subtree2=bowl, data="found",
+                     reduce="mindist", num=1)
+    scene.sensor.add("contact", name="ball_arm", body1=ball, subtree2=base, data="found",
+                     reduce="mindist", num=1)
+    _add_situation(scene, Situation.of(situation), spec)
+    xml = scene.to_xml_string()
+    try:
+        m = mujoco.MjModel.from_xml_string(xml, scene.get_assets())
+    except Exception as e:
+        raise UserError(f"MJCF does not compile: {str(e).strip().splitlines()[0]}") from None
+    out = Model(model=m, spec=spec, xml=xml)
+    jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{PREFIX}joint{i + 1}") for i in range(3)]
+    bid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in ("ball_x", "ball_z")]
+    if min(jid + bid) < 0:
+        raise UserError("MJCF is missing a joint (joint1-3, ball_x, ball_z)")
+    out.arm_qpos = m.jnt_qposadr[jid].copy()
+    out.arm_dof = m.jnt_dofadr[jid].copy()
+    out.ball_qpos = m.jnt_qposadr[bid].copy()
+    out.ball_dof = m.jnt_dofadr[bid].copy()
+    sb = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, "ball_bowl")
+    sa = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, "ball_arm")
+    out.sensor_bowl, out.sensor_arm = int(m.sensor_adr[sb]), int(m.sensor_adr[sa])
+    out.bowl_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{PREFIX}bowl")
+    out.camera = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "side")
+    if m.nu != 3:
+        raise UserError(f"MJCF must have 3 actuators, has {m.nu}")
+    return out
+
+
+def _explicit_pairs(scene, robot, spec: TaskSpec):
+    """Replace the collision bitmasks by the equivalent explicit contact pairs.
+
+    The bitmasks in the files (ball: 1/3, arm: 2/0, floor: 1/1) let the ball touch the
+    floor and every arm collision geom, nothing else. Listing exactly those pairs skips
+    MuJoCo's broad phase, which is a third of a step's cost in this tiny model.
+    """
+    mu, tor, roll = spec.contact_friction
+    kw = dict(condim=contact_condim(spec), friction=[mu, mu, tor, roll, roll],
+              solref=list(spec.contact_solref), solimp=list(spec.contact_solimp))
+    ball = scene.find("geom", "ball")
+    others = [scene.find("geom", "floor")]
+    for g in robot.find_all("geom"):
+        cls = g.dclass.dclass if g.dclass is not None else ""
+        if cls in ("collision", "bowl"):
+            others.append(g)
+    for g in [ball] + others:
+        g.contype, g.conaffinity = 0, 0
+    for g in others:
+        scene.contact.add("pair", geom1=ball, geom2=g, **kw)
+
+
+def _add_situation(scene, s: Situation, spec: TaskSpec):
+    """Translucent visual slabs for a situation's walls and floor limit."""
+    if not s.any():
+        return
+    scene.asset.add("material", name="constraint", rgba="0.85 0.1 0.1 0.25")
+    th, depth, top = 0.005, 0.3, spec.shoulder_height + spec.reach
+    kw = dict(type="box", contype=0, conaffinity=0, group=1, material="constraint")
+    if s.behind_x_min is not None:
+        scene.worldbody.add("geom", name="wall_behind", pos=[s.behind_x_min - th, 0, top / 2],
+                            size=[th, depth, top / 2], **kw)
+    if s.front_x_max is not None:
+        scene.worldbody.add("geom", name="wall_front", pos=[s.front_x_max + th, 0, top / 2],
+                            size=[th, depth, top / 2], **kw)
+    if s.floor_min_height is not None:
+        x0 = -spec.reach if s.behind_x_min is None else s.behind_x_min
+        x1 = spec.reach if s.front_x_max is None else s.front_x_max
+        scene.worldbody.add("geom", name="floor_limit",
+                            pos=[(x0 + x1) / 2, 0, s.floor_min_height / 2],
+                            size=[(x1 - x0) / 2, depth, s.floor_min_height / 2], **kw)
+
+
+def main(argv=None):
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m throwing.model",
+                                 description="Write (or --check) models/*.xml from the task spec.")
+    ap.add_argument("--check", action="store_true", help="only check; exit 1 if they differ")
+    ap.add_argument("--dir", default=str(MODELS_DIR))
+    a = ap.parse_args(argv)
+    if a.check:
+        bad = check_model_files(DEFAULT_SPEC, a.dir)
+        for b in bad:
+            print(f"{b} differs from the task specification", file=sys.stderr)
+        return 1 if bad else 0
+    write_model_files(DEFAULT_SPEC, a.dir)
+    print(f"wrote {a.dir}/{ARM_FILE} and {a.dir}/{SCENE_FILE}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

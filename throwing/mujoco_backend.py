@@ -1,0 +1,486 @@
+"""The MuJoCo backend: rigid-contact ground truth for the analytic contact rule, batched.
+
+N motions run through ``mujoco.rollout`` (C threads, one per core) in chunks of
+``CHUNK`` steps; a motion leaves the batch as soon as its ball can no longer touch the
+arm, so the cost is about (release time + a short flight) / timestep steps per throw.
+
+Driving the arm. Each joint has a large armature and a feedforward + PD actuator (see
+:mod:`throwing.model`). MuJoCo's Euler integrator is semi-implicit (q_{n+1} = q_n +
+h v_{n+1}): it is the leapfrog scheme with positions at the steps t_n = n h and velocities
+at the half steps. The feedforward is the reference's second difference,
+a_n = (q(t_{n+1}) - 2 q(t_n) + q(t_{n-1})) / h^2, so the positions follow the closed-form
+reference exactly at every step and the velocities are its half-step difference
+quotients; the PD (60 rad/s) only removes what the ball and the links' own dynamics add.
+
+Events:
+- release: the ball-bowl contact is lost for good: ``release_time`` is the first step
+  after the last step with a ball-bowl contact (contact sensor); release state = the ball
+  at that step.
+- landing: once the ball is outside the disc the arm can reach (shoulder distance > reach
+  + bowl size + ball radius) it can never touch the arm again; its free flight from there
+  is solved exactly for the ball centre reaching z = ball_radius (it touches the floor),
+  ``landing_x``; ``landing_x_z0`` continues to z = 0, the analytic backend's plane.
+  A ball still touching the arm (or not clear of it) at T + ``POST_T`` has no throw.
+- unstable: non-finite state, a MuJoCo reset (time jumps back) or a ball faster than
+  ``MAX_SPEED``; such a motion gets NaN results and ``unstable = True``, the batch goes on.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+import time
+
+import numpy as np
+
+from . import analytic, kinematics
+from .spec import DEFAULT_SPEC, TaskSpec
+
+#: Steps per rollout call; finished motions leave the batch between calls.
+CHUNK = 50
+#: Motions per rollout batch (bounds memory: BATCH x CHUNK x nstate doubles).
+BATCH = 512
+#: Simulated time after the end of the motion T for the ball to clear the arm [s].
+POST_T = 0.4
+#: A ball faster than this is a numerical blow-up [m/s].
+MAX_SPEED = 50.0
+
+EXTRA_FIELDS = ("unstable", "track_rms", "track_max", "landing_x_z0", "arm_contact_after_release",
+                "clear_time", "clear_state")
+
+
+@functools.lru_cache(maxsize=4)
+def _cached_model(spec: TaskSpec, model_dir):
+    from . import model
+
+    return model.build(spec, model_dir=model_dir)
+
+
+def get_model(spec: TaskSpec = DEFAULT_SPEC):
+    """The compiled scene for `spec` (models/*.xml for the default spec, else generated)."""
+    from . import model
+
+    return _cached_model(spec, str(model.MODELS_DIR) if spec == DEFAULT_SPEC else None)
+
+
+def _reference(theta_init, weights, spec, n0, n1, h):
+    """Joint reference q(t_n) for n = n0 - 1 .. n1 (t clamped to [0, T]), (N, 3, n1 - n0 + 2)."""
+    n = np.arange(n0 - 1, n1 + 1)
+    t = np.clip(n, 0, None) * h
+    q, _, _ = kinematics.joint_trajectory(theta_init, weights, spec, t=t)
+    return q
+
+
+def _controls(qref, h):
+    """ctrl for steps n0 .. n1 - 1 from q(t_{n0-1}) .. q(t_{n1}) (N, 3, m + 2) -> (N, m, 3)."""
+    from .model import ARMATURE, KP, KV
+
+    qm, q0, qp = qref[..., :-2], qref[..., 1:-1], qref[..., 2:]
+    acc = (qp - 2.0 * q0 + qm) / h**2
+    vel = (q0 - qm) / h
+    ctrl = q0 + (ARMATURE * acc + KV * vel) / KP
+    return np.ascontiguousarray(ctrl.transpose(0, 2, 1))
+
+
+def initial_states(M, theta_init):
+    """Full-physics states at t = 0: arm at theta_init at rest, ball seated at the tip. (N, nstate)"""
+    import mujoco
+
+    m = M.model
+    nstate = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    st = np.zeros((len(theta_init), nstate))
+    tip = kinematics.points(theta_init[:, :, None], M.spec)[:, 2, :, 0]
+    st[:, 1 + M.arm_qpos] = theta_init
+    st[:, 1 + M.ball_qpos[0]] = tip[:, 0]
+    st[:, 1 + M.ball_qpos[1]] = tip[:, 1]
+    return st
+
+
+def clear_radius(spec: TaskSpec = DEFAULT_SPEC) -> float:
+    """Distance from the shoulder beyond which the ball cannot touch the arm [m]."""
+    from .model import bowl_extent
+
+    return spec.reach + bowl_extent(spec) + spec.ball_radius + 0.002
+
+
+def _land(x, z, vx, vz, g, plane):
+    """Exact ballistic landing x and flight time from (x, z, vx, vz) onto z = plane. (N,)"""
+    dz = np.maximum(z - plane, 0.0)
+    tf = (vz + np.sqrt(np.maximum(vz * vz + 2.0 * g * dz, 0.0))) / g
+    return x + vx * tf, tf
+
+
+def _seg_dist(px, pz, ax, az, bx, bz):
+    """Distance from points p to segments a-b, all arrays broadcast together [m]."""
+    dx, dz = bx - ax, bz - az
+    L2 = dx * dx + dz * dz
+    u = np.clip(((px - ax) * dx + (pz - az) * dz) / np.maximum(L2, 1e-12), 0.0, 1.0)
+    return np.hypot(px - ax - u * dx, pz - az - u * dz)
+
+
+def arm_segments(q, qd, spec: TaskSpec = DEFAULT_SPEC):
+    """The arm's collision geometry in the x-z plane as capsules.
+
+    Args: q, qd: (N, 3, S) joint angles and velocities.
+    Returns: (a (N, G, 2, S), b (N, G, 2, S), radius (G,), speed (N, G, S)): the G = 3 + M
+    capsules (links 1-3, bowl segments) from a to b, and a bound on the speed of their points.
+    """
+    from .model import bowl_euler, bowl_segments
+
+    L = spec.array("link_lengths")
+    ang = np.cumsum(q, axis=1)
+    w = np.cumsum(qd, axis=1)
+    c, s = np.cos(ang), np.sin(ang)
+    sh = np.zeros_like(q[:, 0])
+    ex = sh + L[0] * c[:, 0]
+    ez = sh + spec.shoulder_height + L[0] * s[:, 0]
+    wx, wz = ex + L[1] * c[:, 1], ez + L[1] * s[:, 1]
+    tx, tz = wx + L[2] * c[:, 2], wz + L[2] * s[:, 2]
+    psi = ang[:, 2] + spec.bowl_normal_offset
+    nx, nz = np.cos(psi), np.sin(psi)
+    bxa = ang[:, 2] - bowl_euler(spec)  # bowl frame's x axis angle
+    bx_x, bx_z = np.cos(bxa), np.sin(bxa)
+    d3 = spec.ball_radius + spec.bowl_wall + spec.link_radius
+    l3x, l3z = tx - d3 * nx, tz - d3 * nz
+    v_e = np.abs(w[:, 0]) * L[0]
+    v_w = v_e + np.abs(w[:, 1]) * L[1]
+    v_t = v_w + np.abs(w[:, 2]) * L[2]
+    A = [(sh, sh + spec.shoulder_height), (ex, ez), (wx, wz)]
+    B = [(ex, ez), (wx, wz), (l3x, l3z)]
+    V = [v_e, v_w, v_t]
+    rad = [spec.link_radius] * 3
+    from .model import bowl_extent
+
+    v_b = v_t + np.abs(w[:, 2]) * bowl_extent(spec)
+    for (px, _, pz), b, (hx, _, hz) in bowl_segments(spec):
+        # Box mid-line in the bowl frame (rotation about +y by b maps local x to (cos b, -sin b)).
+        pts = []
+        for sgn in (-1.0, 1.0):
+            lx, lz = px + sgn * hx * np.cos(b), pz - sgn * hx * np.sin(b)
+            pts.append((tx + lx * bx_x + lz * nx, tz + lx * bx_z + lz * nz))
+        A.append(pts[0])
+        B.append(pts[1])
+        V.append(v_b)
+        rad.append(hz)
+    a = np.stack([np.stack(p, axis=1) for p in A], axis=1)
+    bb = np.stack([np.stack(p, axis=1) for p in B], axis=1)
+    return a, bb, np.array(rad), np.stack(V, axis=1)
+
+
+#: Time step of the free-flight look-ahead that decides a ball is clear of the arm [s].
+LOOKAHEAD_DT = 0.001
+#: Extra clearance the look-ahead demands beyond contact [m].
+LOOKAHEAD_MARGIN = 0.001
+
+
+def may_touch(theta_init, weights, t0: float, ball, spec: TaskSpec = DEFAULT_SPEC):
+    """Whether free balls could touch the arm again before they land or leave its reach.
+
+    Args: theta_init, weights: (c, 3), (c, 3, J); t0: now [s]; ball: (c, 4) x, z, vx, vz.
+    The ball's parabola and the arm's reference are sampled every LOOKAHEAD_DT; a sample
+    counts as touching if the ball comes within radius + margin + the distance both can
+    move in half a sample of any capsule of :func:`arm_segments`. Evaluated in blocks of
+    samples; a ball leaves as soon as it touches or is out of reach. Returns (c,) bool.
+    """
+    g, r = spec.gravity, spec.ball_radius
+    r_clear = clear_radius(spec)
+    touch = np.zeros(len(ball), dtype=bool)
+    alive = np.arange(len(ball))
+    block = 25
+    for k0 in range(0, int(round(1.0 / LOOKAHEAD_DT)), block):
+        if len(alive) == 0:
+            break
+        s = (k0 + 1 + np.arange(block)) * LOOKAHEAD_DT
+        x, z, vx, vz = (ball[alive, i:i + 1] for i in range(4))
+        bx = x + vx * s
+        bz = z + vz * s - 0.5 * g * s * s
+        gone = (bz <= r) | (np.hypot(bx, bz - spec.shoulder_height) >= r_clear)
+        # Samples up to the first one out of reach count (it cannot come back within it).
+        live = np.cumsum(gone, axis=1) == 0
+        q, qd, _ = kinematics.joint_trajectory(theta_init[alive], weights[alive], spec, t=t0 + s)
+        a, b, rad, speed = arm_segments(q, qd, spec)
+        vb = np.hypot(vx, vz - g * s)
+        d = _seg_dist(bx[:, None], bz[:, None], a[:, :, 0], a[:, :, 1], b[:, :, 0], b[:, :, 1])
+        need = (r + rad)[None, :, None] + LOOKAHEAD_MARGIN + 0.5 * LOOKAHEAD_DT * (speed + vb[:, None])
+        hit = ((d < need) & live[:, None]).any(axis=(1, 2))
+        touch[alive[hit]] = True
+        alive = alive[~hit & ~gone.any(axis=1)]
+    touch[alive] = True  # still within reach after the horizon: keep simulating
+    return touch
+
+
+def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: bool = False,
+             threads: int | None = None, progress: bool = False):
+    """Simulate N motions in MuJoCo.
+
+    Args:
+        theta_init: (N, 3) [rad]; weights: (N, 3, J) [rad].
+        trajectories: also return times (K,), q, qd (N, 3, K), points (N, 3, 2, K) and ball
+            (N, 2, K) at the spec's sample times (ball on its parabola after it is clear of
+            the arm, resting where it lands).
+        threads: rollout threads (default: all cores).
+        progress: show a tqdm progress bar.
+    Returns:
+        dict with the fields of :data:`throwing.analytic.RESULT_FIELDS` (same shapes and
+        units; release_index = first sample index k with t_k >= release_time) plus
+        unstable (N, bool), track_rms / track_max (N, 3) [rad] (|q - q_ref| over the
+        simulated steps), landing_x_z0 (N) [m], arm_contact_after_release (N, bool),
+        mj_warnings (MuJoCo warning counts, summed), mj_steps (steps simulated, total).
+    """
+    import mujoco
+    from mujoco import rollout
+
+    theta_init = np.ascontiguousarray(theta_init, dtype=np.float64)
+    weights = np.ascontiguousarray(weights, dtype=np.float64)
+    n = len(theta_init)
+    M = get_model(spec)
+    m = M.model
+    h = m.opt.timestep
+    g = spec.gravity
+    n_max = int(round((spec.duration + POST_T) / h))
+    stride = int(round(spec.dt / h))
+    threads = (os.cpu_count() or 1) if threads is None else max(1, threads)
+    r_clear = clear_radius(spec)
+    ia, ib = 1 + M.arm_qpos, 1 + M.ball_qpos
+    vb = 1 + m.nq + M.ball_dof
+
+    def ball4(s_):  # ball (x, z, vx, vz) at the step times (leapfrog: v is a half step old)
+        return np.stack([s_[..., ib[0]], s_[..., ib[1]], s_[..., vb[0]],
+                         s_[..., vb[1]] - g * h / 2], axis=-1)
+
+    last_bowl = np.full(n, -1, dtype=np.int64)  # last step index n (time n h) with bowl contact
+    last_arm = np.full(n, -1, dtype=np.int64)
+    start_ok = np.ones(n, dtype=bool)
+    done_step = np.full(n, -1, dtype=np.int64)
+    done_state = np.full((n, 4), np.nan)
+    rel_state = np.full((n, 4), np.nan)
+    unstable = np.zeros(n, dtype=bool)
+    sq_err = np.zeros((n, 3))
+    max_err = np.zeros((n, 3))
+    n_err = np.zeros(n)
+    K = spec.n_samples
+    if trajectories:
+        traj_ball = np.full((n, 2, K), np.nan)
+        traj_q = np.full((n, 3, K), np.nan)
+    warnings = np.zeros(mujoco.mjtWarning.mjNWARNING.value, dtype=np.int64)
+    total_steps = 0
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n, unit="throw", desc="mujoco", leave=False)
+    datas = [mujoco.MjData(m) for _ in range(threads)]
+    runner = rollout.Rollout(nthread=threads if threads > 1 else 0)
+    try:
+        for b0 in range(0, n, BATCH):
+            rows = np.arange(b0, min(b0 + BATCH, n))
+            state = initial_states(M, theta_init[rows])
+            if trajectories:
+                traj_q[rows, :, 0] = theta_init[rows]
+                traj_ball[rows, :, 0] = state[:, ib]
+            step = 0  # `state` is at time step * h
+            while len(rows) and step < n_max:
+                ms = min(CHUNK, n_max - step)
+                qref = _reference(theta_init[rows], weights[rows], spec, step, step + ms, h)
+                st, sd = runner.rollout(m, datas, state, _controls(qref, h))
+                total_steps += len(rows) * ms
+                for d in datas:
+                    warnings += [wn.number for wn in d.warning]
+                    for wn in d.warning:
+                        wn.number = 0
+                idx = step + 1 + np.arange(ms)  # step index of st[:, j]
+                # Stability: MuJoCo resets the data (time back to 0) on a bad qacc.
+                bad = ~np.isfinite(st).all(axis=(1, 2))
+                bad |= np.abs(st[:, :, 0] - idx * h).max(axis=1) > h / 2
+                bad |= (np.hypot(st[:, :, vb[0]], st[:, :, vb[1]]) > MAX_SPEED).any(axis=1)
+                bowl = sd[:, :, M.sensor_bowl] > 0
+                arm = sd[:, :, M.sensor_arm] > 0
+                if step == 0:
+                    # The ball starts touching at zero distance; it must be pressed into
+                    # the bowl (a contact) at t = dt, the first sample after the start.
+                    start_ok[rows] = bowl[:, stride - 1]
+                # Finished: out of the arm's reach, or (at the chunk's end) free and clear of
+                # the arm for the rest of its flight (look-ahead).
+                dist = np.hypot(st[:, :, ib[0]], st[:, :, ib[1]] - spec.shoulder_height)
+                out_of_reach = (dist > r_clear) & ~arm
+                fin = out_of_reach.any(axis=1)
+                first = np.where(fin, np.argmax(out_of_reach, axis=1), ms - 1)
+                had_bowl = (last_bowl[rows] >= 0) | bowl.any(axis=1)
+                cand = np.where(~fin & ~bad & had_bowl & ~arm[:, -1])[0]
+                if len(cand):
+                    clear = ~may_touch(theta_init[rows[cand]], weights[rows[cand]],
+                                       idx[-1] * h, ball4(st[cand, -1]), spec)
+                    fin[cand[clear]] = True
+                upto = np.where(fin, first, ms)  # samples [0, upto) belong to the motion
+                jj = np.arange(ms)[None, :]
+                within = jj < upto[:, None]
+                bowl &= within
+                arm &= within
+                any_b, any_a = bowl.any(axis=1), arm.any(axis=1)
+                lb = idx[ms - 1 - np.argmax(bowl[:, ::-1], axis=1)]
+                la = idx[ms - 1 - np.argmax(arm[:, ::-1], axis=1)]
+                last_bowl[rows] = np.where(any_b, lb, last_bowl[rows])
+                last_arm[rows] = np.where(any_a, la, last_arm[rows])
+                err = np.abs(st[:, :, ia] - qref[:, :, 2:].transpose(0, 2, 1))
+                err = np.where(within[:, :, None], err, 0.0)
+                sq_err[rows] += (err**2).sum(axis=1)
+                max_err[rows] = np.maximum(max_err[rows], err.max(axis=1))
+                n_err[rows] += within.sum(axis=1)
+                # Release state: the first step after the last bowl contact, if in this chunk.
+                rel_j = last_bowl[rows] + 1 - (step + 1)
+                r_ = np.where((rel_j >= 0) & (rel_j < ms))[0]
+                if len(r_):
+                    rel_state[rows[r_]] = ball4(st[r_, rel_j[r_]])
+                if trajectories:
+                    for j in np.where(idx % stride == 0)[0]:
+                        k = idx[j] // stride
+                        if k < K:
+                            live = j < upto
+                            traj_q[rows[live], :, k] = st[live, j][:, ia]
+                            traj_ball[rows[live], :, k] = st[live, j][:, ib]
+                f_ = np.where(fin & ~bad)[0]
+                if len(f_):
+                    done_step[rows[f_]] = idx[first[f_]]
+                    done_state[rows[f_]] = ball4(st[f_, first[f_]])
+                unstable[rows[bad]] = True
+                keep = ~(fin | bad)
+                if bar is not None:
+                    bar.update(int((~keep).sum()))
+                state = np.ascontiguousarray(st[keep, -1])
+                rows = rows[keep]
+                step += ms
+            if bar is not None and len(rows):
+                bar.update(len(rows))
+    finally:
+        runner.close()
+        if bar is not None:
+            bar.close()
+
+    released = (done_step >= 0) & (last_bowl >= 0) & ~unstable
+    x, z, vx, vz = done_state.T
+    landing_x, tf = _land(x, z, vx, vz, g, spec.ball_radius)
+    landing_z0, _ = _land(x, z, vx, vz, g, 0.0)
+    nan = np.where(released, 1.0, np.nan)
+    release_time = (last_bowl + 1) * h * nan
+    q0, qd0, qdd0 = kinematics.joint_trajectory(theta_init, weights, spec, t=np.zeros(1))
+    start_margin = kinematics.contact_margin(q0, qd0, qdd0, spec)[:, 0]
+    q, qd, _ = kinematics.joint_trajectory(theta_init, weights, spec)
+    within = analytic.limits_ok(q, qd, spec)
+    rel_idx = np.where(released, np.ceil(np.nan_to_num(release_time) / spec.dt - 1e-9), -1)
+    out = {
+        "released": released,
+        "release_index": rel_idx.astype(np.int64),
+        "release_time": release_time,
+        "release_pos": rel_state[:, :2] * nan[:, None],
+        "release_vel": rel_state[:, 2:] * nan[:, None],
+        "landing_x": landing_x * nan,
+        "flight_time": (done_step * h + tf) * nan - release_time,
+        "contact_at_start": (start_margin >= 0) & start_ok,
+        "within_limits": within,
+        "unstable": unstable,
+        "track_rms": np.sqrt(sq_err / np.maximum(n_err, 1)[:, None]),
+        "track_max": max_err,
+        "landing_x_z0": landing_z0 * nan,
+        "arm_contact_after_release": released & (last_arm > last_bowl),
+        "clear_time": done_step * h * nan,
+        "clear_state": done_state * nan[:, None],
+    }
+    out["valid"] = analytic.is_valid(out["landing_x"], out["contact_at_start"], within, spec) & ~unstable
+    out["mj_warnings"] = warnings
+    out["mj_steps"] = np.array(total_steps)
+    if trajectories:
+        out.update(_finish_trajectories(theta_init, weights, spec, out, traj_q, traj_ball,
+                                        done_step, done_state, h, stride))
+    return out
+
+
+def _finish_trajectories(theta_init, weights, spec, out, traj_q, traj_ball, done_step,
+                         done_state, h, stride):
+    """Fill the samples after the ball is clear with its exact parabola, then the rest."""
+    t = spec.times
+    q_ref, qd, _ = kinematics.joint_trajectory(theta_init, weights, spec)
+    q = np.where(np.isnan(traj_q), q_ref, traj_q)
+    ball = traj_ball.copy()
+    ok = done_step >= 0
+    g, r = spec.gravity, spec.ball_radius
+    for i in np.where(ok)[0]:
+        t0 = done_step[i] * h
+        x, z, vx, vz = done_state[i]
+        _, tf = _land(np.array([x]), np.array([z]), np.array([vx]), np.array([vz]), g, r)
+        s = np.clip(t - t0, 0.0, tf[0])
+        after = t > t0
+        ball[i, 0, after] = x + vx * s[after]
+        ball[i, 1, after] = z + vz * s[after] - 0.5 * g * s[after] ** 2
+    # Samples never reached (unstable / not released): hold the last known ball position.
+    for i in np.where(np.isnan(ball[:, 0]).any(axis=1))[0]:
+        good = np.where(~np.isnan(ball[i, 0]))[0]
+        last = good[-1] if len(good) else 0
+        ball[i, :, last + 1:] = ball[i, :, last:last + 1]
+    pts = kinematics.points(q, spec)
+    return {"times": t, "q": q, "qd": qd, "points": pts, "ball": ball}
+
+
+# ------------------------------------------------------------------------ benchmark
+def _python_loop(M, theta_init, weights, spec):
+    """Baseline: one motion at a time, mj_step in a Python loop over the full horizon."""
+    import mujoco
+
+    m = M.model
+    d = mujoco.MjData(m)
+    h = m.opt.timestep
+    n_max = int(round((spec.duration + POST_T) / h))
+    for i in range(len(theta_init)):
+        st = initial_states(M, theta_init[i:i + 1])[0]
+        mujoco.mj_setState(m, d, st, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        qref = _reference(theta_init[i:i + 1], weights[i:i + 1], spec, 0, n_max, h)
+        ctrl = _controls(qref, h)[0]
+        for k in range(n_max):
+            d.ctrl[:] = ctrl[k]
+            mujoco.mj_step(m, d)
+
+
+def bench(n: int = 2000, n_loop: int = 20, seed: int = 0, spec: TaskSpec = DEFAULT_SPEC) -> dict:
+    """Throws/s of :func:`simulate` (batched rollout) beside a per-step Python loop.
+
+    Motions: `n` valid dataset-like motions (uniform candidates screened by the analytic
+    backend). Returns dict: n, throws_per_s, seconds, n_loop, loop_throws_per_s,
+    loop_seconds, speedup, threads, timestep, steps_per_throw.
+    """
+    th, w = sample_valid(n, seed, spec)
+    M = get_model(spec)
+    simulate(th[:8], w[:8], spec)  # warm up (model compile, thread pool)
+    t0 = time.perf_counter()
+    res = simulate(th, w, spec)
+    dt = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    _python_loop(M, th[:n_loop], w[:n_loop], spec)
+    dt_loop = time.perf_counter() - t0
+    return {
+        "n": int(n),
+        "throws_per_s": n / dt,
+        "seconds": dt,
+        "n_loop": int(n_loop),
+        "loop_throws_per_s": n_loop / dt_loop,
+        "loop_seconds": dt_loop,
+        "speedup": (n / dt) / (n_loop / dt_loop),
+        "threads": os.cpu_count() or 1,
+        "timestep": M.model.opt.timestep,
+        "released": int(res["released"].sum()),
+    }
+
+
+def sample_valid(n: int, seed: int = 0, spec: TaskSpec = DEFAULT_SPEC):
+    """`n` valid motions (analytic rule) from uniform candidates: theta_init (n, 3), weights (n, 3, J)."""
+    rng = np.random.default_rng(seed)
+    ths, ws, have = [], [], 0
+    while have < n:
+        c = max(4 * n * 70, 10000)
+        th = rng.uniform(spec.joint_min, spec.joint_max, (c, 3))
+        w = rng.uniform(*spec.weight_range, (c, 3, spec.n_primitives))
+        v = analytic.simulate(th, w, spec)["valid"]
+        ths.append(th[v])
+        ws.append(w[v])
+        have += int(v.sum())
+    return np.concatenate(ths)[:n], np.concatenate(ws)[:n]

@@ -1,0 +1,369 @@
+"""Off-screen renders of throws through the MJCF scene: snapshot sheets (PNG) and videos.
+
+Both backends render through the same scene (models/scene.xml): for the analytic backend
+the joint angles and the ball position are set kinematically from its trajectories, for
+MuJoCo from the simulated ones. Rendering is off-screen with OSMesa (``MUJOCO_GL=osmesa``,
+the default here; ``MUJOCO_GL=egl`` where an EGL driver exists).
+
+- PNG: a snapshot sheet like the paper's figures: strobe poses of the arm (faded, the
+  release pose solid), the ball's path, the landing point (green), the target (red line,
+  if the motions file has ``target``), a situation's constraint slabs when given.
+- MP4 / GIF: real time at ``FPS`` frames/s, time and landing distance overlaid.
+
+``throwing render MOTIONS.npz --index I --backend {analytic,mujoco,both} --out FILE``.
+"""
+
+from __future__ import annotations
+
+import os
+
+if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+    os.environ["MUJOCO_GL"] = "osmesa"  # before mujoco is imported anywhere
+
+from pathlib import Path
+
+import numpy as np
+
+from .errors import UserError
+from .spec import DEFAULT_SPEC, TaskSpec
+
+FPS = 50
+WIDTH, HEIGHT = 960, 540
+#: Number of strobe poses on a snapshot sheet.
+N_STROBE = 7
+FORMATS = (".png", ".mp4", ".gif")
+
+GL_HINT = ("install OSMesa (apt-get install libosmesa6) and run with MUJOCO_GL=osmesa, "
+           "or use MUJOCO_GL=egl where an EGL driver (libegl1) is present")
+
+
+# ------------------------------------------------------------------------ trajectories
+def throw_of(theta_init, weights, backend: str, spec: TaskSpec = DEFAULT_SPEC) -> dict:
+    """One motion's trajectory for rendering (arrays for a single throw).
+
+    Returns dict: backend, times (K,), q (3, K), ball (2, K) centre of the ball [m],
+    landing_x (float or NaN), release_time, ball_at(t) -> (2,) for any t >= 0 (extends past
+    T along the free flight and rests on the floor after landing), t_end [s].
+    """
+    th, w = theta_init[None], weights[None]
+    g, r = spec.gravity, spec.ball_radius
+    if backend == "analytic":
+        from . import analytic
+
+        res = analytic.simulate(th, w, spec, trajectories=True)
+        t0 = res["release_time"][0]
+        p0, v0 = res["release_pos"][0], res["release_vel"][0]
+        plane = 0.0
+    elif backend == "mujoco":
+        from . import mujoco_backend
+
+        res = mujoco_backend.simulate(th, w, spec, trajectories=True)
+        if res["unstable"][0]:
+            raise UserError("this motion drives the MuJoCo model unstable; nothing to render")
+        t0 = res["clear_time"][0]
+        p0, v0 = res["clear_state"][0, :2], res["clear_state"][0, 2:]
+        plane = r
+    else:
+        raise UserError(f"unknown backend '{backend}' (analytic, mujoco or both)")
+    times, q, ball = res["times"], res["q"][0], res["ball"][0]
+    released = bool(res["released"][0])
+    x_land = float(res["landing_x"][0]) if released else float("nan")
+    if released:
+        tf = (v0[1] + np.sqrt(v0[1] ** 2 + 2 * g * max(p0[1] - plane, 0.0))) / g
+        t_land = t0 + tf
+    else:
+        t_land = spec.duration
+
+    def ball_at(t):
+        if released and t >= t0:
+            s = min(t - t0, tf)
+            p = np.array([p0[0] + v0[0] * s, p0[1] + v0[1] * s - 0.5 * g * s * s])
+        else:
+            k = min(int(round(t / spec.dt)), len(times) - 1)
+            p = ball[:, k].copy()
+        p[1] = max(p[1], r)  # the analytic mass point lands at z = 0: draw it on the floor
+        return p
+
+    return {"backend": backend, "times": times, "q": q, "released": released,
+            "landing_x": x_land, "release_time": float(res["release_time"][0]),
+            "t_land": float(t_land), "t_end": float(max(t_land, spec.duration) + 0.3),
+            "ball_at": ball_at}
+
+
+# ------------------------------------------------------------------------ renderer
+class Scene:
+    """An off-screen renderer of the MJCF scene; use as a context manager (closes GL)."""
+
+    def __init__(self, spec: TaskSpec = DEFAULT_SPEC, situation=None, width=WIDTH, height=HEIGHT):
+        from . import model
+
+        self.spec = spec
+        self.M = model.build(spec, situation=situation,
+                             model_dir=model.MODELS_DIR if spec == DEFAULT_SPEC else None)
+        import mujoco
+
+        self.mujoco = mujoco
+        self.data = mujoco.MjData(self.M.model)
+        try:
+            self.renderer = mujoco.Renderer(self.M.model, height=height, width=width)
+        except Exception as e:  # ImportError, RuntimeError, mujoco.FatalError from GL
+            msg = str(e).strip().splitlines()[0] if str(e).strip() else e.__class__.__name__
+            raise UserError(f"off-screen rendering is not available "
+                            f"(MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r}: {msg}); {GL_HINT}") from None
+
+    def close(self):
+        if getattr(self, "renderer", None) is not None:
+            self.renderer.close()
+            self.renderer = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def pose(self, q, ball):
+        """Set the arm to q (3,) and the ball centre to ball (2,) kinematically."""
+        d = self.data
+        d.qpos[self.M.arm_qpos] = q
+        d.qpos[self.M.ball_qpos] = ball
+        d.qvel[:] = 0
+        self.mujoco.mj_forward(self.M.model, d)
+
+    def _update(self):
+        self.renderer.update_scene(self.data, camera="side")
+        return self.renderer.scene
+
+    def _add(self, scn, gtype, size, pos, rgba, mat=None):
+        if scn.ngeom >= scn.maxgeom:
+            return
+        mj = self.mujoco
+        mj.mjv_initGeom(scn.geoms[scn.ngeom], gtype, np.asarray(size, float), np.asarray(pos, float),
+                        np.eye(3).ravel() if mat is None else np.asarray(mat, float).ravel(),
+                        np.asarray(rgba, np.float32))
+        scn.geoms[scn.ngeom].size[:] = size  # mjv_initGeom normalises sizes per type
+        scn.ngeom += 1
+
+    def _line(self, scn, a, b, width, rgba):
+        if scn.ngeom >= scn.maxgeom:
+            return
+        mj = self.mujoco
+        mj.mjv_initGeom(scn.geoms[scn.ngeom], mj.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3),
+                        np.eye(3).ravel(), np.asarray(rgba, np.float32))
+        mj.mjv_connector(scn.geoms[scn.ngeom], mj.mjtGeom.mjGEOM_CAPSULE, width,
+                         np.array([a[0], 0.0, a[1]]), np.array([b[0], 0.0, b[1]]))
+        scn.ngeom += 1
+
+    def _markers(self, scn, landing_x, target):
+        mj = self.mujoco
+        if target is not None and np.isfinite(target):
+            self._add(scn, mj.mjtGeom.mjGEOM_BOX, [0.004, 0.05, 0.12], [target, 0.0, 0.12],
+                      [0.85, 0.1, 0.1, 0.9])
+        if np.isfinite(landing_x):
+            self._add(scn, mj.mjtGeom.mjGEOM_BOX, [0.03, 0.05, 0.008],
+                      [landing_x, 0.0, 0.008], [0.1, 0.7, 0.2, 1.0])
+
+    def frame(self, q, ball, path=None, landing_x=float("nan"), target=None):
+        """Render one frame (H, W, 3) uint8 with the ball path so far and the markers."""
+        self.pose(q, ball)
+        scn = self._update()
+        if path is not None:
+            for a, b in zip(path[:-1], path[1:]):
+                self._line(scn, a, b, 0.004, [0.9, 0.45, 0.1, 0.6])
+        self._markers(scn, landing_x, target)
+        return self.renderer.render().copy()
+
+    def sheet(self, throw, target=None):
+        """A snapshot sheet (H, W, 3) uint8: strobe poses, ball path, landing, target."""
+        mj = self.mujoco
+        spec = self.spec
+        t_rel = throw["release_time"] if np.isfinite(throw["release_time"]) else spec.duration
+        t_strobe = np.unique(np.r_[np.linspace(0.0, t_rel, N_STROBE - 2), t_rel,
+                                   min(spec.duration, t_rel + 0.15)])
+        ghosts = []
+        for t in t_strobe:
+            k = min(int(round(t / spec.dt)), throw["q"].shape[1] - 1)
+            self.pose(throw["q"][:, k], throw["ball_at"](t))
+            scn = self._update()
+            alpha = 1.0 if abs(t - t_rel) < 1e-9 else 0.35
+            for i in range(scn.ngeom):
+                gm = scn.geoms[i]
+                if gm.category != mj.mjtCatBit.mjCAT_DYNAMIC or gm.objtype != mj.mjtObj.mjOBJ_GEOM:
+                    continue
+                rgba = np.array(gm.rgba, np.float32)
+                rgba[3] *= alpha
+                ghosts.append((int(gm.type), np.array(gm.size), np.array(gm.pos),
+                               np.array(gm.mat), rgba))
+        # Final scene: the static world at the release pose, then all ghosts on top.
+        k = min(int(round(t_rel / spec.dt)), throw["q"].shape[1] - 1)
+        self.pose(throw["q"][:, k], throw["ball_at"](t_rel))
+        scn = self._update()
+        for i in range(scn.ngeom):  # hide the live arm and ball: the ghosts draw them
+            if scn.geoms[i].category == mj.mjtCatBit.mjCAT_DYNAMIC:
+                scn.geoms[i].rgba[3] = 0.0
+        for gt, size, pos, mat, rgba in ghosts:
+            self._add(scn, gt, size, pos, rgba, mat)
+        ts = np.arange(0.0, throw["t_land"] + 1e-9, spec.dt)
+        path = [throw["ball_at"](t) for t in ts]
+        for a, b in zip(path[:-1], path[1:]):
+            self._line(scn, a, b, 0.004, [0.9, 0.45, 0.1, 0.8])
+        self._markers(scn, throw["landing_x"], target)
+        return self.renderer.render().copy()
+
+
+# ------------------------------------------------------------------------ output
+def _label(img, lines):
+    """Draw text lines in the top-left corner (PIL), returns a new array."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    im = Image.fromarray(img)
+    dr = ImageDraw.Draw(im)
+    try:
+        font = ImageFont.load_default(size=22)
+    except TypeError:  # old Pillow
+        font = ImageFont.load_default()
+    y = 10
+    for line in lines:
+        dr.text((12, y), line, fill=(20, 20, 20), font=font)
+        y += 26
+    return np.asarray(im)
+
+
+def _caption(throw, target):
+    x = throw["landing_x"]
+    s = f"{throw['backend']}: landing {x:.3f} m" if np.isfinite(x) else f"{throw['backend']}: no throw"
+    if target is not None and np.isfinite(target):
+        s += f"  (target {target:.3f} m)"
+    return s
+
+
+def render(path_in, out, index: int | None = None, backend: str = "both", near: float | None = None,
+           situation=None, spec: TaskSpec = DEFAULT_SPEC, width=WIDTH, height=HEIGHT) -> dict:
+    """Render motion `index` (or the one landing nearest `near` m) of a MOTIONS file to `out`.
+
+    Args: out: FILE.png (snapshot sheet), FILE.mp4 or FILE.gif (real-time video);
+    backend: 'analytic', 'mujoco' or 'both' (side by side); situation: optional walls /
+    floor limit (see :class:`throwing.model.Situation`). Returns a summary dict.
+    """
+    from . import fileio
+
+    out = Path(out)
+    ext = out.suffix.lower()
+    if ext not in FORMATS:
+        raise UserError(f"output {out} must end in {', '.join(FORMATS)}")
+    if backend not in ("analytic", "mujoco", "both"):
+        raise UserError(f"unknown backend '{backend}' (analytic, mujoco or both)")
+    fileio.check_writable(out)
+    th, w, data = fileio.load_motions(path_in, spec)
+    n = len(th)
+    if n == 0:
+        raise UserError(f"motions file {path_in} holds no motions")
+    if near is not None:
+        ref = data.get("landing_x", data.get("target"))
+        if ref is None:
+            from . import analytic
+
+            ref = analytic.simulate(th, w, spec)["landing_x"]
+        ref = np.asarray(ref, dtype=float).reshape(-1)
+        if len(ref) != n or not np.isfinite(ref).any():
+            raise UserError(f"motions file {path_in}: no landing distances to choose from")
+        index = int(np.nanargmin(np.abs(ref - near)))
+    if index is None:
+        index = 0
+    if not -n <= index < n:
+        raise UserError(f"index {index} is out of range: {path_in} holds {n} motions (0..{n - 1})")
+    index %= n
+    target = None
+    if "target" in data:
+        tg = np.asarray(data["target"], dtype=float).reshape(n, -1)
+        target = float(tg[index, 0])
+    backends = ["analytic", "mujoco"] if backend == "both" else [backend]
+    throws = [throw_of(th[index], w[index], b, spec) for b in backends]
+    with Scene(spec, situation, width, height) as sc:
+        if ext == ".png":
+            panes = [_label(sc.sheet(t, target), [_caption(t, target)]) for t in throws]
+            img = np.concatenate(panes, axis=1)
+            _write_png(out, img)
+            frames = 1
+        else:
+            t_end = max(t["t_end"] for t in throws)
+            times = np.arange(0.0, t_end + 1e-9, 1.0 / FPS)
+            frames = []
+            paths = [[] for _ in throws]
+            for t in times:
+                panes = []
+                for i, tr in enumerate(throws):
+                    k = min(int(round(t / spec.dt)), tr["q"].shape[1] - 1)
+                    b = tr["ball_at"](t)
+                    paths[i].append(b)
+                    landed = t >= tr["t_land"] and tr["released"]
+                    img = sc.frame(tr["q"][:, k], b, paths[i], tr["landing_x"] if landed else np.nan, target)
+                    lines = [f"t = {t:5.2f} s", _caption(tr, target) if landed else tr["backend"]]
+                    panes.append(_label(img, lines))
+                frames.append(np.concatenate(panes, axis=1))
+            _write_video(out, frames)
+            frames = len(frames)
+    return {"out": str(out), "index": index, "backend": backend, "frames": frames,
+            "landing_x": {t["backend"]: (t["landing_x"] if np.isfinite(t["landing_x"]) else None)
+                          for t in throws},
+            "target": target}
+
+
+def _write_png(out, img):
+    from . import fileio
+    import imageio.v3 as iio
+
+    fileio.atomic_write(out, lambda tmp: iio.imwrite(tmp, img, extension=".png"), suffix=".png")
+
+
+def _write_video(out, frames):
+    from . import fileio
+    import imageio.v2 as iio2
+
+    ext = Path(out).suffix.lower()
+
+    def write(tmp):
+        if ext == ".gif":
+            iio2.mimsave(tmp, frames, format="GIF", duration=1.0 / FPS, loop=0)
+        else:
+            with iio2.get_writer(tmp, format="FFMPEG", fps=FPS, codec="libx264", quality=7,
+                                 macro_block_size=8) as wr:
+                for f in frames:
+                    wr.append_data(f)
+
+    fileio.atomic_write(out, write, suffix=ext)
+
+
+# ------------------------------------------------------------------------ CLI
+def cmd_render(args):
+    situation = None
+    if any(v is not None for v in (args.behind_x_min, args.front_x_max, args.floor_min_height)):
+        situation = {"behind_x_min": args.behind_x_min, "front_x_max": args.front_x_max,
+                     "floor_min_height": args.floor_min_height}
+    s = render(args.motions, args.out, index=args.index, backend=args.backend, near=args.near,
+               situation=situation)
+    if args.json:
+        import json
+
+        print(json.dumps(s, indent=2))
+    else:
+        lx = ", ".join(f"{k} {v:.3f} m" if v is not None else f"{k} no throw" for k, v in s["landing_x"].items())
+        print(f"motion {s['index']}: {lx} -> {s['out']} ({s['frames']} frame{'s' if s['frames'] > 1 else ''})")
+
+
+def register(sub):
+    p = sub.add_parser("render", help="render a throw to PNG / MP4 / GIF (off-screen)",
+                       description="Render one motion of MOTIONS.npz through the MJCF scene: a "
+                                   "snapshot sheet (.png) or a real-time video (.mp4, .gif).")
+    p.add_argument("motions", help="MOTIONS.npz (theta_init, weights; optional target, landing_x)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--index", type=int, help="motion index (default 0)")
+    g.add_argument("--near", type=float, metavar="X",
+                   help="the motion whose landing distance (file's landing_x, else analytic) is nearest X m")
+    p.add_argument("--backend", default="both", choices=("analytic", "mujoco", "both"))
+    p.add_argument("--out", required=True, help="FILE.png, FILE.mp4 or FILE.gif")
+    p.add_argument("--behind-x-min", type=float, help="draw a wall at this x [m]")
+    p.add_argument("--front-x-max", type=float, help="draw a wall at this x [m]")
+    p.add_argument("--floor-min-height", type=float, help="draw a floor limit at this height [m]")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.set_defaults(func=cmd_render)
