@@ -10,7 +10,7 @@ export MUJOCO_GL ?= osmesa
 
 STAMP := $(VENV)/.installed
 
-.PHONY: install sysdeps test demo data data-paper primitives bench sweep clean help
+.PHONY: install sysdeps test demo data data-paper primitives compare render bench sweep model clean help
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | column -t -s "$$(printf '\t')"
@@ -44,6 +44,23 @@ primitives: install  ## figure of the 10 motion primitives -> out/figures/primit
 	@mkdir -p $(OUT)/figures
 	$(PY) -c "from throwing import primitives; primitives.plot('$(OUT)/figures/primitives.png')"
 	@echo "wrote $(OUT)/figures/primitives.png"
+
+$(OUT)/data.npz: | $(STAMP)
+	$(THROWING) data --size 60000 --seed $(SEED) --out $@
+
+compare: install $(OUT)/data.npz  ## analytic vs MuJoCo on 1,000 dataset throws -> out/compare/
+	$(THROWING) compare --data $(OUT)/data.npz --n 1000 --seed $(SEED) --out-dir $(OUT)/compare
+
+render: install $(OUT)/data.npz  ## snapshot sheets and videos of dataset throws at 0.85, 1.1, 1.35 m -> out/render/
+	@mkdir -p $(OUT)/render
+	@for x in 0.85 1.1 1.35; do \
+	  $(THROWING) render $(OUT)/data.npz --near $$x --backend both --out $(OUT)/render/throw_$$x.png || exit $$?; \
+	  $(THROWING) render $(OUT)/data.npz --near $$x --backend both --out $(OUT)/render/throw_$$x.mp4 || exit $$?; \
+	done
+
+model: install  ## regenerate models/*.xml from the task spec (and check they agree)
+	$(PY) -m throwing.model
+	$(PY) -m throwing.model --check
 
 bench: install  ## throughput of every stage beside its baseline -> out/bench.json
 	@mkdir -p $(OUT)

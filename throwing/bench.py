@@ -87,8 +87,21 @@ def bench_screen(n_chunks=None, workers=None):
     return rows
 
 
+def bench_mujoco(quick=False):
+    """MuJoCo throws/s through mujoco.rollout beside a per-step Python loop."""
+    from . import mujoco_backend
+
+    r = mujoco_backend.bench(n=200 if quick else 2000, n_loop=5 if quick else 20)
+    return {"name": "MuJoCo simulate", "unit": "throws/s", "rate": r["throws_per_s"],
+            "baseline": r["loop_throws_per_s"], "baseline_name": "per-step Python loop",
+            "goal": 500, "n": r["n"], "threads": r["threads"]}
+
+
 #: Extra benchmark rows from later stages: name -> "module:function" returning a row or rows.
-EXTRA = {}
+EXTRA = {
+    "mujoco": "throwing.bench:bench_mujoco",
+    "search": "search.bench:bench_search",
+}
 
 
 def run(quick=False):

@@ -1,0 +1,179 @@
+"""`throwing situations` and `throwing search`.
+
+Exit status of `search`: 0 solved, 1 budget spent without a solution (the best motion is
+still written), 2 bad input (one line on stderr, nothing written).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+
+from throwing import fileio
+from throwing.errors import UserError
+from throwing.spec import DEFAULT_SPEC
+
+from . import engine, situations
+
+
+def cmd_situations(args):
+    rows = []
+    for name in situations.builtin_names():
+        s = situations.load(name)
+        keys = {k: v for k, v in s.to_dict().items() if k not in ("name", "description") and v is not None}
+        rows.append({"name": name, "description": s.description, "keys": keys,
+                     "path": str(situations.BUILTIN_DIR / f"{name}.toml")})
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return
+    for r in rows:
+        print(f"{r['name']}: {r['description']}")
+        print("    " + ", ".join(f"{k} = {v}" for k, v in r["keys"].items()))
+    print("Use --situation NAME or --situation PATH.toml (keys: "
+          + ", ".join(f.name for f in situations.dataclasses.fields(situations.Situation)) + ").")
+
+
+def summary_of(res, situation, target, args_like, other):
+    """The JSON summary of one search."""
+    other_name, other_x, other_valid, other_error = other
+    err = None if not np.isfinite(res.landing_x) else abs(res.landing_x - target)
+    out = {
+        "solved": res.solved,
+        "objective": res.objective if np.isfinite(res.objective) else None,
+        "terms": res.terms,
+        "updates": res.updates,
+        "evaluations": res.evaluations,
+        "seconds": res.seconds,
+        "seconds_to_solve": res.seconds_to_solve,
+        "updates_to_solve": res.updates_to_solve,
+        "stop_reason": res.stop_reason,
+        "restarts": res.restarts,
+        "space": args_like["space"],
+        "backend": args_like["backend"],
+        "situation": situation.name,
+        "target": target,
+        "target_role": ", ".join(filter(None, [
+            "generator condition" if args_like["space"] == "latent" else None,
+            "landing_tolerance term" if situation.landing_tolerance is not None else None])) or "none (reported only)",
+        "seed": args_like["seed"],
+        "popsize": args_like["popsize"],
+        "max_updates": args_like["max_updates"],
+        "landing_x": res.landing_x if np.isfinite(res.landing_x) else None,
+        "landing_error": err,
+        "landing_error_rel": None if err is None else err / target,
+        "valid": res.valid,
+        "landing_x_first_solved": res.landing_x_first_solved,
+        "other_backend": other_name,
+        "landing_x_other_backend": other_x,
+        "valid_other_backend": other_valid,
+        "other_backend_error": other_error,
+        "landing_x_" + args_like["backend"]: res.landing_x if np.isfinite(res.landing_x) else None,
+    }
+    if other_name is not None:
+        out["landing_x_" + other_name] = other_x
+    return out
+
+
+def save_motion(path, res, situation, target, summary, space):
+    h = {f"history_{k}": v for k, v in res.history.items()}
+    extra = {k: v[None] for k, v in res.extra.items()}
+    fileio.save_npz(path, meta={"situation": situation.to_dict(), "target": target, "summary": summary,
+                                "spec": DEFAULT_SPEC.to_dict(), "space": space},
+                    theta_init=res.theta_init, weights=res.weights, target=np.array([target]),
+                    landing_x=np.array([res.landing_x]), objective=np.array([res.objective]),
+                    solved=np.array([res.solved]), **extra, **h)
+
+
+def cmd_search(args):
+    situation = situations.load(args.situation)  # bad file -> exit 2 before any work
+    if args.seed < 0:
+        raise UserError(f"--seed must be >= 0, got {args.seed}")
+    if args.space not in ("latent", "action"):
+        raise UserError(f"unknown --space '{args.space}' (choose latent or action)")
+    from throwing.backends import get_backend
+
+    try:
+        get_backend(args.backend)
+    except ImportError as e:
+        raise UserError(f"backend '{args.backend}' is not available ({e})") from None
+    fileio.check_writable(args.out)
+    if args.plot:
+        fileio.check_writable(args.plot)
+    if not np.isfinite(args.target):
+        raise UserError(f"--target must be finite, got {args.target}")
+    gen = None
+    if args.space == "latent":
+        from training.cgan import load_generator
+
+        gen = load_generator(args.checkpoint, device="cpu")
+    elif args.checkpoint is not None:
+        raise UserError("--checkpoint applies to --space latent only")
+    progress = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    res, _ = engine.search(situation, args.target, space=args.space, backend=args.backend, seed=args.seed,
+                           max_updates=args.max_updates, popsize=args.popsize, generator=gen,
+                           max_evaluations=args.max_evaluations, restarts=args.restarts,
+                           require_valid=not args.no_require_valid, action_start=args.action_start,
+                           action_sigma0=args.action_sigma, progress=progress)
+    other = (engine.other_backend_landing(res.theta_init, res.weights, args.backend) if not args.no_verify
+             else ("mujoco" if args.backend == "analytic" else "analytic", None, None, "skipped (--no-verify)"))
+    summary = summary_of(res, situation, args.target, vars(args), other)
+    summary["out"] = str(args.out)
+    save_motion(args.out, res, situation, args.target, summary, args.space)
+    if args.plot:
+        from . import plots
+
+        plots.convergence([res.history], [f"{args.space} seed {args.seed}"], args.plot,
+                          title=f"{situation.name}, target {args.target} m")
+        summary["plot"] = str(args.plot)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        state = "solved" if res.solved else f"NOT solved ({res.stop_reason})"
+        lx = "no throw" if summary["landing_x"] is None else f"{res.landing_x:.3f} m"
+        ox = "n/a" if other[1] is None else f"{other[1]:.3f} m"
+        print(f"{situation.name} / {args.space}: {state}; objective {res.objective:.4g} after {res.updates} "
+              f"updates ({res.evaluations} evaluations) in {res.seconds:.3f} s; landing {lx} on "
+              f"{args.backend}, {ox} on {other[0]} (target {args.target} m) -> {args.out}")
+    return 0 if res.solved else 1
+
+
+def register(sub):
+    p = sub.add_parser("situations", help="list the built-in situations",
+                       description="List the built-in situations (name, description, keys).")
+    p.add_argument("--json", action="store_true", help="print as JSON")
+    p.set_defaults(func=cmd_situations)
+
+    p = sub.add_parser("search", help="CMA-ES search for a motion that satisfies a situation",
+                       description="CMA-ES search in the generator's latent space (z = tanh(y), "
+                                   "motion = G(z, target)) or directly in the 33-D action space. "
+                                   "Exit 0 solved, 1 budget spent (best motion written), 2 bad input.")
+    p.add_argument("--situation", required=True, help="built-in name (see 'throwing situations') or TOML path")
+    p.add_argument("--target", type=float, required=True, help="landing target [m]")
+    p.add_argument("--space", default="latent", help="latent (default) or action")
+    p.add_argument("--backend", default="analytic", help="where throws are simulated: analytic or mujoco")
+    p.add_argument("--seed", type=int, default=0, help="CMA-ES seed (default 0)")
+    p.add_argument("--max-updates", type=int, default=engine.MAX_UPDATES,
+                   help=f"budget in CMA-ES updates (default {engine.MAX_UPDATES})")
+    p.add_argument("--max-evaluations", type=int, default=None,
+                   help="budget in evaluations (default max-updates x popsize)")
+    p.add_argument("--popsize", type=int, default=engine.POPSIZE, help=f"candidates per update (default {engine.POPSIZE})")
+    p.add_argument("--restarts", type=int, default=0,
+                   help="IPOP restarts (popsize doubled) when CMA-ES stops early (default 0)")
+    p.add_argument("--action-start", default="centre",
+                   help="action space only: 'centre' (centre of the limits, zero weights, coordinates "
+                        "scaled by their ranges; default) or 'zero' (raw x0 = 0, sigma 0.4 rad)")
+    p.add_argument("--action-sigma", type=float, default=None,
+                   help=f"action space only: initial sigma (default {engine.ACTION_SIGMA0} of each range; "
+                        "0.4 rad with --action-start zero)")
+    p.add_argument("--no-require-valid", action="store_true",
+                   help="count objective 0 as solved even if the throw is not valid (the paper's literal rule)")
+    p.add_argument("--no-verify", action="store_true",
+                   help="do not re-simulate the found motion on the other backend")
+    p.add_argument("--checkpoint", default=None, help="generator RUN_DIR (default: the shipped generator)")
+    p.add_argument("--out", required=True, help="output MOTION.npz")
+    p.add_argument("--plot", default=None, help="also write the convergence curve to this PNG")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.add_argument("--quiet", action="store_true", help="no per-update progress lines")
+    p.set_defaults(func=cmd_search)

@@ -1,0 +1,363 @@
+"""CMA-ES search for a motion that satisfies a situation, in the latent space or the action space.
+
+Latent space (the paper): CMA-ES over y in R^d, z = tanh(y) in (-1, 1)^d, the candidate
+motion is G(z, target); popsize 64, mean 0, sigma 0.4.
+
+Action space (the paper's baseline): CMA-ES directly over the 33 numbers (theta_init, w),
+normalised per coordinate by its range: x = centre + range * u, with u the CMA variable.
+The start is the centre of the joint limits with zero weights (u = 0); sigma0 (in units of
+each coordinate's range) is :data:`ACTION_SIGMA0`. The target enters only through the
+situation's ``landing_tolerance`` term.
+
+Every population is evaluated in one batched call: kinematic penalties from the closed-form
+trajectory, landing from the chosen backend. A candidate whose objective is NaN counts as
++inf. The loop stops when a candidate is *solved* (objective 0 and, by default, a valid
+throw on the search backend: released, landing in the target range, contact at t = 0 and
+within Table I), when the evaluation budget is spent, or (without restarts) when pycma's own
+termination criteria fire. With ``restarts`` > 0 the search restarts IPOP-style (popsize
+doubled, a new seed, the same start) whenever pycma stops, until the budget is spent.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from throwing.errors import UserError
+from throwing.spec import DEFAULT_SPEC, TaskSpec
+
+from . import objective as objective_mod
+from .situations import Situation
+
+LATENT_SIGMA0 = 0.4
+"""Initial step size in y (the paper's 0.4)."""
+ACTION_SIGMA0 = 0.2
+"""Initial step size of the action-space search, in units of each coordinate's range
+(theta: the Table I range; w: the dataset's weight range). Chosen by a small sweep
+(docs/reproduction.md, "Latent search")."""
+POPSIZE = 64
+"""Candidates per CMA-ES update (the paper's 64)."""
+MAX_UPDATES = 100
+"""Default budget in CMA-ES updates (budget in evaluations = updates x popsize)."""
+
+
+def tanh_map(y):
+    """The paper's bound: z = tanh(y) maps R^d onto (-1, 1)^d."""
+    return np.tanh(np.asarray(y, dtype=np.float64))
+
+
+class _torch_threads:
+    """Temporarily set torch's intra-op threads (a no-op where torch is not imported)."""
+
+    def __init__(self, n):
+        self.n, self.old = n, None
+
+    def __enter__(self):
+        import sys
+
+        torch = sys.modules.get("torch")
+        if torch is not None:
+            self.torch, self.old = torch, torch.get_num_threads()
+            torch.set_num_threads(self.n)
+
+    def __exit__(self, *exc):
+        if self.old is not None:
+            self.torch.set_num_threads(self.old)
+
+
+# ---------------------------------------------------------------------------- search spaces
+class LatentSpace:
+    """y in R^d -> z = tanh(y) -> G(z, target)."""
+
+    name = "latent"
+
+    def __init__(self, generator, target):
+        self.generator = generator
+        self.target = float(target)
+        self.dim = int(generator.latent_dim)
+        self.x0 = np.zeros(self.dim)
+        self.sigma0 = LATENT_SIGMA0
+
+    def decode(self, y):
+        y = np.asarray(y, dtype=np.float64)
+        z = tanh_map(y)
+        with _torch_threads(1):  # a 64-row forward pass: threads only add overhead
+            th, w = self.generator.generate(z, np.full(len(z), self.target))
+        return np.asarray(th, dtype=np.float64), np.asarray(w, dtype=np.float64), {"y": y, "z": z}
+
+
+class ActionSpace:
+    """u in R^33 -> x = centre + range * u -> (theta_init, w)."""
+
+    name = "action"
+
+    def __init__(self, spec: TaskSpec = DEFAULT_SPEC, sigma0=None, start="centre"):
+        """start: 'centre' (the default: centre of the limits, per-coordinate range scaling,
+        sigma0 ACTION_SIGMA0) or 'zero' (a literal reading of the paper's settings in the raw
+        33 numbers: x0 = 0 rad, sigma0 0.4 rad, no scaling)."""
+        lo, hi = spec.array("joint_min"), spec.array("joint_max")
+        wlo, whi = spec.weight_range
+        nw = spec.n_joints * spec.n_primitives
+        self.spec = spec
+        if start == "centre":
+            self.centre = np.concatenate([(lo + hi) / 2, np.full(nw, (wlo + whi) / 2)])
+            self.scale = np.concatenate([hi - lo, np.full(nw, whi - wlo)])
+            sigma0 = ACTION_SIGMA0 if sigma0 is None else sigma0
+        elif start == "zero":
+            self.centre, self.scale = np.zeros(spec.motion_dim), np.ones(spec.motion_dim)
+            sigma0 = LATENT_SIGMA0 if sigma0 is None else sigma0
+        else:
+            raise UserError(f"unknown action-space start '{start}' (choose centre or zero)")
+        self.start = start
+        if not (np.isfinite(sigma0) and sigma0 > 0):
+            raise UserError(f"--action-sigma must be positive, got {sigma0}")
+        self.dim = spec.motion_dim
+        self.x0 = np.zeros(self.dim)
+        self.sigma0 = float(sigma0)
+
+    def encode(self, theta_init, weights):
+        from throwing.fileio import flatten
+
+        return (flatten(theta_init, weights) - self.centre) / self.scale
+
+    def decode(self, u):
+        from throwing.fileio import unflatten
+
+        u = np.asarray(u, dtype=np.float64)
+        th, w = unflatten(self.centre + self.scale * u, self.spec)
+        return np.ascontiguousarray(th), np.ascontiguousarray(w), {"u": u}
+
+
+# ---------------------------------------------------------------------------- evaluation
+class Evaluator:
+    """Objective of a batch of motions: kinematic terms closed-form, landing on `backend`."""
+
+    def __init__(self, situation: Situation, target, backend="analytic", spec: TaskSpec = DEFAULT_SPEC):
+        from throwing.backends import get_backend
+
+        self.situation, self.target, self.spec = situation, float(target), spec
+        self.backend = backend
+        self.simulate = get_backend(backend)
+
+    def __call__(self, theta_init, weights):
+        """Returns (objective (N,), terms, landing_x (N,), valid (N,), validity (N,))."""
+        finite = np.isfinite(theta_init).all(axis=1) & np.isfinite(weights).all(axis=(1, 2))
+        th = np.where(finite[:, None], theta_init, 0.0)
+        w = np.where(finite[:, None, None], weights, 0.0)
+        sim = self.simulate(th, w, self.spec)
+        landing = np.where(finite, sim["landing_x"], np.nan)
+        with np.errstate(invalid="ignore", over="ignore"):
+            total, terms = objective_mod.evaluate(th, w, self.situation, self.spec,
+                                                  landing_x=landing, target=self.target)
+        total = np.where(finite & ~np.isnan(total), total, np.inf)
+        valid = np.asarray(sim["valid"], dtype=bool) & finite
+        return total, terms, landing, valid, validity_term(sim, landing, self.spec)
+
+
+def validity_term(sim, landing, spec: TaskSpec = DEFAULT_SPEC):
+    """How far a throw is from valid (0 iff valid): 1 for no release, 1 for no contact at
+    t = 0, 1 for leaving Table I, plus the distance [m] of the landing outside the target range."""
+    lo, hi = spec.target_range
+    released = np.asarray(sim["released"], dtype=bool) & np.isfinite(landing)
+    x = np.where(released, landing, lo)
+    v = (~released).astype(float) + (~np.asarray(sim["contact_at_start"], dtype=bool)).astype(float)
+    v += (~np.asarray(sim["within_limits"], dtype=bool)).astype(float)
+    v += np.maximum(lo - x, 0.0) + np.maximum(x - hi, 0.0)
+    return v
+
+
+# ---------------------------------------------------------------------------- the loop
+@dataclass
+class SearchResult:
+    solved: bool
+    objective: float
+    terms: dict
+    theta_init: np.ndarray  # (1, 3)
+    weights: np.ndarray  # (1, 3, J)
+    extra: dict  # y, z (latent) or u (action) of the chosen candidate
+    landing_x: float
+    valid: bool
+    updates: int
+    evaluations: int
+    seconds: float
+    seconds_to_solve: float | None
+    updates_to_solve: int | None
+    restarts: int
+    stop_reason: str
+    history: dict = field(default_factory=dict)
+    landing_x_first_solved: float | None = None
+
+
+def _fmt(v):
+    return f"{v:.4g}" if np.isfinite(v) else "inf"
+
+
+def run_search(space, evaluator: Evaluator, **kw) -> SearchResult:
+    """CMA-ES over `space`; see :func:`_run_search`. BLAS runs single-threaded: on these small
+    matrices (pycma's 33 x 33 eigendecomposition) its threads only add overhead."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1, user_api="blas"):
+        return _run_search(space, evaluator, **kw)
+
+
+def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, popsize=POPSIZE,
+                max_evaluations=None, restarts=0, require_valid=True, progress=None) -> SearchResult:
+    """CMA-ES (pycma, plain ask/tell) over `space` until solved or out of budget.
+
+    max_evaluations: the budget in objective evaluations (default max_updates * popsize);
+    the search also stops after max_updates updates when restarts == 0.
+    restarts: IPOP restarts allowed (popsize doubles each time) when pycma stops early.
+    progress: callable(str) for one line per update (None: silent).
+    Among the solved candidates of the solving update the one landing closest to the
+    target is returned (all have objective 0); ``landing_x_first_solved`` is the first.
+    """
+    import cma
+
+    if popsize < 2:
+        raise UserError(f"--popsize must be at least 2, got {popsize}")
+    if max_updates < 1:
+        raise UserError(f"--max-updates must be at least 1, got {max_updates}")
+    budget = int(max_evaluations) if max_evaluations is not None else int(max_updates) * int(popsize)
+    seed = int(seed)
+    hist = {k: [] for k in ("best", "best_fitness", "median", "sigma", "best_so_far", "evaluations", "popsize", "restart")}
+    best = {"f": np.inf, "fit": np.inf}
+    t0 = time.perf_counter()
+    updates = evaluations = restart = 0
+    solved_at = None
+    stop_reason = "budget"
+    pop = int(popsize)
+
+    def keep(i, f, terms, th, w, extra, landing, valid):
+        best.update(f=float(f[i]), terms={k: float(v[i]) for k, v in terms.items()},
+                    th=th[i:i + 1].copy(), w=w[i:i + 1].copy(),
+                    extra={k: v[i].copy() for k, v in extra.items()},
+                    landing=float(landing[i]), valid=bool(valid[i]))
+
+    while True:
+        # Seeds of restarts are derived from the seed (pycma needs a positive seed).
+        opts = {"popsize": pop, "seed": seed * 1000 + restart + 1, "verbose": -9,
+                "verb_log": 0, "verb_disp": 0, "maxiter": np.inf}
+        es = cma.CMAEvolutionStrategy(space.x0, space.sigma0, opts)
+        while True:
+            if evaluations >= budget or (restarts == 0 and updates >= max_updates):
+                break
+            X = np.asarray(es.ask())
+            th, w, extra = space.decode(X)
+            f, terms, landing, valid, vterm = evaluator(th, w)
+            f = np.where(np.isnan(f), np.inf, f)
+            # The ranking CMA-ES sees: the situation's objective, plus (by default) the
+            # validity term, so that objective-0 candidates that are no valid throw rank
+            # below valid ones instead of flattening the fitness landscape.
+            fit = f + np.where(np.isfinite(f), vterm, 0.0) if require_valid else f
+            fit = np.where(np.isnan(fit), np.inf, fit)
+            es.tell(list(X), [float(v) for v in fit])
+            updates += 1
+            evaluations += len(X)
+            ok = (f <= 0) & (valid if require_valid else True)
+            i = int(np.argmin(fit))
+            if fit[i] < best["fit"] and not best.get("solved"):
+                keep(i, f, terms, th, w, extra, landing, valid)
+                best["fit"] = float(fit[i])
+            med = float(np.median(f))
+            hist["best"].append(float(f[i]))
+            hist["best_fitness"].append(float(fit[i]))
+            hist["median"].append(med)
+            hist["sigma"].append(float(es.sigma))
+            hist["best_so_far"].append(best["f"])
+            hist["evaluations"].append(evaluations)
+            hist["popsize"].append(pop)
+            hist["restart"].append(restart)
+            if progress is not None:
+                progress(f"update {updates:4d}  evals {evaluations:6d}  best {_fmt(f[i]):>9}  "
+                         f"median {_fmt(med):>9}  sigma {es.sigma:.3g}" + (f"  restart {restart}" if restart else ""))
+            if ok.any():
+                idx = np.flatnonzero(ok)
+                err = np.abs(np.where(np.isfinite(landing[idx]), landing[idx], np.inf) - evaluator.target)
+                keep(int(idx[np.argmin(err)]), f, terms, th, w, extra, landing, valid)
+                best["solved"] = True
+                best["first"] = float(landing[idx[0]])
+                solved_at = (updates, time.perf_counter() - t0)
+                stop_reason = "solved"
+                break
+            if es.stop():
+                stop_reason = "cma: " + ", ".join(sorted(es.stop()))
+                break
+        if solved_at or restart >= restarts or evaluations >= budget:
+            break
+        restart += 1
+        pop *= 2
+    if solved_at is None and stop_reason == "solved":
+        stop_reason = "budget"
+    if solved_at is None and (evaluations >= budget or (restarts == 0 and updates >= max_updates)):
+        stop_reason = "budget"
+    seconds = time.perf_counter() - t0
+    if "th" not in best:  # every candidate was inf: return the last population's first one
+        keep(0, f, terms, th, w, extra, landing, valid)
+        best["f"] = np.inf
+    return SearchResult(
+        solved=solved_at is not None, objective=float(best["f"]), terms=best["terms"],
+        theta_init=best["th"], weights=best["w"], extra=best["extra"], landing_x=best["landing"],
+        valid=best["valid"], updates=updates, evaluations=evaluations, seconds=seconds,
+        seconds_to_solve=None if solved_at is None else solved_at[1],
+        updates_to_solve=None if solved_at is None else solved_at[0], restarts=restart,
+        stop_reason=stop_reason, history={k: np.asarray(v) for k, v in hist.items()},
+        landing_x_first_solved=best.get("first"))
+
+
+def check_target(target, space_name, generator=None, spec: TaskSpec = DEFAULT_SPEC):
+    """The target must be finite and inside the generator's range (latent) or the task's (action)."""
+    t = float(target)
+    if not np.isfinite(t):
+        raise UserError(f"--target must be finite, got {target}")
+    lo, hi = generator.target_range if (space_name == "latent" and generator is not None) else spec.target_range
+    what = "the range the generator was trained on" if space_name == "latent" else "the task's target range"
+    if not lo - 1e-12 <= t <= hi + 1e-12:
+        raise UserError(f"--target {t} m is outside {what} [{lo}, {hi}] m")
+    return t
+
+
+def search(situation: Situation, target, space="latent", backend="analytic", seed=0,
+           max_updates=MAX_UPDATES, popsize=POPSIZE, generator=None, checkpoint=None,
+           max_evaluations=None, restarts=0, require_valid=True, action_sigma0=None,
+           action_start="centre", progress=None, spec: TaskSpec = DEFAULT_SPEC):
+    """One search; returns (SearchResult, space object). Loads the generator if needed."""
+    if space == "latent":
+        if generator is None:
+            from training.cgan import load_generator
+
+            generator = load_generator(checkpoint, device="cpu")
+        target = check_target(target, space, generator, spec)
+        sp = LatentSpace(generator, target)
+    elif space == "action":
+        target = check_target(target, space, None, spec)
+        sp = ActionSpace(spec, sigma0=action_sigma0, start=action_start)
+    else:
+        raise UserError(f"unknown search space '{space}' (choose latent or action)")
+    ev = Evaluator(situation, target, backend, spec)
+    res = run_search(sp, ev, seed=seed, max_updates=max_updates, popsize=popsize,
+                     max_evaluations=max_evaluations, restarts=restarts, require_valid=require_valid,
+                     progress=progress)
+    return res, sp
+
+
+def other_backend_landing(theta_init, weights, backend, spec: TaskSpec = DEFAULT_SPEC):
+    """(name, landing_x, valid, error) of the motion(s) on the other backend.
+
+    landing_x / valid are floats / bools for one motion, arrays for several; None with an
+    error message where that backend is unavailable (not installed, model out of date).
+    """
+    from throwing.backends import get_backend
+
+    other = "mujoco" if backend == "analytic" else "analytic"
+    try:
+        r = get_backend(other)(theta_init, weights, spec)
+    except Exception as e:  # noqa: BLE001 -- verification must never lose a finished search
+        return other, None, None, f"{e.__class__.__name__}: {e}"
+    x = np.asarray(r["landing_x"], dtype=float)
+    v = np.asarray(r["valid"], dtype=bool)
+    if len(x) == 1:
+        return other, (float(x[0]) if np.isfinite(x[0]) else None), bool(v[0]), None
+    return other, x, v, None
