@@ -10,7 +10,7 @@ export MUJOCO_GL ?= osmesa
 
 STAMP := $(VENV)/.installed
 
-.PHONY: install sysdeps test demo data data-paper primitives compare render bench sweep model clean help
+.PHONY: install sysdeps test demo data data-paper primitives train evaluate search compare render bench report reproduce sweep model clean help
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | column -t -s "$$(printf '\t')"
@@ -69,9 +69,56 @@ bench: install  ## throughput of every stage beside its baseline -> out/bench.js
 sweep: install  ## the geometry / weight-range measurement behind the spec's defaults
 	$(PY) -m training.sweep
 
-demo: install primitives data  ## the main job, end to end
-	$(THROWING) config
-	$(THROWING) simulate $(OUT)/data.npz --out $(OUT)/data_result.npz --json
+demo: install  ## the main job: latent search for l1 / l2, MuJoCo check, snapshots, videos, backend comparison (~1 min)
+	$(THROWING) demo --out-dir $(OUT)/demo --seed $(SEED)
+
+train: install $(OUT)/data.npz  ## train the default generator (config quick, ~5-8 min) and install it as the shipped one
+	$(THROWING) train --data $(OUT)/data.npz --out $(OUT)/run-quick --config quick --seed $(SEED) \
+	  $$(test -f $(OUT)/run-quick/state.pt && echo --resume)
+	@mkdir -p training/checkpoints/default
+	cd $(OUT)/run-quick && cp generator.pt config.json dataset_meta.json losses.csv losses.png \
+	  $(CURDIR)/training/checkpoints/default/
+	$(MAKE) evaluate
+
+evaluate: install  ## accuracy of the shipped generator (1000 motions) on both backends
+	$(THROWING) evaluate --n 1000 --backend analytic --out-dir training/checkpoints/default
+	$(THROWING) evaluate --n 1000 --backend mujoco --out-dir training/checkpoints/default
+
+search: install  ## the paper's search experiments (l1, l2, latent vs action on 20 seeds) -> out/search/
+	$(PY) -m search.experiments --out $(OUT)/search
+
+R := $(OUT)/report
+report: install $(OUT)/data.npz  ## quick reproduction report from the shipped generator (~5 min) -> reports/REPORT.md
+	@mkdir -p $(R)
+	$(PY) -c "from throwing import primitives; primitives.plot('$(R)/primitives.png')"
+	$(THROWING) evaluate --n 1000 --backend analytic --out-dir $(R)
+	$(THROWING) evaluate --n 1000 --backend mujoco --out-dir $(R)
+	cp training/checkpoints/default/losses.png $(R)/losses.png
+	$(THROWING) diversity-sheet --target 1.1 --n 6 --out $(R)/diversity.png
+	$(THROWING) compare --data $(OUT)/data.npz --n 1000 --seed $(SEED) --out-dir $(R)/compare
+	$(PY) -m search.experiments --out $(R)/search --data $(OUT)/data.npz
+	$(THROWING) bench --out $(R)/bench.json
+	$(THROWING) report --inputs $(R) --out reports/REPORT.md --data $(OUT)/data.npz \
+	  $$(test -f $(OUT)/data_paper.npz && echo --data-paper $(OUT)/data_paper.npz)
+
+P := $(OUT)/reproduce
+reproduce: install  ## every stage at paper scale (dataset 282,500; config paper: HOURS on a CPU, resumable) -> reports/REPORT_paper.md
+	@echo "make reproduce: the paper config trains 1000 epochs of 282,500 motions (about 55,000 generator steps, 276,000 critic steps);"
+	@echo "  expect many hours on this 2-core CPU (about 15 min on one GPU with DEVICE=cuda). Interrupt and rerun to resume."
+	@mkdir -p $(P)
+	test -f $(OUT)/data_paper.npz || $(THROWING) data --size 282500 --seed $(SEED) --out $(OUT)/data_paper.npz
+	$(THROWING) train --data $(OUT)/data_paper.npz --out $(P)/run-paper --config paper --seed $(SEED) \
+	  --device $(or $(DEVICE),cpu) $$(test -f $(P)/run-paper/state.pt && echo --resume)
+	$(PY) -c "from throwing import primitives; primitives.plot('$(P)/primitives.png')"
+	$(THROWING) evaluate --checkpoint $(P)/run-paper --n 1000 --backend analytic --out-dir $(P)
+	$(THROWING) evaluate --checkpoint $(P)/run-paper --n 1000 --backend mujoco --out-dir $(P)
+	cp $(P)/run-paper/losses.png $(P)/losses.png
+	$(THROWING) diversity-sheet --checkpoint $(P)/run-paper --target 1.1 --n 6 --out $(P)/diversity.png
+	$(THROWING) compare --data $(OUT)/data_paper.npz --n 1000 --seed $(SEED) --out-dir $(P)/compare
+	$(PY) -m search.experiments --checkpoint $(P)/run-paper --out $(P)/search --data $(OUT)/data_paper.npz
+	$(THROWING) bench --out $(P)/bench.json
+	$(THROWING) report --inputs $(P) --out reports/REPORT_paper.md --data $(OUT)/data.npz \
+	  --data-paper $(OUT)/data_paper.npz --note "Paper-scale run: the paper's dataset size and training config."
 
 clean:  ## remove generated outputs (keeps .venv)
 	rm -rf $(OUT)

@@ -26,6 +26,8 @@ COMMAND_MODULES = (
     "search.cli",
     "throwing.compare",
     "throwing.render",
+    "throwing.demo",
+    "throwing.report",
 )
 
 

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import fileio
 from .errors import UserError
 from .spec import DEFAULT_SPEC, TaskSpec
 
@@ -245,7 +246,6 @@ def render(path_in, out, index: int | None = None, backend: str = "both", near: 
     backend: 'analytic', 'mujoco' or 'both' (side by side); situation: optional walls /
     floor limit (see :class:`throwing.model.Situation`). Returns a summary dict.
     """
-    from . import fileio
 
     out = Path(out)
     ext = out.suffix.lower()
@@ -335,11 +335,26 @@ def _write_video(out, frames):
 
 
 # ------------------------------------------------------------------------ CLI
+def _situation_of(args):
+    """Constraint lines: --situation, else the one a search stored in the file, plus any flags."""
+    lines = {}
+    if args.situation:
+        from search import situations
+
+        lines = situations.load(args.situation).constraint_lines()
+    else:
+        meta = fileio.load_npz(args.motions, "motions file").get("meta")
+        if isinstance(meta, dict) and isinstance(meta.get("situation"), dict):
+            lines = {k: meta["situation"].get(k) for k in ("behind_x_min", "front_x_max", "floor_min_height")}
+    for k in ("behind_x_min", "front_x_max", "floor_min_height"):
+        if getattr(args, k) is not None:
+            lines[k] = getattr(args, k)
+    lines = {k: v for k, v in lines.items() if v is not None}
+    return lines or None
+
+
 def cmd_render(args):
-    situation = None
-    if any(v is not None for v in (args.behind_x_min, args.front_x_max, args.floor_min_height)):
-        situation = {"behind_x_min": args.behind_x_min, "front_x_max": args.front_x_max,
-                     "floor_min_height": args.floor_min_height}
+    situation = _situation_of(args)
     s = render(args.motions, args.out, index=args.index, backend=args.backend, near=args.near,
                situation=situation)
     if args.json:
@@ -362,6 +377,9 @@ def register(sub):
                    help="the motion whose landing distance (file's landing_x, else analytic) is nearest X m")
     p.add_argument("--backend", default="both", choices=("analytic", "mujoco", "both"))
     p.add_argument("--out", required=True, help="FILE.png, FILE.mp4 or FILE.gif")
+    p.add_argument("--situation", metavar="NAME|PATH",
+                   help="draw this situation's walls and floor limit (default: the one stored by "
+                        "'throwing search' in the file, if any)")
     p.add_argument("--behind-x-min", type=float, help="draw a wall at this x [m]")
     p.add_argument("--front-x-max", type=float, help="draw a wall at this x [m]")
     p.add_argument("--floor-min-height", type=float, help="draw a floor limit at this height [m]")

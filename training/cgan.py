@@ -88,6 +88,11 @@ class TrainConfig:
     Table I limits, losing contact at t = 0, or never releasing the ball."""
     validity_slack: float = 0.02
     """Safety margin of those hinges, as a fraction of each limit's range."""
+    consistency_slack: float = 0.0
+    """Hinge slack of the consistency term, as a fraction of the target: only the part of
+    |x_land - c| above slack * c is penalised (0 = plain absolute error). With a slack the term
+    stops pulling every throw towards the easiest (most accurate) mode once it lands close
+    enough, which keeps the rare modes (e.g. the slow, compact throws of situation l2)."""
     consistency_warmup: float = 0.2
     """The consistency weight ramps up linearly from 0 over this fraction of the steps, so the
     adversarial term first pulls G onto the data."""
@@ -454,7 +459,8 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
                     # Only throws that hold the ball at t = 0 and release it later: elsewhere the
                     # landing's gradient leads to the degenerate "drop it at t = 0" solution.
                     ok = ((out["margin0"] >= 0) & out["released"]).to(target.dtype)
-                    cons = ((out["landing_x"] - target).abs() * ok).sum() / ok.sum().clamp(min=1.0)
+                    err = torch.relu((out["landing_x"] - target).abs() - config.consistency_slack * target)
+                    cons = (err * ok).sum() / ok.sum().clamp(min=1.0)
                     val = sim.validity_penalty(out, config.validity_slack).mean()
                 ramp = min(1.0, step / max(1.0, config.consistency_warmup * total))
                 total_g = loss_g + ramp * config.consistency_weight * cons + config.validity_weight * val
@@ -611,15 +617,15 @@ class GeneratorWrapper:
         Returns theta_init (N, 3) and weights (N, 3, J), float64 numpy; deterministic.
         """
         torch = _torch()
-        z = np.asarray(z, dtype=np.float64)
+        z = np.array(z, dtype=np.float64)  # a writable copy (torch warns on read-only arrays)
         if z.ndim != 2 or z.shape[1] != self.latent_dim:
             raise UserError(f"z must have shape (N, {self.latent_dim}), got {z.shape}")
-        target = np.broadcast_to(np.asarray(target, dtype=np.float64), (len(z),))
+        target = np.array(np.broadcast_to(np.asarray(target, dtype=np.float64), (len(z),)))
         out = []
         with torch.no_grad():
             for i in range(0, len(z), batch_size):
                 zt = torch.as_tensor(z[i:i + batch_size], dtype=torch.float32, device=self.device)
-                tt = torch.as_tensor(np.array(target[i:i + batch_size]), dtype=torch.float32, device=self.device)
+                tt = torch.as_tensor(target[i:i + batch_size], dtype=torch.float32, device=self.device)
                 out.append(self.torch_module(zt, tt).cpu().numpy().astype(np.float64))
         x = np.concatenate(out) if out else np.zeros((0, self.spec.motion_dim))
         th, w = fileio.unflatten(x, self.spec)

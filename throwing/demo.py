@@ -1,0 +1,107 @@
+"""`throwing demo`: the main job end to end, on the shipped generator.
+
+Latent search for the paper's situations l1 and l2 (target 1.0 m), verification of the
+found throws on MuJoCo, snapshot sheets and videos of both, a small backend comparison,
+and a summary table with the paths of everything written. Each step is the public
+command a user would run, so the demo doubles as a walkthrough (`--dry-run` prints them).
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from .errors import UserError
+
+
+def _run(cmd, log, dry_run):
+    """Run one `throwing ...` command; returns (exit status, stdout)."""
+    line = "throwing " + " ".join(shlex.quote(str(c)) for c in cmd)
+    print(f"$ {line}", flush=True)
+    if dry_run:
+        return 0, "{}"
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "throwing", *map(str, cmd)], capture_output=True, text=True)
+    log.write(f"$ {line}\n{proc.stderr}\n")
+    print(f"  ({time.perf_counter() - t0:.1f} s, exit {proc.returncode})", flush=True)
+    if proc.returncode not in (0, 1):
+        raise UserError(f"step failed: {line}: {proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else ''}")
+    return proc.returncode, proc.stdout
+
+
+def run(out_dir="out/demo", target=1.0, seed=0, n_compare=200, video=True, dry_run=False) -> dict:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rows, files = [], []
+    with open(out / "demo.log", "w") as log:
+        for sit in ("l1", "l2"):
+            motion = out / f"{sit}.npz"
+            _, stdout = _run(["search", "--situation", sit, "--target", target, "--seed", seed, "--out", motion,
+                              "--plot", out / f"{sit}_convergence.png", "--json"], log, dry_run)
+            res = json.loads(stdout)
+            files += [motion, out / f"{sit}_convergence.png"]
+            for ext in ("png", "mp4") if video else ("png",):
+                path = out / f"{sit}.{ext}"
+                _run(["render", motion, "--backend", "both", "--out", path], log, dry_run)
+                files.append(path)
+            rows.append({"situation": sit, **{k: res.get(k) for k in (
+                "solved", "objective", "updates", "seconds", "landing_x_analytic", "landing_x_mujoco",
+                "valid", "valid_other_backend")}})
+        _, stdout = _run(["compare", "--n", n_compare, "--seed", seed, "--out-dir", out / "compare", "--json"],
+                         log, dry_run)
+        cmp = json.loads(stdout)
+        files += [out / "compare" / "compare.png", out / "compare" / "compare.json"]
+    summary = {"target": target, "seed": seed, "searches": rows, "compare": {k: cmp.get(k) for k in (
+        "n", "released_both", "landing_abs_diff_median", "landing_abs_diff_p90", "valid_agree")},
+        "files": [str(f) for f in files]}
+    if not dry_run:
+        with open(out / "summary.json", "w") as f:
+            json.dump(summary, f, indent=2)
+    return summary
+
+
+def _cm(x):
+    return "-" if x is None else f"{100 * x:.1f} cm"
+
+
+def format_summary(s) -> str:
+    lines = [f"Latent search with the shipped generator, target {s['target']:.2f} m, seed {s['seed']}:",
+             f"{'situation':<10} {'solved':<7} {'objective':>9} {'updates':>8} {'seconds':>8} "
+             f"{'landing (analytic)':>19} {'landing (MuJoCo)':>17}"]
+    for r in s["searches"]:
+        la, lm = r["landing_x_analytic"], r["landing_x_mujoco"]
+        lines.append(f"{r['situation']:<10} {str(r['solved']):<7} {r['objective'] or 0:>9.4g} {r['updates'] or 0:>8} "
+                     f"{r['seconds'] or 0:>8.3f} {'-' if la is None else f'{la:.3f} m':>19} "
+                     f"{'-' if lm is None else f'{lm:.3f} m':>17}")
+    c = s["compare"]
+    if c.get("n"):
+        lines.append(f"Backends on {c['n']} fresh valid throws: released in both {c['released_both']:.3f}, "
+                     f"|landing difference| median {_cm(c['landing_abs_diff_median'])}, "
+                     f"p90 {_cm(c['landing_abs_diff_p90'])}")
+    lines.append("Files written:")
+    lines += [f"  {f}" for f in s["files"]]
+    return "\n".join(lines)
+
+
+def cmd_demo(args):
+    s = run(args.out_dir, target=args.target, seed=args.seed, n_compare=args.n_compare,
+            video=not args.no_video, dry_run=args.dry_run)
+    if not args.dry_run:
+        print(json.dumps(s, indent=2) if args.json else "\n" + format_summary(s))
+
+
+def register(sub):
+    p = sub.add_parser("demo", help="run the main job end to end on the shipped generator",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("--out-dir", default="out/demo", help="output folder (default out/demo)")
+    p.add_argument("--target", type=float, default=1.0, help="target distance [m] (default 1.0, as the paper)")
+    p.add_argument("--seed", type=int, default=0, help="search seed (default 0)")
+    p.add_argument("--n-compare", type=int, default=200, help="throws in the backend comparison (default 200)")
+    p.add_argument("--no-video", action="store_true", help="snapshot sheets only")
+    p.add_argument("--dry-run", action="store_true", help="print the commands without running them")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=cmd_demo)
