@@ -35,9 +35,11 @@ test: install  ## run the test suite
 	$(PY) -m pytest
 
 data: install  ## the default training dataset (60,000 levelled motions) -> out/data.npz
+	@mkdir -p $(OUT)
 	$(THROWING) data --size 60000 --seed $(SEED) --out $(OUT)/data.npz
 
 data-paper: install  ## the paper-scale dataset (282,500 levelled motions) -> out/data_paper.npz
+	@mkdir -p $(OUT)
 	$(THROWING) data --size 282500 --seed $(SEED) --out $(OUT)/data_paper.npz
 
 primitives: install  ## figure of the 10 motion primitives -> out/figures/primitives.png
@@ -46,6 +48,7 @@ primitives: install  ## figure of the 10 motion primitives -> out/figures/primit
 	@echo "wrote $(OUT)/figures/primitives.png"
 
 $(OUT)/data.npz: | $(STAMP)
+	@mkdir -p $(@D)
 	$(THROWING) data --size 60000 --seed $(SEED) --out $@
 
 compare: install $(OUT)/data.npz  ## analytic vs MuJoCo on 1,000 dataset throws -> out/compare/

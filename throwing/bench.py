@@ -124,6 +124,10 @@ def run(quick=False):
     return {"machine": {"cpus": os.cpu_count()}, "quick": quick, "rows": rows}
 
 
+def _num(x) -> str:
+    return f"{x:,.1f}" if abs(x) >= 10 else f"{x:.3g}"
+
+
 def format_table(result) -> str:
     lines = [f"{'benchmark':<34} {'rate':>14} {'baseline':>12} {'ratio':>8} {'goal':>10}  unit / baseline"]
     for r in result["rows"]:
@@ -132,7 +136,7 @@ def format_table(result) -> str:
             continue
         goal = f"{r['goal']:,.0f}" if r.get("goal") else "-"
         mark = "" if r.get("goal") is None else (" ok" if r["meets_goal"] else " MISSED")
-        lines.append(f"{r['name']:<34} {r['rate']:>14,.1f} {r['baseline']:>12,.1f} "
+        lines.append(f"{r['name']:<34} {_num(r['rate']):>14} {_num(r['baseline']):>12} "
                      f"{r.get('ratio', float('nan')):>7.1f}x {goal:>10}{mark}  {r['unit']} / {r['baseline_name']}")
     return "\n".join(lines)
 

@@ -80,6 +80,7 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
           checkpoint=None, title_note="") -> Path:
     """Write the report from the stage outputs under `inputs`; returns its path."""
     inputs, out = Path(inputs), Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
     fileio.check_writable(out)
     figures = out.parent / "figures"
     figures.mkdir(parents=True, exist_ok=True)
@@ -166,7 +167,7 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
     if srch and cm_path.exists():
         doc("Printed by `python -m search.experiments` "
             f"({srch['seeds']} seeds, {srch['seconds']:.0f} s in all):", "")
-        doc(*cm_path.read_text().splitlines(), "")
+        doc(*(("#" + ln) if ln.startswith("#") else ln for ln in cm_path.read_text().splitlines()), "")
         for sit in ("l1", "l2"):
             doc.figure(inputs / "search" / f"{sit}_render.png", f"search_{sit}.png",
                        f"Throw found by latent search for {sit} (target 1.0 m); walls and floor limit in red.")
