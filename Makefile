@@ -6,6 +6,8 @@ PY       := $(VENV)/bin/python
 THROWING := $(VENV)/bin/throwing
 OUT      ?= out
 SEED     ?= 0
+# Extra arguments for the paper-scale training, e.g. TRAIN_ARGS="--max-steps 200" for a plumbing check.
+TRAIN_ARGS ?=
 export MUJOCO_GL ?= osmesa
 
 STAMP := $(VENV)/.installed
@@ -111,7 +113,7 @@ reproduce: install  ## every stage at paper scale (dataset 282,500; config paper
 	@mkdir -p $(P)
 	test -f $(OUT)/data_paper.npz || $(THROWING) data --size 282500 --seed $(SEED) --out $(OUT)/data_paper.npz
 	$(THROWING) train --data $(OUT)/data_paper.npz --out $(P)/run-paper --config paper --seed $(SEED) \
-	  --device $(or $(DEVICE),cpu) $$(test -f $(P)/run-paper/state.pt && echo --resume)
+	  --device $(or $(DEVICE),cpu) $(TRAIN_ARGS) $$(test -f $(P)/run-paper/state.pt && echo --resume)
 	$(PY) -c "from throwing import primitives; primitives.plot('$(P)/primitives.png')"
 	$(THROWING) evaluate --checkpoint $(P)/run-paper --n 1000 --backend analytic --out-dir $(P)
 	$(THROWING) evaluate --checkpoint $(P)/run-paper --n 1000 --backend mujoco --out-dir $(P)
@@ -121,7 +123,7 @@ reproduce: install  ## every stage at paper scale (dataset 282,500; config paper
 	$(PY) -m search.experiments --checkpoint $(P)/run-paper --out $(P)/search --data $(OUT)/data_paper.npz
 	$(THROWING) bench --out $(P)/bench.json
 	$(THROWING) report --inputs $(P) --out reports/REPORT_paper.md --data $(OUT)/data.npz \
-	  --data-paper $(OUT)/data_paper.npz --note "Paper-scale run: the paper's dataset size and training config."
+	  --data-paper $(OUT)/data_paper.npz --figures figures_paper --note "Paper-scale run: the paper's dataset size and training config."
 
 clean:  ## remove generated outputs (keeps .venv)
 	rm -rf $(OUT)

@@ -77,14 +77,14 @@ def _dataset_section(doc, data_path, label, command):
 
 
 def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", data_paper=None,
-          checkpoint=None, title_note="") -> Path:
+          title_note="", figures="figures") -> Path:
     """Write the report from the stage outputs under `inputs`; returns its path."""
     inputs, out = Path(inputs), Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fileio.check_writable(out)
-    figures = out.parent / "figures"
-    figures.mkdir(parents=True, exist_ok=True)
-    doc = _Doc(figures, "figures")
+    fig_dir = out.parent / figures
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    doc = _Doc(fig_dir, figures)
     ev = _load_json(inputs / "evaluation.json")
     ev_mj = _load_json(inputs / "evaluation_mujoco.json")
     cmp = _load_json(inputs / "compare" / "compare.json")
@@ -239,7 +239,8 @@ def diversity_sheet(out, target=1.1, n=6, seed=0, checkpoint=None):
 
 
 def cmd_report(args):
-    path = build(args.inputs, args.out, data=args.data, data_paper=args.data_paper, title_note=args.note or "")
+    path = build(args.inputs, args.out, data=args.data, data_paper=args.data_paper, title_note=args.note or "",
+                 figures=args.figures)
     print(f"wrote {path}")
 
 
@@ -258,6 +259,7 @@ def register(sub):
     p.add_argument("--data", default="out/data.npz", help="default dataset (for its metadata)")
     p.add_argument("--data-paper", default=None, help="paper-scale dataset, if built")
     p.add_argument("--note", default=None, help="a sentence added to the report's introduction")
+    p.add_argument("--figures", default="figures", help="figure folder name, beside the report (default figures)")
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("diversity-sheet", help="render several latent samples for one target",

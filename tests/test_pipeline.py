@@ -1,0 +1,42 @@
+"""Smoke runs of the whole-pipeline commands: demo (dry run), report, bench (quick)."""
+
+import json
+
+from conftest import run_cli
+
+
+def test_demo_dry_run_lists_the_steps(tmp_path):
+    out = run_cli("demo", "--dry-run", "--out-dir", tmp_path / "demo", check=0).stdout
+    for step in ("search --situation l1", "search --situation l2", "render", "compare"):
+        assert step in out
+
+
+def test_report_marks_missing_stages(tmp_path):
+    rep = tmp_path / "reports" / "REPORT.md"
+    run_cli("report", "--inputs", tmp_path / "nothing", "--out", rep, "--data", tmp_path / "none.npz", check=0)
+    text = rep.read_text()
+    assert "# throwing-cgan: reproduction report" in text
+    assert "not run" in text and (tmp_path / "reports" / "figures").is_dir()
+
+
+def test_report_uses_stage_outputs(tmp_path):
+    inputs = tmp_path / "in"
+    (inputs / "compare").mkdir(parents=True)
+    cmp = {"n": 10, "released_both": 1.0, "landing_abs_diff_median": 0.004, "landing_abs_diff_p90": 0.01,
+           "landing_abs_diff_max": 0.02, "release_time_diff_median": -0.0025, "track_rms_max": [1e-6, 2e-6, 3e-6]}
+    (inputs / "compare" / "compare.json").write_text(json.dumps(cmp))
+    rep = tmp_path / "REPORT.md"
+    run_cli("report", "--inputs", inputs, "--out", rep, "--data", tmp_path / "none.npz", check=0)
+    text = rep.read_text()
+    assert "median 0.40 cm, p90 1.00 cm" in text
+
+
+def test_bench_quick_reports_ratios(tmp_path):
+    out = tmp_path / "bench.json"
+    run_cli("bench", "--quick", "--out", out, check=0, timeout=600)
+    rows = json.loads(out.read_text())["rows"]
+    names = {r["name"] for r in rows}
+    assert {"analytic simulate", "dataset screening", "MuJoCo simulate"} <= names
+    for r in rows:
+        if "error" not in r:
+            assert r["rate"] > 0 and r["baseline"] > 0 and r["ratio"] > 0
