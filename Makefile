@@ -12,7 +12,7 @@ export MUJOCO_GL ?= osmesa
 
 STAMP := $(VENV)/.installed
 
-.PHONY: install sysdeps test demo data data-paper primitives train evaluate search compare render bench report reproduce sweep model clean help
+.PHONY: install sysdeps test demo data data-paper primitives train train-diverse evaluate search compare render bench report reproduce sweep model clean help
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | column -t -s "$$(printf '\t')"
@@ -84,6 +84,15 @@ train: install $(OUT)/data.npz  ## train the default generator (config quick, ~5
 	cd $(OUT)/run-quick && cp generator.pt config.json dataset_meta.json losses.csv losses.png \
 	  $(CURDIR)/training/checkpoints/default/
 	$(MAKE) evaluate
+
+train-diverse: install $(OUT)/data.npz  ## train the shipped "diverse" generator (weak consistency: keeps l2 throws, ~3-6 min)
+	$(THROWING) train --data $(OUT)/data.npz --out $(OUT)/run-diverse --config diverse --seed $(SEED) \
+	  $$(test -f $(OUT)/run-diverse/state.pt && echo --resume)
+	@mkdir -p training/checkpoints/diverse
+	cd $(OUT)/run-diverse && cp generator.pt config.json dataset_meta.json losses.csv losses.png \
+	  $(CURDIR)/training/checkpoints/diverse/
+	$(THROWING) evaluate --checkpoint diverse --n 1000 --backend analytic --out-dir training/checkpoints/diverse
+	$(THROWING) evaluate --checkpoint diverse --n 1000 --backend mujoco --out-dir training/checkpoints/diverse
 
 evaluate: install  ## accuracy of the shipped generator (1000 motions) on both backends
 	$(THROWING) evaluate --n 1000 --backend analytic --out-dir training/checkpoints/default

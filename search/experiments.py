@@ -17,6 +17,7 @@ throwing.render, analytic and MuJoCo side by side), *_convergence.png, custom/*.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -179,8 +180,9 @@ def dataset_existence(situation, target, data_path, tol=0.03):
 
 
 def run_experiments(out="out/search", seeds=20, checkpoint=None, generator=None, mujoco=True, quick=False,
-                    data="out/data.npz", progress=print):
+                    data="out/data.npz", progress=print, alt_checkpoint="diverse"):
     t_start = time.perf_counter()
+    generator_is_default = generator is None and checkpoint is None
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if generator is None:
@@ -223,6 +225,31 @@ def run_experiments(out="out/search", seeds=20, checkpoint=None, generator=None,
         mujoco_render(out / f"{name}.npz", out / f"{name}_render.png", sit, mj, progress)
         plots.convergence([r.history for r in results[:5]], [f"seed {s}" for s in seeds[:5]],
                           out / f"{name}_convergence.png", title=f"{name}, latent space, target 1.0 m")
+
+    # ---------------------------------------------------------------- 1b. the diverse generator
+    # The accurate default generator has lost the throws l2 needs; the shipped "diverse" one
+    # keeps them (docs/reproduction.md, cWGAN-GP). l2 + a 5 cm landing tolerance recovers accuracy.
+    diverse = None
+    if alt_checkpoint is not None and generator_is_default:
+        from training.cgan import load_generator
+
+        try:
+            diverse = load_generator(alt_checkpoint)
+        except UserError as e:
+            progress(f"no '{alt_checkpoint}' generator ({e}); skipping its rows")
+    if diverse is not None:
+        l2tol = dataclasses.replace(situations.load("l2"), name="l2_tol5", landing_tolerance=0.05)
+        for key, sit in (("l1_diverse", situations.load("l1")), ("l2_diverse", situations.load("l2")),
+                         ("l2_tol5_diverse", l2tol)):
+            label = f"{sit.name}: latent, {alt_checkpoint} generator"
+            progress(f"{label}, {len(seeds)} seeds")
+            row, runs, results = run_row(label, sit, 1.0, "latent", seeds, diverse, verify=mj, progress=progress)
+            paper_rows.append(row)
+            summary["rows"][key] = row
+            summary["runs"][key] = runs
+            if key != "l1_diverse" and results[0].solved:
+                save_motion(out / f"{key}.npz", results[0], sit, 1.0, runs[0], "latent")
+                mujoco_render(out / f"{key}.npz", out / f"{key}_render.png", sit, mj, progress)
 
     # ---------------------------------------------------------------- 2. the comparison
     sit = situations.load("compare")
@@ -302,6 +329,9 @@ def run_experiments(out="out/search", seeds=20, checkpoint=None, generator=None,
     progress("")
     progress(text)
     rl1, rl2 = summary["rows"]["l1"], summary["rows"]["l2"]
+    if "l2_diverse" in summary["rows"]:
+        summary["goals_diverse"] = {"l2 solved with the diverse generator": summary["rows"]["l2_diverse"]["solved"],
+                                    "l2 + 5 cm tolerance solved": summary["rows"]["l2_tol5_diverse"]["solved"]}
     times = [r["median_seconds"] for r in (rl1, rl2, lat)]
     errs = [rl1["median_error_rel"], rl2["median_error_rel"]]
     goals = {

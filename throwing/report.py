@@ -116,7 +116,8 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
             f"`throwing evaluate --backend mujoco` |")
     if srch:
         rows = srch["rows"]
-        for key, name in (("l1", "l1"), ("l2", "l2")):
+        for key, name in (("l1", "l1"), ("l2", "l2"), ("l2_diverse", "l2, `diverse` generator"),
+                          ("l2_tol5_diverse", "l2 + 5 cm landing tolerance, `diverse` generator")):
             r = rows.get(key)
             if r:
                 doc(f"| latent search {name}, target 1.0 m | objective 0 | {r['solved']}/{r['runs']} seeds solved, "
@@ -168,9 +169,11 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
         doc("Printed by `python -m search.experiments` "
             f"({srch['seeds']} seeds, {srch['seconds']:.0f} s in all):", "")
         doc(*(("#" + ln) if ln.startswith("#") else ln for ln in cm_path.read_text().splitlines()), "")
-        for sit in ("l1", "l2"):
-            doc.figure(inputs / "search" / f"{sit}_render.png", f"search_{sit}.png",
-                       f"Throw found by latent search for {sit} (target 1.0 m); walls and floor limit in red.")
+        for sit, what in (("l1", "l1"), ("l2", "l2 (best found; unsolved with the default generator)"),
+                          ("l2_diverse", "l2 with the `diverse` generator")):
+            if (inputs / "search" / f"{sit}_render.png").exists():
+                doc.figure(inputs / "search" / f"{sit}_render.png", f"search_{sit}.png",
+                           f"Throw found by latent search for {what} (target 1.0 m); walls and floor limit in red.")
         doc.figure(inputs / "search" / "compare_convergence.png", "search_convergence.png",
                    "Convergence of latent vs action-space search on `compare`.")
     else:

@@ -44,6 +44,8 @@ from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 #: The shipped generator (trained by ``make train``); ``--checkpoint`` defaults to it.
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default"
+#: Shipped generators by name (any --checkpoint also takes these names).
+SHIPPED = {"default": DEFAULT_CHECKPOINT, "diverse": DEFAULT_CHECKPOINT.parent / "diverse"}
 GENERATOR_FILE = "generator.pt"  # weights + normalisation + architecture (shipped)
 STATE_FILE = "state.pt"  # full training state for --resume (not shipped)
 CHECKPOINT_FORMAT = 1
@@ -93,9 +95,18 @@ class TrainConfig:
     |x_land - c| above slack * c is penalised (0 = plain absolute error). With a slack the term
     stops pulling every throw towards the easiest (most accurate) mode once it lands close
     enough, which keeps the rare modes (e.g. the slow, compact throws of situation l2)."""
+    consistency_normalise: bool = False
+    """Divide each throw's (hinged) landing error by the norm of the landing's gradient with respect
+    to the normalised motion (not differentiated): the penalty becomes the distance to the
+    consistent-motion manifold in motion space, so throws whose landing is more sensitive to the
+    motion are not pushed harder (and the generator does not drift away from them)."""
     consistency_warmup: float = 0.2
     """The consistency weight ramps up linearly from 0 over this fraction of the steps, so the
     adversarial term first pulls G onto the data."""
+    consistency_start: float = 0.0
+    """The consistency weight stays 0 for this fraction of the steps (pure cWGAN-GP, plus the
+    validity term) and then ramps up over ``consistency_warmup``: the adversarial phase first
+    spreads G over all the data's modes, including the rare ones."""
     dataset_size_hint: int | None = None
     """The dataset size this config was designed for (informational; paper: 282,500)."""
     seed: int = 0
@@ -120,6 +131,11 @@ CONFIGS = {
     # The default: trained in <= 15 min on a 2-core CPU; adds the consistency and validity terms.
     "quick": TrainConfig(name="quick", epochs=60, batch_size=256, lr=2e-4, beta1=0.0, beta2=0.9,
                          gp_lambda=10.0, consistency_weight=20.0, validity_weight=20.0, validity_slack=0.03),
+    # Quick with weak consistency / validity terms: keeps the rarer modes of the data (such as the
+    # throws that satisfy the paper's l2) at the cost of accuracy (docs/reproduction.md, cWGAN-GP).
+    "diverse": TrainConfig(name="diverse", epochs=60, batch_size=256, lr=2e-4, beta1=0.0, beta2=0.9,
+                           gp_lambda=10.0, consistency_weight=5.0, validity_weight=2.0, validity_slack=0.03,
+                           consistency_slack=0.02, consistency_warmup=0.5),
     # Same budget and optimiser as quick, the paper's losses only (the side-by-side comparison).
     "quick-paper": TrainConfig(name="quick-paper", epochs=60, batch_size=256, lr=2e-4, beta1=0.0,
                                beta2=0.9, gp_lambda=10.0),
@@ -460,9 +476,13 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
                     # landing's gradient leads to the degenerate "drop it at t = 0" solution.
                     ok = ((out["margin0"] >= 0) & out["released"]).to(target.dtype)
                     err = torch.relu((out["landing_x"] - target).abs() - config.consistency_slack * target)
+                    if config.consistency_normalise:
+                        (gl,) = torch.autograd.grad(out["landing_x"].sum(), fake_u, retain_graph=True)
+                        err = err / gl.norm(dim=1).detach().clamp(min=0.1)
                     cons = (err * ok).sum() / ok.sum().clamp(min=1.0)
                     val = sim.validity_penalty(out, config.validity_slack).mean()
-                ramp = min(1.0, step / max(1.0, config.consistency_warmup * total))
+                ramp = min(1.0, max(0.0, step - config.consistency_start * total)
+                           / max(1.0, config.consistency_warmup * total))
                 total_g = loss_g + ramp * config.consistency_weight * cons + config.validity_weight * val
                 opt_g.zero_grad(set_to_none=True)
                 total_g.backward()
@@ -633,6 +653,8 @@ class GeneratorWrapper:
 
 
 def _resolve_checkpoint(checkpoint):
+    if checkpoint is not None and str(checkpoint) in SHIPPED:
+        checkpoint = SHIPPED[str(checkpoint)]
     path = Path(DEFAULT_CHECKPOINT if checkpoint is None else checkpoint)
     if path.is_dir():
         path = path / GENERATOR_FILE
@@ -735,6 +757,18 @@ def diversity_for_target(gen, target, n=200, seed=0, dataset_std=None):
            "std_min": float(u.std(0).min()), "nn_median": float(np.median(np.sqrt(d2.min(1)))),
            "theta_init_std_deg": np.degrees(th.std(0)).round(2).tolist()}
     return out, th, w
+
+
+def situation_coverage(checkpoint=None, situation="l2", target=1.0, n=20_000, seed=0) -> float:
+    """Share of n motions G(z, target), z ~ U[-1, 1]^d, whose kinematic objective for a situation
+    (name or path, see search.situations) is exactly 0: what the latent search can find at all."""
+    from search import objective, situations
+
+    gen = checkpoint if isinstance(checkpoint, GeneratorWrapper) else load_generator(checkpoint)
+    sit = situations.load(situation) if isinstance(situation, (str, Path)) else situation
+    z, t = sample_inputs(n, gen.latent_dim, target=target, seed=seed)
+    th, w = gen.generate(z, t)
+    return float(np.mean(sum(objective.kinematic_terms(th, w, sit).values()) == 0))
 
 
 def evaluate(checkpoint=None, n=1000, backend="analytic", seed=0, out_dir=None, spec: TaskSpec = DEFAULT_SPEC,
