@@ -12,7 +12,7 @@ import sys
 import numpy as np
 
 from throwing import fileio
-from throwing.errors import UserError
+from throwing.errors import UserError, seed_arg
 from throwing.spec import DEFAULT_SPEC
 
 from . import engine, situations
@@ -153,7 +153,7 @@ def register(sub):
     p.add_argument("--target", type=float, required=True, help="landing target [m]")
     p.add_argument("--space", default="latent", help="latent (default) or action")
     p.add_argument("--backend", default="analytic", help="where throws are simulated: analytic or mujoco")
-    p.add_argument("--seed", type=int, default=0, help="CMA-ES seed (default 0)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="CMA-ES seed (default 0)")
     p.add_argument("--max-updates", type=int, default=engine.MAX_UPDATES,
                    help=f"budget in CMA-ES updates (default {engine.MAX_UPDATES})")
     p.add_argument("--max-evaluations", type=int, default=None,

@@ -220,6 +220,8 @@ def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, po
         raise UserError(f"--popsize must be at least 2, got {popsize}")
     if max_updates < 1:
         raise UserError(f"--max-updates must be at least 1, got {max_updates}")
+    if max_evaluations is not None and max_evaluations < 1:
+        raise UserError(f"--max-evaluations must be at least 1, got {max_evaluations}")
     budget = int(max_evaluations) if max_evaluations is not None else int(max_updates) * int(popsize)
     seed = int(seed)
     hist = {k: [] for k in ("best", "best_fitness", "median", "sigma", "best_so_far", "evaluations", "popsize", "restart")}

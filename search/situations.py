@@ -9,6 +9,7 @@ Built-in situations live in ``search/situations/*.toml``.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,6 +52,8 @@ class Situation:
 def _number(key, value, where):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise UserError(f"{where}: key '{key}' must be a number, got {type(value).__name__}")
+    if not math.isfinite(value):
+        raise UserError(f"{where}: key '{key}' must be finite, got {value}")
     return float(value)
 
 

@@ -40,3 +40,34 @@ def test_bench_quick_reports_ratios(tmp_path):
     for r in rows:
         if "error" not in r:
             assert r["rate"] > 0 and r["baseline"] > 0 and r["ratio"] > 0
+
+
+def test_bad_inputs_across_commands(tmp_path):
+    out = tmp_path / "x.npz"
+    for args in (("data", "--size", "10", "--seed", "-1", "--out", out),
+                 ("generate", "--n", "3", "--target", "1.0", "--seed", "-2", "--out", out),
+                 ("search", "--situation", "l1", "--target", "1.0", "--max-evaluations", "0", "--out", out)):
+        proc = run_cli(*args)
+        assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+        assert not out.exists()
+    bad = tmp_path / "bad.toml"
+    bad.write_text("floor_min_height = nan\n")
+    proc = run_cli("search", "--situation", bad, "--target", "1.0", "--out", out)
+    assert proc.returncode == 2 and "finite" in proc.stderr and not out.exists()
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    proc = run_cli("demo", "--out-dir", afile)
+    assert proc.returncode == 2 and "not a directory" in proc.stderr
+
+
+def test_gif_plays_in_real_time(tmp_path):
+    from PIL import Image
+
+    motions = tmp_path / "m.npz"
+    run_cli("generate", "--n", "1", "--target", "1.0", "--out", motions, check=0)
+    gif = tmp_path / "t.gif"
+    run_cli("render", motions, "--backend", "analytic", "--out", gif, check=0)
+    from throwing.render import FPS
+
+    with Image.open(gif) as im:
+        assert im.n_frames > 10 and im.info["duration"] == round(1000 / FPS)

@@ -282,7 +282,10 @@ def test_cli_bad_input_exit_2_one_line_nothing_written(tmp_path, capsys, args, n
         full += ["--target", "1.0"]
     if "--out" not in args:
         full += ["--out", str(out)]
-    rc = cli.main(full + args)
+    try:
+        rc = cli.main(full + args)
+    except SystemExit as e:  # argparse's own type errors (e.g. a negative --seed) exit directly
+        rc = e.code
     err = capsys.readouterr().err.strip()
     assert rc == 2, err
     assert needle in err and len(err.splitlines()) == 1

@@ -27,12 +27,12 @@ RESULT_FIELDS = (
 )
 
 
-def landing(p0, v0, gravity: float):
-    """Exact ballistic landing on z = 0 from position p0 (N, 2) and velocity v0 (N, 2).
+def landing(p0, v0, gravity: float, plane: float = 0.0):
+    """Exact ballistic landing on z = plane (going down) from position p0 (N, 2) and velocity v0 (N, 2).
 
-    Returns (landing_x, flight_time), each (N,). Assumes z0 >= 0.
+    Returns (landing_x, flight_time), each (N,). A start below the plane counts as on it.
     """
-    z0, vz = p0[:, 1], v0[:, 1]
+    z0, vz = np.maximum(p0[:, 1] - plane, 0.0), v0[:, 1]
     tf = (vz + np.sqrt(np.maximum(vz * vz + 2.0 * gravity * z0, 0.0))) / gravity
     return p0[:, 0] + v0[:, 0] * tf, tf
 

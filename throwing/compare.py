@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import UserError
+from .errors import UserError, seed_arg
 from .spec import DEFAULT_SPEC, TaskSpec
 
 #: The issue's goals over dataset motions [m].
@@ -198,7 +198,7 @@ def register(sub):
     p.add_argument("--n", type=int, default=None,
                    help="number of motions (from --data: a random subset; default: all of it; "
                         "without --data: fresh valid motions, default 1000)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the subset / fresh motions")
+    p.add_argument("--seed", type=seed_arg, default=0, help="seed of the subset / fresh motions")
     p.add_argument("--out-dir", default="out/compare", help="output folder (default out/compare)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_compare)

@@ -16,7 +16,8 @@ import sys
 import time
 from pathlib import Path
 
-from .errors import UserError
+from . import fileio
+from .errors import UserError, seed_arg
 
 
 #: (situation, shipped generator): l2 needs the throws only the "diverse" generator keeps
@@ -41,6 +42,8 @@ def _run(cmd, log, dry_run):
 
 def run(out_dir="out/demo", target=1.0, seed=0, n_compare=200, video=True, dry_run=False) -> dict:
     out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out-dir {out} exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)
     rows, files = [], []
     with open(out / "demo.log", "w") as log:
@@ -65,8 +68,7 @@ def run(out_dir="out/demo", target=1.0, seed=0, n_compare=200, video=True, dry_r
         "n", "released_both", "landing_abs_diff_median", "landing_abs_diff_p90", "valid_agree")},
         "files": [str(f) for f in files]}
     if not dry_run:
-        with open(out / "summary.json", "w") as f:
-            json.dump(summary, f, indent=2)
+        fileio.save_json(out / "summary.json", summary)
     return summary
 
 
@@ -80,7 +82,8 @@ def format_summary(s) -> str:
              f"{'landing (analytic)':>19} {'landing (MuJoCo)':>17}"]
     for r in s["searches"]:
         la, lm = r["landing_x_analytic"], r["landing_x_mujoco"]
-        lines.append(f"{r['situation']:<10} {r['generator']:<10} {str(r['solved']):<7} {r['objective'] or 0:>9.4g} "
+        obj = "inf" if r["objective"] is None else f"{r['objective']:.4g}"
+        lines.append(f"{r['situation']:<10} {r['generator']:<10} {str(r['solved']):<7} {obj:>9} "
                      f"{r['updates'] or 0:>8} "
                      f"{r['seconds'] or 0:>8.3f} {'-' if la is None else f'{la:.3f} m':>19} "
                      f"{'-' if lm is None else f'{lm:.3f} m':>17}")
@@ -106,7 +109,7 @@ def register(sub):
                        description=__doc__.split("\n\n")[0])
     p.add_argument("--out-dir", default="out/demo", help="output folder (default out/demo)")
     p.add_argument("--target", type=float, default=1.0, help="target distance [m] (default 1.0, as the paper)")
-    p.add_argument("--seed", type=int, default=0, help="search seed (default 0)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="search seed (default 0)")
     p.add_argument("--n-compare", type=int, default=200, help="throws in the backend comparison (default 200)")
     p.add_argument("--no-video", action="store_true", help="snapshot sheets only")
     p.add_argument("--dry-run", action="store_true", help="print the commands without running them")

@@ -106,9 +106,7 @@ def clear_radius(spec: TaskSpec = DEFAULT_SPEC) -> float:
 
 def _land(x, z, vx, vz, g, plane):
     """Exact ballistic landing x and flight time from (x, z, vx, vz) onto z = plane. (N,)"""
-    dz = np.maximum(z - plane, 0.0)
-    tf = (vz + np.sqrt(np.maximum(vz * vz + 2.0 * g * dz, 0.0))) / g
-    return x + vx * tf, tf
+    return analytic.landing(np.stack([x, z], 1), np.stack([vx, vz], 1), g, plane)
 
 
 def _seg_dist(px, pz, ax, az, bx, bz):

@@ -97,5 +97,7 @@ def plot(path, spec: TaskSpec = DEFAULT_SPEC):
     axes[0].legend(fontsize=7, ncol=2)
     for ax in axes:
         ax.grid(alpha=0.3)
-    fig.savefig(path, dpi=120)
+    from .fileio import atomic_write
+
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"), suffix=".png")
     plt.close(fig)

@@ -324,7 +324,7 @@ def _write_video(out, frames):
 
     def write(tmp):
         if ext == ".gif":
-            iio2.mimsave(tmp, frames, format="GIF", duration=1.0 / FPS, loop=0)
+            iio2.mimsave(tmp, frames, format="GIF", duration=1000.0 / FPS, loop=0)
         else:
             with iio2.get_writer(tmp, format="FFMPEG", fps=FPS, codec="libx264", quality=7,
                                  macro_block_size=8) as wr:
@@ -374,7 +374,7 @@ def register(sub):
     g = p.add_mutually_exclusive_group()
     g.add_argument("--index", type=int, help="motion index (default 0)")
     g.add_argument("--near", type=float, metavar="X",
-                   help="the motion whose landing distance (file's landing_x, else analytic) is nearest X m")
+                   help="the motion nearest X m by the file's landing_x, else its target, else the analytic landing")
     p.add_argument("--backend", default="both", choices=("analytic", "mujoco", "both"))
     p.add_argument("--out", required=True, help="FILE.png, FILE.mp4 or FILE.gif")
     p.add_argument("--situation", metavar="NAME|PATH",

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from . import fileio
-from .errors import UserError
+from .errors import UserError, seed_arg
 
 PAPER = {
     "dataset_size": 282_500,
@@ -55,7 +55,7 @@ class _Doc:
         if not src.exists():
             self(f"*(figure {name} not produced: {src} missing)*", "")
             return
-        shutil.copyfile(src, self.figures_dir / name)
+        fileio.atomic_write(self.figures_dir / name, lambda tmp: shutil.copyfile(src, tmp), suffix=src.suffix)
         self(f"![{caption}]({self.rel}/{name})", f"*{caption}*", "")
 
 
@@ -219,7 +219,13 @@ def diversity_sheet(out, target=1.1, n=6, seed=0, checkpoint=None):
 
     from . import render
 
+    out = fileio.check_writable(out)
+    if out.suffix.lower() != ".png":
+        raise UserError(f"--out must be a .png file, got {out.name}")
     gen = load_generator(checkpoint)
+    lo, hi = gen.target_range
+    if not lo <= target <= hi:
+        raise UserError(f"--target {target} is outside the generator's range [{lo}, {hi}]")
     rng = np.random.default_rng(seed)
     z = rng.uniform(-1, 1, (n, gen.latent_dim))
     th, w = gen.generate(z, np.full(n, target))
@@ -270,6 +276,6 @@ def register(sub):
     p.add_argument("--out", required=True, help="output PNG")
     p.add_argument("--target", type=float, default=1.1, help="target [m] (default 1.1)")
     p.add_argument("--n", type=int, default=6, help="number of samples, even (default 6)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the latent samples (default 0)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="seed of the latent samples (default 0)")
     p.add_argument("--checkpoint", default=None, help="generator RUN_DIR (default: the shipped one)")
     p.set_defaults(func=cmd_diversity)

@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from throwing import fileio, primitives
-from throwing.errors import UserError
+from throwing.errors import Interrupted, UserError, seed_arg
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 #: The shipped generator (trained by ``make train``); ``--checkpoint`` defaults to it.
@@ -518,7 +518,7 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
     save()
     plot_losses(run_dir / "losses.png", rows, config)
     if interrupted:
-        raise UserError(f"interrupted at step {step}/{total}; checkpoint saved, continue with "
+        raise Interrupted(f"interrupted at step {step}/{total}; checkpoint saved, continue with "
                         f"'throwing train --resume' and the same arguments")
     summary = {"run_dir": str(run_dir), "config": config.name, "steps": step, "total_steps": total,
                "seconds": round(elapsed, 1), "done": step >= total}
@@ -912,7 +912,7 @@ def register(sub):
     p.add_argument("--data", required=True, help="DATA.npz from 'throwing data'")
     p.add_argument("--out", required=True, help="run directory")
     p.add_argument("--config", default=DEFAULT_CONFIG, help=f"{' | '.join(CONFIGS)} (default {DEFAULT_CONFIG})")
-    p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
     p.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR from its last checkpoint")
     p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
     p.add_argument("--epochs", type=float, default=None, help="override the config's epochs")
@@ -930,7 +930,7 @@ def register(sub):
     g.add_argument("--target", type=float, default=None, help="one target distance D [m]")
     g.add_argument("--target-range", type=float, nargs=2, metavar=("A", "B"), default=None,
                    help="targets uniform in [A, B] [m]")
-    p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
     p.add_argument("--out", required=True, help="output MOTIONS.npz")
     p.add_argument("--allow-extrapolation", action="store_true",
                    help="allow targets outside the range the generator was trained on")
@@ -943,7 +943,7 @@ def register(sub):
     p.add_argument("--checkpoint", default=None, help="RUN_DIR or generator.pt (default: the shipped generator)")
     p.add_argument("--n", type=int, default=1000, help="number of motions (default 1000, as the paper)")
     p.add_argument("--backend", default="analytic", help="analytic (default) or mujoco")
-    p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
     p.add_argument("--out-dir", default=None, help="write evaluation[_BACKEND].json and .png here")
     p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
     p.add_argument("--json", action="store_true", help="print the full result as JSON")

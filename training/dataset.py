@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from throwing import analytic, fileio, primitives
-from throwing.errors import UserError
+from throwing.errors import Interrupted, UserError, seed_arg
 from throwing.spec import DEFAULT_SPEC, PAPER_WEIGHT_RANGE, TaskSpec
 
 #: Weight ranges by recipe name; "uniform" is the project's default (see docs/reproduction.md).
@@ -112,6 +112,15 @@ class _State:
         return np.clip(np.searchsorted(self.edges, x, side="right") - 1, 0, self.config.n_bins - 1)
 
     def add(self, th, w, x):
+        # Counters and arrays must change together: hold Ctrl-C / SIGTERM until both have.
+        blocked = {signal.SIGINT, signal.SIGTERM}
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, blocked)
+        try:
+            self._add(th, w, x)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+    def _add(self, th, w, x):
         self.next_chunk += 1
         self.candidates += CHUNK
         b = self.bins(x)
@@ -163,7 +172,8 @@ def diversity(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, weight_range=N
     u = (x - lo) / (hi - lo)
     rng = np.random.default_rng(seed)
     sub = u[rng.choice(len(u), size=min(n, len(u)), replace=False)]
-    d2 = ((sub[:, None, :] - sub[None, :, :]) ** 2).sum(-1)
+    sq = (sub**2).sum(1)
+    d2 = np.maximum(sq[:, None] + sq[None, :] - 2 * sub @ sub.T, 0.0)  # pairwise, without an (n, n, 33) array
     np.fill_diagonal(d2, np.inf)
     std = u.std(axis=0)
     return {"std_mean": float(std.mean()), "std_min": float(std.min()),
@@ -234,7 +244,7 @@ def generate(config: DataConfig, out, workers: int | None = None, spec: TaskSpec
     except KeyboardInterrupt:
         state.save(partial)
         bar.close()
-        raise UserError(f"interrupted; progress saved to {partial}, rerun the same command to resume") from None
+        raise Interrupted(f"interrupted; progress saved to {partial}, rerun the same command to resume") from None
     finally:
         signal.signal(signal.SIGTERM, old_term)
         if pool:
@@ -321,7 +331,7 @@ def register(sub):
     p.add_argument("--size", type=int, default=DEFAULT_SIZE, help=f"number of motions (default {DEFAULT_SIZE}; "
                    f"paper {PAPER_SIZE})")
     p.add_argument("--out", required=True, help="output DATA.npz")
-    p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--recipe", default="uniform", choices=sorted(RECIPES),
                    help="weight range: uniform = spec.weight_range (default), paper = [-2, 2)")
