@@ -30,7 +30,6 @@ from throwing.errors import UserError
 
 from . import engine, plots, situations
 from .cli import save_motion, summary_of
-from .situations import Situation
 
 PAPER_ROWS = [
     {"row": "paper: action space (5 runs)", "runs": 5, "solved": 0, "success_rate": 0.0,

@@ -52,15 +52,8 @@ def convergence(histories, labels, path, title=""):
 def snapshot_sheet(theta_init, weights, path, situation=None, target=None, title="", backend="analytic",
                    n_frames=8, spec: TaskSpec = DEFAULT_SPEC):
     """One motion as overlaid stick figures (light to dark in time), the ball's path, the
-    constraint lines (wall behind, obstacle in front, floor limit) and the target."""
-    try:
-        from throwing import render  # helper A's renderer, when it offers a snapshot sheet
-
-        if hasattr(render, "snapshot_sheet"):
-            return render.snapshot_sheet(theta_init, weights, path, situation=situation, target=target,
-                                         title=title, backend=backend)
-    except ImportError:
-        pass
+    constraint lines (wall behind, obstacle in front, floor limit) and the target (matplotlib;
+    the MuJoCo-rendered sheet is `throwing render MOTION.npz --out FILE.png`)."""
     return stick_sheet(theta_init, weights, path, situation, target, title, n_frames, spec)
 
 

@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 
 from conftest import random_motions, run_cli
-from throwing.spec import DEFAULT_SPEC
 
 REQUIRED_KEYS = {"link_lengths", "shoulder_height", "gravity", "duration", "n_primitives", "dt",
                  "joint_min", "joint_max", "velocity_min", "velocity_max", "bowl_normal_offset",

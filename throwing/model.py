@@ -343,8 +343,6 @@ class Model:
 
 
 def _load_xml(path: Path, what: str):
-    from dm_control import mjcf
-
     if not path.exists():
         raise UserError(f"MJCF {what} file {path} does not exist (regenerate with "
                         f"'python -m throwing.model')")
@@ -376,7 +374,6 @@ def build(spec: TaskSpec = DEFAULT_SPEC, situation=None, model_dir=MODELS_DIR) -
     Returns: a :class:`Model`. Raises UserError for missing / broken / mismatched files.
     """
     import mujoco
-    from dm_control import mjcf
 
     if model_dir is not None:
         model_dir = Path(model_dir)

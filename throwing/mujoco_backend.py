@@ -28,7 +28,6 @@ Events:
 from __future__ import annotations
 
 import functools
-import math
 import os
 import time
 

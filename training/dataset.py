@@ -19,7 +19,6 @@ import os
 import signal
 import time
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
 import numpy as np
 
