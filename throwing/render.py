@@ -29,7 +29,7 @@ from .errors import UserError
 from .spec import DEFAULT_SPEC, TaskSpec
 
 FPS = 50
-WIDTH, HEIGHT = 960, 540
+WIDTH, HEIGHT = 960, 544  # multiples of 16: H.264 needs no resizing
 #: Number of strobe poses on a snapshot sheet.
 N_STROBE = 7
 FORMATS = (".png", ".mp4", ".gif")
