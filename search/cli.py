@@ -107,7 +107,7 @@ def cmd_search(args):
     if args.space == "latent":
         from training.cgan import load_generator
 
-        gen = load_generator(args.checkpoint, device="cpu")
+        gen = load_generator(args.checkpoint, device="cpu", refine_steps=args.refine_steps)
     elif args.checkpoint is not None:
         raise UserError("--checkpoint applies to --space latent only")
     progress = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
@@ -171,7 +171,11 @@ def register(sub):
                    help="count objective 0 as solved even if the throw is not valid (the paper's literal rule)")
     p.add_argument("--no-verify", action="store_true",
                    help="do not re-simulate the found motion on the other backend")
-    p.add_argument("--checkpoint", default=None, help="generator RUN_DIR (default: the shipped generator)")
+    p.add_argument("--checkpoint", default=None,
+                   help="generator: default | diverse (shipped) or a RUN_DIR (default: default)")
+    p.add_argument("--refine-steps", type=int, default=0,
+                   help="beyond the paper: Gauss-Newton steps that move each generated motion onto its "
+                        "target landing through the analytic simulator (default 0 = the paper)")
     p.add_argument("--out", required=True, help="output MOTION.npz")
     p.add_argument("--plot", default=None, help="also write the convergence curve to this PNG")
     p.add_argument("--json", action="store_true", help="print a JSON summary")

@@ -178,6 +178,10 @@ def dataset_existence(situation, target, data_path, tol=0.03):
     return int(ok.sum()), int(near.sum())
 
 
+#: Landing-refinement steps of the extra rows (training.cgan.GeneratorWrapper.refine; beyond the paper).
+REFINE_STEPS = 3
+
+
 def run_experiments(out="out/search", seeds=20, checkpoint=None, generator=None, mujoco=True, quick=False,
                     data="out/data.npz", progress=print, alt_checkpoint="diverse"):
     t_start = time.perf_counter()
@@ -228,25 +232,30 @@ def run_experiments(out="out/search", seeds=20, checkpoint=None, generator=None,
     # ---------------------------------------------------------------- 1b. the diverse generator
     # The accurate default generator has lost the throws l2 needs; the shipped "diverse" one
     # keeps them (docs/reproduction.md, cWGAN-GP). l2 + a 5 cm landing tolerance recovers accuracy.
-    diverse = None
+    diverse = refined = None
     if alt_checkpoint is not None and generator_is_default:
         from training.cgan import load_generator
 
         try:
             diverse = load_generator(alt_checkpoint)
+            refined = load_generator(alt_checkpoint, refine_steps=REFINE_STEPS)
         except UserError as e:
             progress(f"no '{alt_checkpoint}' generator ({e}); skipping its rows")
     if diverse is not None:
         l2tol = dataclasses.replace(situations.load("l2"), name="l2_tol5", landing_tolerance=0.05)
-        for key, sit in (("l1_diverse", situations.load("l1")), ("l2_diverse", situations.load("l2")),
-                         ("l2_tol5_diverse", l2tol)):
-            label = f"{sit.name}: latent, {alt_checkpoint} generator"
+        for key, sit, gen, what in (
+                ("l1_diverse", situations.load("l1"), diverse, ""),
+                ("l2_diverse", situations.load("l2"), diverse, ""),
+                ("l2_tol5_diverse", l2tol, diverse, ""),
+                ("l1_diverse_refined", situations.load("l1"), refined, f", {REFINE_STEPS} refinement steps"),
+                ("l2_diverse_refined", situations.load("l2"), refined, f", {REFINE_STEPS} refinement steps")):
+            label = f"{sit.name}: latent, {alt_checkpoint} generator{what}"
             progress(f"{label}, {len(seeds)} seeds")
-            row, runs, results = run_row(label, sit, 1.0, "latent", seeds, diverse, verify=mj, progress=progress)
+            row, runs, results = run_row(label, sit, 1.0, "latent", seeds, gen, verify=mj, progress=progress)
             paper_rows.append(row)
             summary["rows"][key] = row
             summary["runs"][key] = runs
-            if key != "l1_diverse" and results[0].solved:
+            if key.startswith("l2") and results[0].solved:
                 save_motion(out / f"{key}.npz", results[0], sit, 1.0, runs[0], "latent")
                 mujoco_render(out / f"{key}.npz", out / f"{key}_render.png", sit, mj, progress)
 
@@ -331,12 +340,16 @@ def run_experiments(out="out/search", seeds=20, checkpoint=None, generator=None,
     if "l2_diverse" in summary["rows"]:
         summary["goals_diverse"] = {"l2 solved with the diverse generator": summary["rows"]["l2_diverse"]["solved"],
                                     "l2 + 5 cm tolerance solved": summary["rows"]["l2_tol5_diverse"]["solved"]}
+        # The goals with the best shipped choice per situation: l1 and compare on the
+        # default generator, l2 on the diverse one with landing refinement.
+        rl2 = summary["rows"]["l2_diverse_refined"]
     times = [r["median_seconds"] for r in (rl1, rl2, lat)]
     errs = [rl1["median_error_rel"], rl2["median_error_rel"]]
     goals = {
         "latent search solves l1, l2, compare for every seed":
             (all(r["solved"] == r["runs"] for r in (rl1, rl2, lat)),
-             f"l1 {rl1['solved']}/{rl1['runs']}, l2 {rl2['solved']}/{rl2['runs']}, compare {lat['solved']}/{lat['runs']}"),
+             f"l1 {rl1['solved']}/{rl1['runs']}, l2 {rl2['solved']}/{rl2['runs']} ({rl2['row']}), "
+             f"compare {lat['solved']}/{lat['runs']}"),
         "median seconds to solve <= 1 s (l1, l2, compare)":
             (all(t is not None and t <= 1.0 for t in times),
              ", ".join("no solve" if t is None else f"{t:.3g} s" for t in times)),

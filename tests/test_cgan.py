@@ -261,3 +261,23 @@ def test_default_checkpoint_loads_if_shipped():
     gen = cgan.load_generator()
     th, w = gen.generate(np.zeros((3, gen.latent_dim)), 1.1)
     assert th.shape == (3, 3)
+
+
+def test_landing_refinement_moves_throws_onto_the_target():
+    import numpy as np
+
+    from throwing import analytic
+    from training.cgan import load_generator
+
+    plain, refined = load_generator("diverse"), load_generator("diverse", refine_steps=3)
+    rng = np.random.default_rng(0)
+    z, target = rng.uniform(-1, 1, (200, plain.latent_dim)), rng.uniform(0.8, 1.4, 200)
+    errs = []
+    for gen in (plain, refined):
+        th, w = gen.generate(z, target)
+        assert th.shape == (200, 3) and w.shape == (200, 3, 10)
+        r = analytic.simulate(th, w)
+        errs.append(np.median(np.abs(np.where(r["released"], r["landing_x"], 0.0) - target)))
+    assert errs[1] < 0.2 * errs[0] and errs[1] < 0.005
+    # the refinement is deterministic and a property of the loaded generator
+    np.testing.assert_array_equal(refined.generate(z[:5], target[:5])[1], refined.generate(z[:5], target[:5])[1])

@@ -23,6 +23,8 @@ from .errors import UserError, seed_arg
 #: (situation, shipped generator): l2 needs the throws only the "diverse" generator keeps
 #: (docs/reproduction.md, "Decision: two shipped generators").
 SEARCHES = (("l1", "default"), ("l2", "diverse"))
+#: Landing-refinement steps for the searches (beyond the paper; see `throwing search --help`).
+REFINE_STEPS = 3
 
 
 def _run(cmd, log, dry_run):
@@ -50,7 +52,7 @@ def run(out_dir="out/demo", target=1.0, seed=0, n_compare=200, video=True, dry_r
         for sit, gen in SEARCHES:
             motion = out / f"{sit}.npz"
             _, stdout = _run(["search", "--situation", sit, "--target", target, "--seed", seed, "--checkpoint", gen,
-                              "--out", motion, "--plot", out / f"{sit}_convergence.png", "--json"], log, dry_run)
+                              "--refine-steps", REFINE_STEPS, "--out", motion, "--plot", out / f"{sit}_convergence.png", "--json"], log, dry_run)
             res = json.loads(stdout)
             files += [motion, out / f"{sit}_convergence.png"]
             for ext in ("png", "mp4") if video else ("png",):

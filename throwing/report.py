@@ -117,7 +117,8 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
     if srch:
         rows = srch["rows"]
         for key, name in (("l1", "l1"), ("l2", "l2"), ("l2_diverse", "l2, `diverse` generator"),
-                          ("l2_tol5_diverse", "l2 + 5 cm landing tolerance, `diverse` generator")):
+                          ("l2_tol5_diverse", "l2 + 5 cm landing tolerance, `diverse` generator"),
+                          ("l2_diverse_refined", "l2, `diverse` generator, 3 landing-refinement steps")):
             r = rows.get(key)
             if r:
                 doc(f"| latent search {name}, target 1.0 m | objective 0 | {r['solved']}/{r['runs']} seeds solved, "
@@ -170,7 +171,7 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
             f"({srch['seeds']} seeds, {srch['seconds']:.0f} s in all):", "")
         doc(*(("#" + ln) if ln.startswith("#") else ln for ln in cm_path.read_text().splitlines()), "")
         for sit, what in (("l1", "l1"), ("l2", "l2 (best found; unsolved with the default generator)"),
-                          ("l2_diverse", "l2 with the `diverse` generator")):
+                          ("l2_diverse_refined", "l2 with the `diverse` generator and 3 landing-refinement steps")):
             if (inputs / "search" / f"{sit}_render.png").exists():
                 doc.figure(inputs / "search" / f"{sit}_render.png", f"search_{sit}.png",
                            f"Throw found by latent search for {what} (target 1.0 m); walls and floor limit in red.")

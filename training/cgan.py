@@ -43,6 +43,8 @@ from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 #: The shipped generator (trained by ``make train``); ``--checkpoint`` defaults to it.
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default"
+#: Largest change of a motion (Euclidean, over its 33 numbers [rad]) in one refinement step.
+REFINE_MAX_STEP = 0.1
 #: Shipped generators by name (any --checkpoint also takes these names).
 SHIPPED = {"default": DEFAULT_CHECKPOINT, "diverse": DEFAULT_CHECKPOINT.parent / "diverse"}
 GENERATOR_FILE = "generator.pt"  # weights + normalisation + architecture (shipped)
@@ -629,6 +631,7 @@ class GeneratorWrapper:
         self.target_range = tuple(float(v) for v in meta["target_range"])
         self.spec_fingerprint = meta["spec_fingerprint"]
         self.spec = DEFAULT_SPEC
+        self.refine_steps = 0  # set by load_generator(refine_steps=...)
 
     def generate(self, z, target, batch_size=65536):
         """Motions for latent z (N, d) in [-1, 1] and target (N,) or scalar [m].
@@ -647,8 +650,32 @@ class GeneratorWrapper:
                 tt = torch.as_tensor(target[i:i + batch_size], dtype=torch.float32, device=self.device)
                 out.append(self.torch_module(zt, tt).cpu().numpy().astype(np.float64))
         x = np.concatenate(out) if out else np.zeros((0, self.spec.motion_dim))
+        if self.refine_steps:
+            x = self.refine(x, target, self.refine_steps)
         th, w = fileio.unflatten(x, self.spec)
         return np.ascontiguousarray(th), np.ascontiguousarray(w)
+
+    def refine(self, x, target, steps):
+        """Beyond the paper: Gauss-Newton steps on the landing through the differentiable analytic
+        simulator (:class:`TorchSim`, float64). Each step moves every motion x (N, 33) by the
+        least-norm change that makes its linearised landing equal the target; the shape of
+        the throw (what the latent search selects for) is kept, its landing error shrinks."""
+        torch = _torch()
+        sim = TorchSim(self.spec, dtype=torch.float64)
+        xt = torch.as_tensor(x, dtype=torch.float64)
+        c = torch.as_tensor(target, dtype=torch.float64)
+        nj = self.spec.n_joints
+        for _ in range(steps):
+            xt.requires_grad_(True)
+            landing = sim(xt[:, :nj], xt[:, nj:].reshape(len(xt), nj, -1))["landing_x"]
+            grad, = torch.autograd.grad(landing.sum(), xt)
+            with torch.no_grad():
+                step = torch.nan_to_num(((landing - c) / (grad * grad).sum(1).clamp(min=1e-12))[:, None] * grad)
+                # A flat landing gradient would ask for a huge move: cap each step's size.
+                norm = step.norm(dim=1, keepdim=True)
+                step = step * torch.clamp(REFINE_MAX_STEP / norm.clamp(min=1e-12), max=1.0)
+                xt = (xt - step).detach()
+        return xt.numpy()
 
 
 def _resolve_checkpoint(checkpoint):
@@ -663,7 +690,8 @@ def _resolve_checkpoint(checkpoint):
     return path
 
 
-def load_generator(checkpoint=None, device="cpu", spec: TaskSpec = DEFAULT_SPEC) -> GeneratorWrapper:
+def load_generator(checkpoint=None, device="cpu", spec: TaskSpec = DEFAULT_SPEC,
+                   refine_steps: int = 0) -> GeneratorWrapper:
     """Load a trained generator: a RUN_DIR, its generator.pt, or None for the shipped default.
 
     Raises UserError (one line) on a missing/corrupt checkpoint or one of another spec or architecture.
@@ -692,7 +720,11 @@ def load_generator(checkpoint=None, device="cpu", spec: TaskSpec = DEFAULT_SPEC)
                         f"({e.__class__.__name__})") from None
     dev = _pick_device(device)
     meta = {k: v for k, v in obj.items() if k != "state_dict"}
-    return GeneratorWrapper(G.to(dev), meta, path, dev)
+    if refine_steps < 0:
+        raise UserError(f"--refine-steps must be >= 0, got {refine_steps}")
+    gen = GeneratorWrapper(G.to(dev), meta, path, dev)
+    gen.refine_steps = int(refine_steps)
+    return gen
 
 
 # ====================================================================== 7. generate / evaluate
@@ -771,7 +803,7 @@ def situation_coverage(checkpoint=None, situation="l2", target=1.0, n=20_000, se
 
 
 def evaluate(checkpoint=None, n=1000, backend="analytic", seed=0, out_dir=None, spec: TaskSpec = DEFAULT_SPEC,
-             device="cpu"):
+             device="cpu", refine_steps=0):
     """The paper's evaluation: n motions, targets U[target_range], z U[-1, 1]^d, simulated by `backend`.
 
     Error counts a motion that never releases as landing at x = 0 (the search's convention);
@@ -788,7 +820,7 @@ def evaluate(checkpoint=None, n=1000, backend="analytic", seed=0, out_dir=None, 
             raise UserError(f"--out-dir {out_dir} is not a directory")
         if not out_dir.parent.is_dir():
             raise UserError(f"output directory {out_dir.parent} does not exist")
-    gen = load_generator(checkpoint, device, spec)
+    gen = load_generator(checkpoint, device, spec, refine_steps=refine_steps)
     z, t = sample_inputs(n, gen.latent_dim, target_range=gen.target_range, seed=seed)
     th, w = gen.generate(z, t)
     res = simulate(th, w, spec)
@@ -827,9 +859,12 @@ def evaluate(checkpoint=None, n=1000, backend="analytic", seed=0, out_dir=None, 
                          "in units of the data range (uniform box: 0.289), nearest-neighbour median distance",
         },
     }
+    result["refine_steps"] = int(refine_steps)
     if out_dir is not None:
         out_dir.mkdir(exist_ok=True)
         name = "evaluation.json" if backend == "analytic" else f"evaluation_{backend}.json"
+        if refine_steps:
+            name = name.replace(".json", f"_refine{refine_steps}.json")
         fileio.save_json(out_dir / name, result)
         plot_accuracy(out_dir / (name.replace(".json", ".png")), t, xl, released, valid, result)
         result["out"] = str(out_dir / name)
@@ -892,7 +927,7 @@ def cmd_generate(args):
 
 def cmd_evaluate(args):
     r = evaluate(args.checkpoint, n=args.n, backend=args.backend, seed=args.seed, out_dir=args.out_dir,
-                 device=args.device)
+                 device=args.device, refine_steps=args.refine_steps)
     if args.json:
         print(json.dumps(r, indent=2))
     else:
@@ -943,7 +978,10 @@ def register(sub):
     p.add_argument("--n", type=int, default=1000, help="number of motions (default 1000, as the paper)")
     p.add_argument("--backend", default="analytic", help="analytic (default) or mujoco")
     p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
-    p.add_argument("--out-dir", default=None, help="write evaluation[_BACKEND].json and .png here")
+    p.add_argument("--out-dir", default=None, help="write evaluation[_BACKEND][_refineN].json and .png here")
+    p.add_argument("--refine-steps", type=int, default=0,
+                   help="beyond the paper: Gauss-Newton landing refinement steps on each generated motion "
+                        "(default 0 = the paper)")
     p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
     p.add_argument("--json", action="store_true", help="print the full result as JSON")
     p.set_defaults(func=cmd_evaluate)
