@@ -308,13 +308,16 @@ def run_experiments(out="out/search", seeds=20, checkpoint=None, generator=None,
         text = "".join(f"{k} = {json.dumps(v)}\n" for k, v in d.items())
         fileio.atomic_write(path, lambda tmp, text=text: Path(tmp).write_text(text))
         s = situations.load(path)
-        row, _, _ = run_row(f"{s.name} (target {target} m)", s, target, "latent", n_custom, generator,
-                            verify=mj, progress=None)
-        if Path(data).exists():
-            row["dataset_satisfying"], row["dataset_near_target"] = dataset_existence(s, target, data)
-        custom_rows.append(row)
-        progress(f"custom {s.name}: solved {row['solved']}/{row['runs']}, median error "
-                 f"{_fmt(row['median_error_rel'], 'pct')}")
+        gens = [(generator, "")] + ([(refined, f", {alt_checkpoint} + {REFINE_STEPS} refinement steps")]
+                                    if refined is not None else [])
+        for gen, what in gens:
+            row, _, _ = run_row(f"{s.name} (target {target} m{what})", s, target, "latent", n_custom, gen,
+                                verify=mj, progress=None)
+            if Path(data).exists() and not what:
+                row["dataset_satisfying"], row["dataset_near_target"] = dataset_existence(s, target, data)
+            custom_rows.append(row)
+            progress(f"custom {s.name}{what}: solved {row['solved']}/{row['runs']}, median error "
+                     f"{_fmt(row['median_error_rel'], 'pct')}")
     summary["rows"]["custom"] = custom_rows
 
     # ---------------------------------------------------------------- tables
@@ -326,7 +329,7 @@ def run_experiments(out="out/search", seeds=20, checkpoint=None, generator=None,
     if any("dataset_satisfying" in r for r in custom_rows):
         md += ["Dataset motions within 3 cm of the target that satisfy the situation's kinematic terms: "
                + ", ".join(f"{r['row']}: {r.get('dataset_satisfying')}/{r.get('dataset_near_target')}"
-                           for r in custom_rows), ""]
+                           for r in custom_rows if "dataset_satisfying" in r), ""]
     md += [f"Generator: {gen_name}. Seeds 0..{len(seeds) - 1}. Total wall time "
            f"{time.perf_counter() - t_start:.0f} s."]
     text = "\n".join(md) + "\n"
