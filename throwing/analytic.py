@@ -27,6 +27,13 @@ RESULT_FIELDS = (
 )
 
 
+def sample_candidates(rng, n, weight_range, spec: TaskSpec = DEFAULT_SPEC):
+    """n uniform candidates: theta_init (n, 3) in the joint limits, weights (n, 3, J)."""
+    th = rng.uniform(spec.array("joint_min"), spec.array("joint_max"), (n, spec.n_joints))
+    w = rng.uniform(weight_range[0], weight_range[1], (n, spec.n_joints, spec.n_primitives))
+    return th, w
+
+
 def landing(p0, v0, gravity: float, plane: float = 0.0):
     """Exact ballistic landing on z = plane (going down) from position p0 (N, 2) and velocity v0 (N, 2).
 

@@ -44,9 +44,7 @@ def _rate(fn, n, min_seconds=0.5):
 
 
 def _candidates(n, weight_range, seed=0, spec=DEFAULT_SPEC):
-    from training.dataset import sample_candidates
-
-    return sample_candidates(np.random.default_rng(seed), n, weight_range, spec)
+    return analytic.sample_candidates(np.random.default_rng(seed), n, weight_range, spec)
 
 
 def bench_analytic(n=100_000, n_naive=300):

@@ -474,8 +474,7 @@ def sample_valid(n: int, seed: int = 0, spec: TaskSpec = DEFAULT_SPEC):
     ths, ws, have = [], [], 0
     while have < n:
         c = max(4 * n * 70, 10000)
-        th = rng.uniform(spec.joint_min, spec.joint_max, (c, 3))
-        w = rng.uniform(*spec.weight_range, (c, 3, spec.n_primitives))
+        th, w = analytic.sample_candidates(rng, c, spec.weight_range, spec)
         v = analytic.simulate(th, w, spec)["valid"]
         ths.append(th[v])
         ws.append(w[v])

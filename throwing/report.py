@@ -210,13 +210,13 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
     return out
 
 
-def diversity_sheet(out, target=1.1, n=6, seed=0, checkpoint=None):
+def diversity_sheet(out, target=1.1, n=6, seed=0, checkpoint=None, allow_extrapolation=False):
     """Render n latent samples for one target, stacked into one PNG (analytic backend)."""
     import tempfile
 
     import imageio.v2 as iio
 
-    from training.cgan import load_generator
+    from training.cgan import check_targets, load_generator
 
     from . import render
 
@@ -224,9 +224,7 @@ def diversity_sheet(out, target=1.1, n=6, seed=0, checkpoint=None):
     if out.suffix.lower() != ".png":
         raise UserError(f"--out must be a .png file, got {out.name}")
     gen = load_generator(checkpoint)
-    lo, hi = gen.target_range
-    if not lo <= target <= hi:
-        raise UserError(f"--target {target} is outside the generator's range [{lo}, {hi}]")
+    check_targets([target], gen, allow_extrapolation)
     rng = np.random.default_rng(seed)
     z = rng.uniform(-1, 1, (n, gen.latent_dim))
     th, w = gen.generate(z, np.full(n, target))
@@ -257,7 +255,7 @@ def cmd_report(args):
 def cmd_diversity(args):
     if args.n < 2 or args.n % 2:
         raise UserError("--n must be an even number >= 2")
-    print(f"wrote {diversity_sheet(args.out, args.target, args.n, args.seed, args.checkpoint)}")
+    print(f"wrote {diversity_sheet(args.out, args.target, args.n, args.seed, args.checkpoint, args.allow_extrapolation)}")
 
 
 def register(sub):
@@ -279,4 +277,6 @@ def register(sub):
     p.add_argument("--n", type=int, default=6, help="number of samples, even (default 6)")
     p.add_argument("--seed", type=seed_arg, default=0, help="seed of the latent samples (default 0)")
     p.add_argument("--checkpoint", default=None, help="generator RUN_DIR (default: the shipped one)")
+    p.add_argument("--allow-extrapolation", action="store_true",
+                   help="allow a target outside the range the generator was trained on")
     p.set_defaults(func=cmd_diversity)

@@ -23,6 +23,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from throwing import analytic, fileio, primitives
+from throwing.analytic import sample_candidates
 from throwing.errors import Interrupted, UserError, seed_arg
 from throwing.spec import DEFAULT_SPEC, PAPER_WEIGHT_RANGE, TaskSpec
 
@@ -60,13 +61,6 @@ class DataConfig:
         q = np.full(self.n_bins, self.size // self.n_bins)
         q[: self.size % self.n_bins] += 1
         return q
-
-
-def sample_candidates(rng, n, weight_range, spec: TaskSpec = DEFAULT_SPEC):
-    """n uniform candidates: theta_init (n, 3) in the joint limits, weights (n, 3, J)."""
-    th = rng.uniform(spec.array("joint_min"), spec.array("joint_max"), (n, spec.n_joints))
-    w = rng.uniform(weight_range[0], weight_range[1], (n, spec.n_joints, spec.n_primitives))
-    return th, w
 
 
 def screen_chunk(args):
