@@ -6,13 +6,15 @@ PY       := $(VENV)/bin/python
 THROWING := $(VENV)/bin/throwing
 OUT      ?= out
 SEED     ?= 0
+# Seed of the held-out reference throws of `make coverage` (the training data uses SEED).
+HELDOUT_SEED ?= 7
 # Extra arguments for the paper-scale training, e.g. TRAIN_ARGS="--max-steps 200" for a plumbing check.
 TRAIN_ARGS ?=
 export MUJOCO_GL ?= osmesa
 
 STAMP := $(VENV)/.installed
 
-.PHONY: install sysdeps test demo data data-paper primitives train train-diverse evaluate search compare render bench report reproduce sweep model clean help
+.PHONY: install sysdeps test demo data data-paper data-heldout coverage primitives train train-diverse train-flow evaluate search compare render bench report reproduce sweep model clean help
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | column -t -s "$$(printf '\t')"
@@ -44,6 +46,15 @@ data-paper: install  ## the paper-scale dataset (282,500 levelled motions) -> ou
 	@mkdir -p $(OUT)
 	$(THROWING) data --size 282500 --seed $(SEED) --out $(OUT)/data_paper.npz
 
+data-heldout: install $(OUT)/data_heldout.npz  ## held-out reference throws for the coverage battery (282,500, seed 7) -> out/data_heldout.npz
+
+$(OUT)/data_heldout.npz: | $(STAMP)
+	@mkdir -p $(@D)
+	$(THROWING) data --size 282500 --seed $(HELDOUT_SEED) --out $@
+
+coverage: install $(OUT)/data_heldout.npz  ## coverage battery of every shipped generator, with and without 3 refinement steps -> out/coverage/
+	$(THROWING) coverage --data $(OUT)/data_heldout.npz --refine-steps 0 3 --seed $(SEED) --out-dir $(OUT)/coverage
+
 primitives: install  ## figure of the 10 motion primitives -> out/figures/primitives.png
 	@mkdir -p $(OUT)/figures
 	$(PY) -c "from throwing import primitives; primitives.plot('$(OUT)/figures/primitives.png')"
@@ -52,6 +63,10 @@ primitives: install  ## figure of the 10 motion primitives -> out/figures/primit
 $(OUT)/data.npz: | $(STAMP)
 	@mkdir -p $(@D)
 	$(THROWING) data --size 60000 --seed $(SEED) --out $@
+
+$(OUT)/data_paper.npz: | $(STAMP)
+	@mkdir -p $(@D)
+	$(THROWING) data --size 282500 --seed $(SEED) --out $@
 
 compare: install $(OUT)/data.npz  ## analytic vs MuJoCo on 1,000 dataset throws -> out/compare/
 	$(THROWING) compare --data $(OUT)/data.npz --n 1000 --seed $(SEED) --out-dir $(OUT)/compare
@@ -93,6 +108,15 @@ train-diverse: install $(OUT)/data.npz  ## train the shipped "diverse" generator
 	  $(CURDIR)/training/checkpoints/diverse/
 	$(THROWING) evaluate --checkpoint diverse --n 1000 --backend analytic --out-dir training/checkpoints/diverse
 	$(THROWING) evaluate --checkpoint diverse --n 1000 --backend mujoco --out-dir training/checkpoints/diverse
+
+train-flow: install $(OUT)/data_paper.npz  ## train the shipped "flow" generator (conditional neural spline flow, ~30 min on 1 core)
+	$(THROWING) train --data $(OUT)/data_paper.npz --out $(OUT)/run-flow --config flow --seed $(SEED) \
+	  --device $(or $(DEVICE),cpu) $$(test -f $(OUT)/run-flow/state.pt && echo --resume)
+	@mkdir -p training/checkpoints/flow
+	cd $(OUT)/run-flow && cp generator.pt config.json dataset_meta.json losses.csv losses.png \
+	  $(CURDIR)/training/checkpoints/flow/
+	$(THROWING) evaluate --checkpoint flow --n 1000 --backend analytic --out-dir training/checkpoints/flow
+	$(THROWING) evaluate --checkpoint flow --n 1000 --backend mujoco --out-dir training/checkpoints/flow
 
 evaluate: install  ## accuracy of the shipped generator (1000 motions) on both backends
 	$(THROWING) evaluate --n 1000 --backend analytic --out-dir training/checkpoints/default

@@ -19,7 +19,7 @@ def bench_search(quick=False, checkpoint=None):
     sit = situations.load("compare")
     rows = []
     try:
-        from training.cgan import load_generator
+        from training.generators import load_generator
 
         gen = load_generator(checkpoint)
     except (UserError, ImportError) as e:

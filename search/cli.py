@@ -20,16 +20,17 @@ from . import engine, situations
 
 def cmd_situations(args):
     rows = []
-    for name in situations.builtin_names():
+    battery = situations.battery_names()
+    for name in situations.builtin_names() + battery:
         s = situations.load(name)
         keys = {k: v for k, v in s.to_dict().items() if k not in ("name", "description") and v is not None}
-        rows.append({"name": name, "description": s.description, "keys": keys,
+        rows.append({"name": name, "description": s.description, "keys": keys, "battery": name in battery,
                      "path": str(situations.BUILTIN_DIR / f"{name}.toml")})
     if args.json:
         print(json.dumps(rows, indent=2))
         return
     for r in rows:
-        print(f"{r['name']}: {r['description']}")
+        print(f"{r['name']}{' [coverage battery]' if r['battery'] else ''}: {r['description']}")
         print("    " + ", ".join(f"{k} = {v}" for k, v in r["keys"].items()))
     print("Use --situation NAME or --situation PATH.toml (keys: "
           + ", ".join(f.name for f in situations.dataclasses.fields(situations.Situation)) + ").")
@@ -105,7 +106,7 @@ def cmd_search(args):
         raise UserError(f"--target must be finite, got {args.target}")
     gen = None
     if args.space == "latent":
-        from training.cgan import load_generator
+        from training.generators import load_generator
 
         gen = load_generator(args.checkpoint, device="cpu", refine_steps=args.refine_steps)
     elif args.checkpoint is not None:
@@ -141,7 +142,8 @@ def cmd_search(args):
 
 def register(sub):
     p = sub.add_parser("situations", help="list the built-in situations",
-                       description="List the built-in situations (name, description, keys).")
+                       description="List the built-in situations and the coverage battery's "
+                                   "(battery/NAME; name, description, keys).")
     p.add_argument("--json", action="store_true", help="print as JSON")
     p.set_defaults(func=cmd_situations)
 
@@ -172,10 +174,11 @@ def register(sub):
     p.add_argument("--no-verify", action="store_true",
                    help="do not re-simulate the found motion on the other backend")
     p.add_argument("--checkpoint", default=None,
-                   help="generator: default | diverse (shipped) or a RUN_DIR (default: default)")
-    p.add_argument("--refine-steps", type=int, default=0,
+                   help="generator: a shipped name (see 'throwing coverage') or a RUN_DIR (default: the default generator)")
+    p.add_argument("--refine-steps", type=int, default=engine.DEFAULT_REFINE_STEPS,
                    help="beyond the paper: Gauss-Newton steps that move each generated motion onto its "
-                        "target landing through the analytic simulator (default 0 = the paper)")
+                        f"target landing through the analytic simulator (default {engine.DEFAULT_REFINE_STEPS}; "
+                        "0 = the paper)")
     p.add_argument("--out", required=True, help="output MOTION.npz")
     p.add_argument("--plot", default=None, help="also write the convergence curve to this PNG")
     p.add_argument("--json", action="store_true", help="print a JSON summary")

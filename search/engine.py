@@ -41,6 +41,9 @@ POPSIZE = 64
 """Candidates per CMA-ES update (the paper's 64)."""
 MAX_UPDATES = 100
 """Default budget in CMA-ES updates (budget in evaluations = updates x popsize)."""
+DEFAULT_REFINE_STEPS = 0
+"""Landing-refinement steps applied to every generated candidate by default (``--refine-steps``;
+0 = the paper's method). Chosen by the battery (docs/reproduction.md, "One default")."""
 
 
 def tanh_map(y):
@@ -328,7 +331,7 @@ def search(situation: Situation, target, space="latent", backend="analytic", see
     """One search; returns (SearchResult, space object). Loads the generator if needed."""
     if space == "latent":
         if generator is None:
-            from training.cgan import load_generator
+            from training.generators import load_generator
 
             generator = load_generator(checkpoint, device="cpu")
         target = check_target(target, space, generator, spec)

@@ -178,7 +178,7 @@ def dataset_existence(situation, target, data_path, tol=0.03):
     return int(ok.sum()), int(near.sum())
 
 
-#: Landing-refinement steps of the extra rows (training.cgan.GeneratorWrapper.refine; beyond the paper).
+#: Landing-refinement steps of the extra rows (training.generators.refine; beyond the paper).
 REFINE_STEPS = 3
 
 
@@ -189,7 +189,7 @@ def run_experiments(out="out/search", seeds=20, checkpoint=None, generator=None,
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if generator is None:
-        from training.cgan import load_generator
+        from training.generators import load_generator
 
         generator = load_generator(checkpoint)
     gen_name = str(getattr(generator, "checkpoint", type(generator).__name__))
@@ -234,7 +234,7 @@ def run_experiments(out="out/search", seeds=20, checkpoint=None, generator=None,
     # keeps them (docs/reproduction.md, cWGAN-GP). l2 + a 5 cm landing tolerance recovers accuracy.
     diverse = refined = None
     if alt_checkpoint is not None and generator_is_default:
-        from training.cgan import load_generator
+        from training.generators import load_generator
 
         try:
             diverse = load_generator(alt_checkpoint)

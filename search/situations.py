@@ -2,8 +2,11 @@
 
 Keys (all optional): name, description, joint_angle_weight (default 10), velocity_max [3]
 (rad/s, symmetric), floor_min_height (m), behind_x_min (m), front_x_max (m),
-landing_tolerance (m). Unknown keys and wrong types are errors naming the key.
-Built-in situations live in ``search/situations/*.toml``.
+landing_tolerance (m), targets [m] (the coverage battery's targets; search ignores it).
+Unknown keys and wrong types are errors naming the key.
+Built-in situations live in ``search/situations/*.toml``; the coverage battery's extra ones in
+``search/situations/battery/*.toml`` (loaded as ``battery/NAME``). The battery's cells are
+(situation, target) for every situation file, built-in or battery, with a ``targets`` key.
 """
 
 from __future__ import annotations
@@ -15,8 +18,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from throwing.errors import UserError
+from throwing.spec import DEFAULT_SPEC
 
 BUILTIN_DIR = Path(__file__).parent / "situations"
+#: The coverage battery's situations (beside the built-ins), loaded by the name ``battery/NAME``.
+BATTERY_DIR = BUILTIN_DIR / "battery"
 
 
 @dataclass(frozen=True)
@@ -39,6 +45,8 @@ class Situation:
     """l_lim2: penalty on elbow, wrist or tip with x above this [m] (an obstacle in front)."""
     landing_tolerance: float | None = None
     """Adds max(|landing - target| - tolerance, 0) once per motion [m]."""
+    targets: tuple[float, ...] | None = None
+    """The targets [m] the coverage battery tries this situation at; search ignores it."""
 
     def to_dict(self) -> dict:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
@@ -75,6 +83,15 @@ def from_dict(d: dict, where: str = "situation") -> Situation:
             if min(vals) <= 0:
                 raise UserError(f"{where}: key 'velocity_max' must be positive")
             out[key] = vals
+        elif key == "targets":
+            lo, hi = DEFAULT_SPEC.target_range
+            if not isinstance(value, list) or not value:
+                raise UserError(f"{where}: key 'targets' must be a non-empty list of numbers [m]")
+            vals = tuple(_number(key, v, where) for v in value)
+            if not all(lo <= v <= hi for v in vals):
+                raise UserError(f"{where}: key 'targets' must lie inside the target range [{lo}, {hi}] m, "
+                                f"got {list(vals)}")
+            out[key] = vals
         else:
             out[key] = _number(key, value, where)
     if out.get("landing_tolerance", 0.0) < 0:
@@ -86,12 +103,18 @@ def builtin_names() -> list[str]:
     return sorted(p.stem for p in BUILTIN_DIR.glob("*.toml"))
 
 
+def battery_names() -> list[str]:
+    """The battery's own situations as load names, ``battery/NAME``, sorted."""
+    return sorted(f"{BATTERY_DIR.name}/{p.stem}" for p in BATTERY_DIR.glob("*.toml"))
+
+
 def load(name_or_path) -> Situation:
-    """A built-in situation by name (e.g. 'l1') or a TOML file by path."""
+    """A built-in situation by name (e.g. 'l1' or 'battery/front_040') or a TOML file by path."""
     s = str(name_or_path)
-    path = BUILTIN_DIR / f"{s}.toml" if s in builtin_names() else Path(s)
+    path = BUILTIN_DIR / f"{s}.toml" if s in builtin_names() + battery_names() else Path(s)
     if not path.exists():
-        raise UserError(f"situation '{s}' is neither a built-in ({', '.join(builtin_names())}) nor a file")
+        raise UserError(f"situation '{s}' is neither a built-in ({', '.join(builtin_names())}, "
+                        f"battery/NAME) nor a file")
     try:
         with open(path, "rb") as f:
             d = tomllib.load(f)
@@ -101,3 +124,19 @@ def load(name_or_path) -> Situation:
         raise UserError(f"situation file {path} cannot be read: {e.strerror}") from None
     d.setdefault("name", path.stem)
     return from_dict(d, where=f"situation file {path}")
+
+
+def cell_id(situation: Situation, target) -> str:
+    """A battery cell's name, 'NAME@D' with D [m] to the centimetre, e.g. 'front_040@0.85'."""
+    return f"{situation.name}@{float(target):.2f}"
+
+
+def battery_cells() -> list[tuple[Situation, float, Path]]:
+    """The coverage battery: (situation, target [m], file) for every target of every built-in and
+    battery situation file with a ``targets`` key; files in name order, targets in file order."""
+    cells = []
+    for name in builtin_names() + battery_names():
+        path = BUILTIN_DIR / f"{name}.toml"
+        s = load(name)
+        cells += [(s, t, path) for t in s.targets or ()]
+    return cells

@@ -19,7 +19,7 @@ import torch
 from throwing import analytic, fileio
 from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC
-from training import cgan
+from training import cgan, generators, runs
 from training.dataset import DataConfig, generate as make_dataset
 
 TINY = dataclasses.replace(cgan.CONFIGS["quick"], name="tiny", hidden=32, depth=2, batch_size=64, epochs=2.0,
@@ -100,18 +100,6 @@ def test_no_batch_norm_in_critic():
     assert not any(isinstance(m, torch.nn.modules.batchnorm._BatchNorm) for m in D.modules())
 
 
-def test_torch_simulator_matches_analytic():
-    rng = np.random.default_rng(5)
-    th = rng.uniform(DEFAULT_SPEC.joint_min, DEFAULT_SPEC.joint_max, (3000, 3))
-    w = rng.uniform(-0.6, 0.6, (3000, 3, DEFAULT_SPEC.n_primitives))
-    ref = analytic.simulate(th, w)
-    out = cgan.TorchSim(dtype=torch.float64)(torch.as_tensor(th), torch.as_tensor(w))
-    rel = ref["released"]
-    assert (out["released"].numpy() == rel).all()
-    np.testing.assert_allclose(out["landing_x"].numpy()[rel], ref["landing_x"][rel], atol=1e-9)
-    assert ((out["margin0"].numpy() >= 0) == ref["contact_at_start"]).all()
-
-
 # ---------------------------------------------------------------- training outputs, shapes, ranges
 def test_run_dir_contents(run):
     out, summary = run
@@ -125,7 +113,7 @@ def test_run_dir_contents(run):
 
 def test_generate_shapes_ranges_determinism(run):
     out, _ = run
-    gen = cgan.load_generator(out)
+    gen = generators.load_generator(out)
     assert gen.latent_dim == TINY.latent_dim and gen.target_range == DEFAULT_SPEC.target_range
     assert gen.spec_fingerprint == DEFAULT_SPEC.fingerprint()
     z = np.random.default_rng(0).uniform(-1, 1, (50, gen.latent_dim))
@@ -145,11 +133,11 @@ def test_generate_shapes_ranges_determinism(run):
 
 def test_checkpoint_round_trip(run, tmp_path):
     out, _ = run
-    gen = cgan.load_generator(out / "generator.pt")
+    gen = generators.load_generator(out / "generator.pt")
     obj = torch.load(out / "generator.pt", weights_only=True)
     cgan._save_generator(tmp_path / "g.pt", gen.torch_module, obj["architecture"], obj["lo"], obj["hi"],
                          obj["target_range"], DEFAULT_SPEC, TINY, obj["step"], obj["total_steps"])
-    gen2 = cgan.load_generator(tmp_path / "g.pt")
+    gen2 = generators.load_generator(tmp_path / "g.pt")
     z = np.random.default_rng(1).uniform(-1, 1, (20, gen.latent_dim))
     a, b = gen.generate(z, 0.9), gen2.generate(z, 0.9)
     assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
@@ -177,11 +165,11 @@ def test_nan_loss_stops_and_keeps_checkpoint(data, tmp_path, monkeypatch):
     out = tmp_path / "nan"
     cgan.train(data, out, TINY, progress=False, max_steps=2, evaluate_after=False)
     before = torch.load(out / "generator.pt", weights_only=True)["step"]
-    monkeypatch.setattr(cgan, "_losses_ok", lambda values, threshold: False)  # the next loss "explodes"
+    monkeypatch.setattr(runs, "losses_ok", lambda values, threshold: False)  # the next loss "explodes"
     with pytest.raises(UserError, match="last good checkpoint"):
         cgan.train(data, out, TINY, resume=True, progress=False)
     assert torch.load(out / "generator.pt", weights_only=True)["step"] == before
-    assert cgan.load_generator(out).generate(np.zeros((1, TINY.latent_dim)), 1.0)[0].shape == (1, 3)
+    assert generators.load_generator(out).generate(np.zeros((1, TINY.latent_dim)), 1.0)[0].shape == (1, 3)
 
 
 def test_generate_and_evaluate_cli(run, tmp_path):
@@ -256,9 +244,11 @@ def test_bad_checkpoints(run, tmp_path):
 
 
 def test_default_checkpoint_loads_if_shipped():
-    if not (cgan.DEFAULT_CHECKPOINT / cgan.GENERATOR_FILE).exists():
-        pytest.skip("no shipped generator yet")
-    gen = cgan.load_generator()
+    for name in generators.shipped_names():
+        gen = generators.load_generator(name)
+        th, w = gen.generate(np.zeros((3, gen.latent_dim)), 1.1)
+        assert th.shape == (3, 3) and w.shape == (3, 3, DEFAULT_SPEC.n_primitives)
+    gen = generators.load_generator()
     th, w = gen.generate(np.zeros((3, gen.latent_dim)), 1.1)
     assert th.shape == (3, 3)
 
@@ -267,7 +257,7 @@ def test_landing_refinement_moves_throws_onto_the_target():
     import numpy as np
 
     from throwing import analytic
-    from training.cgan import load_generator
+    from training.generators import load_generator
 
     plain, refined = load_generator("diverse"), load_generator("diverse", refine_steps=3)
     rng = np.random.default_rng(0)

@@ -216,7 +216,7 @@ def diversity_sheet(out, target=1.1, n=6, seed=0, checkpoint=None, allow_extrapo
 
     import imageio.v2 as iio
 
-    from training.cgan import check_targets, load_generator
+    from training.generators import check_targets, load_generator
 
     from . import render
 

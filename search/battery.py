@@ -1,0 +1,107 @@
+"""`throwing search-battery`: the latent search, as a user runs it, on every cell of the battery.
+
+For each (situation, target) cell of :func:`search.situations.battery_cells` and each seed it
+runs exactly what ``throwing search --situation FILE --target D --seed S`` runs with no other
+flag (the default generator, the default refinement, budget and popsize), and reports per cell
+the solved share, the median and p90 wall seconds and evaluations to a solution, and the median
+landing error of the solutions. ``--checkpoint`` / ``--refine-steps`` compare other generators
+under the same loop.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+import numpy as np
+
+from throwing import fileio
+from throwing.errors import UserError
+
+from . import engine, situations
+
+
+def run(checkpoint=None, refine_steps=None, seeds=20, cells=None, progress=True) -> dict:
+    """Search every battery cell (or those named in `cells`: 'file@target' or file names) for `seeds` seeds.
+
+    Returns {"generator", "refine_steps", "seeds", "cells": [{cell, situation, target, solved,
+    runs, seconds_median, seconds_p90, evaluations_median, landing_error_median_cm}], "all_solved"}.
+    """
+    from tqdm import tqdm
+
+    from training.generators import load_generator
+
+    if seeds < 1:
+        raise UserError(f"--seeds must be at least 1, got {seeds}")
+    refine = engine.DEFAULT_REFINE_STEPS if refine_steps is None else int(refine_steps)
+    gen = load_generator(checkpoint, refine_steps=refine)
+    todo = situations.battery_cells()
+    if cells:
+        want = set(cells)
+        todo = [c for c in todo if c[0].name in want or situations.cell_id(c[0], c[1]) in want]
+        if not todo:
+            raise UserError(f"--cells {' '.join(cells)} matches no battery cell (e.g. front_040@0.85)")
+    rows = []
+    bar = tqdm(total=len(todo) * seeds, desc=f"search-battery {gen.name}", unit="search", disable=not progress,
+               file=sys.stderr)
+    for sit, target, path in todo:
+        secs, evals, errs, solved = [], [], [], 0
+        for seed in range(seeds):
+            t0 = time.perf_counter()
+            res, _ = engine.search(sit, target, generator=gen, seed=seed)
+            wall = time.perf_counter() - t0
+            if res.solved:
+                solved += 1
+                secs.append(wall)
+                evals.append(res.evaluations)
+                errs.append(abs(res.landing_x - target) * 100)
+            bar.update(1)
+        q = lambda a, p: float(np.percentile(a, p)) if a else None
+        rows.append({"cell": situations.cell_id(sit, target), "situation": sit.name, "target": target, "solved": solved,
+                     "runs": seeds, "seconds_median": q(secs, 50), "seconds_p90": q(secs, 90),
+                     "evaluations_median": q(evals, 50), "landing_error_median_cm": q(errs, 50)})
+    bar.close()
+    return {"generator": gen.name, "family": gen.family, "refine_steps": refine, "seeds": seeds, "cells": rows,
+            "all_solved": all(r["solved"] == r["runs"] for r in rows),
+            "definition": "throwing search --situation FILE --target D --seed S with no other flag "
+                          "(seconds: wall time of the whole search, generator loaded once)"}
+
+
+def format_table(result) -> str:
+    lines = [f"{result['generator']} ({result['family']}), refine steps {result['refine_steps']}, "
+             f"{result['seeds']} seeds per cell",
+             f"{'cell':<20} {'solved':>7} {'median s':>9} {'p90 s':>7} {'evals':>6} {'landing err':>11}"]
+    f = lambda v, fmt: format("-", ">" + fmt.split(".")[0]) if v is None else format(v, fmt)
+    for r in result["cells"]:
+        lines.append(f"{r['cell']:<20} {r['solved']:>3}/{r['runs']:<3} {f(r['seconds_median'], '9.3f')} "
+                     f"{f(r['seconds_p90'], '7.3f')} {f(r['evaluations_median'], '6.0f')} "
+                     f"{f(r['landing_error_median_cm'], '8.2f') + ' cm' if r['solved'] else '-':>11}")
+    return "\n".join(lines)
+
+
+def cmd_search_battery(args):
+    if args.out is not None:
+        fileio.check_writable(args.out)
+    result = run(args.checkpoint, args.refine_steps, args.seeds, args.cells, progress=not (args.quiet or args.json))
+    if args.out is not None:
+        fileio.save_json(args.out, result)
+    print(json.dumps(result, indent=2) if args.json else format_table(result))
+    return 0 if result["all_solved"] else 1
+
+
+def register(sub):
+    p = sub.add_parser("search-battery", help="the default latent search on every battery cell, many seeds",
+                       description="Run 'throwing search --situation FILE --target D --seed S' (no other flag) "
+                                   "on every cell of the coverage battery (search/situations/battery) for "
+                                   "--seeds seeds: solved share, seconds and evaluations per cell. Exit 0 when "
+                                   "every run solved, 1 otherwise.")
+    p.add_argument("--checkpoint", default=None, help="generator (default: the default generator)")
+    p.add_argument("--refine-steps", type=int, default=None,
+                   help=f"landing refinement steps (default: the search's default, {engine.DEFAULT_REFINE_STEPS})")
+    p.add_argument("--seeds", type=int, default=20, help="seeds 0..N-1 per cell (default 20)")
+    p.add_argument("--cells", nargs="+", default=None, help="only these cells: situation names or cell ids NAME@D (e.g. front_040@0.85)")
+    p.add_argument("--out", default=None, help="also write the result as JSON here")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_search_battery)

@@ -1,0 +1,85 @@
+"""`throwing train`: one command for every generator family.
+
+Each family module (:data:`training.generators.FAMILIES`) defines ``CONFIGS`` (name -> frozen
+config dataclass with ``seed`` and ``epochs`` fields), ``DEFAULT_CONFIG`` and
+``train(data, run_dir, config, resume, device, progress, max_steps) -> summary``. Config names
+are unique across families, so ``--config`` alone picks the family; ``--family`` checks it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import json
+
+from throwing.errors import UserError, seed_arg
+
+from .generators import FAMILIES
+
+#: The config `throwing train` uses without --config: the recipe of the default generator.
+DEFAULT_TRAIN_CONFIG = "quick"
+
+
+def family_configs() -> dict:
+    """{config name: (family, module)} over every family."""
+    out = {}
+    for family, modname in FAMILIES.items():
+        mod = importlib.import_module(modname)
+        for name in mod.CONFIGS:
+            out[name] = (family, mod)
+    return out
+
+
+def cmd_train(args):
+    configs = family_configs()
+    name = args.config or DEFAULT_TRAIN_CONFIG
+    if args.family is not None and args.family not in FAMILIES:
+        raise UserError(f"unknown --family '{args.family}' (choose from {', '.join(FAMILIES)})")
+    if args.config is None and args.family is not None:
+        name = importlib.import_module(FAMILIES[args.family]).DEFAULT_CONFIG
+    if name not in configs:
+        raise UserError(f"unknown config '{name}' (choose from {', '.join(configs)})")
+    family, mod = configs[name]
+    if args.family is not None and args.family != family:
+        raise UserError(f"config '{name}' belongs to family '{family}', not '{args.family}'")
+    config = dataclasses.replace(mod.CONFIGS[name], seed=args.seed)
+    if args.epochs is not None:
+        if not args.epochs > 0:
+            raise UserError(f"--epochs must be positive, got {args.epochs}")
+        config = dataclasses.replace(config, epochs=args.epochs)
+    if args.max_steps is not None and args.max_steps <= 0:
+        raise UserError(f"--max-steps must be positive, got {args.max_steps}")
+    summary = mod.train(args.data, args.out, config, resume=args.resume, device=args.device,
+                        progress=not args.quiet, max_steps=args.max_steps)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        line = (f"{family} {name}: {summary['steps']}/{summary['total_steps']} steps in "
+                f"{summary['seconds']:.0f} s -> {args.out}")
+        ev = summary.get("evaluation")
+        if ev:
+            line += (f"; analytic: mean error {ev['mean_error_pct']:.2f} % ({ev['mean_error_cm']:.2f} cm), "
+                     f"valid {ev['valid_fraction']:.1%}, drop {ev['drop_fraction']:.1%}")
+        print(line)
+
+
+def register(sub):
+    names = ", ".join(f"{n} ({f})" for n, (f, _) in family_configs().items())
+    p = sub.add_parser("train", help="train a generator (cWGAN-GP or conditional flow)",
+                       description="Train a generator on a dataset from 'throwing data'. RUN_DIR gets "
+                                   "generator.pt, state.pt, config.json, losses.csv, losses.png and "
+                                   "evaluation.json. Ctrl-C saves a checkpoint; --resume continues it. "
+                                   f"Configs (family): {names}.")
+    p.add_argument("--data", required=True, help="DATA.npz from 'throwing data'")
+    p.add_argument("--out", required=True, help="run directory")
+    p.add_argument("--family", default=None, help=f"{' | '.join(FAMILIES)} (default: the config's family)")
+    p.add_argument("--config", default=None,
+                   help=f"training recipe (default {DEFAULT_TRAIN_CONFIG}, or the family's default with --family)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
+    p.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR from its last checkpoint")
+    p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
+    p.add_argument("--epochs", type=float, default=None, help="override the config's epochs")
+    p.add_argument("--max-steps", type=int, default=None, help="stop (resumably) after this many steps")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.set_defaults(func=cmd_train)

@@ -1,0 +1,209 @@
+"""Generate and evaluate motions with any generator family (``throwing generate|evaluate``).
+
+:func:`evaluate` is the paper's accuracy evaluation (Fig. "Relationship between the target
+positions and the flying distance"): n motions, targets U[target_range], z ~ U[-1, 1]^d, each
+simulated on a backend; mean landing error, valid / drop fractions, the spread of the motions
+for one target. It knows nothing of the family: it uses :mod:`training.generators`.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from throwing import fileio
+from throwing.errors import UserError, seed_arg
+from throwing.spec import DEFAULT_SPEC, TaskSpec
+
+from .generators import check_targets, load_generator, sample_inputs
+
+def generate(checkpoint, n, out, target=None, target_range=None, seed=0, allow_extrapolation=False,
+             device="cpu"):
+    """Write n generated motions (theta_init, weights, target, z) to `out`; returns the path."""
+    if n <= 0:
+        raise UserError(f"--n must be positive, got {n}")
+    if target_range is not None and not target_range[0] <= target_range[1]:
+        raise UserError(f"--target-range A B needs A <= B, got {target_range}")
+    out = fileio.check_writable(out)
+    gen = load_generator(checkpoint, device)
+    if target is not None:
+        check_targets([target], gen, allow_extrapolation)
+    else:
+        check_targets(list(target_range), gen, allow_extrapolation)
+    z, t = sample_inputs(n, gen.latent_dim, target, target_range, seed)
+    th, w = gen.generate(z, t)
+    meta = {"kind": "throwing-motions", "source": "generate", "checkpoint": str(gen.checkpoint),
+            "spec_fingerprint": gen.spec_fingerprint, "seed": seed, "latent_dim": gen.latent_dim}
+    fileio.save_npz(out, meta=meta, theta_init=th, weights=w, target=t, z=z)
+    return out
+
+
+#: A throw "drops the ball" (the paper's failure case) when it never releases, or lands short of
+#: the target by more than this fraction of the target (released far too early).
+DROP_SHORT_FRACTION = 0.2
+
+
+def diversity_for_target(gen, target, n=200, seed=0, dataset_std=None):
+    """Spread of generated motions for one fixed target across z, in units of the data range.
+
+    std_mean: per-dimension standard deviation averaged over the 33 dimensions, u = (x - lo) / (hi - lo)
+    (uniform on the whole box: 0.289); nn_median: median nearest-neighbour distance in u.
+    """
+    z, t = sample_inputs(n, gen.latent_dim, target=target, seed=seed + 7)
+    th, w = gen.generate(z, t)
+    lo, hi = np.asarray(gen.meta["lo"]), np.asarray(gen.meta["hi"])
+    u = (fileio.flatten(th, w) - lo) / (hi - lo)
+    d2 = ((u[:, None] - u[None]) ** 2).sum(-1)
+    np.fill_diagonal(d2, np.inf)
+    out = {"target": float(target), "n": int(n), "std_mean": float(u.std(0).mean()),
+           "std_min": float(u.std(0).min()), "nn_median": float(np.median(np.sqrt(d2.min(1)))),
+           "theta_init_std_deg": np.degrees(th.std(0)).round(2).tolist()}
+    return out, th, w
+
+
+def evaluate(checkpoint=None, n=1000, backend="analytic", seed=0, out_dir=None, spec: TaskSpec = DEFAULT_SPEC,
+             device="cpu", refine_steps=0):
+    """The paper's evaluation: n motions, targets U[target_range], z U[-1, 1]^d, simulated by `backend`.
+
+    Error counts a motion that never releases as landing at x = 0 (the search's convention);
+    the error over released throws only is reported beside it.
+    """
+    from throwing.backends import get_backend
+
+    if n <= 0:
+        raise UserError(f"--n must be positive, got {n}")
+    simulate = get_backend(backend)
+    if out_dir is not None:
+        out_dir = Path(out_dir)
+        if out_dir.exists() and not out_dir.is_dir():
+            raise UserError(f"--out-dir {out_dir} is not a directory")
+        if not out_dir.parent.is_dir():
+            raise UserError(f"output directory {out_dir.parent} does not exist")
+    gen = load_generator(checkpoint, device, spec, refine_steps=refine_steps)
+    z, t = sample_inputs(n, gen.latent_dim, target_range=gen.target_range, seed=seed)
+    th, w = gen.generate(z, t)
+    res = simulate(th, w, spec)
+    x = np.asarray(res["landing_x"], dtype=np.float64)
+    released = np.asarray(res["released"], dtype=bool) & np.isfinite(x)
+    valid = np.asarray(res["valid"], dtype=bool)
+    xl = np.where(released, x, 0.0)
+    err = np.abs(xl - t)
+    drop = ~released | (t - xl > DROP_SHORT_FRACTION * t)
+    div, _, _ = diversity_for_target(gen, float(np.mean(gen.target_range)), seed=seed)
+    # Landing spread of the fixed-target set, and its validity.
+    zd, td = sample_inputs(div["n"], gen.latent_dim, target=div["target"], seed=seed + 7)
+    rd = simulate(*gen.generate(zd, td), spec)
+    div["landing_std_cm"] = float(np.nanstd(rd["landing_x"]) * 100)
+    div["valid_fraction"] = float(np.mean(rd["valid"]))
+    pct = lambda a: float(np.mean(a) * 100) if len(a) else None
+    result = {
+        "backend": backend, "n": int(n), "seed": int(seed), "checkpoint": str(gen.checkpoint),
+        "config": gen.meta.get("config", {}).get("name"), "step": gen.meta.get("step"),
+        "mean_error_cm": float(err.mean() * 100),
+        "mean_error_pct": pct(err / t),
+        "median_error_pct": float(np.median(err / t) * 100),
+        "mean_error_pct_released": pct((err / t)[released]),
+        "mean_error_pct_valid": pct((err / t)[valid]),
+        "valid_fraction": float(valid.mean()),
+        "released_fraction": float(released.mean()),
+        "drop_fraction": float(drop.mean()),
+        "within_limits_fraction": float(np.mean(res["within_limits"])),
+        "contact_at_start_fraction": float(np.mean(res["contact_at_start"])),
+        "diversity": div,
+        "definitions": {
+            "error": "|landing_x - target|, landing_x = 0 where the ball is never released",
+            "valid": "released, landing in target_range, contact at t = 0, Table I limits at every sample",
+            "drop": f"never released, or landing short of the target by more than {DROP_SHORT_FRACTION:.0%} of it",
+            "diversity": "spread of 200 motions for one fixed target (mid-range) across z, per-dimension std "
+                         "in units of the data range (uniform box: 0.289), nearest-neighbour median distance",
+        },
+    }
+    result["refine_steps"] = int(refine_steps)
+    if out_dir is not None:
+        out_dir.mkdir(exist_ok=True)
+        name = "evaluation.json" if backend == "analytic" else f"evaluation_{backend}.json"
+        if refine_steps:
+            name = name.replace(".json", f"_refine{refine_steps}.json")
+        fileio.save_json(out_dir / name, result)
+        plot_accuracy(out_dir / (name.replace(".json", ".png")), t, xl, released, valid, result)
+        result["out"] = str(out_dir / name)
+    return result
+
+
+def plot_accuracy(path, target, landing, released, valid, result):
+    """The paper's Fig. "Relationship between the target positions and the flying distance"."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(4.8, 4.4), constrained_layout=True)
+    ax.scatter(target[valid], landing[valid], s=5, alpha=0.6, label="valid")
+    bad = ~valid
+    ax.scatter(target[bad], landing[bad], s=7, color="tab:red", alpha=0.7, label="invalid / dropped")
+    lo, hi = float(target.min()), float(target.max())
+    ax.plot([lo, hi], [lo, hi], "k--", lw=1, label="landing = target")
+    ax.set(xlabel="target position [m]", ylabel="flying distance [m]",
+           title=f"{result['backend']}: mean error {result['mean_error_pct']:.1f} % "
+                 f"({result['mean_error_cm']:.1f} cm)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fileio.atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"))
+    plt.close(fig)
+
+
+# ====================================================================== command line
+def cmd_generate(args):
+    if (args.target is None) == (args.target_range is None):
+        raise UserError("give exactly one of --target D or --target-range A B")
+    out = generate(args.checkpoint, args.n, args.out, target=args.target, target_range=args.target_range,
+                   seed=args.seed, allow_extrapolation=args.allow_extrapolation, device=args.device)
+    print(f"{args.n} motions -> {out}")
+
+
+def cmd_evaluate(args):
+    r = evaluate(args.checkpoint, n=args.n, backend=args.backend, seed=args.seed, out_dir=args.out_dir,
+                 device=args.device, refine_steps=args.refine_steps)
+    if args.json:
+        print(json.dumps(r, indent=2))
+    else:
+        d = r["diversity"]
+        print(f"{r['n']} motions on {r['backend']}: mean error {r['mean_error_pct']:.2f} % "
+              f"({r['mean_error_cm']:.2f} cm), valid {r['valid_fraction']:.1%}, drop {r['drop_fraction']:.1%}, "
+              f"diversity std {d['std_mean']:.3f} (nn {d['nn_median']:.3f}) at {d['target']:.2f} m"
+              + (f" -> {r['out']}" if "out" in r else ""))
+
+
+def register(sub):
+    p = sub.add_parser("generate", help="generate motions with a trained generator",
+                       description="Generate N motions (theta_init, weights, target, z) for a target or a "
+                                   "range of targets, z ~ U[-1, 1]^d.")
+    p.add_argument("--checkpoint", default=None, help="RUN_DIR or generator.pt (default: the shipped generator)")
+    p.add_argument("--n", type=int, required=True, help="number of motions")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--target", type=float, default=None, help="one target distance D [m]")
+    g.add_argument("--target-range", type=float, nargs=2, metavar=("A", "B"), default=None,
+                   help="targets uniform in [A, B] [m]")
+    p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
+    p.add_argument("--out", required=True, help="output MOTIONS.npz")
+    p.add_argument("--allow-extrapolation", action="store_true",
+                   help="allow targets outside the range the generator was trained on")
+    p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
+    p.set_defaults(func=cmd_generate)
+
+    p = sub.add_parser("evaluate", help="evaluate a generator (the paper's accuracy figure)",
+                       description="Generate motions for targets uniform over the target range and "
+                                   "simulate them: mean error, valid and drop fractions, diversity, a PNG.")
+    p.add_argument("--checkpoint", default=None, help="RUN_DIR or generator.pt (default: the shipped generator)")
+    p.add_argument("--n", type=int, default=1000, help="number of motions (default 1000, as the paper)")
+    p.add_argument("--backend", default="analytic", help="analytic (default) or mujoco")
+    p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
+    p.add_argument("--out-dir", default=None, help="write evaluation[_BACKEND][_refineN].json and .png here")
+    p.add_argument("--refine-steps", type=int, default=0,
+                   help="beyond the paper: Gauss-Newton landing refinement steps on each generated motion "
+                        "(default 0 = the paper)")
+    p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
+    p.add_argument("--json", action="store_true", help="print the full result as JSON")
+    p.set_defaults(func=cmd_evaluate)

@@ -1,0 +1,460 @@
+"""A second generator family, beyond the paper: a conditional normalizing flow p(x | p_g).
+
+One file, read top to bottom (CleanRL style): config, model, training loop, generator.
+
+Model: a neural spline flow (zuko ``NSF``: monotonic rational-quadratic splines whose knots come
+from masked MLPs; with ``passes = 2`` each transform is a coupling layer, fast in both
+directions) over the standardised motion s = (x - mean) / std (33-D), conditioned on the
+normalised target c = 2 (p_g - lo) / (hi - lo) - 1. Trained by maximum likelihood on the same
+dataset as the cWGAN-GP: the negative log-likelihood punishes every data throw the model
+leaves out, so it covers the data's modes by construction (the GAN can drop them).
+
+Accuracy (beyond plain likelihood, config flags; 0 = off): after ``sample_start`` of the steps,
+samples x = f^-1(e; c), e ~ N(0, T^2 I), are drawn with gradients and penalised by
+(a) ``consistency_weight`` x E[max(|x_land(x) - p_g| - slack p_g, 0)] through the differentiable
+analytic simulator (:class:`throwing.torchsim.TorchSim`), and (b) ``validity_weight`` x the
+hinge penalties on Table I, contact at t = 0 and release. The data satisfy both exactly, so
+unlike the adversarial loss they do not pull against the likelihood: they only thin the
+model's density off the (codimension-1) manifold of throws that land on p_g.
+
+Latent: the generator interface's z ~ U[-1, 1]^33 is mapped to the flow's base by the inverse
+normal CDF, e = T Phi^-1((z + 1) / 2) (T = the checkpoint's ``temperature``), so that
+G(z, p_g) with uniform z is a sample of the flow and the paper's tanh-bounded CMA-ES works
+unchanged.
+
+Shapes: N motions; x (N, 33) = theta_init (N, 3) + weights (N, 3 J) flattened.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from throwing import fileio
+from throwing.errors import Interrupted, UserError
+from throwing.spec import DEFAULT_SPEC, TaskSpec
+
+from . import runs
+from .generators import GENERATOR_FILE, STATE_FILE, Generator, pick_device
+
+FAMILY = "flow"
+CHECKPOINT_FORMAT = 1
+#: |z| is clipped to 1 - Z_CLIP before the inverse normal CDF (finite base points; |e| <= 5.3).
+Z_CLIP = 1e-7
+#: State-dict keys of the hypernetworks' masks (rebuilt from the architecture on load).
+MASK_SUFFIX = ".mask"
+
+
+# ====================================================================== 1. config
+@dataclass(frozen=True)
+class FlowConfig:
+    """Hyperparameters of one flow training run (all of them; stored in RUN_DIR/config.json)."""
+
+    name: str = "flow"
+    """Name of the config."""
+    transforms: int = 6
+    """Number of spline transforms (layers) of the flow."""
+    hidden: int = 256
+    """Width of the hidden layers of each transform's hypernetwork."""
+    depth: int = 2
+    """Hidden layers per hypernetwork."""
+    bins: int = 8
+    """Bins of each rational-quadratic spline."""
+    passes: int = 2
+    """Passes of each masked transform: 2 = coupling (one network call in either direction);
+    0 = fully autoregressive (33 calls to sample)."""
+    epochs: float = 40.0
+    """Passes over the training set. Steps = floor(epochs * N / batch_size)."""
+    batch_size: int = 1024
+    """Data throws per step (likelihood term)."""
+    lr: float = 1e-3
+    """Adam learning rate at the start; cosine decay to ``lr_final``."""
+    lr_final: float = 1e-5
+    """Learning rate at the last step."""
+    grad_clip: float = 5.0
+    """Clip of the gradient's global norm (flows spike early without it)."""
+    sample_start: float = 0.5
+    """The sample terms (consistency, validity) are off for this fraction of the steps (pure
+    maximum likelihood), then ramp in linearly over ``sample_warmup``."""
+    sample_warmup: float = 0.1
+    """Fraction of the steps over which the sample terms ramp in."""
+    sample_batch: int = 256
+    """Generated throws per step for the sample terms."""
+    consistency_weight: float = 0.0
+    """Weight of E[max(|x_land - p_g| - slack p_g, 0)] [per metre] on samples (0 = pure likelihood)."""
+    consistency_slack: float = 0.0
+    """Hinge slack of the consistency term, as a fraction of the target."""
+    anchor_noise: float = 0.0
+    """0: the sample terms draw e ~ N(0, T^2 I) (what the generator samples). > 0: they are taken at
+    *data-anchored* base points e = f(x_i; c_i) + anchor_noise * N(0, I) around the batch's data
+    throws (mapped to the base by the flow) and judged against the data throw's own target c_i:
+    the terms then measure how thick the flow is around each data throw, weighted as the data
+    weight its modes, so they cannot lower themselves by moving mass off the hard modes."""
+    consistency_normalise: bool = False
+    """Divide each sample's (hinged) landing error by the norm of the landing's gradient with respect
+    to the standardised motion (not differentiated): the term becomes the distance to the manifold
+    of throws landing on p_g, in standard deviations of the data, so throws whose landing is more
+    sensitive to the motion are not pushed harder (and the flow does not move its mass off them)."""
+    validity_weight: float = 0.0
+    """Weight of the hinge penalties on Table I, contact at t = 0 and release, on samples."""
+    validity_slack: float = 0.02
+    """Safety margin of those hinges, as a fraction of each limit's range."""
+    temperature: float = 1.0
+    """Scale T of the base sample at generation, e = T Phi^-1((z + 1) / 2) (1 = the flow itself);
+    also the temperature of the sample terms' draws."""
+    dataset_size_hint: int | None = None
+    """The dataset size this config was designed for (informational)."""
+    seed: int = 0
+    """Seed of initialisation, shuffling and base samples."""
+    checkpoint_every: float = 30.0
+    """Seconds between checkpoints (and always at the end)."""
+    explode_threshold: float = 1e6
+    """A loss whose magnitude exceeds this (or is NaN/inf) stops the run."""
+
+    def total_steps(self, n_data: int) -> int:
+        return max(1, int(self.epochs * n_data / self.batch_size))
+
+    def architecture(self, spec: TaskSpec = DEFAULT_SPEC) -> dict:
+        return {"features": spec.motion_dim, "context": 1, "transforms": self.transforms, "hidden": self.hidden,
+                "depth": self.depth, "bins": self.bins, "passes": self.passes, "latent_dim": spec.motion_dim}
+
+
+CONFIGS = {
+    # The shipped flow: maximum likelihood first, then consistency and validity on samples.
+    "flow": FlowConfig(name="flow", transforms=6, hidden=256, depth=2, batch_size=512, epochs=11.0,
+                       sample_start=0.4, sample_warmup=0.1, consistency_weight=20.0, validity_weight=5.0,
+                       validity_slack=0.01, dataset_size_hint=282_500),
+    # Consistency as a distance in motion space (see consistency_normalise).
+    "flow-normalised": FlowConfig(name="flow-normalised", transforms=6, hidden=256, depth=2, batch_size=512,
+                                  epochs=11.0, sample_start=0.4, sample_warmup=0.1, consistency_weight=6.0,
+                                  consistency_normalise=True, validity_weight=5.0, validity_slack=0.01,
+                                  dataset_size_hint=282_500),
+    # Sample terms around the data throws (see anchor_noise).
+    "flow-anchored": FlowConfig(name="flow-anchored", transforms=6, hidden=256, depth=2, batch_size=512,
+                                epochs=11.0, sample_start=0.4, sample_warmup=0.1, anchor_noise=0.3,
+                                consistency_weight=20.0, validity_weight=5.0, validity_slack=0.01,
+                                dataset_size_hint=282_500),
+    # Maximum likelihood only (the family's own baseline), same budget.
+    "flow-mle": FlowConfig(name="flow-mle", transforms=6, hidden=256, depth=2, batch_size=512, epochs=11.0,
+                           dataset_size_hint=282_500),
+    # A small budget for smoke runs and tests of the plumbing.
+    "flow-quick": FlowConfig(name="flow-quick", transforms=3, hidden=64, epochs=2, batch_size=256,
+                             consistency_weight=20.0, validity_weight=5.0),
+}
+DEFAULT_CONFIG = "flow"
+CSV_FIELDS = ("step", "epoch", "loss", "nll", "consistency", "validity", "lr", "seconds")
+
+
+# ====================================================================== 2. model
+def build_flow(arch: dict):
+    """The zuko NSF for an architecture dict (see FlowConfig.architecture)."""
+    import zuko
+
+    passes = int(arch["passes"]) or None
+    return zuko.flows.NSF(int(arch["features"]), int(arch["context"]), transforms=int(arch["transforms"]),
+                          bins=int(arch["bins"]), hidden_features=(int(arch["hidden"]),) * int(arch["depth"]),
+                          passes=passes)
+
+
+def base_from_uniform(z, temperature=1.0):
+    """z in [-1, 1] (any shape, torch) -> e = T Phi^-1((z + 1) / 2), the flow's base point."""
+    import torch
+
+    u = (z.clamp(-1 + Z_CLIP, 1 - Z_CLIP) + 1) / 2
+    return temperature * math.sqrt(2.0) * torch.erfinv(2 * u - 1)
+
+
+class FlowModule:
+    """The flow with its normalisation: condition(p_g), sample_standardised(e, p_g), to_motion(s)."""
+
+    def __init__(self, flow, mean, std, target_range, device="cpu"):
+        import torch
+
+        self.flow = flow
+        t = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32, device=device)
+        self.mean, self.std, self.target_range = t(mean), t(std), t(target_range)
+
+    def condition(self, target):
+        lo, hi = self.target_range[0], self.target_range[1]
+        return (2 * (target.reshape(-1, 1) - lo) / (hi - lo) - 1).to(self.mean.dtype)
+
+    def sample_standardised(self, e, target):
+        """Base points e (N, 33) -> standardised motions s (N, 33), differentiable."""
+        return self.flow(self.condition(target)).transform.inv(e)
+
+    def to_motion(self, s):
+        return self.mean + s * self.std
+
+    def log_prob(self, s, target):
+        return self.flow(self.condition(target)).log_prob(s)
+
+
+# ====================================================================== 3. training
+def train(data_path, run_dir, config: FlowConfig, resume=False, device="cpu", spec: TaskSpec = DEFAULT_SPEC,
+          progress=True, max_steps=None, evaluate_after=True):
+    """Train a conditional flow on a dataset file; writes RUN_DIR (see training.runs). Returns a summary.
+
+    max_steps: stop (with a checkpoint) after this many steps in this call (the run is resumable).
+    """
+    import torch
+    from tqdm import tqdm
+
+    from throwing.torchsim import TorchSim
+    from training.dataset import load_dataset
+
+    from .evaluation import evaluate
+
+    run_dir = Path(run_dir)
+    th, w, landing, dmeta = load_dataset(data_path, spec)
+    x = fileio.flatten(th, w)
+    n = len(x)
+    if n < config.batch_size:
+        raise UserError(f"dataset {data_path} has {n} motions, fewer than the batch size {config.batch_size}")
+    state_path, cfg_path = run_dir / STATE_FILE, run_dir / "config.json"
+    if run_dir.exists() and not run_dir.is_dir():
+        raise UserError(f"--out {run_dir} exists and is not a directory")
+    if not run_dir.parent.is_dir():
+        raise UserError(f"output directory {run_dir.parent} does not exist")
+    key = {"config": dataclasses.asdict(config), "spec_fingerprint": spec.fingerprint(), "family": FAMILY,
+           "dataset": {"size": n, "fingerprint": runs.data_fingerprint(x, landing)}}
+    if resume:
+        if not state_path.exists():
+            raise UserError(f"--resume: {run_dir} holds no checkpoint ({STATE_FILE}); start without --resume")
+    elif state_path.exists():
+        raise UserError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out")
+    dev = pick_device(device)
+    threads = runs.set_threads()
+    run_dir.mkdir(exist_ok=True)
+
+    mean, std = x.mean(0), np.maximum(x.std(0), 1e-6)
+    lo, hi = runs.data_ranges(x)
+    t_range = spec.target_range
+    arch = config.architecture(spec)
+    torch.manual_seed(config.seed)
+    model = FlowModule(build_flow(arch).to(dev), mean, std, t_range, dev)
+    params = list(model.flow.parameters())
+    opt = torch.optim.Adam(params, lr=config.lr)
+    noise = torch.Generator(device=dev).manual_seed(config.seed + 1)
+    sim = TorchSim(spec, device=dev)
+    rows, step, elapsed = [], 0, 0.0
+    if resume:
+        st = runs.load_state(state_path)
+        if not runs.same_run(st["key"], key, dataclasses.asdict(FlowConfig())):
+            raise UserError(f"--resume: {run_dir} was trained with another config, spec or dataset; "
+                            "rerun with those or choose another --out")
+        model.flow.load_state_dict(st["flow"])
+        opt.load_state_dict(st["opt"])
+        noise.set_state(st["noise"])
+        step, elapsed, rows = st["step"], st["elapsed"], [tuple(r) for r in st["rows"]]
+    else:
+        fileio.save_json(cfg_path, {"config": dataclasses.asdict(config), "architecture": arch, "family": FAMILY,
+                                    "data": str(data_path), "dataset": key["dataset"],
+                                    "spec_fingerprint": spec.fingerprint(), "device": str(dev),
+                                    "threads": threads})
+        fileio.save_json(run_dir / "dataset_meta.json", dmeta)
+
+    s_all = torch.as_tensor((x - mean) / std, dtype=torch.float32, device=dev)
+    land_all = torch.as_tensor(landing, dtype=torch.float32, device=dev)
+    nb = n // config.batch_size
+    total = config.total_steps(n)
+    stop_at = total if max_steps is None else min(total, step + max_steps)
+    perm_cache = {}
+    nj = spec.n_joints
+    tlo, thi = t_range
+
+    def batch(i):
+        e, b = divmod(i, nb)
+        if e not in perm_cache:
+            perm_cache.clear()
+            perm_cache[e] = torch.as_tensor(np.random.default_rng([config.seed, e]).permutation(n), device=dev)
+        return perm_cache[e][b * config.batch_size:(b + 1) * config.batch_size]
+
+    def lr_at(k):  # cosine from lr to lr_final over the run
+        return config.lr_final + 0.5 * (config.lr - config.lr_final) * (1 + math.cos(math.pi * min(1.0, k / total)))
+
+    def save():
+        nonlocal last_save
+        st = {"key": key, "flow": model.flow.state_dict(), "opt": opt.state_dict(), "noise": noise.get_state(),
+              "step": step, "elapsed": elapsed, "rows": rows}
+        runs.atomic_torch_save(state_path, st)
+        save_generator(run_dir / GENERATOR_FILE, model.flow, arch, mean, std, lo, hi, t_range, spec, config,
+                       step, total)
+        runs.write_csv(run_dir / "losses.csv", rows, CSV_FIELDS)
+        last_save = time.perf_counter()
+
+    use_samples = config.consistency_weight > 0 or config.validity_weight > 0
+    bar = tqdm(total=total, initial=step, desc=f"train {config.name}", unit="step", disable=not progress,
+               smoothing=0.05, dynamic_ncols=True)
+    last_save = time.perf_counter()
+    t0 = time.perf_counter() - elapsed
+    stopped, interrupted = None, False
+    try:
+        with runs.StopFlag() as stop:
+            while step < stop_at:
+                lr = lr_at(step)
+                for g in opt.param_groups:
+                    g["lr"] = lr
+                idx = batch(step)
+                # zuko's log_prob, step by step, to keep the base points of the data throws.
+                dist = model.flow(model.condition(land_all[idx]))
+                e_data, ladj = dist.transform.call_and_ladj(s_all[idx])
+                nll = -(dist.base.log_prob(e_data) + ladj).mean()
+                cons = val = torch.zeros((), device=dev)
+                ramp = min(1.0, max(0.0, step - config.sample_start * total) / max(1.0, config.sample_warmup * total))
+                if use_samples and ramp > 0:
+                    m = min(config.sample_batch, len(idx))
+                    if config.anchor_noise > 0:
+                        target = land_all[idx[:m]]
+                        e = e_data[:m].detach() + config.anchor_noise * torch.randn(
+                            m, spec.motion_dim, generator=noise, device=dev)
+                    else:
+                        target = tlo + (thi - tlo) * torch.rand(m, generator=noise, device=dev)
+                        e = config.temperature * torch.randn(m, spec.motion_dim, generator=noise, device=dev)
+                    sm = model.sample_standardised(e, target)
+                    xm = model.to_motion(sm)
+                    out = sim(xm[:, :nj], xm[:, nj:].reshape(m, nj, -1))
+                    ok = ((out["margin0"] >= 0) & out["released"]).to(xm.dtype)
+                    err = torch.relu((out["landing_x"] - target).abs() - config.consistency_slack * target)
+                    if config.consistency_normalise:
+                        (gl,) = torch.autograd.grad(out["landing_x"].sum(), sm, retain_graph=True)
+                        err = err / gl.norm(dim=1).detach().clamp(min=1e-3)
+                    cons = (err * ok).sum() / ok.sum().clamp(min=1.0)
+                    val = sim.validity_penalty(out, config.validity_slack).mean()
+                loss = nll + ramp * (config.consistency_weight * cons + config.validity_weight * val)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                values = [float(v.detach()) for v in (loss, nll, cons, val)]
+                if not runs.losses_ok(values, config.explode_threshold):
+                    stopped = (f"loss became {'NaN/inf' if not all(map(math.isfinite, values)) else 'too large'} "
+                               f"at step {step + 1} (nll={values[1]:.3g}); the last good checkpoint "
+                               f"(step {runs.saved_step(state_path)}) is kept in {run_dir}")
+                    break
+                torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
+                opt.step()
+                step += 1
+                elapsed = time.perf_counter() - t0
+                rows.append((step, round(step / nb, 4), *[round(v, 6) for v in values], lr, round(elapsed, 2)))
+                bar.update(1)
+                if step % 20 == 0:
+                    bar.set_postfix(nll=f"{values[1]:.2f}", cons=f"{values[2] * 100:.2f}cm", val=f"{values[3]:.3f}")
+                if stop.requested:
+                    interrupted = True
+                    break
+                if time.perf_counter() - last_save > config.checkpoint_every:
+                    save()
+    except KeyboardInterrupt:
+        interrupted = True
+        stopped = stopped or f"interrupted hard; the last checkpoint (step {runs.saved_step(state_path)}) is kept"
+    finally:
+        bar.close()
+    if stopped:
+        if rows:
+            runs.write_csv(run_dir / "losses.csv", [r for r in rows if r[0] <= (runs.saved_step(state_path) or 0)],
+                           CSV_FIELDS)
+        raise UserError(stopped)
+    save()
+    plot_losses(run_dir / "losses.png", rows, config)
+    if interrupted:
+        raise Interrupted(f"interrupted at step {step}/{total}; checkpoint saved, continue with "
+                          f"'throwing train --resume' and the same arguments")
+    summary = {"run_dir": str(run_dir), "family": FAMILY, "config": config.name, "steps": step,
+               "total_steps": total, "seconds": round(elapsed, 1), "done": step >= total}
+    if step >= total and evaluate_after:
+        summary["evaluation"] = evaluate(run_dir, n=1000, backend="analytic", seed=0, out_dir=run_dir,
+                                         spec=spec, device=device)
+    return summary
+
+
+def save_generator(path, flow, arch, mean, std, lo, hi, target_range, spec, config, step, total):
+    # The masks of the masked MLPs follow from the architecture: they are rebuilt, not shipped.
+    state = {k: v.detach().cpu() for k, v in flow.state_dict().items() if not k.endswith(MASK_SUFFIX)}
+    obj = {"format": CHECKPOINT_FORMAT, "kind": "throwing-generator", "family": FAMILY,
+           "spec_fingerprint": spec.fingerprint(), "spec": spec.to_dict(), "architecture": arch,
+           "state_dict": state, "mean": np.asarray(mean).tolist(), "std": np.asarray(std).tolist(),
+           "lo": np.asarray(lo).tolist(), "hi": np.asarray(hi).tolist(), "target_range": list(target_range),
+           "temperature": float(config.temperature), "config": dataclasses.asdict(config), "step": step,
+           "total_steps": total}
+    runs.atomic_torch_save(path, obj)
+
+
+def plot_losses(path, rows, config):
+    """Negative log-likelihood and the sample terms per step (smoothed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not rows:
+        return
+    a = np.asarray(rows, dtype=np.float64)
+    k = max(1, len(a) // 200)
+    smooth = lambda v: np.convolve(v, np.ones(k) / k, mode="valid")
+    s = a[k - 1:, 0] if k > 1 else a[:, 0]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
+    axes[0].plot(s, smooth(a[:, 3]), label="negative log-likelihood (standardised motion)")
+    axes[0].set(xlabel="step", ylabel="nats per throw", title=f"Training loss ({config.name})")
+    axes[0].legend()
+    if a[:, 4].any() or a[:, 5].any():
+        axes[1].plot(s, smooth(a[:, 4]), label="consistency |x_land - p_g| [m] (samples)")
+        axes[1].plot(s, smooth(a[:, 5]), label="validity hinge (samples)")
+        axes[1].set(yscale="log")
+        axes[1].legend()
+    axes[1].set(xlabel="step", title="Sample terms")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fileio.atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    plt.close(fig)
+
+
+# ====================================================================== 4. the generator interface
+class FlowGenerator(Generator):
+    """A trained flow behind :class:`training.generators.Generator` (latent_dim = 33)."""
+
+    family = FAMILY
+
+    def __init__(self, model: FlowModule, meta, path, device, spec: TaskSpec = DEFAULT_SPEC):
+        super().__init__(meta, path, device, spec)
+        self.model = model
+        self.temperature = float(meta.get("temperature", 1.0))
+
+    def motion_vectors(self, z, target):
+        import torch
+
+        with torch.no_grad():
+            zt = torch.as_tensor(z, dtype=torch.float32, device=self.device)
+            tt = torch.as_tensor(target, dtype=torch.float32, device=self.device)
+            e = base_from_uniform(zt, self.temperature)
+            return self.model.to_motion(self.model.sample_standardised(e, tt)).cpu().numpy().astype(np.float64)
+
+
+def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC) -> FlowGenerator:
+    """A :class:`FlowGenerator` from a checked checkpoint dict (see training.generators.load_generator)."""
+    if obj.get("format") != CHECKPOINT_FORMAT:
+        raise UserError(f"checkpoint {path} has format {obj.get('format')}, this code reads {CHECKPOINT_FORMAT}")
+    arch = obj.get("architecture")
+    if not isinstance(arch, dict) or arch.get("features") != spec.motion_dim:
+        got = arch.get("features") if isinstance(arch, dict) else None
+        raise UserError(f"checkpoint {path}: features {got} != the spec's motion_dim {spec.motion_dim}")
+    try:
+        flow = build_flow(arch)
+        missing, unexpected = flow.load_state_dict(obj["state_dict"], strict=False)
+        if unexpected or any(not k.endswith(MASK_SUFFIX) for k in missing):
+            raise ValueError(f"{len(missing)} missing and {len(unexpected)} unexpected weights")
+        mean, std = np.asarray(obj["mean"], dtype=np.float64), np.asarray(obj["std"], dtype=np.float64)
+        if mean.shape != (spec.motion_dim,) or std.shape != (spec.motion_dim,) or not (std > 0).all():
+            raise ValueError("normalisation")
+        temperature = float(obj.get("temperature", 1.0))
+        if not (math.isfinite(temperature) and temperature > 0):
+            raise ValueError("temperature")
+    except Exception as e:  # noqa: BLE001
+        raise UserError(f"checkpoint {path}: weights do not match its architecture {arch} "
+                        f"({e.__class__.__name__})") from None
+    model = FlowModule(flow.to(device).eval(), mean, std, obj["target_range"], device)
+    meta = {k: v for k, v in obj.items() if k != "state_dict"}
+    meta["latent_dim"] = int(spec.motion_dim)
+    return FlowGenerator(model, meta, path, device, spec)

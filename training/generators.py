@@ -1,0 +1,206 @@
+"""The generator interface: what search, evaluation, coverage and refinement see of a generator.
+
+Every family (the paper's cWGAN-GP in :mod:`training.cgan`, the conditional normalizing flow in
+:mod:`training.flow`, the dataset stand-in in :mod:`search.standin`) offers the same three things:
+
+- ``latent_dim`` -- d, the dimension of the latent z, always sampled as z ~ U[-1, 1]^d;
+- ``target_range`` -- (lo, hi) [m], the flying distances it was trained on;
+- ``generate(z (N, d), target (N,) or scalar [m]) -> theta_init (N, 3), weights (N, 3, J)``,
+  float64 numpy, deterministic.
+
+A family maps z ~ U[-1, 1]^d onto its own latent distribution (the flow: a standard normal by
+the inverse normal CDF), so the paper's tanh-bounded CMA-ES search and the coverage battery
+treat every family alike. :class:`Generator` adds what is common to the trained families:
+checkpoint metadata, the optional landing refinement (beyond the paper), and batching.
+
+Checkpoints are ``generator.pt`` files (a RUN_DIR holding one works too) of kind
+``throwing-generator`` with a ``family`` field, loaded with ``weights_only=True``; the shipped
+ones live in ``training/checkpoints/NAME`` and every ``--checkpoint`` takes their names.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from throwing import fileio
+from throwing.errors import UserError
+from throwing.spec import DEFAULT_SPEC, TaskSpec
+
+CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
+#: Shipped generators by name (any --checkpoint also takes these names), best first.
+SHIPPED = {name: CHECKPOINT_DIR / name for name in ("flow", "default", "diverse", "paper")}
+#: The generator every --checkpoint defaults to (chosen by the coverage battery; docs/reproduction.md).
+DEFAULT_NAME = "default"
+GENERATOR_FILE = "generator.pt"  # weights + normalisation + architecture (shipped)
+STATE_FILE = "state.pt"  # full training state for --resume (not shipped)
+#: Largest change of a motion (Euclidean, over its 33 numbers [rad]) in one refinement step.
+REFINE_MAX_STEP = 0.1
+#: Families by the ``family`` field of a checkpoint -> module with ``from_checkpoint(obj, path, device)``.
+FAMILIES = {"cwgan-gp": "training.cgan", "flow": "training.flow"}
+
+
+def shipped_names(existing_only=True) -> list[str]:
+    """Names of the shipped generators (those whose files are present, by default)."""
+    return [n for n, p in SHIPPED.items() if not existing_only or (p / GENERATOR_FILE).exists()]
+
+
+class Generator:
+    """Base of the trained families: metadata, batching, refinement.
+
+    Subclasses implement :meth:`motion_vectors` (z (N, d), target (N,) -> x (N, 33) numpy).
+    Attributes: family, name, latent_dim, target_range, spec_fingerprint, checkpoint (Path),
+    meta (the checkpoint dict without weights), refine_steps, device.
+    """
+
+    family = "?"
+
+    def __init__(self, meta: dict, path, device="cpu", spec: TaskSpec = DEFAULT_SPEC):
+        self.meta = meta
+        self.checkpoint = Path(path)
+        self.name = meta.get("name") or str(self.checkpoint)
+        self.device = device
+        self.spec = spec
+        self.latent_dim = int(meta["latent_dim"])
+        self.target_range = tuple(float(v) for v in meta["target_range"])
+        self.spec_fingerprint = meta["spec_fingerprint"]
+        self.refine_steps = 0
+
+    def motion_vectors(self, z, target):
+        raise NotImplementedError
+
+    def generate(self, z, target, batch_size=65536):
+        """Motions for latent z (N, d) in [-1, 1] and target (N,) or scalar [m].
+
+        Returns theta_init (N, 3) and weights (N, 3, J), float64 numpy; deterministic.
+        """
+        z = np.array(z, dtype=np.float64)  # a writable copy (torch warns on read-only arrays)
+        if z.ndim != 2 or z.shape[1] != self.latent_dim:
+            raise UserError(f"z must have shape (N, {self.latent_dim}), got {z.shape}")
+        target = np.array(np.broadcast_to(np.asarray(target, dtype=np.float64), (len(z),)))
+        parts = [self.motion_vectors(z[i:i + batch_size], target[i:i + batch_size])
+                 for i in range(0, len(z), batch_size)]
+        x = np.concatenate(parts).astype(np.float64) if parts else np.zeros((0, self.spec.motion_dim))
+        if self.refine_steps:
+            x = refine(x, target, self.refine_steps, self.spec)
+        th, w = fileio.unflatten(x, self.spec)
+        return np.ascontiguousarray(th), np.ascontiguousarray(w)
+
+    def refine(self, x, target, steps):
+        return refine(x, target, steps, self.spec)
+
+    def __repr__(self):
+        return f"<{self.family} generator {self.name} d={self.latent_dim}>"
+
+
+def refine(x, target, steps, spec: TaskSpec = DEFAULT_SPEC):
+    """Beyond the paper: Gauss-Newton steps on the landing through the differentiable analytic
+    simulator (:class:`throwing.torchsim.TorchSim`, float64). Each step moves every motion
+    x (N, 33) by the least-norm change that makes its linearised landing equal the target (N,);
+    the shape of the throw (what the latent search selects for) is kept, its landing error
+    shrinks. Each step is capped at :data:`REFINE_MAX_STEP`."""
+    import torch
+
+    from throwing.torchsim import TorchSim
+
+    sim = TorchSim(spec, dtype=torch.float64)
+    xt = torch.as_tensor(np.asarray(x), dtype=torch.float64)
+    c = torch.as_tensor(np.asarray(target), dtype=torch.float64)
+    nj = spec.n_joints
+    for _ in range(steps):
+        xt.requires_grad_(True)
+        landing = sim(xt[:, :nj], xt[:, nj:].reshape(len(xt), nj, -1))["landing_x"]
+        grad, = torch.autograd.grad(landing.sum(), xt)
+        with torch.no_grad():
+            step = torch.nan_to_num(((landing - c) / (grad * grad).sum(1).clamp(min=1e-12))[:, None] * grad)
+            # A flat landing gradient would ask for a huge move: cap each step's size.
+            norm = step.norm(dim=1, keepdim=True)
+            step = step * torch.clamp(REFINE_MAX_STEP / norm.clamp(min=1e-12), max=1.0)
+            xt = (xt - step).detach()
+    return xt.numpy()
+
+
+def resolve_checkpoint(checkpoint) -> Path:
+    """A shipped name, a RUN_DIR or a generator.pt -> the generator.pt path (UserError if absent)."""
+    name = DEFAULT_NAME if checkpoint is None else str(checkpoint)
+    path = SHIPPED[name] if name in SHIPPED else Path(name)
+    if path.is_dir():
+        path = path / GENERATOR_FILE
+    if not path.exists():
+        if name in SHIPPED:
+            raise UserError(f"the shipped generator '{name}' ({path}) is not there "
+                            f"(shipped: {', '.join(shipped_names()) or 'none'})")
+        raise UserError(f"checkpoint {path} does not exist (a shipped name: {', '.join(shipped_names())}; "
+                        "or a RUN_DIR from 'throwing train')")
+    return path
+
+
+def pick_device(name):
+    """torch.device for --device (cpu or cuda); a one-line UserError if unavailable."""
+    import torch
+
+    if name not in ("cpu", "cuda"):
+        raise UserError(f"unknown device '{name}' (choose cpu or cuda)")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise UserError("--device cuda: no CUDA GPU is available here (use --device cpu)")
+    return torch.device(name)
+
+
+def load_checkpoint_dict(path, kind="throwing-generator") -> dict:
+    """torch.load(weights_only=True) of a checkpoint dict, checked for its kind; UserError otherwise."""
+    import torch
+
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is a user error here
+        raise UserError(f"checkpoint {path} is corrupt or not a generator checkpoint ({e.__class__.__name__})") from None
+    if not isinstance(obj, dict) or obj.get("kind") != kind:
+        raise UserError(f"checkpoint {path} is not a throwing generator checkpoint")
+    return obj
+
+
+def load_generator(checkpoint=None, device="cpu", spec: TaskSpec = DEFAULT_SPEC, refine_steps: int = 0) -> Generator:
+    """Load a trained generator of any family: a shipped name, a RUN_DIR, its generator.pt, or
+    None for the default (:data:`DEFAULT_NAME`).
+
+    Raises UserError (one line) on a missing/corrupt checkpoint, an unknown family, or one of
+    another spec or architecture.
+    """
+    import importlib
+
+    if int(refine_steps) < 0:
+        raise UserError(f"--refine-steps must be >= 0, got {refine_steps}")
+    path = resolve_checkpoint(checkpoint)
+    obj = load_checkpoint_dict(path)
+    family = obj.get("family", "cwgan-gp")
+    if family not in FAMILIES:
+        raise UserError(f"checkpoint {path} has unknown family '{family}' (known: {', '.join(FAMILIES)})")
+    if obj.get("spec_fingerprint") != spec.fingerprint():
+        raise UserError(f"checkpoint {path} was trained for another task spec "
+                        f"({obj.get('spec_fingerprint')} != {spec.fingerprint()})")
+    dev = pick_device(device)
+    gen = importlib.import_module(FAMILIES[family]).from_checkpoint(obj, path, dev, spec)
+    if checkpoint is None or str(checkpoint) in SHIPPED:
+        gen.name = DEFAULT_NAME if checkpoint is None else str(checkpoint)
+    gen.refine_steps = int(refine_steps)
+    return gen
+
+
+def sample_inputs(n, latent_dim, target=None, target_range=None, seed=0):
+    """z ~ U[-1, 1]^d (n, d) and targets (n,) (fixed, or U[target_range]) from one seeded stream."""
+    rng = np.random.default_rng(seed)
+    z = rng.uniform(-1.0, 1.0, (n, latent_dim))
+    t = np.full(n, float(target)) if target is not None else rng.uniform(*target_range, n)
+    return z, t
+
+
+def check_targets(targets, gen, allow_extrapolation=False):
+    """Targets must be finite and inside the generator's range (unless extrapolation is allowed)."""
+    lo, hi = gen.target_range
+    t = np.asarray(targets, dtype=np.float64)
+    if not np.isfinite(t).all():
+        raise UserError("targets must be finite")
+    if not allow_extrapolation and ((t < lo - 1e-12).any() or (t > hi + 1e-12).any()):
+        raise UserError(f"target outside the range the generator was trained on [{lo}, {hi}] m "
+                        "(pass --allow-extrapolation to generate anyway)")

@@ -1,0 +1,127 @@
+"""Run directories shared by every training family: signals, threads, checkpoints, resume, CSV.
+
+A RUN_DIR holds ``state.pt`` (the full training state, for ``--resume``; tensors, plain
+containers and numbers only, loaded with ``weights_only=True``), ``generator.pt`` (what
+:func:`training.generators.load_generator` reads), ``config.json``, ``dataset_meta.json``,
+``losses.csv`` and ``losses.png``. Every file is written atomically.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import math
+import os
+import signal
+
+import numpy as np
+
+from throwing import fileio
+from throwing.errors import UserError
+
+
+class StopFlag:
+    """SIGINT/SIGTERM set a flag; the loop checkpoints at the next step boundary and stops.
+    A second signal raises KeyboardInterrupt at once (the last checkpoint is kept)."""
+
+    def __init__(self):
+        self.requested = False
+
+    def __enter__(self):
+        self.old = {s: signal.signal(s, self._handle) for s in (signal.SIGINT, signal.SIGTERM)}
+        return self
+
+    def _handle(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __exit__(self, *exc):
+        for s, h in self.old.items():
+            signal.signal(s, h)
+
+
+def set_threads():
+    """torch intra-op threads from THROWING_THREADS (default 1); returns the number."""
+    import torch
+
+    # One thread by default: these small networks gain little from a second thread, and on a
+    # shared 2-core machine oversubscribed torch threads slow a run down by 10x (measured).
+    n = int(os.environ.get("THROWING_THREADS", "0")) or 1
+    torch.set_num_threads(n)
+    return n
+
+
+def data_ranges(x):
+    """Per-dimension (lo, hi) of the training motions (N, 33), widened where degenerate."""
+    lo, hi = x.min(0), x.max(0)
+    small = (hi - lo) < 1e-6
+    lo, hi = np.where(small, lo - 1e-3, lo), np.where(small, hi + 1e-3, hi)
+    return lo, hi
+
+
+def data_fingerprint(x, landing):
+    """Short hash of a dataset's motions (N, 33) and landings (N,): a resumed run must see the same data."""
+    h = hashlib.sha256(np.ascontiguousarray(x, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(landing, dtype=np.float64).tobytes())
+    return h.hexdigest()[:16]
+
+
+def losses_ok(values, threshold):
+    """False when a loss is NaN/inf or its magnitude exceeds `threshold` (the run stops)."""
+    return all(math.isfinite(v) and abs(v) < threshold for v in values)
+
+
+def atomic_torch_save(path, obj):
+    import torch
+
+    fileio.atomic_write(path, lambda tmp: torch.save(obj, tmp))
+
+
+def load_state(path):
+    """A training state saved by :func:`atomic_torch_save`, with ``weights_only=True`` (a pickle
+    that would run code is refused); UserError when unreadable."""
+    import torch
+
+    try:
+        st = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is a user error here
+        raise UserError(f"training state {path} is corrupt or unreadable ({e.__class__.__name__})") from None
+    if not isinstance(st, dict) or "step" not in st or "key" not in st:
+        raise UserError(f"training state {path} is not a training state of this project")
+    return st
+
+
+def saved_step(path):
+    """The step of the state at `path`, or None when there is none (or it is unreadable)."""
+    try:
+        return load_state(path)["step"]
+    except Exception:  # noqa: BLE001
+        return None
+
+
+def same_run(saved_key: dict, key: dict, config_defaults: dict) -> bool:
+    """Whether a saved run key ({config, spec_fingerprint, dataset, ...}) matches this run's.
+    Config fields the saved run did not know yet (added to the code later) count as equal when
+    they hold their default value (`config_defaults`), so a run started by an older version of
+    the code still resumes."""
+    if not isinstance(saved_key, dict) or saved_key.keys() != key.keys():
+        return False
+    old, new = saved_key.get("config"), key["config"]
+    if not isinstance(old, dict) or set(old) - set(new):
+        return False
+    if any(old[f] != new[f] for f in old):
+        return False
+    if any(new[f] != config_defaults.get(f, object()) for f in set(new) - set(old)):
+        return False
+    return all(saved_key[k] == key[k] for k in key if k != "config")
+
+
+def write_csv(path, rows, fields):
+    def write(tmp):
+        with open(tmp, "w", newline="") as f:
+            wr = csv.writer(f)
+            wr.writerow(fields)
+            wr.writerows(rows)
+
+    fileio.atomic_write(path, write)
