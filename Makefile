@@ -125,22 +125,32 @@ evaluate: install  ## accuracy of the shipped generator (1000 motions) on both b
 search: install  ## the paper's search experiments (l1, l2, latent vs action on 20 seeds) -> out/search/
 	$(PY) -m search.experiments --out $(OUT)/search
 
+# The shipped generators present (training.generators.shipped_names), for the batteries of `report`.
+SHIPPED_NAMES = $$($(PY) -c "from training.generators import shipped_names; print(' '.join(shipped_names()))")
+DEFAULT_GENERATOR = $(shell $(PY) -c "from training.generators import DEFAULT_NAME; print(DEFAULT_NAME)" 2>/dev/null)
+
 R := $(OUT)/report
-report: install $(OUT)/data.npz  ## quick reproduction report from the shipped generator (~5 min) -> reports/REPORT.md
+report: install $(OUT)/data.npz $(OUT)/data_heldout.npz  ## quick reproduction report from the shipped generators (~5 min plus the coverage and search batteries) -> reports/REPORT.md
 	@mkdir -p $(R)
 	$(PY) -c "from throwing import primitives; primitives.plot('$(R)/primitives.png')"
 	$(THROWING) evaluate --n 1000 --backend analytic --out-dir $(R)
 	$(THROWING) evaluate --n 1000 --backend mujoco --out-dir $(R)
-	cp training/checkpoints/default/losses.png $(R)/losses.png
+	cp training/checkpoints/$(DEFAULT_GENERATOR)/losses.png $(R)/losses.png
 	$(THROWING) diversity-sheet --target 1.1 --n 6 --out $(R)/diversity.png
 	$(THROWING) compare --data $(OUT)/data.npz --n 1000 --seed $(SEED) --out-dir $(R)/compare
 	$(PY) -m search.experiments --out $(R)/search --data $(OUT)/data.npz
 	$(THROWING) bench --out $(R)/bench.json
+	$(THROWING) coverage --data $(OUT)/data_heldout.npz --refine-steps 0 3 --seed $(SEED) --out-dir $(R)/coverage
+	@rm -rf $(R)/search_battery && mkdir -p $(R)/search_battery
+	@# search-battery exits 1 when not every run solved: that is a result for the report, not a failure
+	for g in $(SHIPPED_NAMES); do \
+	  $(THROWING) search-battery --checkpoint $$g --seeds 20 --quiet --out $(R)/search_battery/$$g.json || { rc=$$?; [ $$rc -eq 1 ] || exit $$rc; }; \
+	done
 	$(THROWING) report --inputs $(R) --out reports/REPORT.md --data $(OUT)/data.npz \
 	  $$(test -f $(OUT)/data_paper.npz && echo --data-paper $(OUT)/data_paper.npz)
 
 P := $(OUT)/reproduce
-reproduce: install  ## every stage at paper scale (dataset 282,500; config paper: HOURS on a CPU, resumable) -> reports/REPORT_paper.md
+reproduce: install $(OUT)/data_heldout.npz  ## every stage at paper scale (dataset 282,500; config paper: HOURS on a CPU, resumable) -> reports/REPORT_paper.md
 	@echo "make reproduce: the paper config trains 1000 epochs of 282,500 motions (about 55,000 generator steps, 276,000 critic steps);"
 	@echo "  expect many hours on this 2-core CPU (about 15 min on one GPU with DEVICE=cuda). Interrupt and rerun to resume."
 	@mkdir -p $(P)
@@ -155,6 +165,14 @@ reproduce: install  ## every stage at paper scale (dataset 282,500; config paper
 	$(THROWING) compare --data $(OUT)/data_paper.npz --n 1000 --seed $(SEED) --out-dir $(P)/compare
 	$(PY) -m search.experiments --checkpoint $(P)/run-paper --out $(P)/search --data $(OUT)/data_paper.npz
 	$(THROWING) bench --out $(P)/bench.json
+	$(THROWING) coverage --checkpoint $(P)/run-paper \
+	  $$(for g in $(SHIPPED_NAMES); do echo --checkpoint $$g; done) \
+	  --data $(OUT)/data_heldout.npz --refine-steps 0 3 --seed $(SEED) --out-dir $(P)/coverage
+	@rm -rf $(P)/search_battery && mkdir -p $(P)/search_battery
+	for g in $(P)/run-paper $(SHIPPED_NAMES); do \
+	  $(THROWING) search-battery --checkpoint $$g --seeds 20 --quiet --out $(P)/search_battery/$$(basename $$g).json \
+	    || { rc=$$?; [ $$rc -eq 1 ] || exit $$rc; }; \
+	done
 	$(THROWING) report --inputs $(P) --out reports/REPORT_paper.md --data $(OUT)/data.npz \
 	  --data-paper $(OUT)/data_paper.npz --figures figures_paper --note "Paper-scale run: the paper's dataset size and training config."
 

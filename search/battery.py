@@ -17,12 +17,12 @@ import time
 import numpy as np
 
 from throwing import fileio
-from throwing.errors import UserError
+from throwing.errors import UserError, positive_float
 
 from . import engine, situations
 
 
-def run(checkpoint=None, refine_steps=None, seeds=20, cells=None, progress=True) -> dict:
+def run(checkpoint=None, refine_steps=None, seeds=20, cells=None, progress=True, temperature=None) -> dict:
     """Search every battery cell (or those named in `cells`: 'file@target' or file names) for `seeds` seeds.
 
     Returns {"generator", "refine_steps", "seeds", "cells": [{cell, situation, target, solved,
@@ -35,7 +35,7 @@ def run(checkpoint=None, refine_steps=None, seeds=20, cells=None, progress=True)
     if seeds < 1:
         raise UserError(f"--seeds must be at least 1, got {seeds}")
     refine = engine.DEFAULT_REFINE_STEPS if refine_steps is None else int(refine_steps)
-    gen = load_generator(checkpoint, refine_steps=refine)
+    gen = load_generator(checkpoint, refine_steps=refine, temperature=temperature)
     todo = situations.battery_cells()
     if cells:
         want = set(cells)
@@ -83,7 +83,8 @@ def format_table(result) -> str:
 def cmd_search_battery(args):
     if args.out is not None:
         fileio.check_writable(args.out)
-    result = run(args.checkpoint, args.refine_steps, args.seeds, args.cells, progress=not (args.quiet or args.json))
+    result = run(args.checkpoint, args.refine_steps, args.seeds, args.cells, progress=not (args.quiet or args.json),
+                 temperature=args.temperature)
     if args.out is not None:
         fileio.save_json(args.out, result)
     print(json.dumps(result, indent=2) if args.json else format_table(result))
@@ -99,6 +100,8 @@ def register(sub):
     p.add_argument("--checkpoint", default=None, help="generator (default: the default generator)")
     p.add_argument("--refine-steps", type=int, default=None,
                    help=f"landing refinement steps (default: the search's default, {engine.DEFAULT_REFINE_STEPS})")
+    p.add_argument("--temperature", type=positive_float, default=None,
+                   help="flow only: scale of the base sample instead of the checkpoint's own")
     p.add_argument("--seeds", type=int, default=20, help="seeds 0..N-1 per cell (default 20)")
     p.add_argument("--cells", nargs="+", default=None, help="only these cells: situation names or cell ids NAME@D (e.g. front_040@0.85)")
     p.add_argument("--out", default=None, help="also write the result as JSON here")

@@ -12,7 +12,7 @@ import sys
 import numpy as np
 
 from throwing import fileio
-from throwing.errors import UserError, seed_arg
+from throwing.errors import UserError, positive_float, seed_arg
 from throwing.spec import DEFAULT_SPEC
 
 from . import engine, situations
@@ -108,7 +108,8 @@ def cmd_search(args):
     if args.space == "latent":
         from training.generators import load_generator
 
-        gen = load_generator(args.checkpoint, device="cpu", refine_steps=args.refine_steps)
+        gen = load_generator(args.checkpoint, device="cpu", refine_steps=args.refine_steps,
+                             temperature=args.temperature)
     elif args.checkpoint is not None:
         raise UserError("--checkpoint applies to --space latent only")
     progress = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
@@ -120,6 +121,8 @@ def cmd_search(args):
     other = (engine.other_backend_landing(res.theta_init, res.weights, args.backend) if not args.no_verify
              else ("mujoco" if args.backend == "analytic" else "analytic", None, None, "skipped (--no-verify)"))
     summary = summary_of(res, situation, args.target, vars(args), other)
+    if gen is not None:
+        summary.update(generator=gen.name, family=gen.family, refine_steps=gen.refine_steps)
     summary["out"] = str(args.out)
     save_motion(args.out, res, situation, args.target, summary, args.space)
     if args.plot:
@@ -175,6 +178,8 @@ def register(sub):
                    help="do not re-simulate the found motion on the other backend")
     p.add_argument("--checkpoint", default=None,
                    help="generator: a shipped name (see 'throwing coverage') or a RUN_DIR (default: the default generator)")
+    p.add_argument("--temperature", type=positive_float, default=None,
+                   help="flow only: scale of the base sample instead of the checkpoint's own")
     p.add_argument("--refine-steps", type=int, default=engine.DEFAULT_REFINE_STEPS,
                    help="beyond the paper: Gauss-Newton steps that move each generated motion onto its "
                         f"target landing through the analytic simulator (default {engine.DEFAULT_REFINE_STEPS}; "

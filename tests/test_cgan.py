@@ -271,3 +271,25 @@ def test_landing_refinement_moves_throws_onto_the_target():
     assert errs[1] < 0.2 * errs[0] and errs[1] < 0.005
     # the refinement is deterministic and a property of the loaded generator
     np.testing.assert_array_equal(refined.generate(z[:5], target[:5])[1], refined.generate(z[:5], target[:5])[1])
+
+
+def test_packed_critic_judges_groups_and_penalises_the_packed_gradient():
+    """PacGAN (pack > 1): one critic value per group of `pack` throws; the gradient penalty uses the
+    norm over the whole packed input (checked against a direct computation)."""
+    arch = dict(TINY.architecture(), pack=4)
+    _, D = cgan.build_networks(arch, np.zeros(33), np.ones(33), (0.8, 1.4))
+    real, fake, c = torch.randn(8, 33), torch.randn(8, 33), torch.randn(8, 1)
+    assert D(real, c).shape == (2,)
+    eps = torch.rand(2, 1).repeat_interleave(4, 0)
+    x_hat = (eps * real + (1 - eps) * fake).requires_grad_(True)
+    (g,) = torch.autograd.grad(D(x_hat, c).sum(), x_hat)
+    want = ((g.reshape(2, -1).norm(dim=1) - 1) ** 2).mean()
+    assert torch.allclose(cgan.gradient_penalty(D, real, fake, c, eps), want, atol=1e-6)
+
+
+def test_packed_training_runs(data, tmp_path):
+    cfg = dataclasses.replace(TINY, pack=4)
+    summary = cgan.train(data, tmp_path / "pac", cfg, progress=False, max_steps=3, evaluate_after=False)
+    assert summary["steps"] == 3
+    with pytest.raises(UserError, match="multiple of pack"):
+        cgan.train(data, tmp_path / "pac3", dataclasses.replace(TINY, pack=3), progress=False)

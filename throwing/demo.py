@@ -1,8 +1,8 @@
 """`throwing demo`: the main job end to end, on the shipped generator.
 
-Latent search for the paper's situations l1 (default generator) and l2 (the "diverse"
-generator, which keeps the throws l2 needs), target 1.0 m, verification of the
-found throws on MuJoCo, snapshot sheets and videos of both, a small backend comparison,
+Latent search for the paper's situations l1 and l2 with the default generator (the one
+the coverage battery chose; docs/reproduction.md, "One default"), target 1.0 m, exactly as
+`throwing search --situation l1 --target 1.0` runs it, verification of the found throws on MuJoCo, snapshot sheets and videos of both, a small backend comparison,
 and a summary table with the paths of everything written. Each step is the public
 command a user would run, so the demo doubles as a walkthrough (`--dry-run` prints them).
 """
@@ -20,11 +20,8 @@ from . import fileio
 from .errors import UserError, seed_arg
 
 
-#: (situation, shipped generator): l2 needs the throws only the "diverse" generator keeps
-#: (docs/reproduction.md, "Decision: two shipped generators").
-SEARCHES = (("l1", "default"), ("l2", "diverse"))
-#: Landing-refinement steps for the searches (beyond the paper; see `throwing search --help`).
-REFINE_STEPS = 3
+#: The paper's two situations, searched with the default generator and the search's defaults.
+SEARCHES = ("l1", "l2")
 
 
 def _run(cmd, log, dry_run):
@@ -49,17 +46,17 @@ def run(out_dir="out/demo", target=1.0, seed=0, n_compare=200, video=True, dry_r
     out.mkdir(parents=True, exist_ok=True)
     rows, files = [], []
     with open(out / "demo.log", "w") as log:
-        for sit, gen in SEARCHES:
+        for sit in SEARCHES:
             motion = out / f"{sit}.npz"
-            _, stdout = _run(["search", "--situation", sit, "--target", target, "--seed", seed, "--checkpoint", gen,
-                              "--refine-steps", REFINE_STEPS, "--out", motion, "--plot", out / f"{sit}_convergence.png", "--json"], log, dry_run)
+            _, stdout = _run(["search", "--situation", sit, "--target", target, "--seed", seed,
+                              "--out", motion, "--plot", out / f"{sit}_convergence.png", "--json"], log, dry_run)
             res = json.loads(stdout)
             files += [motion, out / f"{sit}_convergence.png"]
             for ext in ("png", "mp4") if video else ("png",):
                 path = out / f"{sit}.{ext}"
                 _run(["render", motion, "--backend", "both", "--out", path], log, dry_run)
                 files.append(path)
-            rows.append({"situation": sit, "generator": gen, **{k: res.get(k) for k in (
+            rows.append({"situation": sit, "generator": res.get("generator", "-"), **{k: res.get(k) for k in (
                 "solved", "objective", "updates", "seconds", "landing_x_analytic", "landing_x_mujoco",
                 "valid", "valid_other_backend")}})
         _, stdout = _run(["compare", "--n", n_compare, "--seed", seed, "--out-dir", out / "compare", "--json"],
@@ -79,7 +76,7 @@ def _cm(x):
 
 
 def format_summary(s) -> str:
-    lines = [f"Latent search with the shipped generators, target {s['target']:.2f} m, seed {s['seed']}:",
+    lines = [f"Latent search with the default generator, target {s['target']:.2f} m, seed {s['seed']}:",
              f"{'situation':<10} {'generator':<10} {'solved':<7} {'objective':>9} {'updates':>8} {'seconds':>8} "
              f"{'landing (analytic)':>19} {'landing (MuJoCo)':>17}"]
     for r in s["searches"]:

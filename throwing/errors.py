@@ -13,6 +13,20 @@ class Interrupted(UserError):
     exit_code = 130
 
 
+def positive_float(text: str) -> float:
+    """argparse type for a finite number > 0 (e.g. --temperature)."""
+    import argparse
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got '{text}'") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
 def seed_arg(text: str) -> int:
     """argparse type for --seed: a non-negative integer (numpy seeds cannot be negative)."""
     import argparse

@@ -76,6 +76,354 @@ def _dataset_section(doc, data_path, label, command):
     return meta
 
 
+# ---------------------------------------------------------------- generators: coverage battery, search battery
+#: Commands that write the inputs of the generator sections (see the Makefile's `report` target).
+COVERAGE_CMD = "throwing coverage --out-dir DIR/coverage --refine-steps 0 3"
+BATTERY_CMD = "throwing search-battery --checkpoint NAME --seeds 20 --out DIR/search_battery/NAME.json"
+#: Marks a cell where the generator (coverage) or the search (battery) failed.
+FAIL = "✗"
+_READ_ERRORS = (OSError, ValueError, KeyError, TypeError, AttributeError, IndexError)
+
+
+def _try_json(path):
+    """The JSON at path, or None where it is missing or unreadable."""
+    try:
+        return _load_json(path)
+    except (OSError, ValueError):
+        return None
+
+
+def _label(name, refine_steps) -> str:
+    """A generator's label as `throwing coverage` writes it: NAME, plus '+refineN' with N refinement steps."""
+    steps = int(refine_steps or 0)
+    return f"{name}+refine{steps}" if steps else str(name)
+
+
+def _display(name) -> str:
+    """Short name of a generator: a shipped name as is; a checkpoint path as its run folder."""
+    p = Path(str(name))
+    if p.suffix == ".pt":
+        return p.parent.name or str(name)
+    return p.name if len(p.parts) > 1 else str(name)
+
+
+def _checkpoint_dir(name) -> Path:
+    from training.generators import SHIPPED
+
+    if name in SHIPPED:
+        return SHIPPED[name]
+    p = Path(str(name))
+    return p.parent if p.suffix == ".pt" else p
+
+
+def _num(v, fmt):
+    return "-" if v is None else format(v, fmt)
+
+
+def _share(v):
+    """A share as a percentage with 3 significant digits ('0 %' exactly for none)."""
+    if v is None:
+        return "-"
+    x = 100 * v
+    return "0 %" if x == 0 else (f"{x:.1f} %" if x >= 10 else (f"{x:.2f} %" if x >= 1 else f"{x:#.2g} %"))
+
+
+def _ratio(v, goal):
+    """Ratio: bold where it reaches the goal, marked where the generator has no such throw."""
+    if v is None:
+        return "-"
+    if v == 0:
+        return f"0 {FAIL}"
+    text = f"{v:.2f}" if v >= 0.01 else f"{v:.1g}"
+    return f"**{text}**" if v >= goal else text
+
+
+def _secs(v):
+    if v is None:
+        return "-"
+    return f"{v:.3g} s" if v < 100 else f"{v:,.0f} s"
+
+
+def _duration(s):
+    if s is None:
+        return "-"
+    return f"{s:.0f} s" if s < 120 else (f"{s / 60:.1f} min" if s < 7200 else f"{s / 3600:.1f} h")
+
+
+def _table(head, rows):
+    return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + ["| " + " | ".join(map(str, r)) + " |"
+                                                                        for r in rows]
+
+
+def _load_batteries(folder):
+    """{label: result} of every search_battery/*.json (a later file of the same label replaces an
+    earlier one) and the names of the files that could not be read."""
+    found, bad = {}, []
+    for path in sorted(Path(folder).glob("*.json")) if Path(folder).is_dir() else []:
+        try:
+            r = json.loads(path.read_text())
+            lab = _label(r["generator"], r.get("refine_steps"))
+            for c in r["cells"]:
+                c["cell"], int(c["solved"]), int(c["runs"])
+        except _READ_ERRORS:
+            bad.append(path.name)
+            continue
+        r["_file"] = path.name
+        found[lab] = r
+    return found, bad
+
+
+def _generators(cov, batteries) -> dict:
+    """Every generator label of either input, best known order first (the shipped order, then by
+    name and refinement steps; other checkpoints, such as a paper-scale run, before the shipped ones):
+    {label: {name, refine_steps, family, coverage (its entry in coverage.json), battery}}."""
+    from training.generators import SHIPPED
+
+    gens = {}
+    for lab, g in ((cov or {}).get("generators") or {}).items():
+        gens[lab] = {"name": g.get("name") or lab.split("+refine")[0],
+                     "refine_steps": int(g.get("refine_steps") or 0),
+                     "family": g.get("family"), "coverage": g, "battery": None}
+    for lab, r in batteries.items():
+        e = gens.setdefault(lab, {"name": r["generator"], "refine_steps": int(r.get("refine_steps") or 0),
+                                  "family": r.get("family"), "coverage": None, "battery": None})
+        e["battery"] = r
+        e["family"] = e["family"] or r.get("family")
+    shipped = list(SHIPPED)
+    key = lambda lab: (shipped.index(gens[lab]["name"]) if gens[lab]["name"] in shipped else -1,
+                       str(gens[lab]["name"]), gens[lab]["refine_steps"])
+    out = {lab: gens[lab] for lab in sorted(gens, key=key)}
+    for lab, e in out.items():
+        e["display"] = _label(_display(e["name"]), e["refine_steps"])
+    return out
+
+
+def _prdc_means(g) -> dict:
+    """Mean precision / recall / density / coverage over the target bins of one coverage.json generator."""
+    bins = g.get("prdc") or []
+    out = {}
+    for q in ("precision", "recall", "density", "coverage"):
+        vals = [b[q] for b in bins if b.get(q) is not None]
+        out[q] = float(np.mean(vals)) if vals else (g.get("prdc_mean") or {}).get(q)
+    return out
+
+
+def _battery_stats(r) -> dict:
+    """cells fully solved, cells, runs solved, runs, median of the per-cell medians [s], the largest
+    per-cell median [s] and its cell."""
+    cells = r["cells"]
+    med = [(c["seconds_median"], c["cell"]) for c in cells if c.get("seconds_median") is not None]
+    return {"full": sum(int(c["solved"]) == int(c["runs"]) for c in cells), "cells": len(cells),
+            "solved": sum(int(c["solved"]) for c in cells), "runs": sum(int(c["runs"]) for c in cells),
+            "median_s": float(np.median([m for m, _ in med])) if med else None,
+            "max": max(med) if med else (None, None)}
+
+
+def _evaluation(name, refine_steps, inputs):
+    """The analytic evaluation of a generator (with its refinement steps): the checkpoint folder's
+    evaluation[_refineN].json, else the report inputs' one where it is of the same checkpoint."""
+    fname = f"evaluation_refine{refine_steps}.json" if refine_steps else "evaluation.json"
+    try:
+        folder = _checkpoint_dir(name)
+    except (TypeError, ValueError):
+        return None
+    ev = _try_json(folder / fname)
+    if ev is not None:
+        return ev
+    ev = _try_json(Path(inputs) / fname)
+    try:
+        same = ev is not None and Path(ev["checkpoint"]).resolve() == (folder / "generator.pt").resolve()
+    except (KeyError, TypeError, OSError):
+        same = False
+    return ev if same else None
+
+
+def _training_seconds(name):
+    """Training wall time: the `seconds` column of the last row of the checkpoint's losses.csv."""
+    import csv
+
+    try:
+        with open(_checkpoint_dir(name) / "losses.csv", newline="") as f:
+            last = None
+            for last in csv.DictReader(f):
+                pass
+        return None if last is None else float(last["seconds"])
+    except (OSError, KeyError, TypeError, ValueError):
+        return None
+
+
+def _config_name(name, ev):
+    if ev and ev.get("config"):
+        return ev["config"]
+    cfg = _try_json(_checkpoint_dir(name) / "config.json")
+    try:
+        return cfg["config"]["name"]
+    except (KeyError, TypeError):
+        return None
+
+
+def _coverage_section(doc, cov, gens, inputs):
+    labs = [lab for lab, e in gens.items() if e["coverage"] is not None]
+    goal = cov.get("ratio_goal", 0.5)
+    from training.generators import SHIPPED
+
+    steps = sorted({gens[lab]["refine_steps"] for lab in labs})
+    names = list(dict.fromkeys(gens[lab]["name"] for lab in labs))
+    picks = "" if all(n in SHIPPED for n in names) else "".join(f"--checkpoint {n} " for n in names)
+    cmd = (f"throwing coverage {picks}--data {cov.get('data', '-')} --refine-steps {' '.join(map(str, steps))} "
+           f"--out-dir {Path(inputs) / 'coverage'}")
+    defs = cov.get("definitions") or {}
+    dataset_def = defs.get("dataset share", "share of the reference throws near the target that satisfy the "
+                                            "situation").split("; witnesses")[0]
+    doc(f"Does a generator hand the latent search the throws the data holds, situation by situation? A *cell* is a "
+        f"situation and a target (`throwing situations`). Printed by `{cmd}` ({cov.get('n', 0):,} generated "
+        f"motions per cell, seed {cov.get('seed', '-')}, reference: {cov.get('n_reference', 0):,} held-out throws "
+        f"of `{cov.get('data', '-')}`). Columns: *dataset share* is the {dataset_def}; *witnesses / near*: how many "
+        f"reference throws satisfy the cell / land within {100 * cov.get('window', 0.03):g} cm of its target; "
+        f"per generator, *share* is the {defs.get('generator share', 'share of generated motions that satisfy it')}, "
+        f"and *ratio* is {defs.get('ratio', 'generator share / dataset share')} "
+        f"(**bold**: ratio >= {goal:g}, the generator covers the cell; {FAIL}: it made no throw that satisfies the "
+        "cell; -: no reference throw satisfies it).", "")
+    rows = []
+    for c in cov["cells"]:
+        d = c["dataset"]
+        row = [f"`{c['cell']}`", _share(d.get("share")), f"{d['witnesses']:,} / {d['near']:,}"]
+        for lab in labs:
+            g = c["generators"].get(lab)
+            row.append("-" if g is None else f"{_share(g.get('share'))} / {_ratio(g.get('ratio'), goal)}")
+        rows.append(row)
+    heads = [f"{gens[lab]['display']}: share / ratio" for lab in labs]
+    doc(*_table(["cell", "dataset share", "witnesses / near"] + heads, rows), "")
+    doc(f"Per generator: cells covered (ratio >= {goal:g}) out of the cells with reference witnesses, cells where it "
+        f"made none ({FAIL}), median and least ratio over those cells, the mean share of its motions that are valid "
+        f"and land within {100 * cov.get('window', 0.03):g} cm of the target, and "
+        f"{defs.get('prdc', 'precision, recall, density and coverage')}, each averaged over the target bins.", "")
+    rows = []
+    for lab in labs:
+        g = gens[lab]["coverage"]
+        s, pm = g.get("summary") or {}, _prdc_means(g)
+        rows.append([f"`{gens[lab]['display']}`", g.get("family") or "-", gens[lab]["refine_steps"],
+                     f"{_num(s.get('cells_covered'), 'd')} / {_num(s.get('cells_with_data'), 'd')}",
+                     _num(s.get("cells_missed"), "d"), _num(s.get("median_ratio"), ".2f"),
+                     _num(s.get("min_ratio"), ".2f"), _pct(s.get("on_target_mean")),
+                     *(_num(pm[q], ".3f") for q in ("precision", "recall", "density", "coverage"))])
+    doc(*_table(["generator", "family", "refine steps", f"ratio >= {goal:g}", f"none ({FAIL})", "median ratio",
+                 "min ratio", "valid, on target", "precision", "recall", "density", "coverage"], rows), "")
+    doc.figure(Path(inputs) / "coverage" / "coverage.png", "coverage.png",
+               "Coverage battery: share of throws satisfying each cell in the reference data and per generator "
+               f"(top), their ratio with the {goal:g} line (middle), precision / recall / density / coverage per "
+               "target bin (bottom).")
+
+
+def _battery_section(doc, gens, cov, inputs):
+    labs = [lab for lab, e in gens.items() if e["battery"] is not None]
+    order = [c["cell"] for c in (cov or {}).get("cells", [])]
+    for lab in labs:
+        order += [c["cell"] for c in gens[lab]["battery"]["cells"] if c["cell"] not in order]
+    by = {lab: {c["cell"]: c for c in gens[lab]["battery"]["cells"]} for lab in labs}
+    order = [cell for cell in order if any(cell in by[lab] for lab in labs)]
+    definition = next((gens[lab]["battery"].get("definition") for lab in labs
+                       if gens[lab]["battery"].get("definition")), None)
+    seeds = {gens[lab]["battery"].get("seeds") for lab in labs}
+    cmd = BATTERY_CMD.replace("DIR", str(inputs))
+    if len(seeds) == 1 and None not in seeds:
+        cmd = cmd.replace("--seeds 20", f"--seeds {seeds.pop()}")
+    doc("The latent search as a user runs it, on every cell of the coverage battery and many seeds. Printed by "
+        f"`{cmd}`." + (f" Each run: {definition}." if definition else "")
+        + f" Each entry: seeds solved / seeds run, and the median wall seconds of the solved runs; {FAIL}: not every "
+        "seed solved; -: the cell was not run for that generator.", "")
+    rows = []
+    for cell in order:
+        row = [f"`{cell}`"]
+        for lab in labs:
+            c = by[lab].get(cell)
+            if c is None:
+                row.append("-")
+                continue
+            mark = "" if int(c["solved"]) == int(c["runs"]) else f" {FAIL}"
+            row.append(f"{c['solved']}/{c['runs']}{mark}, {_secs(c.get('seconds_median'))}")
+        rows.append(row)
+    doc(*_table(["cell"] + [f"{gens[lab]['display']}: solved, median s" for lab in labs], rows), "")
+    for lab in labs:
+        r, st = gens[lab]["battery"], _battery_stats(gens[lab]["battery"])
+        big, where = st["max"]
+        doc(f"- `{gens[lab]['display']}` ({r.get('family') or '-'}, refine steps {gens[lab]['refine_steps']}, "
+            f"{r.get('seeds', '-')} seeds; `{r['_file']}`): all solved: "
+            f"**{'yes' if st['full'] == st['cells'] else 'no'}** "
+            f"({st['full']}/{st['cells']} cells, {st['solved']}/{st['runs']} runs); largest median "
+            + (f"{_secs(big)} (`{where}`)." if big is not None else "- (nothing solved)."))
+    doc("")
+
+
+def _comparison_section(doc, gens, inputs):
+    doc("One row per generator of the two batteries above. Mean error and valid: `throwing evaluate --checkpoint NAME "
+        "--n 1000 [--refine-steps N]` on the analytic backend (`training/checkpoints/NAME/evaluation[_refineN].json`); "
+        "training time: the last `seconds` of the checkpoint's `losses.csv`; covered, median ratio and mean recall: "
+        "the coverage battery; search: cells where every seed solved / cells run, and the median over cells of the "
+        "per-cell median seconds.", "")
+    rows = []
+    for lab, e in gens.items():
+        ev = _evaluation(e["name"], e["refine_steps"], inputs)
+        g = e["coverage"] or {}
+        s = g.get("summary") or {}
+        st = _battery_stats(e["battery"]) if e["battery"] is not None else None
+        rows.append([f"`{e['display']}`", e["family"] or "-", _config_name(e["name"], ev) or "-",
+                     "-" if not ev else f"{ev['mean_error_pct']:.2f} % ({ev['mean_error_cm']:.2f} cm)",
+                     "-" if not ev else _pct(ev.get("valid_fraction")), _duration(_training_seconds(e["name"])),
+                     "-" if not g else f"{_num(s.get('cells_covered'), 'd')} / {_num(s.get('cells_with_data'), 'd')}",
+                     _num(s.get("median_ratio"), ".2f"), _num(_prdc_means(g)["recall"], ".3f") if g else "-",
+                     "-" if st is None else f"{st['full']} / {st['cells']}",
+                     "-" if st is None else _secs(st["median_s"])])
+    doc(*_table(["generator", "family", "config", "mean error", "valid", "training time", "cells covered",
+                 "median ratio", "mean recall", "search: cells solved", "search: median s"], rows), "")
+
+
+def _summary_rows(doc, cov, gens):
+    """Rows of the 'Paper vs this project' table: the search battery and the coverage of the default generator
+    (training.generators.DEFAULT_NAME; else the first generator of the inputs)."""
+    from training.generators import DEFAULT_NAME
+
+    def pick(kind):
+        labs = [lab for lab, e in gens.items() if e[kind] is not None]
+        return DEFAULT_NAME if DEFAULT_NAME in labs else next(iter(labs), None)
+
+    lab = pick("battery")
+    if lab is not None:
+        r, st = gens[lab]["battery"], _battery_stats(gens[lab]["battery"])
+        big, where = st["max"]
+        doc(f"| latent search on the coverage battery ({st['cells']} cells x {r.get('seeds', '-')} seeds) | - | "
+            f"`{gens[lab]['display']}`: {st['full']}/{st['cells']} cells solved in every seed ({st['solved']}/"
+            f"{st['runs']} runs); median search {_secs(st['median_s'])} (median of the cells' medians), slowest "
+            f"cell {_secs(big)}" + (f" (`{where}`)" if where else "")
+            + f" | `throwing search-battery --checkpoint {_display(gens[lab]['name'])} --seeds {r.get('seeds', 20)}` |")
+    lab = pick("coverage")
+    if lab is not None:
+        s = gens[lab]["coverage"].get("summary") or {}
+        goal = cov.get("ratio_goal", 0.5) if cov else 0.5
+        text = (f"`{gens[lab]['display']}`: {_num(s.get('cells_covered'), 'd')}/"
+                f"{_num(s.get('cells_with_data'), 'd')} cells (none in {_num(s.get('cells_missed'), 'd')}; "
+                f"median ratio {_num(s.get('median_ratio'), '.2f')})")
+        cands = [((b["coverage"].get("summary") or {}), b["display"]) for b in gens.values()
+                 if b["coverage"] is not None]
+        best = max(cands, key=lambda x: x[0].get("cells_covered") or 0) if cands else None
+        if best and (best[0].get("cells_covered") or 0) > (s.get("cells_covered") or 0):
+            text += (f"; best `{best[1]}`: {best[0]['cells_covered']}/"
+                     f"{_num(best[0].get('cells_with_data'), 'd')}")
+        doc(f"| generator coverage: cells with ratio >= {goal:g} | - | {text} | `throwing coverage` |")
+
+
+def _guarded(doc, what, fn, *args):
+    """Run a section writer; an input of an unexpected shape leaves a line (none where `what` is None,
+    as inside a table) instead of failing the report."""
+    mark = len(doc.lines)
+    try:
+        fn(doc, *args)
+    except _READ_ERRORS as e:
+        del doc.lines[mark:]
+        if what:
+            doc(f"*{what}: could not read the inputs ({type(e).__name__}: {e}).*", "")
+
+
 def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", data_paper=None,
           title_note="", figures="figures") -> Path:
     """Write the report from the stage outputs under `inputs`; returns its path."""
@@ -90,6 +438,12 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
     cmp = _load_json(inputs / "compare" / "compare.json")
     srch = _load_json(inputs / "search" / "summary.json")
     bench = _load_json(inputs / "bench.json")
+    cov = _try_json(inputs / "coverage" / "coverage.json")
+    batteries, bad_batteries = _load_batteries(inputs / "search_battery")
+    try:
+        gens = _generators(cov, batteries)
+    except _READ_ERRORS:  # a coverage.json of another shape: its section says so below
+        cov, gens = None, _generators(None, batteries)
 
     doc("# throwing-cgan: reproduction report", "",
         "Kutsuzawa et al., *Motion Generation Considering Situation with Conditional Generative Adversarial "
@@ -131,6 +485,7 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
                 f"{_pct(lat['median_error_rel'])} vs {_pct(act['median_error_rel'])} error; "
                 f"{lat['median_seconds'] or float('nan'):.3f} s vs {act['median_seconds'] or float('nan'):.3f} s "
                 f"(median to success) | `python -m search.experiments` |")
+    _guarded(doc, None, _summary_rows, cov, gens)
     if cmp:
         doc(f"| analytic vs MuJoCo landing, {cmp['n']} throws | - | median {_cm(cmp['landing_abs_diff_median'])}, "
             f"p90 {_cm(cmp['landing_abs_diff_p90'])} | `throwing compare` |")
@@ -179,6 +534,26 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
                    "Convergence of latent vs action-space search on `compare`.")
     else:
         doc("*not run (`python -m search.experiments`).*", "")
+
+    doc("## Generators: coverage battery", "")
+    if cov is not None and any(e["coverage"] is not None for e in gens.values()):
+        _guarded(doc, "coverage battery", _coverage_section, cov, gens, inputs)
+    else:
+        doc(f"*not run (`{COVERAGE_CMD}`).*", "")
+
+    doc("## Latent search on the battery", "")
+    if any(e["battery"] is not None for e in gens.values()):
+        _guarded(doc, "search battery", _battery_section, gens, cov, inputs)
+    else:
+        doc(f"*not run (`{BATTERY_CMD}`).*", "")
+    if bad_batteries:
+        doc(f"*(unreadable, left out: {', '.join(f'search_battery/{n}' for n in bad_batteries)})*", "")
+
+    doc("## Generator comparison", "")
+    if gens:
+        _guarded(doc, "generator comparison", _comparison_section, gens, inputs)
+    else:
+        doc(f"*not run (`{COVERAGE_CMD}`; `{BATTERY_CMD}`).*", "")
 
     doc("## Backend agreement (analytic vs MuJoCo)", "")
     if cmp:

@@ -101,6 +101,11 @@ class TrainConfig:
     """The consistency weight stays 0 for this fraction of the steps (pure cWGAN-GP, plus the
     validity term) and then ramps up over ``consistency_warmup``: the adversarial phase first
     spreads G over all the data's modes, including the rare ones."""
+    pack: int = 1
+    """Variant beyond the paper (1 = off): PacGAN (Lin et al. 2018): the critic judges ``pack``
+    throws of the same batch at once (their motions and conditions concatenated), which makes
+    a generator that drops modes easier to tell from the data; the gradient penalty is taken on
+    the packed input. The batch size must be a multiple of it."""
     dataset_size_hint: int | None = None
     """The dataset size this config was designed for (informational; paper: 282,500)."""
     seed: int = 0
@@ -114,8 +119,11 @@ class TrainConfig:
         return max(1, int(self.epochs * n_data / self.batch_size / self.n_critic))
 
     def architecture(self, spec: TaskSpec = DEFAULT_SPEC) -> dict:
-        return {"latent_dim": self.latent_dim, "hidden": self.hidden, "depth": self.depth,
+        arch = {"latent_dim": self.latent_dim, "hidden": self.hidden, "depth": self.depth,
                 "motion_dim": spec.motion_dim, "activation": "leaky_relu(0.2)", "output": "tanh"}
+        if self.pack > 1:
+            arch["pack"] = self.pack
+        return arch
 
 
 CONFIGS = {
@@ -131,6 +139,10 @@ CONFIGS = {
                            gp_lambda=10.0, consistency_weight=5.0, validity_weight=2.0, validity_slack=0.03,
                            consistency_slack=0.02, consistency_warmup=0.5),
     # Same budget and optimiser as quick, the paper's losses only (the side-by-side comparison).
+    # Quick with a packed critic (PacGAN, pack 4): an attempt at keeping the rare modes.
+    "quick-pac4": TrainConfig(name="quick-pac4", epochs=60, batch_size=256, lr=2e-4, beta1=0.0, beta2=0.9,
+                              gp_lambda=10.0, consistency_weight=20.0, validity_weight=20.0, validity_slack=0.03,
+                              pack=4),
     "quick-paper": TrainConfig(name="quick-paper", epochs=60, batch_size=256, lr=2e-4, beta1=0.0,
                                beta2=0.9, gp_lambda=10.0),
 }
@@ -187,14 +199,17 @@ def build_networks(arch: dict, lo, hi, target_range):
             return self.denormalise(self.normalised(z, target))
 
     class Critic(nn.Module):
-        """D(u, p_g) -> (N,), u the normalised motion (N, 33); no batch normalisation."""
+        """D(u, p_g) -> (N / pack,), u the normalised motion (N, 33); no batch normalisation.
+        With pack > 1 each group of ``pack`` consecutive throws is judged as one input."""
 
         def __init__(self):
             super().__init__()
-            self.net = _mlp(arch["motion_dim"] + 1, 1, arch["hidden"], arch["depth"])
+            self.pack = int(arch.get("pack", 1))
+            self.net = _mlp(self.pack * (arch["motion_dim"] + 1), 1, arch["hidden"], arch["depth"])
 
         def forward(self, u, c):
-            return self.net(torch.cat([u, c], dim=1)).squeeze(1)
+            x = torch.cat([u, c], dim=1)
+            return self.net(x.reshape(-1, self.pack * x.shape[1])).squeeze(1)
 
     return Generator(), Critic()
 
@@ -209,6 +224,9 @@ def gradient_penalty(critic, real_u, fake_u, c, eps):
     x_hat = (eps * real_u + (1 - eps) * fake_u).requires_grad_(True)
     d = critic(x_hat, c)
     (grad,) = torch.autograd.grad(d.sum(), x_hat, create_graph=True)
+    pack = getattr(critic, "pack", 1)
+    if pack > 1:  # the norm of the gradient with respect to the packed input
+        grad = grad.reshape(-1, pack * grad.shape[1])
     return ((grad.norm(2, dim=1) - 1) ** 2).mean()
 
 
@@ -247,6 +265,8 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
     n = len(x)
     if n < config.batch_size:
         raise UserError(f"dataset {data_path} has {n} motions, fewer than the batch size {config.batch_size}")
+    if config.pack < 1 or config.batch_size % config.pack:
+        raise UserError(f"config {config.name}: batch size {config.batch_size} is not a multiple of pack {config.pack}")
     state_path, cfg_path = run_dir / STATE_FILE, run_dir / "config.json"
     if run_dir.exists() and not run_dir.is_dir():
         raise UserError(f"--out {run_dir} exists and is not a directory")
@@ -336,7 +356,11 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
                     idx = batch(step * config.n_critic + j)
                     real_u, c = u_all[idx], c_all[idx]
                     z = torch.rand(bs, config.latent_dim, generator=noise, device=dev) * 2 - 1
-                    eps = torch.rand(bs, 1, generator=noise, device=dev)
+                    if config.pack > 1:  # one interpolation weight per packed group
+                        eps = torch.rand(bs // config.pack, 1, generator=noise, device=dev).repeat_interleave(
+                            config.pack, 0)
+                    else:
+                        eps = torch.rand(bs, 1, generator=noise, device=dev)
                     with torch.no_grad():
                         fake_u = G.normalised(z, land_all[idx])
                     loss_d, wdist, gp = critic_loss(D, real_u, fake_u, c, eps, config.gp_lambda)

@@ -17,7 +17,7 @@ from throwing.errors import UserError, seed_arg
 from .generators import FAMILIES
 
 #: The config `throwing train` uses without --config: the recipe of the default generator.
-DEFAULT_TRAIN_CONFIG = "quick"
+DEFAULT_TRAIN_CONFIG = "flow"
 
 
 def family_configs() -> dict:

@@ -34,7 +34,7 @@ import numpy as np
 
 from search.situations import cell_id
 from throwing import analytic, fileio
-from throwing.errors import UserError, seed_arg
+from throwing.errors import UserError, positive_float, seed_arg
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 #: A throw counts for a target D when it lands within this distance of D [m].
@@ -434,7 +434,8 @@ def cmd_coverage(args):
     checkpoints = args.checkpoint or shipped_names()
     if not checkpoints:
         raise UserError("no shipped generator is present; pass --checkpoint RUN_DIR")
-    gens = [load_generator(c, refine_steps=r) for c in checkpoints for r in args.refine_steps]
+    gens = [load_generator(c, refine_steps=r, temperature=args.temperature) for c in checkpoints
+            for r in args.refine_steps]
     if out_dir is not None:
         out_dir.mkdir(exist_ok=True)
         fileio.check_writable(out_dir / "coverage.json")
@@ -461,6 +462,8 @@ def register(sub):
                    help="a generator (repeatable; default: every shipped generator present)")
     p.add_argument("--refine-steps", type=int, nargs="+", default=[0], metavar="N",
                    help="landing-refinement steps; several values evaluate each generator with each (default 0)")
+    p.add_argument("--temperature", type=positive_float, default=None,
+                   help="flow only: scale of the base sample instead of each checkpoint's own")
     p.add_argument("--data", default=str(DEFAULT_DATA),
                    help=f"reference (held-out) dataset (default {DEFAULT_DATA}, from 'make data-heldout')")
     p.add_argument("--n", type=int, default=N_SAMPLES, help=f"generated motions per cell (default {N_SAMPLES})")

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from throwing import fileio
-from throwing.errors import UserError, seed_arg
+from throwing.errors import UserError, positive_float, seed_arg
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 from .generators import check_targets, load_generator, sample_inputs
@@ -64,7 +64,7 @@ def diversity_for_target(gen, target, n=200, seed=0, dataset_std=None):
 
 
 def evaluate(checkpoint=None, n=1000, backend="analytic", seed=0, out_dir=None, spec: TaskSpec = DEFAULT_SPEC,
-             device="cpu", refine_steps=0):
+             device="cpu", refine_steps=0, temperature=None):
     """The paper's evaluation: n motions, targets U[target_range], z U[-1, 1]^d, simulated by `backend`.
 
     Error counts a motion that never releases as landing at x = 0 (the search's convention);
@@ -81,7 +81,7 @@ def evaluate(checkpoint=None, n=1000, backend="analytic", seed=0, out_dir=None, 
             raise UserError(f"--out-dir {out_dir} is not a directory")
         if not out_dir.parent.is_dir():
             raise UserError(f"output directory {out_dir.parent} does not exist")
-    gen = load_generator(checkpoint, device, spec, refine_steps=refine_steps)
+    gen = load_generator(checkpoint, device, spec, refine_steps=refine_steps, temperature=temperature)
     z, t = sample_inputs(n, gen.latent_dim, target_range=gen.target_range, seed=seed)
     th, w = gen.generate(z, t)
     res = simulate(th, w, spec)
@@ -165,7 +165,7 @@ def cmd_generate(args):
 
 def cmd_evaluate(args):
     r = evaluate(args.checkpoint, n=args.n, backend=args.backend, seed=args.seed, out_dir=args.out_dir,
-                 device=args.device, refine_steps=args.refine_steps)
+                 device=args.device, refine_steps=args.refine_steps, temperature=args.temperature)
     if args.json:
         print(json.dumps(r, indent=2))
     else:
@@ -201,6 +201,8 @@ def register(sub):
     p.add_argument("--backend", default="analytic", help="analytic (default) or mujoco")
     p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
     p.add_argument("--out-dir", default=None, help="write evaluation[_BACKEND][_refineN].json and .png here")
+    p.add_argument("--temperature", type=positive_float, default=None,
+                   help="flow only: scale of the base sample instead of the checkpoint's own")
     p.add_argument("--refine-steps", type=int, default=0,
                    help="beyond the paper: Gauss-Newton landing refinement steps on each generated motion "
                         "(default 0 = the paper)")

@@ -10,7 +10,7 @@ dataset as the cWGAN-GP: the negative log-likelihood punishes every data throw t
 leaves out, so it covers the data's modes by construction (the GAN can drop them).
 
 Accuracy (beyond plain likelihood, config flags; 0 = off): after ``sample_start`` of the steps,
-samples x = f^-1(e; c), e ~ N(0, T^2 I), are drawn with gradients and penalised by
+samples x = f^-1(e; c), e ~ N(0, I), are drawn with gradients and penalised by
 (a) ``consistency_weight`` x E[max(|x_land(x) - p_g| - slack p_g, 0)] through the differentiable
 analytic simulator (:class:`throwing.torchsim.TorchSim`), and (b) ``validity_weight`` x the
 hinge penalties on Table I, contact at t = 0 and release. The data satisfy both exactly, so
@@ -105,8 +105,9 @@ class FlowConfig:
     validity_slack: float = 0.02
     """Safety margin of those hinges, as a fraction of each limit's range."""
     temperature: float = 1.0
-    """Scale T of the base sample at generation, e = T Phi^-1((z + 1) / 2) (1 = the flow itself);
-    also the temperature of the sample terms' draws."""
+    """Scale T of the base sample at generation, e = T Phi^-1((z + 1) / 2) (1 = the flow itself;
+    < 1 trades the flow's tails for accuracy and validity). Generation only: training draws its
+    samples at T = 1. Stored in the checkpoint."""
     dataset_size_hint: int | None = None
     """The dataset size this config was designed for (informational)."""
     seed: int = 0
@@ -124,24 +125,24 @@ class FlowConfig:
                 "depth": self.depth, "bins": self.bins, "passes": self.passes, "latent_dim": spec.motion_dim}
 
 
+_COMMON = dict(transforms=6, hidden=256, depth=2, batch_size=512, epochs=11.0, sample_start=0.4, sample_warmup=0.1,
+               validity_weight=5.0, validity_slack=0.01, dataset_size_hint=282_500)
 CONFIGS = {
-    # The shipped flow: maximum likelihood first, then consistency and validity on samples.
-    "flow": FlowConfig(name="flow", transforms=6, hidden=256, depth=2, batch_size=512, epochs=11.0,
-                       sample_start=0.4, sample_warmup=0.1, consistency_weight=20.0, validity_weight=5.0,
-                       validity_slack=0.01, dataset_size_hint=282_500),
-    # Consistency as a distance in motion space (see consistency_normalise).
-    "flow-normalised": FlowConfig(name="flow-normalised", transforms=6, hidden=256, depth=2, batch_size=512,
-                                  epochs=11.0, sample_start=0.4, sample_warmup=0.1, consistency_weight=6.0,
-                                  consistency_normalise=True, validity_weight=5.0, validity_slack=0.01,
-                                  dataset_size_hint=282_500),
-    # Sample terms around the data throws (see anchor_noise).
-    "flow-anchored": FlowConfig(name="flow-anchored", transforms=6, hidden=256, depth=2, batch_size=512,
-                                epochs=11.0, sample_start=0.4, sample_warmup=0.1, anchor_noise=0.3,
-                                consistency_weight=20.0, validity_weight=5.0, validity_slack=0.01,
-                                dataset_size_hint=282_500),
-    # Maximum likelihood only (the family's own baseline), same budget.
-    "flow-mle": FlowConfig(name="flow-mle", transforms=6, hidden=256, depth=2, batch_size=512, epochs=11.0,
-                           dataset_size_hint=282_500),
+    # The shipped default: maximum likelihood, then consistency and validity around the data throws
+    # (anchor_noise), generated at temperature 0.7 (docs/reproduction.md, "One default").
+    "flow": FlowConfig(name="flow", anchor_noise=0.3, consistency_weight=20.0, temperature=0.7, **_COMMON),
+    # The recipes measured beside it (docs/reproduction.md, "Recipes tried"):
+    # sample terms on e ~ N(0, I) (what the generator samples): they move mass off the hard modes;
+    "flow-global": FlowConfig(name="flow-global", consistency_weight=20.0, **_COMMON),
+    # the same, the landing error divided by its gradient's norm (a distance in motion space);
+    "flow-normalised": FlowConfig(name="flow-normalised", consistency_weight=6.0, consistency_normalise=True,
+                                  **_COMMON),
+    # anchored, consistency twice as strong, wider neighbourhoods: accurate, but it collapses;
+    "flow-anchored-strong": FlowConfig(name="flow-anchored-strong", anchor_noise=0.5, consistency_weight=40.0,
+                                       **_COMMON),
+    # maximum likelihood only (the family's own baseline), same budget.
+    "flow-mle": FlowConfig(name="flow-mle", **{k: v for k, v in _COMMON.items()
+                                               if k not in ("validity_weight", "validity_slack")}),
     # A small budget for smoke runs and tests of the plumbing.
     "flow-quick": FlowConfig(name="flow-quick", transforms=3, hidden=64, epochs=2, batch_size=256,
                              consistency_weight=20.0, validity_weight=5.0),
@@ -314,7 +315,7 @@ def train(data_path, run_dir, config: FlowConfig, resume=False, device="cpu", sp
                             m, spec.motion_dim, generator=noise, device=dev)
                     else:
                         target = tlo + (thi - tlo) * torch.rand(m, generator=noise, device=dev)
-                        e = config.temperature * torch.randn(m, spec.motion_dim, generator=noise, device=dev)
+                        e = torch.randn(m, spec.motion_dim, generator=noise, device=dev)
                     sm = model.sample_standardised(e, target)
                     xm = model.to_motion(sm)
                     out = sim(xm[:, :nj], xm[:, nj:].reshape(m, nj, -1))
@@ -457,4 +458,8 @@ def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC) -> F
     model = FlowModule(flow.to(device).eval(), mean, std, obj["target_range"], device)
     meta = {k: v for k, v in obj.items() if k != "state_dict"}
     meta["latent_dim"] = int(spec.motion_dim)
-    return FlowGenerator(model, meta, path, device, spec)
+    gen = FlowGenerator(model, meta, path, device, spec)
+    # The first pass through a loaded flow costs ~0.4 s of one-off set-up in torch and zuko; it is
+    # part of loading, so that a search's timing measures the search (each later call of 64 ~30 ms).
+    gen.motion_vectors(np.zeros((2, gen.latent_dim)), np.full(2, gen.target_range[0]))
+    return gen

@@ -32,7 +32,7 @@ CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
 #: Shipped generators by name (any --checkpoint also takes these names), best first.
 SHIPPED = {name: CHECKPOINT_DIR / name for name in ("flow", "default", "diverse", "paper")}
 #: The generator every --checkpoint defaults to (chosen by the coverage battery; docs/reproduction.md).
-DEFAULT_NAME = "default"
+DEFAULT_NAME = "flow"
 GENERATOR_FILE = "generator.pt"  # weights + normalisation + architecture (shipped)
 STATE_FILE = "state.pt"  # full training state for --resume (not shipped)
 #: Largest change of a motion (Euclidean, over its 33 numbers [rad]) in one refinement step.
@@ -160,9 +160,13 @@ def load_checkpoint_dict(path, kind="throwing-generator") -> dict:
     return obj
 
 
-def load_generator(checkpoint=None, device="cpu", spec: TaskSpec = DEFAULT_SPEC, refine_steps: int = 0) -> Generator:
+def load_generator(checkpoint=None, device="cpu", spec: TaskSpec = DEFAULT_SPEC, refine_steps: int = 0,
+                   temperature: float | None = None) -> Generator:
     """Load a trained generator of any family: a shipped name, a RUN_DIR, its generator.pt, or
     None for the default (:data:`DEFAULT_NAME`).
+
+    temperature: for families with a base distribution (the flow), the scale of the base sample
+    instead of the checkpoint's own (its name then ends in ``@T<value>``); None keeps it.
 
     Raises UserError (one line) on a missing/corrupt checkpoint, an unknown family, or one of
     another spec or architecture.
@@ -184,6 +188,12 @@ def load_generator(checkpoint=None, device="cpu", spec: TaskSpec = DEFAULT_SPEC,
     if checkpoint is None or str(checkpoint) in SHIPPED:
         gen.name = DEFAULT_NAME if checkpoint is None else str(checkpoint)
     gen.refine_steps = int(refine_steps)
+    if temperature is not None:
+        if not hasattr(gen, "temperature"):
+            raise UserError(f"--temperature applies to generators with a base distribution (flow), "
+                            f"not to {gen.family}")
+        gen.temperature = float(temperature)
+        gen.name = f"{gen.name}@T{float(temperature):g}"
     return gen
 
 

@@ -1,0 +1,51 @@
+"""`throwing search-battery`: the default search on battery cells (tiny: one or two cells, few seeds)."""
+
+from __future__ import annotations
+
+import json
+
+from search import battery, situations
+from search.standin import StandInGenerator
+
+
+def test_battery_runs_the_default_search_per_cell(cli, tmp_path):
+    out = tmp_path / "b.json"
+    r = cli("search-battery", "--checkpoint", "default", "--seeds", 2, "--cells", "plain@0.82", "l1@1.00",
+            "--quiet", "--json", "--out", out)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert [c["cell"] for c in res["cells"]] == ["l1@1.00", "plain@0.82"]
+    assert all(c["solved"] == c["runs"] == 2 for c in res["cells"]) and res["all_solved"]
+    assert json.loads(out.read_text()) == res
+    assert "solved" in battery.format_table(res)
+
+
+def test_battery_bad_input(cli, tmp_path):
+    for args in (["--cells", "nope@1.00"], ["--seeds", 0], ["--checkpoint", tmp_path / "missing"]):
+        r = cli("search-battery", *map(str, args), "--out", tmp_path / "x.json")
+        assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+        assert not (tmp_path / "x.json").exists()
+
+
+def test_battery_cells_are_searchable_files():
+    cells = situations.battery_cells()
+    assert len(cells) >= 12
+    ids = [situations.cell_id(s, t) for s, t, _ in cells]
+    assert len(set(ids)) == len(ids)
+    for s, t, path in cells:
+        assert situations.load(path).name == s.name and 0.8 <= t <= 1.4
+
+
+def test_unsolvable_cell_is_reported_unsolved(monkeypatch):
+    """A generator that only ever returns a throw violating the situation never solves it."""
+    import numpy as np
+
+    from throwing.spec import DEFAULT_SPEC
+
+    th = np.array([[0.3, 0.2, 0.0]])
+    w = np.zeros((1, 3, DEFAULT_SPEC.n_primitives))  # a motionless arm: never a throw
+    gen = StandInGenerator(th, w, np.array([1.0]), latent_dim=2)
+    gen.name, gen.family = "still", "standin"
+    monkeypatch.setattr("training.generators.load_generator", lambda *a, **k: gen)
+    res = battery.run(None, refine_steps=0, seeds=1, cells=["plain@0.82"], progress=False)
+    assert res["cells"][0]["solved"] == 0 and not res["all_solved"]
