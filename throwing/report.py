@@ -462,7 +462,7 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
     if dmeta:
         doc(f"| training data (default) | - | {dmeta['size']:,} motions ({dmeta['seconds']:.0f} s) | `make data` |")
     if ev:
-        doc(f"| generator mean error, 1000 motions | 9 % (9 cm) | {ev['mean_error_pct']:.2f} % "
+        doc(f"| generator mean error, 1000 motions | 9 % (9 cm) | `{Path(ev['checkpoint']).parent.name}`: {ev['mean_error_pct']:.2f} % "
             f"({ev['mean_error_cm']:.2f} cm), {_pct(ev['valid_fraction'])} valid | `throwing evaluate` |")
     if ev_mj:
         doc(f"| same, simulated on MuJoCo | (real robot: 1.4-8.7 cm off the simulation) | {ev_mj['mean_error_pct']:.2f} % "
@@ -500,7 +500,8 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
     _dataset_section(doc, data_paper, "Paper-scale dataset", "throwing data --size 282500")
     _dataset_section(doc, data, "Default dataset", "throwing data --size 60000 --seed 0")
 
-    doc("## Generator (cWGAN-GP)", "")
+    gen_name = Path(ev["checkpoint"]).parent.name if ev else "-"
+    doc(f"## The default generator (`{gen_name}`)" if ev else "## The default generator", "")
     if ev:
         d = ev["diversity"]
         doc(f"`throwing evaluate --n 1000` on {ev['checkpoint'].split('/')[-2]} (config `{ev['config']}`, "
@@ -513,7 +514,8 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
                 f"valid {_pct(ev_mj['valid_fraction'])}, dropped {_pct(ev_mj['drop_fraction'])}.", "")
         doc.figure(inputs / "evaluation.png", "evaluation.png",
                    "Target vs flying distance of 1000 generated throws (the paper's Fig. of the same name).")
-        doc.figure(inputs / "losses.png", "losses.png", "Training losses (the paper's Fig. \"Training losses\").")
+        doc.figure(inputs / "losses.png", "losses.png", f"Training losses of `{gen_name}` (the paper's Fig. \"Training losses\" for a cWGAN-GP; "
+                   "negative log-likelihood and sample terms for a flow).")
         doc.figure(inputs / "diversity.png", "diversity.png",
                    "Six latent samples for the same target (`throwing diversity-sheet`): different throws.")
     else:
