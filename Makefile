@@ -92,7 +92,7 @@ sweep: install  ## the geometry / weight-range measurement behind the spec's def
 demo: install  ## the main job: latent search for l1 / l2, MuJoCo check, snapshots, videos, backend comparison (~1 min)
 	$(THROWING) demo --out-dir $(OUT)/demo --seed $(SEED)
 
-train: install $(OUT)/data.npz  ## train the default generator (config quick, ~5-8 min) and install it as the shipped one
+train: install $(OUT)/data.npz  ## train the cWGAN-GP "default" generator (config quick, ~5-8 min) and install it as the shipped one
 	$(THROWING) train --data $(OUT)/data.npz --out $(OUT)/run-quick --config quick --seed $(SEED) \
 	  $$(test -f $(OUT)/run-quick/state.pt && echo --resume)
 	@mkdir -p training/checkpoints/default
@@ -118,9 +118,11 @@ train-flow: install $(OUT)/data_paper.npz  ## train the shipped "flow" generator
 	$(THROWING) evaluate --checkpoint flow --n 1000 --backend analytic --out-dir training/checkpoints/flow
 	$(THROWING) evaluate --checkpoint flow --n 1000 --backend mujoco --out-dir training/checkpoints/flow
 
-evaluate: install  ## accuracy of the shipped generator (1000 motions) on both backends
-	$(THROWING) evaluate --n 1000 --backend analytic --out-dir training/checkpoints/default
-	$(THROWING) evaluate --n 1000 --backend mujoco --out-dir training/checkpoints/default
+evaluate: install  ## accuracy of every shipped generator (1000 motions) on both backends, into its checkpoint folder
+	for g in $(SHIPPED_NAMES); do \
+	  $(THROWING) evaluate --checkpoint $$g --n 1000 --backend analytic --out-dir training/checkpoints/$$g || exit $$?; \
+	  $(THROWING) evaluate --checkpoint $$g --n 1000 --backend mujoco --out-dir training/checkpoints/$$g || exit $$?; \
+	done
 
 search: install  ## the paper's search experiments (l1, l2, latent vs action on 20 seeds) -> out/search/
 	$(PY) -m search.experiments --out $(OUT)/search

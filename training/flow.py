@@ -140,6 +140,11 @@ CONFIGS = {
     # anchored, consistency twice as strong, wider neighbourhoods: accurate, but it collapses;
     "flow-anchored-strong": FlowConfig(name="flow-anchored-strong", anchor_noise=0.5, consistency_weight=40.0,
                                        **_COMMON),
+    # the shipped recipe with 3.6x the budget (40 epochs): does a longer likelihood phase thin the
+    # flow around the data without losing the rare modes? (started at the end of the session that
+    # shipped `flow`; see docs/reproduction.md, "Recipes tried")
+    "flow-long": FlowConfig(name="flow-long", anchor_noise=0.3, consistency_weight=20.0, temperature=0.7,
+                            **dict(_COMMON, epochs=40.0)),
     # maximum likelihood only (the family's own baseline), same budget.
     "flow-mle": FlowConfig(name="flow-mle", **{k: v for k, v in _COMMON.items()
                                                if k not in ("validity_weight", "validity_slack")}),
