@@ -222,17 +222,9 @@ def train(data_path, run_dir, config: FlowConfig, resume=False, device="cpu", sp
     if n < config.batch_size:
         raise UserError(f"dataset {data_path} has {n} motions, fewer than the batch size {config.batch_size}")
     state_path, cfg_path = run_dir / STATE_FILE, run_dir / "config.json"
-    if run_dir.exists() and not run_dir.is_dir():
-        raise UserError(f"--out {run_dir} exists and is not a directory")
-    if not run_dir.parent.is_dir():
-        raise UserError(f"output directory {run_dir.parent} does not exist")
     key = {"config": dataclasses.asdict(config), "spec_fingerprint": spec.fingerprint(), "family": FAMILY,
            "dataset": {"size": n, "fingerprint": runs.data_fingerprint(x, landing)}}
-    if resume:
-        if not state_path.exists():
-            raise UserError(f"--resume: {run_dir} holds no checkpoint ({STATE_FILE}); start without --resume")
-    elif state_path.exists():
-        raise UserError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out")
+    runs.check_run_dir(run_dir, state_path, resume)
     dev = pick_device(device)
     threads = runs.set_threads()
     run_dir.mkdir(exist_ok=True)
@@ -397,10 +389,7 @@ def plot_losses(path, rows, config):
 
     if not rows:
         return
-    a = np.asarray(rows, dtype=np.float64)
-    k = max(1, len(a) // 200)
-    smooth = lambda v: np.convolve(v, np.ones(k) / k, mode="valid")
-    s = a[k - 1:, 0] if k > 1 else a[:, 0]
+    a, s, smooth = runs.smoothed(rows)
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
     axes[0].plot(s, smooth(a[:, 3]), label="negative log-likelihood (standardised motion)")
     axes[0].set(xlabel="step", ylabel="nats per throw", title=f"Training loss ({config.name})")

@@ -117,6 +117,27 @@ def same_run(saved_key: dict, key: dict, config_defaults: dict) -> bool:
     return all(saved_key[k] == key[k] for k in key if k != "config")
 
 
+def check_run_dir(run_dir, state_path, resume):
+    """A RUN_DIR can be (re)used: a directory (or absent) in an existing folder, holding a state
+    exactly when resuming. One-line UserError otherwise, before any work."""
+    if run_dir.exists() and not run_dir.is_dir():
+        raise UserError(f"--out {run_dir} exists and is not a directory")
+    if not run_dir.parent.is_dir():
+        raise UserError(f"output directory {run_dir.parent} does not exist")
+    if resume and not state_path.exists():
+        raise UserError(f"--resume: {run_dir} holds no checkpoint ({state_path.name}); start without --resume")
+    if not resume and state_path.exists():
+        raise UserError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out")
+
+
+def smoothed(rows, points=200):
+    """Loss rows -> (array (n, columns), x: the step column after smoothing, smooth(column)): a moving
+    average over len(rows) // points rows, for the loss figures."""
+    a = np.asarray(rows, dtype=np.float64)
+    k = max(1, len(a) // points)
+    return a, a[k - 1:, 0], lambda v: np.convolve(v, np.ones(k) / k, mode="valid")
+
+
 def write_csv(path, rows, fields):
     def write(tmp):
         with open(tmp, "w", newline="") as f:
