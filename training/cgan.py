@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from throwing import fileio
-from throwing.errors import Interrupted, UserError
+from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 from . import runs
@@ -406,16 +406,8 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
         stopped = stopped or f"interrupted hard; the last checkpoint (step {runs.saved_step(state_path)}) is kept"
     finally:
         bar.close()
-    if stopped:
-        if rows:
-            runs.write_csv(run_dir / "losses.csv", [r for r in rows if r[0] <= (runs.saved_step(state_path) or 0)],
-                           CSV_FIELDS)
-        raise UserError(stopped)
-    save()
-    plot_losses(run_dir / "losses.png", rows, config)
-    if interrupted:
-        raise Interrupted(f"interrupted at step {step}/{total}; checkpoint saved, continue with "
-                        f"'throwing train --resume' and the same arguments")
+    runs.finish(run_dir, state_path, rows, CSV_FIELDS, stopped, interrupted, step, total, save,
+                lambda: plot_losses(run_dir / "losses.png", rows, config))
     summary = {"run_dir": str(run_dir), "config": config.name, "steps": step, "total_steps": total,
                "seconds": round(elapsed, 1), "done": step >= total}
     if step >= total and evaluate_after:

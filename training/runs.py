@@ -17,7 +17,7 @@ import signal
 import numpy as np
 
 from throwing import fileio
-from throwing.errors import UserError
+from throwing.errors import Interrupted, UserError
 
 
 class StopFlag:
@@ -136,6 +136,21 @@ def smoothed(rows, points=200):
     a = np.asarray(rows, dtype=np.float64)
     k = max(1, len(a) // points)
     return a, a[k - 1:, 0], lambda v: np.convolve(v, np.ones(k) / k, mode="valid")
+
+
+def finish(run_dir, state_path, rows, fields, stopped, interrupted, step, total, save, plot):
+    """The end of a training loop. `stopped` (a message: NaN loss, hard interrupt): keep the losses
+    up to the last checkpoint and raise UserError. Otherwise save, draw the losses, and raise
+    Interrupted (exit 130) when the run was interrupted."""
+    if stopped:
+        if rows:
+            write_csv(run_dir / "losses.csv", [r for r in rows if r[0] <= (saved_step(state_path) or 0)], fields)
+        raise UserError(stopped)
+    save()
+    plot()
+    if interrupted:
+        raise Interrupted(f"interrupted at step {step}/{total}; checkpoint saved, continue with "
+                          f"'throwing train --resume' and the same arguments")
 
 
 def write_csv(path, rows, fields):
