@@ -23,7 +23,8 @@ from . import engine, situations
 
 
 def run(checkpoint=None, refine_steps=None, seeds=20, cells=None, progress=True, temperature=None) -> dict:
-    """Search every battery cell (or those named in `cells`: 'file@target' or file names) for `seeds` seeds.
+    """Search every battery cell (or those named in `cells`: see :func:`search.situations.select_cells`)
+    for `seeds` seeds.
 
     Returns {"generator", "refine_steps", "seeds", "cells": [{cell, situation, target, solved,
     runs, seconds_median, seconds_p90, evaluations_median, landing_error_median_cm}], "all_solved"}.
@@ -35,13 +36,9 @@ def run(checkpoint=None, refine_steps=None, seeds=20, cells=None, progress=True,
     if seeds < 1:
         raise UserError(f"--seeds must be at least 1, got {seeds}")
     refine = engine.DEFAULT_REFINE_STEPS if refine_steps is None else int(refine_steps)
+    chosen = situations.select_cells(cells or None)  # bad names -> exit 2 before any work
+    todo = [c for c in situations.battery_cells() if c in chosen]  # in the battery's order
     gen = load_generator(checkpoint, refine_steps=refine, temperature=temperature)
-    todo = situations.battery_cells()
-    if cells:
-        want = set(cells)
-        todo = [c for c in todo if c[0].name in want or situations.cell_id(c[0], c[1]) in want]
-        if not todo:
-            raise UserError(f"--cells {' '.join(cells)} matches no battery cell (e.g. front_040@0.85)")
     rows = []
     bar = tqdm(total=len(todo) * seeds, desc=f"search-battery {gen.name}", unit="search", disable=not progress,
                file=sys.stderr)

@@ -140,3 +140,35 @@ def battery_cells() -> list[tuple[Situation, float, Path]]:
         s = load(name)
         cells += [(s, t, path) for t in s.targets or ()]
     return cells
+
+
+def _matches(text, situation, target) -> bool:
+    """'NAME' matches every target of NAME; 'NAME@D' the target D [m] written any way (1, 1.0, 1.00)."""
+    name, at, d = text.rpartition("@")
+    if not at:
+        return text == situation.name
+    try:
+        return name == situation.name and math.isclose(float(d), target, abs_tol=1e-9)
+    except ValueError:
+        return False
+
+
+def select_cells(cells=None):
+    """The battery's cells (None), or those named in `cells`: cell ids ('l2@0.90', see
+    :func:`search.situations.cell_id`) or situation names (every target of it), or
+    (situation, target[, path]) tuples. Returns [(situation, target, path)]."""
+    if cells is None:
+        return battery_cells()
+    battery = battery_cells()
+    out = []
+    for c in cells:
+        if not isinstance(c, str):
+            s, t, *path = c
+            out.append((s, float(t), path[0] if path else None))
+            continue
+        hit = [b for b in battery if _matches(c, b[0], b[1])]
+        if not hit:
+            raise UserError(f"unknown cell '{c}' (cells: {', '.join(cell_id(s, t) for s, t, _ in battery)}; "
+                            "or a situation name for all its targets)")
+        out += [h for h in hit if h not in out]
+    return out

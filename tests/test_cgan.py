@@ -256,7 +256,6 @@ def test_default_checkpoint_loads_if_shipped():
 def test_landing_refinement_moves_throws_onto_the_target():
     import numpy as np
 
-    from throwing import analytic
     from training.generators import load_generator
 
     plain, refined = load_generator("diverse"), load_generator("diverse", refine_steps=3)

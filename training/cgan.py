@@ -26,7 +26,6 @@ penalty is taken with respect to u (a fixed per-dimension rescaling of the motio
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import time
 from dataclasses import dataclass
@@ -417,26 +416,18 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
 
 
 def _save_generator(path, G, arch, lo, hi, target_range, spec, config, step, total):
-    state = {k: v.detach().cpu() for k, v in G.state_dict().items()}
-    obj = {"format": CHECKPOINT_FORMAT, "kind": "throwing-generator", "family": FAMILY,
-           "spec_fingerprint": spec.fingerprint(),
-           "spec": spec.to_dict(), "architecture": arch, "state_dict": state, "lo": np.asarray(lo).tolist(),
-           "hi": np.asarray(hi).tolist(), "target_range": list(target_range),
-           "config": dataclasses.asdict(config), "step": step, "total_steps": total}
+    obj = runs.generator_checkpoint(FAMILY, CHECKPOINT_FORMAT, spec, arch, G, config, step, total,
+                                    lo=np.asarray(lo).tolist(), hi=np.asarray(hi).tolist(),
+                                    target_range=list(target_range))
     runs.atomic_torch_save(path, obj)
 
 
 def plot_losses(path, rows, config):
     """The paper's Fig. "Training losses": L_D and L_G per generator step (smoothed)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    if not rows:
+    figure = runs.loss_figure(rows)
+    if figure is None:
         return
-    a, s, smooth = runs.smoothed(rows)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
+    a, s, smooth, fig, axes = figure
     axes[0].plot(s, smooth(a[:, 2]), label="discriminator $L_D$")
     axes[0].plot(s, smooth(a[:, 3]), label="generator $L_G$ (adversarial part)")
     axes[0].set(xlabel="generator step", ylabel="loss", title=f"Training losses ({config.name})")
@@ -446,10 +437,7 @@ def plot_losses(path, rows, config):
         axes[1].plot(s, smooth(a[:, 6]), label="consistency |x_land - p_g| [m]")
     axes[1].set(xlabel="generator step", yscale="log", title="Wasserstein estimate / consistency")
     axes[1].legend()
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    fileio.atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
-    plt.close(fig)
+    runs.save_figure(path, fig)
 
 
 # ====================================================================== 6. the generator interface

@@ -26,13 +26,12 @@ generated ones with targets uniform in that bin. See :func:`prdc`.
 from __future__ import annotations
 
 import json
-import math
 import time
 from pathlib import Path
 
 import numpy as np
 
-from search.situations import cell_id
+from search.situations import cell_id, select_cells
 from throwing import analytic, fileio
 from throwing.errors import UserError, positive_float, seed_arg
 from throwing.spec import DEFAULT_SPEC, TaskSpec
@@ -58,41 +57,6 @@ RATIO_GOAL = 0.5
 #: The default --data: held-out throws made by `make data-heldout` (another seed than the training data).
 DEFAULT_DATA = Path("out/data_heldout.npz")
 PRDC_METRICS = ("precision", "recall", "density", "coverage")
-
-
-# ---------------------------------------------------------------------------- cells
-def _matches(text, situation, target) -> bool:
-    """'NAME' matches every target of NAME; 'NAME@D' the target D [m] written any way (1, 1.0, 1.00)."""
-    name, at, d = text.rpartition("@")
-    if not at:
-        return text == situation.name
-    try:
-        return name == situation.name and math.isclose(float(d), target, abs_tol=1e-9)
-    except ValueError:
-        return False
-
-
-def select_cells(cells=None):
-    """The battery's cells (None), or those named in `cells`: cell ids ('l2@0.90', see
-    :func:`search.situations.cell_id`) or situation names (every target of it), or
-    (situation, target[, path]) tuples. Returns [(situation, target, path)]."""
-    from search import situations
-
-    if cells is None:
-        return situations.battery_cells()
-    battery = situations.battery_cells()
-    out = []
-    for c in cells:
-        if not isinstance(c, str):
-            s, t, *path = c
-            out.append((s, float(t), path[0] if path else None))
-            continue
-        hit = [b for b in battery if _matches(c, b[0], b[1])]
-        if not hit:
-            raise UserError(f"unknown cell '{c}' (cells: {', '.join(cell_id(s, t) for s, t, _ in battery)}; "
-                            "or a situation name for all its targets)")
-        out += [h for h in hit if h not in out]
-    return out
 
 
 def satisfies(theta_init, weights, situation, landing_x, target, spec: TaskSpec = DEFAULT_SPEC):

@@ -361,28 +361,21 @@ def train(data_path, run_dir, config: FlowConfig, resume=False, device="cpu", sp
 
 
 def save_generator(path, flow, arch, mean, std, lo, hi, target_range, spec, config, step, total):
+    obj = runs.generator_checkpoint(FAMILY, CHECKPOINT_FORMAT, spec, arch, flow, config, step, total,
+                                    mean=np.asarray(mean).tolist(), std=np.asarray(std).tolist(),
+                                    lo=np.asarray(lo).tolist(), hi=np.asarray(hi).tolist(),
+                                    target_range=list(target_range), temperature=float(config.temperature))
     # The masks of the masked MLPs follow from the architecture: they are rebuilt, not shipped.
-    state = {k: v.detach().cpu() for k, v in flow.state_dict().items() if not k.endswith(MASK_SUFFIX)}
-    obj = {"format": CHECKPOINT_FORMAT, "kind": "throwing-generator", "family": FAMILY,
-           "spec_fingerprint": spec.fingerprint(), "spec": spec.to_dict(), "architecture": arch,
-           "state_dict": state, "mean": np.asarray(mean).tolist(), "std": np.asarray(std).tolist(),
-           "lo": np.asarray(lo).tolist(), "hi": np.asarray(hi).tolist(), "target_range": list(target_range),
-           "temperature": float(config.temperature), "config": dataclasses.asdict(config), "step": step,
-           "total_steps": total}
+    obj["state_dict"] = {k: v for k, v in obj["state_dict"].items() if not k.endswith(MASK_SUFFIX)}
     runs.atomic_torch_save(path, obj)
 
 
 def plot_losses(path, rows, config):
     """Negative log-likelihood and the sample terms per step (smoothed)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    if not rows:
+    figure = runs.loss_figure(rows)
+    if figure is None:
         return
-    a, s, smooth = runs.smoothed(rows)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
+    a, s, smooth, fig, axes = figure
     axes[0].plot(s, smooth(a[:, 3]), label="negative log-likelihood (standardised motion)")
     axes[0].set(xlabel="step", ylabel="nats per throw", title=f"Training loss ({config.name})")
     axes[0].legend()
@@ -392,10 +385,7 @@ def plot_losses(path, rows, config):
         axes[1].set(yscale="log")
         axes[1].legend()
     axes[1].set(xlabel="step", title="Sample terms")
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    fileio.atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
-    plt.close(fig)
+    runs.save_figure(path, fig)
 
 
 # ====================================================================== 4. the generator interface

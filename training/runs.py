@@ -130,12 +130,41 @@ def check_run_dir(run_dir, state_path, resume):
         raise UserError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out")
 
 
-def smoothed(rows, points=200):
-    """Loss rows -> (array (n, columns), x: the step column after smoothing, smooth(column)): a moving
-    average over len(rows) // points rows, for the loss figures."""
+def generator_checkpoint(family, fmt, spec, arch, module, config, step, total, **fields) -> dict:
+    """The dict of a generator.pt, common to every family (kind, family, format, spec and its
+    fingerprint, architecture, CPU weights, config, steps) plus the family's own `fields`."""
+    import dataclasses
+
+    return {"format": fmt, "kind": "throwing-generator", "family": family, "spec_fingerprint": spec.fingerprint(),
+            "spec": spec.to_dict(), "architecture": arch,
+            "state_dict": {k: v.detach().cpu() for k, v in module.state_dict().items()},
+            "config": dataclasses.asdict(config), "step": step, "total_steps": total, **fields}
+
+
+def loss_figure(rows, points=200):
+    """(array (n, columns), steps, smooth, fig, axes (2,)) for a loss figure of CSV rows, the columns
+    smoothed by a moving average over len(rows) // points rows; None when there are no rows."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not rows:
+        return None
     a = np.asarray(rows, dtype=np.float64)
     k = max(1, len(a) // points)
-    return a, a[k - 1:, 0], lambda v: np.convolve(v, np.ones(k) / k, mode="valid")
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
+    return a, a[k - 1:, 0], lambda v: np.convolve(v, np.ones(k) / k, mode="valid"), fig, axes
+
+
+def save_figure(path, fig):
+    """Grid on every axis, write the PNG atomically, close the figure."""
+    import matplotlib.pyplot as plt
+
+    for ax in fig.axes:
+        ax.grid(alpha=0.3)
+    fileio.atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    plt.close(fig)
 
 
 def finish(run_dir, state_path, rows, fields, stopped, interrupted, step, total, save, plot):
