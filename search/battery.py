@@ -91,7 +91,7 @@ def cmd_search_battery(args):
 def register(sub):
     p = sub.add_parser("search-battery", help="the default latent search on every battery cell, many seeds",
                        description="Run 'throwing search --situation FILE --target D --seed S' (no other flag) "
-                                   "on every cell of the coverage battery (search/situations/battery) for "
+                                   "on every cell of the coverage battery (throwing/situations/battery) for "
                                    "--seeds seeds: solved share, seconds and evaluations per cell. Exit 0 when "
                                    "every run solved, 1 otherwise.")
     p.add_argument("--checkpoint", default=None, help="generator (default: the default generator)")

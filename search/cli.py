@@ -6,6 +6,8 @@ still written), 2 bad input (one line on stderr, nothing written).
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import sys
 
@@ -33,7 +35,7 @@ def cmd_situations(args):
         print(f"{r['name']}{' [coverage battery]' if r['battery'] else ''}: {r['description']}")
         print("    " + ", ".join(f"{k} = {v}" for k, v in r["keys"].items()))
     print("Use --situation NAME or --situation PATH.toml (keys: "
-          + ", ".join(f.name for f in situations.dataclasses.fields(situations.Situation)) + ").")
+          + ", ".join(f.name for f in dataclasses.fields(situations.Situation)) + ").")
 
 
 def summary_of(res, situation, target, args_like, other):

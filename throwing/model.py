@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import UserError
+from .situation import Situation
 from .spec import DEFAULT_SPEC, TaskSpec
 
 # Off-screen rendering needs MUJOCO_GL before mujoco is first imported; OSMesa is the
@@ -302,30 +303,6 @@ def check_model_files(spec: TaskSpec = DEFAULT_SPEC, model_dir=MODELS_DIR) -> li
 
 # ---------------------------------------------------------------------------- building
 @dataclass
-class Situation:
-    """A situation's constraints on the arm (None: absent), drawn as visual geoms [m]."""
-
-    behind_x_min: float | None = None
-    front_x_max: float | None = None
-    floor_min_height: float | None = None
-
-    @classmethod
-    def of(cls, s) -> "Situation":
-        if s is None:
-            return cls()
-        if isinstance(s, cls):
-            return s
-        if isinstance(s, dict):
-            return cls(**{k: s.get(k) for k in ("behind_x_min", "front_x_max", "floor_min_height")})
-        return cls(**{k: getattr(s, k, None) for k in ("behind_x_min", "front_x_max",
-                                                       "floor_min_height")})
-
-    def any(self) -> bool:
-        return any(v is not None for v in (self.behind_x_min, self.front_x_max,
-                                           self.floor_min_height))
-
-
-@dataclass
 class Model:
     """A compiled scene and the indices the backend and renderer need."""
 
@@ -369,8 +346,9 @@ def build(spec: TaskSpec = DEFAULT_SPEC, situation=None, model_dir=MODELS_DIR) -
         spec: the task specification. With ``model_dir`` given, the files there are used
             and must match `spec` (UserError otherwise); with ``model_dir=None`` the MJCF
             is generated in memory from `spec` (for specs other than the default).
-        situation: optional :class:`Situation` (or dict / object with behind_x_min,
-            front_x_max, floor_min_height [m]) drawn as translucent visual geoms.
+        situation: optional :class:`throwing.situation.Situation` (or anything
+            :meth:`Situation.of` takes: a name, a TOML path, a flat dict); its walls and floor
+            limit [m] are drawn as translucent visual geoms.
     Returns: a :class:`Model`. Raises UserError for missing / broken / mismatched files.
     """
     import mujoco
@@ -451,9 +429,9 @@ def _explicit_pairs(scene, robot, spec: TaskSpec):
         scene.contact.add("pair", geom1=ball, geom2=g, **kw)
 
 
-def _add_situation(scene, s: Situation, spec: TaskSpec):
+def _add_situation(scene, s: Situation | None, spec: TaskSpec):
     """Translucent visual slabs for a situation's walls and floor limit."""
-    if not s.any():
+    if s is None or not s.has_geometry():
         return
     scene.asset.add("material", name="constraint", rgba="0.85 0.1 0.1 0.25")
     th, depth, top = 0.005, 0.3, spec.shoulder_height + spec.reach

@@ -15,6 +15,7 @@ the default here; ``MUJOCO_GL=egl`` where an EGL driver exists).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
 if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
@@ -26,6 +27,7 @@ import numpy as np
 
 from . import fileio
 from .errors import UserError
+from .situation import Situation, from_dict, load as load_situation
 from .spec import DEFAULT_SPEC, TaskSpec
 
 FPS = 50
@@ -244,7 +246,7 @@ def render(path_in, out, index: int | None = None, backend: str = "both", near: 
 
     Args: out: FILE.png (snapshot sheet), FILE.mp4 or FILE.gif (real-time video);
     backend: 'analytic', 'mujoco' or 'both' (side by side); situation: optional walls /
-    floor limit (see :class:`throwing.model.Situation`). Returns a summary dict.
+    floor limit (see :class:`throwing.situation.Situation`). Returns a summary dict.
     """
 
     out = Path(out)
@@ -336,21 +338,21 @@ def _write_video(out, frames):
 
 # ------------------------------------------------------------------------ CLI
 def _situation_of(args):
-    """Constraint lines: --situation, else the one a search stored in the file, plus any flags."""
-    lines = {}
+    """The situation to draw: --situation, else the one a search stored in the file, then any
+    --behind-x-min / --front-x-max / --floor-min-height flags over it (None: nothing to draw)."""
     if args.situation:
-        from search import situations
-
-        lines = situations.load(args.situation).constraint_lines()
+        sit = load_situation(args.situation)
     else:
         meta = fileio.load_npz(args.motions, "motions file").get("meta")
-        if isinstance(meta, dict) and isinstance(meta.get("situation"), dict):
-            lines = {k: meta["situation"].get(k) for k in ("behind_x_min", "front_x_max", "floor_min_height")}
-    for k in ("behind_x_min", "front_x_max", "floor_min_height"):
-        if getattr(args, k) is not None:
-            lines[k] = getattr(args, k)
-    lines = {k: v for k, v in lines.items() if v is not None}
-    return lines or None
+        stored = meta.get("situation") if isinstance(meta, dict) else None
+        keys = ("behind_x_min", "front_x_max", "floor_min_height")
+        sit = (from_dict({k: stored[k] for k in keys if stored.get(k) is not None},
+                                   where=f"{args.motions}: the stored situation")
+               if isinstance(stored, dict) else Situation())
+    flags = {k: getattr(args, k) for k in ("behind_x_min", "front_x_max", "floor_min_height")
+             if getattr(args, k) is not None}
+    sit = dataclasses.replace(sit, **flags)
+    return sit if sit.has_geometry() else None
 
 
 def cmd_render(args):
