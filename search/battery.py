@@ -11,7 +11,6 @@ under the same loop.
 from __future__ import annotations
 
 import json
-import sys
 import time
 
 import numpy as np
@@ -29,7 +28,7 @@ def run(checkpoint=None, refine_steps=None, seeds=20, cells=None, progress=True,
     Returns {"generator", "refine_steps", "seeds", "cells": [{cell, situation, target, solved,
     runs, seconds_median, seconds_p90, evaluations_median, landing_error_median_cm}], "all_solved"}.
     """
-    from tqdm import tqdm
+    from throwing.progress import bar as progress_bar
 
     from training.generators import load_generator
 
@@ -40,8 +39,8 @@ def run(checkpoint=None, refine_steps=None, seeds=20, cells=None, progress=True,
     todo = [c for c in situations.battery_cells() if c in chosen]  # in the battery's order
     gen = load_generator(checkpoint, refine_steps=refine, temperature=temperature)
     rows = []
-    bar = tqdm(total=len(todo) * seeds, desc=f"search-battery {gen.name}", unit="search", disable=not progress,
-               file=sys.stderr)
+    bar = progress_bar(total=len(todo) * seeds, desc=f"search-battery {gen.name}", unit="search",
+                       quiet=not progress)
     for sit, target, path in todo:
         secs, evals, errs, solved = [], [], [], 0
         for seed in range(seeds):

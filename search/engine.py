@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from throwing.errors import UserError
+from throwing.objective import validity_term
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 from . import objective as objective_mod
@@ -157,18 +158,6 @@ class Evaluator:
         total = np.where(finite & ~np.isnan(total), total, np.inf)
         valid = np.asarray(sim["valid"], dtype=bool) & finite
         return total, terms, landing, valid, validity_term(sim, landing, self.spec)
-
-
-def validity_term(sim, landing, spec: TaskSpec = DEFAULT_SPEC):
-    """How far a throw is from valid (0 iff valid): 1 for no release, 1 for no contact at
-    t = 0, 1 for leaving Table I, plus the distance [m] of the landing outside the target range."""
-    lo, hi = spec.target_range
-    released = np.asarray(sim["released"], dtype=bool) & np.isfinite(landing)
-    x = np.where(released, landing, lo)
-    v = (~released).astype(float) + (~np.asarray(sim["contact_at_start"], dtype=bool)).astype(float)
-    v += (~np.asarray(sim["within_limits"], dtype=bool)).astype(float)
-    v += np.maximum(lo - x, 0.0) + np.maximum(x - hi, 0.0)
-    return v
 
 
 # ---------------------------------------------------------------------------- the loop

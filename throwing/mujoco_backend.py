@@ -265,9 +265,9 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
 
     bar = None
     if progress:
-        from tqdm import tqdm
+        from .progress import bar as progress_bar
 
-        bar = tqdm(total=n, unit="throw", desc="mujoco", leave=False)
+        bar = progress_bar(total=n, unit="throw", desc="mujoco", leave=False)
     datas = [mujoco.MjData(m) for _ in range(threads)]
     runner = rollout.Rollout(nthread=threads if threads > 1 else 0)
     try:

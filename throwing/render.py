@@ -93,6 +93,13 @@ def throw_of(theta_init, weights, backend: str, spec: TaskSpec = DEFAULT_SPEC) -
             "ball_at": ball_at}
 
 
+def rest_ball(theta, spec: TaskSpec = DEFAULT_SPEC) -> np.ndarray:
+    """The ball's centre (2,) [m] seated in the bowl (the tip) of the arm at rest at theta (3,)."""
+    from . import kinematics
+
+    return kinematics.points(np.asarray(theta, dtype=float).reshape(1, -1), spec)[0, 2]
+
+
 # ------------------------------------------------------------------------ renderer
 class Scene:
     """An off-screen renderer of the MJCF scene; use as a context manager (closes GL)."""

@@ -331,9 +331,9 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
         runs.write_csv(run_dir / "losses.csv", rows, CSV_FIELDS)
         last_save = time.perf_counter()
 
-    from tqdm import tqdm
+    from throwing.progress import bar as progress_bar
 
-    bar = tqdm(total=total, initial=step, desc=f"train {config.name}", unit="step", disable=not progress,
+    bar = progress_bar(total=total, initial=step, desc=f"train {config.name}", unit="step", quiet=not progress,
                smoothing=0.05, dynamic_ncols=True)
     last_save = time.perf_counter()
     t0 = time.perf_counter() - elapsed

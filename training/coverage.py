@@ -215,7 +215,7 @@ def coverage(generators, data_path=DEFAULT_DATA, cells=None, n=N_SAMPLES, seed=0
     generator label, n / on_target / satisfying / share / ratio), ``generators`` (per label:
     name, family, refine_steps, latent_dim, summary, prdc per bin and its mean), the settings.
     """
-    from tqdm import tqdm
+    from throwing.progress import bar as progress_bar
 
     from .generators import load_generator
 
@@ -229,7 +229,7 @@ def coverage(generators, data_path=DEFAULT_DATA, cells=None, n=N_SAMPLES, seed=0
     labels = [label(g) for g in gens]
     if len(set(labels)) != len(labels):
         raise UserError(f"two generators have the same label ({', '.join(labels)})")
-    bar = tqdm(total=len(cells) * (1 + len(gens)) + len(gens), unit="cell", disable=not progress,
+    bar = progress_bar(total=len(cells) * (1 + len(gens)) + len(gens), unit="cell", quiet=not progress,
                desc="coverage", dynamic_ncols=True)
     rows = []
     for s, t, path in cells:

@@ -208,9 +208,9 @@ def generate(config: DataConfig, out, workers: int | None = None, spec: TaskSpec
     state = _State(config, spec)
     if partial.exists():
         state.load(partial)
-    from tqdm import tqdm
+    from throwing.progress import bar as progress_bar
 
-    bar = tqdm(total=config.size, initial=int(state.count.sum()), unit="motion", disable=not progress,
+    bar = progress_bar(total=config.size, initial=int(state.count.sum()), unit="motion", quiet=not progress,
                desc="dataset", smoothing=0.1, mininterval=0.5)
     t_start, last_save = time.perf_counter() - state.elapsed, time.perf_counter()
     pool = mp.get_context("spawn").Pool(workers, initializer=_worker_init) if workers > 1 else None

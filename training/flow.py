@@ -208,8 +208,8 @@ def train(data_path, run_dir, config: FlowConfig, resume=False, device="cpu", sp
     max_steps: stop (with a checkpoint) after this many steps in this call (the run is resumable).
     """
     import torch
-    from tqdm import tqdm
 
+    from throwing.progress import bar as progress_bar
     from throwing.torchsim import TorchSim
     from training.dataset import load_dataset
 
@@ -286,7 +286,7 @@ def train(data_path, run_dir, config: FlowConfig, resume=False, device="cpu", sp
         last_save = time.perf_counter()
 
     use_samples = config.consistency_weight > 0 or config.validity_weight > 0
-    bar = tqdm(total=total, initial=step, desc=f"train {config.name}", unit="step", disable=not progress,
+    bar = progress_bar(total=total, initial=step, desc=f"train {config.name}", unit="step", quiet=not progress,
                smoothing=0.05, dynamic_ncols=True)
     last_save = time.perf_counter()
     t0 = time.perf_counter() - elapsed

@@ -1,0 +1,437 @@
+"""``throwing/Throw-v0``: one throw per episode (a contextual bandit), single and vectorised.
+
+Episode: ``reset`` draws a context -- a target distance and a situation -- and returns it as the
+observation; ``step(action)`` throws once and ends the episode (``terminated=True``).
+
+Action: ``Box(-1, 1, (33,), float32)``, mapped affinely onto the motion: the 3 initial joint
+angles onto the joint limits (Table I) and the 30 primitive weights onto the spec's weight range
+(-1 -> lower limit, +1 -> upper limit, 0 -> centre; actions outside the box are clipped).
+
+Observation: ``Box((14,), float32)``, the target and the situation's limits in the order of
+:data:`OBS_FIELDS`. A limit the situation does not have is encoded as ``has_<limit> = 0`` with
+its value slots 0; a present one as ``has_<limit> = 1`` and its value(s) in SI units (m, rad/s).
+:func:`decode_observation` inverts it.
+
+Reward: minus the paper's objective of the situation for the motion (:func:`throwing.objective.
+evaluate`, the same function as ``search.objective``), so 0 when every term is 0. The target
+enters it only through the situation's ``landing_tolerance`` term, as in the paper's action-space
+search. ``info``: ``objective``, ``terms`` (each term), ``released``, ``landing_x`` [m] (0 when
+there is no throw: the objective's own convention), ``release_time`` [s] (inf when there is no
+throw), ``valid`` (a valid throw: released, landing in the target range, contact at t = 0, inside
+Table I), ``validity`` (how far from valid, 0 iff valid: what the search adds to rank candidates),
+``solved`` (objective 0 and valid, the search's rule), ``target``, ``situation`` (its name).
+No info value is NaN, so seeded steps compare equal.
+
+:class:`ThrowVectorEnv` runs N such environments with one batched backend call per step;
+sub-environment i, seeded with ``seed + i``, gives exactly what ``Throw-v0`` seeded with
+``seed + i`` gives (as ``SyncVectorEnv`` seeds them), in gymnasium's ``SyncVectorEnv`` info layout.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import gymnasium as gym
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from .. import objective
+from ..backends import BACKENDS, get_backend
+from ..errors import UserError
+from ..situation import Situation, builtin_names
+from ..spec import DEFAULT_SPEC, TaskSpec
+
+#: The observation's entries, in order.
+OBS_FIELDS = ("target", "joint_angle_weight",
+              "has_velocity_max", "velocity_max_0", "velocity_max_1", "velocity_max_2",
+              "has_floor_min_height", "floor_min_height", "has_behind_x_min", "behind_x_min",
+              "has_front_x_max", "front_x_max", "has_landing_tolerance", "landing_tolerance")
+#: The optional scalar limits, each a (has_, value) pair in the observation.
+_SCALAR_LIMITS = ("floor_min_height", "behind_x_min", "front_x_max", "landing_tolerance")
+#: Every objective term, reported in ``info["terms"]`` (0 where the situation has no such term).
+TERM_NAMES = ("joint_angle", "velocity", "floor", "behind", "front", "landing")
+#: Bounds of the observation's value entries (a situation outside them is refused): generous
+#: boxes around the arm's workspace [m], speeds [rad/s] and the joint-angle weight.
+VALUE_BOUNDS = {"joint_angle_weight": (0.0, 1e3), "velocity_max": (0.0, 100.0), "floor_min_height": (-10.0, 10.0),
+                "behind_x_min": (-10.0, 10.0), "front_x_max": (-10.0, 10.0), "landing_tolerance": (0.0, 10.0)}
+#: The situations a reset draws from by default.
+DEFAULT_SITUATIONS = tuple(builtin_names())
+
+
+def encode(target, situation) -> np.ndarray:
+    """The observation (14,) float32 of one context: target [m] and a Situation."""
+    return np.concatenate([[float(target)], _situation_row(Situation.of(situation))]).astype(np.float32)
+
+
+def _situation_row(s: Situation) -> np.ndarray:
+    row = [s.joint_angle_weight]
+    row += [1.0, *s.velocity_max] if s.velocity_max is not None else [0.0, 0.0, 0.0, 0.0]
+    for k in _SCALAR_LIMITS:
+        v = getattr(s, k)
+        row += [0.0, 0.0] if v is None else [1.0, v]
+    return np.asarray(row, dtype=np.float64)
+
+
+def decode_observation(obs) -> tuple[float, Situation]:
+    """(target [m], Situation) of one observation (14,); the inverse of :func:`encode`
+    (up to float32 rounding)."""
+    o = np.asarray(obs, dtype=np.float64).reshape(-1)
+    if o.shape != (len(OBS_FIELDS),):
+        raise UserError(f"an observation has {len(OBS_FIELDS)} entries, got {o.shape}")
+    kw = {"joint_angle_weight": float(o[1])}
+    if o[2] > 0.5:
+        kw["velocity_max"] = tuple(float(v) for v in o[3:6])
+    for j, k in enumerate(_SCALAR_LIMITS):
+        if o[6 + 2 * j] > 0.5:
+            kw[k] = float(o[7 + 2 * j])
+    return float(o[0]), Situation(**kw)
+
+
+def observation_space(target_range) -> spaces.Box:
+    """The Box of :data:`OBS_FIELDS`: the target in `target_range` [m], flags in [0, 1], values
+    in :data:`VALUE_BOUNDS`."""
+    low, high = [], []
+    for name in OBS_FIELDS:
+        key = name.rstrip("_012") if name.startswith("velocity_max") else name
+        lo, hi = (target_range if name == "target" else (0.0, 1.0) if name.startswith("has_")
+                  else VALUE_BOUNDS[key])
+        low.append(lo)
+        high.append(hi)
+    return spaces.Box(np.array(low, np.float32), np.array(high, np.float32), dtype=np.float32)
+
+
+def check_bounds(s: Situation) -> Situation:
+    """`s` if its limits lie inside :data:`VALUE_BOUNDS`; UserError naming the key otherwise."""
+    for key, (lo, hi) in VALUE_BOUNDS.items():
+        v = getattr(s, key)
+        vals = () if v is None else (v if isinstance(v, tuple) else (v,))
+        if any(not lo <= x <= hi for x in vals):
+            raise UserError(f"situation '{s.name}': {key} = {v} is outside the observation's bounds [{lo}, {hi}]")
+    return s
+
+
+class Task:
+    """The batched core both the single and the vector environments use: contexts, observations,
+    the action -> motion map and the evaluation of N throws in one backend call."""
+
+    def __init__(self, backend="analytic", situations=None, target_range=None, spec: TaskSpec = DEFAULT_SPEC):
+        if backend not in BACKENDS:
+            raise UserError(f"unknown backend '{backend}' (choose from {', '.join(BACKENDS)})")
+        self.spec, self.backend = spec, backend
+        self.simulate = get_backend(backend)
+        names = DEFAULT_SITUATIONS if situations is None else situations
+        if isinstance(names, (str, Situation)):
+            names = [names]
+        self.table: list[Situation] = []  # index -> Situation; the draw list comes first
+        self._index: dict[Situation, int] = {}
+        for s in names:
+            self.situation_index(s)
+        if not self.table:
+            raise UserError("situations must name at least one situation")
+        self.n_draw = len(self.table)
+        self.target_range = self.check_range(target_range, spec.target_range)
+        self._rows = []  # observation rows (13,) per table entry
+
+    @staticmethod
+    def check_range(r, default):
+        lo, hi = (float(v) for v in (default if r is None else r))
+        if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
+            raise UserError(f"target_range must be two finite numbers lo <= hi [m], got {r}")
+        return lo, hi
+
+    def situation_index(self, s) -> int:
+        """Index of situation `s` (a name, a TOML path, a dict or a Situation) in the table."""
+        s = Situation.of(s)
+        if s is None:
+            raise UserError("a situation is required")
+        check_bounds(s)
+        if s not in self._index:
+            self._index[s] = len(self.table)
+            self.table.append(s)
+        return self._index[s]
+
+    def check_target(self, t) -> float:
+        lo, hi = self.target_range
+        t = float(t)
+        if not (np.isfinite(t) and lo - 1e-12 <= t <= hi + 1e-12):
+            raise UserError(f"target {t} m is outside the target range [{lo}, {hi}] m")
+        return t
+
+    def draw(self, u) -> tuple[np.ndarray, np.ndarray]:
+        """Targets (N,) and situation indices (N,) from uniform numbers u (N, 2) in [0, 1)."""
+        lo, hi = self.target_range
+        u = np.asarray(u, dtype=np.float64).reshape(-1, 2)
+        k = np.minimum((u[:, 1] * self.n_draw).astype(np.int64), self.n_draw - 1)
+        return lo + (hi - lo) * u[:, 0], k
+
+    def observe(self, targets, ks) -> np.ndarray:
+        """Observations (N, 14) float32."""
+        while len(self._rows) < len(self.table):
+            self._rows.append(_situation_row(self.table[len(self._rows)]))
+        rows = np.asarray(self._rows)[np.asarray(ks, dtype=np.int64)]
+        return np.concatenate([np.asarray(targets, np.float64).reshape(-1, 1), rows], axis=1).astype(np.float32)
+
+    def evaluate(self, theta_init, weights, targets, ks) -> tuple[np.ndarray, dict]:
+        """Rewards (N,) and info arrays (each (N,); ``terms``: a dict of (N,)) of N motions,
+        simulated in one backend call; the objective once per distinct situation."""
+        n = len(theta_init)
+        sim = self.simulate(theta_init, weights, self.spec)
+        released = np.asarray(sim["released"], dtype=bool) & np.isfinite(sim["landing_x"])
+        landing = np.where(released, sim["landing_x"], np.nan)
+        total = np.empty(n)
+        terms = {k: np.zeros(n) for k in TERM_NAMES}
+        ks = np.asarray(ks, dtype=np.int64)
+        targets = np.asarray(targets, dtype=np.float64)
+        for k in np.unique(ks):
+            rows = np.flatnonzero(ks == k)
+            with np.errstate(invalid="ignore", over="ignore"):
+                tot, tm = objective.evaluate(theta_init[rows], weights[rows], self.table[k], self.spec,
+                                             landing_x=landing[rows], target=targets[rows])
+            total[rows] = tot
+            for name, v in tm.items():
+                terms[name][rows] = v
+        validity = objective.validity_term(sim, landing, self.spec)
+        valid = np.asarray(sim["valid"], dtype=bool)
+        info = {
+            "objective": total,
+            "terms": terms,
+            "released": released,
+            "landing_x": np.where(released, landing, 0.0),
+            "release_time": np.where(released, np.asarray(sim["release_time"], dtype=np.float64), np.inf),
+            "valid": valid,
+            "validity": validity,
+            "solved": (total <= 0) & valid,
+            "target": targets.copy(),
+            "situation": np.array([self.table[k].name for k in ks], dtype=object),
+        }
+        return -total, info
+
+
+class MotionDecoder:
+    """Action (N, 33) in [-1, 1] -> theta_init (N, 3), weights (N, 3, J), affinely."""
+
+    def __init__(self, spec: TaskSpec = DEFAULT_SPEC):
+        lo, hi = spec.array("joint_min"), spec.array("joint_max")
+        wlo, whi = spec.weight_range
+        nw = spec.n_joints * spec.n_primitives
+        self.spec = spec
+        self.centre = np.concatenate([(lo + hi) / 2, np.full(nw, (wlo + whi) / 2)])
+        self.half = np.concatenate([(hi - lo) / 2, np.full(nw, (whi - wlo) / 2)])
+        self.action_space = spaces.Box(-1.0, 1.0, (spec.motion_dim,), dtype=np.float32)
+        self.target_range = spec.target_range
+
+    def __call__(self, actions, targets):
+        from ..fileio import unflatten
+
+        a = np.clip(np.asarray(actions, dtype=np.float64).reshape(-1, self.spec.motion_dim), -1.0, 1.0)
+        th, w = unflatten(self.centre + self.half * a, self.spec)
+        return np.ascontiguousarray(th), np.ascontiguousarray(w)
+
+    def encode(self, theta_init, weights):
+        """The action (N, 33) of motions (the inverse map; outside [-1, 1] where out of range)."""
+        from ..fileio import flatten
+
+        return (flatten(theta_init, weights) - self.centre) / self.half
+
+
+def _scalar_info(info: dict, i: int = 0) -> dict:
+    """Row i of a batched info dict as Python scalars (what a single environment returns)."""
+    out = {}
+    for k, v in info.items():
+        if isinstance(v, dict):
+            out[k] = _scalar_info(v, i)
+        elif v.dtype == object:
+            out[k] = v[i]
+        elif v.dtype == bool:
+            out[k] = bool(v[i])
+        else:
+            out[k] = float(v[i])
+    return out
+
+
+def _vector_info(info: dict) -> dict:
+    """A batched info dict in SyncVectorEnv's layout: every key beside a ``_key`` mask."""
+    out = {}
+    for k, v in info.items():
+        out[k] = _vector_info(v) if isinstance(v, dict) else v
+        n = len(next(iter(v.values()))) if isinstance(v, dict) else len(v)
+        out[f"_{k}"] = np.ones(n, dtype=bool)
+    return out
+
+
+def _options(options):
+    options = dict(options or {})
+    unknown = set(options) - {"target", "situation"}
+    if unknown:
+        raise UserError(f"unknown reset option(s) {sorted(unknown)} (allowed: target, situation)")
+    return options
+
+
+class ThrowEnv(gym.Env):
+    """``throwing/Throw-v0``; see the module docstring.
+
+    Args:
+        backend: 'analytic' (default) or 'mujoco'.
+        situations: names, TOML paths, dicts or Situations a reset draws from uniformly
+            (default: the built-ins, :data:`DEFAULT_SITUATIONS`).
+        target_range: (lo, hi) [m] a reset draws the target from (default: the spec's).
+        render_mode: None or 'rgb_array' (a snapshot sheet of the last throw, :mod:`throwing.render`).
+        width, height: size of a rendered frame [px].
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 1}
+
+    def __init__(self, backend="analytic", situations=None, target_range=None, render_mode=None,
+                 width=480, height=272, spec: TaskSpec = DEFAULT_SPEC):
+        if render_mode not in (None, "rgb_array"):
+            raise UserError(f"unknown render_mode '{render_mode}' (None or 'rgb_array')")
+        self.decoder = self._make_decoder(spec)
+        self.task = Task(backend, situations, target_range or self.decoder.target_range, spec)
+        self.spec_task = spec
+        self.observation_space = observation_space(self.task.target_range)
+        self.action_space = self.decoder.action_space
+        self.render_mode = render_mode
+        self.width, self.height = int(width), int(height)
+        self._scenes = {}
+        self._context = None
+        self._last = None
+
+    def _make_decoder(self, spec):
+        return MotionDecoder(spec)
+
+    # -------------------------------------------------------------- gymnasium API
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        options = _options(options)
+        t, k = self.task.draw(self.np_random.random(2))
+        t, k = float(t[0]), int(k[0])
+        if "target" in options:
+            t = self.task.check_target(options["target"])
+        if "situation" in options:
+            k = self.task.situation_index(options["situation"])
+        self._context = (t, k)
+        self._last = None
+        return self.task.observe([t], [k])[0], {"situation": self.task.table[k].name}
+
+    def step(self, action):
+        if self._context is None:
+            raise UserError("call reset() before step()")
+        t, k = self._context
+        th, w = self.decoder(np.asarray(action)[None], np.array([t]))
+        reward, info = self.task.evaluate(th, w, [t], [k])
+        self._last = (th[0], w[0], t, k)
+        return self.task.observe([t], [k])[0], float(reward[0]), True, False, _scalar_info(info)
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        from .. import render
+
+        t, k = self._context if self._context is not None else (None, 0)
+        sit = self.task.table[k]
+        if k not in self._scenes:
+            self._scenes[k] = render.Scene(self.task.spec, sit if sit.has_geometry() else None,
+                                           self.width, self.height)
+        sc = self._scenes[k]
+        if self._last is None:  # before a throw: the arm at rest at the centre of the action box
+            th, w = self.decoder(np.zeros((1,) + self.action_space.shape), np.array([t or 0.0]))
+            return sc.frame(th[0], render.rest_ball(th[0], self.task.spec), target=t)
+        th, w, t, _ = self._last
+        return sc.sheet(render.throw_of(th, w, self.task.backend, self.task.spec), target=t)
+
+    def close(self):
+        for sc in self._scenes.values():
+            sc.close()
+        self._scenes = {}
+
+
+class ThrowVectorEnv(VectorEnv):
+    """N ``Throw-v0`` environments stepped by one batched backend call (``gymnasium.make_vec(...,
+    vectorization_mode="vector_entry_point")``).
+
+    autoreset_mode: SAME_STEP (default; a step throws in every sub-environment and returns the
+    next contexts, the thrown ones in ``info["final_obs"]`` / ``info["final_info"]``) or NEXT_STEP
+    (a step returns the throw; the step after it starts new episodes and ignores its actions).
+    Other keywords: as :class:`ThrowEnv` (no rendering).
+    """
+
+    single_env_class = ThrowEnv
+
+    def __init__(self, num_envs: int = 1, autoreset_mode=AutoresetMode.SAME_STEP, **kwargs):
+        if int(num_envs) < 1:
+            raise UserError(f"num_envs must be at least 1, got {num_envs}")
+        if kwargs.get("render_mode") is not None:
+            raise UserError("the vector environment does not render (use the single environment)")
+        mode = AutoresetMode(autoreset_mode) if not isinstance(autoreset_mode, AutoresetMode) else autoreset_mode
+        if mode not in (AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP):
+            raise UserError(f"autoreset_mode must be SAME_STEP or NEXT_STEP, got {mode}")
+        self.env = self.single_env_class(**kwargs)  # spaces, task and decoder (never stepped itself)
+        self.task, self.decoder = self.env.task, self.env.decoder
+        self.num_envs = int(num_envs)
+        self.metadata = {"autoreset_mode": mode}
+        self.render_mode = None
+        self.single_observation_space = self.env.observation_space
+        self.single_action_space = self.env.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._rngs = None
+        self._targets = self._ks = None
+        self._needs_reset = False
+
+    def _draw(self):
+        # One stream per sub-environment (seed + i), exactly as Throw-v0's own draws: a loop over
+        # the N generators (2 numbers each), not over motions.
+        return self.task.draw(np.array([r.random(2) for r in self._rngs]))
+
+    def reset(self, *, seed=None, options=None):
+        from gymnasium.utils import seeding
+
+        n = self.num_envs
+        if seed is not None or self._rngs is None:
+            seeds = [None] * n if seed is None else ([seed + i for i in range(n)] if isinstance(seed, int) else list(seed))
+            if len(seeds) != n:
+                raise UserError(f"reset(seed=...) needs {n} seeds, got {len(seeds)}")
+            self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        options = _options(options)
+        t, k = self._draw()
+        if "target" in options:
+            t = np.array([self.task.check_target(v) for v in np.broadcast_to(options["target"], (n,))])
+        if "situation" in options:
+            s = options["situation"]
+            s = [s] * n if isinstance(s, (str, Situation, dict)) or not hasattr(s, "__len__") else list(s)
+            if len(s) != n:
+                raise UserError(f"reset option 'situation' needs 1 or {n} entries, got {len(s)}")
+            k = np.array([self.task.situation_index(v) for v in s])
+        self._targets, self._ks = t, k
+        self._needs_reset = False
+        names = np.array([self.task.table[i].name for i in k], dtype=object)
+        return self.task.observe(t, k), _vector_info({"situation": names})
+
+    def step(self, actions):
+        if self._targets is None:
+            raise UserError("call reset() before step()")
+        n = self.num_envs
+        if self._needs_reset:  # NEXT_STEP: this step only starts the new episodes
+            self._targets, self._ks = self._draw()
+            self._needs_reset = False
+            names = np.array([self.task.table[i].name for i in self._ks], dtype=object)
+            return (self.task.observe(self._targets, self._ks), np.zeros(n), np.zeros(n, bool), np.zeros(n, bool),
+                    _vector_info({"situation": names}))
+        th, w = self.decoder(np.asarray(actions).reshape(n, -1), self._targets)
+        rewards, info = self.task.evaluate(th, w, self._targets, self._ks)
+        obs = self.task.observe(self._targets, self._ks)
+        term, trunc = np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
+        if self.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP:
+            self._needs_reset = True
+            return obs, rewards, term, trunc, _vector_info(info)
+        final_obs = np.empty(n, dtype=object)
+        final_obs[:] = list(obs)
+        self._targets, self._ks = self._draw()
+        names = np.array([self.task.table[i].name for i in self._ks], dtype=object)
+        infos = _vector_info({"situation": names})
+        infos.update({"final_obs": final_obs, "_final_obs": np.ones(n, dtype=bool),
+                      "final_info": _vector_info(info), "_final_info": np.ones(n, dtype=bool)})
+        return self.task.observe(self._targets, self._ks), rewards, term, trunc, infos
+
+    def close_extras(self, **kwargs):
+        self.env.close()
