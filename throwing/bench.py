@@ -95,9 +95,32 @@ def bench_mujoco(quick=False):
             "goal": 500, "n": r["n"], "threads": r["threads"]}
 
 
+def bench_vector_env(quick=False, n_envs=None):
+    """Throw-v0 steps/s (one throw per sub-environment per step) of the batched vector env
+    (``vector_entry_point``) beside gymnasium's SyncVectorEnv over the same N single envs."""
+    import gymnasium as gym
+    from gymnasium.vector import AutoresetMode
+
+    from . import envs  # noqa: F401 (registers the environments)
+
+    n = n_envs or (64 if quick else 1024)
+    rates = {}
+    for mode in ("vector_entry_point", "sync"):
+        kw = {"vector_kwargs": {"autoreset_mode": AutoresetMode.SAME_STEP}} if mode == "sync" else {}
+        env = gym.make_vec("throwing/Throw-v0", num_envs=n, vectorization_mode=mode, **kw)
+        env.reset(seed=0)
+        env.action_space.seed(0)
+        actions = env.action_space.sample()
+        rates[mode] = _rate(lambda: env.step(actions), n, min_seconds=0.3 if quick else 1.0)
+        env.close()
+    return {"name": f"Throw-v0 vector env (N={n})", "unit": "env steps/s", "rate": rates["vector_entry_point"],
+            "baseline": rates["sync"], "baseline_name": f"SyncVectorEnv, N={n}", "goal": None, "n": n}
+
+
 #: Extra benchmark rows from later stages: name -> "module:function" returning a row or rows.
 EXTRA = {
     "mujoco": "throwing.bench:bench_mujoco",
+    "envs": "throwing.bench:bench_vector_env",
     "search": "search.bench:bench_search",
 }
 

@@ -7,7 +7,8 @@ vector version: as :mod:`throwing.envs.throw`; a reset draws the target from the
 target range.
 
 This module is glue, like the command line: it loads generators from :mod:`training` (lazily,
-on construction), which the core of ``throwing`` never imports.
+on construction) and runs them as :mod:`search.engine` does; the core of ``throwing`` never
+imports either.
 """
 
 from __future__ import annotations
@@ -53,11 +54,14 @@ class LatentDecoder:
         self.target_range = (max(lo, slo), min(hi, shi))
 
     def __call__(self, actions, targets):
+        from search.engine import _torch_threads
+
         from .. import fileio
 
         d = self.action_space.shape[0]
         z = np.clip(np.asarray(actions, dtype=np.float64).reshape(-1, d), -1.0, 1.0)
-        th, w = self.generator.generate(z, np.asarray(targets, dtype=np.float64))
+        with _torch_threads(1):  # as the search runs the generator: torch's threads only add overhead here
+            th, w = self.generator.generate(z, np.asarray(targets, dtype=np.float64))
         return fileio.check_motions(th, w, self.spec, where="generator output")
 
 
@@ -79,6 +83,7 @@ class ThrowLatentEnv(ThrowEnv):
 
 class ThrowLatentVectorEnv(ThrowVectorEnv):
     """N ``ThrowLatent-v0`` environments: one batched generator call and one batched backend
-    call per step."""
+    call per step. They equal N single environments up to the float rounding of the generator's
+    batched forward pass (N rows at once instead of one)."""
 
     single_env_class = ThrowLatentEnv
