@@ -45,10 +45,22 @@ from .spec import DEFAULT_SPEC, TaskSpec
 if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
     os.environ["MUJOCO_GL"] = "osmesa"
 
+#: The model files of a source checkout (the repository's top-level ``models/``).
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 ARM_FILE = "arm.xml"
 SCENE_FILE = "scene.xml"
 PREFIX = "arm/"
+
+
+def model_dir_for(spec: TaskSpec = DEFAULT_SPEC):
+    """Where :func:`build` reads the MJCF of `spec` from: :data:`MODELS_DIR` for the default spec
+    in a source checkout (the files there are checked against the spec), None -- generate it in
+    memory from the spec -- for any other spec and for an installed package, which has no
+    ``models/`` (the files are generated from the spec, so both give the same compiled model;
+    tests/test_mujoco.py compares them array by array)."""
+    if spec == DEFAULT_SPEC and (MODELS_DIR / ARM_FILE).exists() and (MODELS_DIR / SCENE_FILE).exists():
+        return MODELS_DIR
+    return None
 
 #: Joint armature [kg m^2]: makes the arm insensitive to the ball's contact forces.
 ARMATURE = 100.0

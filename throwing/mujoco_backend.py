@@ -57,10 +57,12 @@ def _cached_model(spec: TaskSpec, model_dir):
 
 
 def get_model(spec: TaskSpec = DEFAULT_SPEC):
-    """The compiled scene for `spec` (models/*.xml for the default spec, else generated)."""
+    """The compiled scene for `spec` (models/*.xml for the default spec in a source checkout,
+    else generated in memory: :func:`throwing.model.model_dir_for`)."""
     from . import model
 
-    return _cached_model(spec, str(model.MODELS_DIR) if spec == DEFAULT_SPEC else None)
+    d = model.model_dir_for(spec)
+    return _cached_model(spec, None if d is None else str(d))
 
 
 def _reference(theta_init, weights, spec, n0, n1, h):

@@ -108,8 +108,7 @@ class Scene:
         from . import model
 
         self.spec = spec
-        self.M = model.build(spec, situation=situation,
-                             model_dir=model.MODELS_DIR if spec == DEFAULT_SPEC else None)
+        self.M = model.build(spec, situation=situation, model_dir=model.model_dir_for(spec))
         import mujoco
 
         self.mujoco = mujoco
