@@ -29,6 +29,7 @@ COMMAND_MODULES = (
     "search.battery",
     "throwing.compare",
     "throwing.render",
+    "throwing.view",
     "throwing.demo",
     "throwing.report",
 )

@@ -174,7 +174,7 @@ def cmd_compare(args):
         source = f"{len(th)} fresh valid motions (seed {args.seed})"
     out_dir.mkdir(parents=True, exist_ok=True)
     fileio.check_writable(out_dir / "compare.json")
-    summary, arrays = compare(th, w, target, DEFAULT_SPEC, progress=not args.json)
+    summary, arrays = compare(th, w, target, DEFAULT_SPEC, progress=not (args.json or args.quiet))
     summary["source"] = source
     summary["seed"] = args.seed
     plot(arrays, out_dir / "compare.png")
@@ -201,4 +201,5 @@ def register(sub):
     p.add_argument("--seed", type=seed_arg, default=0, help="seed of the subset / fresh motions")
     p.add_argument("--out-dir", default="out/compare", help="output folder (default out/compare)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_compare)

@@ -90,7 +90,7 @@ def throw_of(theta_init, weights, backend: str, spec: TaskSpec = DEFAULT_SPEC) -
     return {"backend": backend, "times": times, "q": q, "released": released,
             "landing_x": x_land, "release_time": float(res["release_time"][0]),
             "t_land": float(t_land), "t_end": float(max(t_land, spec.duration) + 0.3),
-            "ball_at": ball_at}
+            "ball_at": ball_at, "dt": spec.dt}
 
 
 def rest_ball(theta, spec: TaskSpec = DEFAULT_SPEC) -> np.ndarray:
@@ -98,6 +98,33 @@ def rest_ball(theta, spec: TaskSpec = DEFAULT_SPEC) -> np.ndarray:
     from . import kinematics
 
     return kinematics.points(np.asarray(theta, dtype=float).reshape(1, -1), spec)[0, 2]
+
+
+def replay(throw, fps: float = FPS, t_end: float | None = None) -> dict:
+    """The throw's states over time at `fps` frames/s, from t = 0 to `t_end` [s] (default the
+    throw's ``t_end``): what the videos draw and ``throwing view`` plays back in MuJoCo.
+
+    Returns dict: times (K,) [s], q (K, 3) joint angles [rad], ball (K, 2) ball centre x, z [m],
+    landed (K,) bool (the ball has reached the floor). :func:`set_pose` puts one of them into a
+    MuJoCo ``MjData``.
+    """
+    t_end = throw["t_end"] if t_end is None else float(t_end)
+    times = np.arange(0.0, t_end + 1e-9, 1.0 / fps)
+    k = np.minimum(np.rint(times / throw["dt"]).astype(int), throw["q"].shape[1] - 1)
+    ball = np.array([throw["ball_at"](t) for t in times]).reshape(len(times), 2)
+    landed = (times >= throw["t_land"]) & bool(throw["released"])
+    return {"times": times, "q": throw["q"][:, k].T.copy(), "ball": ball, "landed": landed}
+
+
+def set_pose(M, data, q, ball):
+    """Set a compiled scene's state (``M``: :class:`throwing.model.Model`, ``data``: its MjData) to
+    the arm at q (3,) [rad] and the ball's centre at ball (2,) [m], at rest, and run the kinematics."""
+    import mujoco
+
+    data.qpos[M.arm_qpos] = q
+    data.qpos[M.ball_qpos] = ball
+    data.qvel[:] = 0
+    mujoco.mj_forward(M.model, data)
 
 
 # ------------------------------------------------------------------------ renderer
@@ -133,11 +160,7 @@ class Scene:
 
     def pose(self, q, ball):
         """Set the arm to q (3,) and the ball centre to ball (2,) kinematically."""
-        d = self.data
-        d.qpos[self.M.arm_qpos] = q
-        d.qpos[self.M.ball_qpos] = ball
-        d.qvel[:] = 0
-        self.mujoco.mj_forward(self.M.model, d)
+        set_pose(self.M, self.data, q, ball)
 
     def _update(self):
         self.renderer.update_scene(self.data, camera="side")
@@ -262,6 +285,40 @@ def render(path_in, out, index: int | None = None, backend: str = "both", near: 
     if backend not in ("analytic", "mujoco", "both"):
         raise UserError(f"unknown backend '{backend}' (analytic, mujoco or both)")
     fileio.check_writable(out)
+    th, w, index, target = pick_motion(path_in, index, near, spec)
+    backends = ["analytic", "mujoco"] if backend == "both" else [backend]
+    throws = [throw_of(th, w, b, spec) for b in backends]
+    with Scene(spec, situation, width, height) as sc:
+        if ext == ".png":
+            panes = [_label(sc.sheet(t, target), [_caption(t, target)]) for t in throws]
+            img = np.concatenate(panes, axis=1)
+            _write_png(out, img)
+            frames = 1
+        else:
+            t_end = max(t["t_end"] for t in throws)
+            plays = [replay(tr, FPS, t_end) for tr in throws]
+            frames = []
+            for j, t in enumerate(plays[0]["times"]):
+                panes = []
+                for tr, r in zip(throws, plays):
+                    landed = bool(r["landed"][j])
+                    img = sc.frame(r["q"][j], r["ball"][j], r["ball"][:j + 1],
+                                   tr["landing_x"] if landed else np.nan, target)
+                    lines = [f"t = {t:5.2f} s", _caption(tr, target) if landed else tr["backend"]]
+                    panes.append(_label(img, lines))
+                frames.append(np.concatenate(panes, axis=1))
+            _write_video(out, frames)
+            frames = len(frames)
+    return {"out": str(out), "index": index, "backend": backend, "frames": frames,
+            "landing_x": {t["backend"]: (t["landing_x"] if np.isfinite(t["landing_x"]) else None)
+                          for t in throws},
+            "target": target}
+
+
+def pick_motion(path_in, index: int | None = None, near: float | None = None, spec: TaskSpec = DEFAULT_SPEC):
+    """Motion `index` (default 0) of a MOTIONS file, or the one landing nearest `near` [m] by its
+    landing_x, else its target, else the analytic landing. Returns (theta_init (3,), weights (3, J),
+    index, target [m] or None); UserError for a bad file or index."""
     th, w, data = fileio.load_motions(path_in, spec)
     n = len(th)
     if n == 0:
@@ -285,36 +342,7 @@ def render(path_in, out, index: int | None = None, backend: str = "both", near: 
     if "target" in data:
         tg = np.asarray(data["target"], dtype=float).reshape(n, -1)
         target = float(tg[index, 0])
-    backends = ["analytic", "mujoco"] if backend == "both" else [backend]
-    throws = [throw_of(th[index], w[index], b, spec) for b in backends]
-    with Scene(spec, situation, width, height) as sc:
-        if ext == ".png":
-            panes = [_label(sc.sheet(t, target), [_caption(t, target)]) for t in throws]
-            img = np.concatenate(panes, axis=1)
-            _write_png(out, img)
-            frames = 1
-        else:
-            t_end = max(t["t_end"] for t in throws)
-            times = np.arange(0.0, t_end + 1e-9, 1.0 / FPS)
-            frames = []
-            paths = [[] for _ in throws]
-            for t in times:
-                panes = []
-                for i, tr in enumerate(throws):
-                    k = min(int(round(t / spec.dt)), tr["q"].shape[1] - 1)
-                    b = tr["ball_at"](t)
-                    paths[i].append(b)
-                    landed = t >= tr["t_land"] and tr["released"]
-                    img = sc.frame(tr["q"][:, k], b, paths[i], tr["landing_x"] if landed else np.nan, target)
-                    lines = [f"t = {t:5.2f} s", _caption(tr, target) if landed else tr["backend"]]
-                    panes.append(_label(img, lines))
-                frames.append(np.concatenate(panes, axis=1))
-            _write_video(out, frames)
-            frames = len(frames)
-    return {"out": str(out), "index": index, "backend": backend, "frames": frames,
-            "landing_x": {t["backend"]: (t["landing_x"] if np.isfinite(t["landing_x"]) else None)
-                          for t in throws},
-            "target": target}
+    return th[index], w[index], index, target
 
 
 def _write_png(out, img):

@@ -1,0 +1,120 @@
+"""`throwing view`: replay a throw in MuJoCo's interactive viewer (``mujoco.viewer``, passive).
+
+The replay is :func:`throwing.render.replay`, the same states over time the videos of
+``throwing render`` draw, played in real time (``--speed`` scales it) in the MJCF scene with the
+situation's walls. Without a display it says so in one line (exit status 2) and points to
+``throwing render``.
+
+``throwing view MOTION.npz [--index I | --near X] [--situation NAME|PATH] [--loop] [--speed 0.5]``
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+from .errors import UserError, positive_float
+from .spec import DEFAULT_SPEC, TaskSpec
+
+
+def has_display() -> bool:
+    """Whether a window can be opened: an X11 or Wayland display on Linux (macOS and Windows have one)."""
+    if sys.platform in ("darwin", "win32"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def _no_viewer(motions, why):
+    return UserError(f"{why}; to watch this throw without one, render it: "
+                     f"'throwing render {motions} --out throw.mp4' (or .gif / .png)")
+
+
+def play(viewer, M, data, states, speed=1.0, loop=False, clock=time.perf_counter, sleep=time.sleep):
+    """Play `states` (:func:`throwing.render.replay`) into a running passive `viewer` in real time
+    divided by `speed`; again and again with `loop`, else hold the last state until the window
+    closes. Returns the number of states shown."""
+    from .render import set_pose
+
+    shown = 0
+    while viewer.is_running():
+        t0 = clock()
+        for t, q, ball in zip(states["times"], states["q"], states["ball"]):
+            if not viewer.is_running():
+                return shown
+            with viewer.lock():
+                set_pose(M, data, q, ball)
+            viewer.sync()
+            shown += 1
+            wait = t0 + t / speed - clock()
+            if wait > 0:
+                sleep(wait)
+        if not loop:
+            break
+    while viewer.is_running():  # keep the last pose on screen until the window is closed
+        sleep(0.05)
+        viewer.sync()
+    return shown
+
+
+def view(motions, index=None, near=None, situation=None, backend="mujoco", loop=False, speed=1.0,
+         spec: TaskSpec = DEFAULT_SPEC) -> dict:
+    """Open the viewer on one motion of a MOTIONS file (see :func:`throwing.render.pick_motion`)."""
+    from . import model, render
+
+    if not has_display():
+        raise _no_viewer(motions, "no display to open the viewer on (DISPLAY / WAYLAND_DISPLAY unset)")
+    th, w, index, target = render.pick_motion(motions, index, near, spec)
+    throw = render.throw_of(th, w, backend, spec)
+    states = render.replay(throw)
+    M = model.build(spec, situation=situation, model_dir=model.model_dir_for(spec))
+    import mujoco
+
+    data = mujoco.MjData(M.model)
+    try:
+        import mujoco.viewer
+
+        viewer = mujoco.viewer.launch_passive(M.model, data)
+    except Exception as e:  # noqa: BLE001 -- GLFW / GL errors come in many types
+        msg = str(e).strip().splitlines()[0] if str(e).strip() else e.__class__.__name__
+        raise _no_viewer(motions, f"the viewer cannot open a window ({msg})") from None
+    with viewer:
+        if M.camera >= 0:
+            viewer.cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+            viewer.cam.fixedcamid = M.camera
+        shown = play(viewer, M, data, states, speed=speed, loop=loop)
+    return {"index": index, "backend": backend, "landing_x": throw["landing_x"], "target": target,
+            "states": shown}
+
+
+def cmd_view(args):
+    from .render import _situation_of
+
+    situation = _situation_of(args)
+    if not has_display():  # before any simulation: the one-line answer comes at once
+        raise _no_viewer(args.motions, "no display to open the viewer on (DISPLAY / WAYLAND_DISPLAY unset)")
+    s = view(args.motions, index=args.index, near=args.near, situation=situation, backend=args.backend,
+             loop=args.loop, speed=args.speed)
+    print(f"motion {s['index']} ({s['backend']}): {s['states']} states shown")
+
+
+def register(sub):
+    p = sub.add_parser("view", help="replay a throw in MuJoCo's interactive viewer (needs a display)",
+                       description="Replay one motion of MOTIONS.npz in mujoco.viewer, in real time, with "
+                                   "the situation's walls. Without a display: exit 2; use 'throwing render'.")
+    p.add_argument("motions", help="MOTIONS.npz (theta_init, weights; optional target, landing_x)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--index", type=int, help="motion index (default 0)")
+    g.add_argument("--near", type=float, metavar="X",
+                   help="the motion nearest X m by the file's landing_x, else its target, else the analytic landing")
+    p.add_argument("--backend", default="mujoco", choices=("analytic", "mujoco"),
+                   help="whose trajectory to replay (default mujoco)")
+    p.add_argument("--situation", metavar="NAME|PATH",
+                   help="draw this situation's walls and floor limit (default: the one stored by "
+                        "'throwing search' in the file, if any)")
+    p.add_argument("--behind-x-min", type=float, help="draw a wall at this x [m]")
+    p.add_argument("--front-x-max", type=float, help="draw a wall at this x [m]")
+    p.add_argument("--floor-min-height", type=float, help="draw a floor limit at this height [m]")
+    p.add_argument("--loop", action="store_true", help="replay until the window is closed")
+    p.add_argument("--speed", type=positive_float, default=1.0, help="playback speed (default 1 = real time)")
+    p.set_defaults(func=cmd_view)
