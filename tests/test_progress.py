@@ -16,8 +16,11 @@ ROOT = Path(__file__).resolve().parent.parent
 def test_log_mode_writes_few_whole_lines(monkeypatch):
     f = io.StringIO()  # not a terminal
     bar = progress.bar(total=100_000, desc="work", unit="it", file=f)
-    for _ in range(100_000):
+    for i in range(100_000):
         bar.update(1)
+        if i % 1000 == 0:  # a new postfix waits for the next line
+            bar.set_postfix(i=i)
+            bar.set_postfix_str(f"i={i}")
     bar.close()
     text = f.getvalue()
     assert "\r" not in text and text.endswith("\n")

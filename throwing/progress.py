@@ -32,6 +32,25 @@ class _Lines:
         self.stream.flush()
 
 
+def _log_bar_class():
+    from tqdm import tqdm
+
+    class LogBar(tqdm):
+        """A bar for logs: a new postfix or description waits for the next line instead of
+        printing one at once (tqdm redraws on every set_postfix by default)."""
+
+        def set_postfix(self, ordered_dict=None, refresh=True, **kwargs):
+            super().set_postfix(ordered_dict, refresh=False, **kwargs)
+
+        def set_postfix_str(self, s="", refresh=True):
+            super().set_postfix_str(s, refresh=False)
+
+        def set_description(self, desc=None, refresh=True):
+            super().set_description(desc, refresh=False)
+
+    return LogBar
+
+
 def is_terminal(stream=None) -> bool:
     """Whether `stream` (default stderr) is an interactive terminal."""
     stream = sys.stderr if stream is None else stream
@@ -57,5 +76,6 @@ def bar(total=None, *, desc=None, unit="it", initial=0, quiet=False, leave=True,
     for k in ("dynamic_ncols", "mininterval", "maxinterval", "ncols", "ascii"):  # the log's own
         kw.pop(k, None)
     # A log keeps the final state (leave), and lines at most every LOG_INTERVAL seconds.
-    return tqdm(total=total, desc=desc, unit=unit, initial=initial, leave=True, file=_Lines(stream),
-                mininterval=LOG_INTERVAL, maxinterval=LOG_INTERVAL, ncols=LOG_COLUMNS, ascii=True, **kw)
+    return _log_bar_class()(total=total, desc=desc, unit=unit, initial=initial, leave=True, file=_Lines(stream),
+                            mininterval=LOG_INTERVAL, maxinterval=LOG_INTERVAL, ncols=LOG_COLUMNS, ascii=True,
+                            **kw)

@@ -287,7 +287,6 @@ class ThrowEnv(gym.Env):
             raise UserError(f"unknown render_mode '{render_mode}' (None or 'rgb_array')")
         self.decoder = self._make_decoder(spec)
         self.task = Task(backend, situations, target_range or self.decoder.target_range, spec)
-        self.spec_task = spec
         self.observation_space = observation_space(self.task.target_range)
         self.action_space = self.decoder.action_space
         self.render_mode = render_mode
