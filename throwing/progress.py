@@ -36,8 +36,11 @@ def _log_bar_class():
     from tqdm import tqdm
 
     class LogBar(tqdm):
-        """A bar for logs: a new postfix or description waits for the next line instead of
-        printing one at once (tqdm redraws on every set_postfix by default)."""
+        """A bar for logs: a line only from an update LOG_INTERVAL s after the last one. A new
+        postfix or description waits for the next line (tqdm redraws on every set_postfix by
+        default), and no monitor thread forces extra redraws of a slow bar."""
+
+        monitor_interval = 0
 
         def set_postfix(self, ordered_dict=None, refresh=True, **kwargs):
             super().set_postfix(ordered_dict, refresh=False, **kwargs)
@@ -73,9 +76,8 @@ def bar(total=None, *, desc=None, unit="it", initial=0, quiet=False, leave=True,
         return tqdm(total=total, initial=initial, disable=True, **kw)
     if is_terminal(stream):
         return tqdm(total=total, desc=desc, unit=unit, initial=initial, leave=leave, file=stream, **kw)
-    for k in ("dynamic_ncols", "mininterval", "maxinterval", "ncols", "ascii"):  # the log's own
+    for k in ("dynamic_ncols", "mininterval", "maxinterval", "miniters", "ncols", "ascii"):  # the log's own
         kw.pop(k, None)
     # A log keeps the final state (leave), and lines at most every LOG_INTERVAL seconds.
     return _log_bar_class()(total=total, desc=desc, unit=unit, initial=initial, leave=True, file=_Lines(stream),
-                            mininterval=LOG_INTERVAL, maxinterval=LOG_INTERVAL, ncols=LOG_COLUMNS, ascii=True,
-                            **kw)
+                            mininterval=LOG_INTERVAL, miniters=1, ncols=LOG_COLUMNS, ascii=True, **kw)
