@@ -16,11 +16,13 @@ import torch
 from throwing import analytic, fileio
 from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC
-from training import cgan, flow, generators
+from training import cgan, corrector, flow, generators
 from training.dataset import DataConfig, generate as make_dataset
 
 TINY = dataclasses.replace(flow.CONFIGS["flow-quick"], name="tiny-flow", transforms=2, hidden=32, batch_size=64,
                            epochs=3.0, sample_batch=32, sample_start=0.3, checkpoint_every=1e9)
+TINY_CORR = dataclasses.replace(corrector.CONFIGS["corrected-quick"], name="tiny-corr", epochs=20.0, batch_size=64,
+                                base_temperature=1.0, temperature=None, checkpoint_every=1e9)
 TINY_GAN = dataclasses.replace(cgan.CONFIGS["quick"], name="tiny", hidden=32, depth=2, batch_size=64, epochs=1.0,
                                checkpoint_every=1e9)
 
@@ -46,6 +48,14 @@ def gan_run(data, tmp_path_factory):
     return out
 
 
+@pytest.fixture(scope="module")
+def corr_run(data, run, tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "corrected"
+    cfg = dataclasses.replace(TINY_CORR, base=str(run[0]))
+    summary = corrector.train(data, out, cfg, progress=False, evaluate_after=False)
+    return out, summary, cfg
+
+
 def _cli(*args):
     env = dict(os.environ, THROWING_THREADS="1")
     return subprocess.run([sys.executable, "-m", "throwing", *map(str, args)], capture_output=True, text=True,
@@ -62,15 +72,15 @@ def _bad(args, leftover=None):
 
 
 # ---------------------------------------------------------------- the interface, for every family
-def _families(run, gan_run, data):
+def _families(run, gan_run, corr_run, data):
     from search.standin import from_dataset
 
     return {"flow": generators.load_generator(run[0]), "cwgan-gp": generators.load_generator(gan_run),
-            "standin": from_dataset(data, latent_dim=3)}
+            "corrected": generators.load_generator(corr_run[0]), "standin": from_dataset(data, latent_dim=3)}
 
 
-def test_every_family_implements_the_interface(run, gan_run, data):
-    for name, gen in _families(run, gan_run, data).items():
+def test_every_family_implements_the_interface(run, gan_run, corr_run, data):
+    for name, gen in _families(run, gan_run, corr_run, data).items():
         d = gen.latent_dim
         assert isinstance(d, int) and d > 0, name
         assert tuple(gen.target_range) == DEFAULT_SPEC.target_range, name
@@ -183,3 +193,72 @@ def test_shipped_generators_load():
         assert gen.name == name
         th, _ = gen.generate(np.zeros((2, gen.latent_dim)), 1.2)
         assert fileio.flatten(th, np.zeros((2, 3, 10))).shape == (2, 33)
+
+
+# ---------------------------------------------------------------- the corrector (family "corrected")
+def _landing_error(gen, z, target):
+    th, w = gen.generate(z, target)
+    r = analytic.simulate(th, w)
+    return float(np.mean(np.abs(np.where(r["released"], r["landing_x"], 0.0) - target)))
+
+
+def test_corrector_starts_as_its_base_and_lowers_the_landing_error(run, corr_run):
+    out, summary, cfg = corr_run
+    assert summary["done"] and (out / "generator.pt").exists() and (out / "losses.png").exists()
+    base = generators.load_generator(run[0], temperature=1.0)
+    gen = generators.load_generator(out)
+    assert gen.family == "corrected" and gen.latent_dim == base.latent_dim == 33
+    z, t = generators.sample_inputs(400, 33, target_range=DEFAULT_SPEC.target_range, seed=3)
+    # a fresh corrector is the identity (its last layer starts at zero)
+    fresh = corrector.Correction(corrector.build_net(cfg.architecture()), gen.model.mean.numpy(),
+                                 gen.model.std.numpy(), gen.target_range)
+    x = torch.as_tensor(base.motion_vectors(z, t), dtype=torch.float32)
+    with torch.no_grad():
+        assert torch.allclose(fresh.correct(x, torch.as_tensor(t, dtype=torch.float32)), x, atol=1e-5)
+    # trained, it lands the same latent points closer to their targets
+    assert _landing_error(gen, z, t) < 0.8 * _landing_error(base, z, t)
+
+
+def test_corrector_temperature_goes_to_its_base(corr_run, gan_run, data, tmp_path):
+    out, _, cfg = corr_run
+    a = generators.load_generator(out, temperature=0.5)
+    assert a.temperature == a.base.temperature == 0.5 and a.name.endswith("@T0.5")
+    z = np.random.default_rng(0).uniform(-1, 1, (20, 33))
+    b = generators.load_generator(out, temperature=0.9)
+    assert not np.array_equal(a.generate(z, 1.0)[0], b.generate(z, 1.0)[0])
+    # a cWGAN-GP base has no temperature
+    with pytest.raises(UserError, match="temperature"):
+        corrector.train(data, tmp_path / "g", dataclasses.replace(cfg, base=str(gan_run), base_temperature=0.7),
+                        progress=False)
+    assert not (tmp_path / "g").exists()
+
+
+def test_corrector_resume_is_identical(data, corr_run, tmp_path):
+    full, summary, cfg = corr_run
+    part = tmp_path / "part"
+    corrector.train(data, part, cfg, progress=False, max_steps=summary["steps"] // 2, evaluate_after=False)
+    corrector.train(data, part, cfg, resume=True, progress=False, evaluate_after=False)
+    a = torch.load(full / "generator.pt", weights_only=True)["state_dict"]
+    b = torch.load(part / "generator.pt", weights_only=True)["state_dict"]
+    for k in a:
+        assert torch.allclose(a[k], b[k], atol=1e-5), k
+    with pytest.raises(UserError, match="another config"):
+        corrector.train(data, part, dataclasses.replace(cfg, data_weight=1.0), resume=True, progress=False)
+
+
+def test_corrector_checkpoint_errors(corr_run, tmp_path):
+    out, _, _ = corr_run
+    m = tmp_path / "m.npz"
+    obj = torch.load(out / "generator.pt", weights_only=True)
+    torch.save({k: v for k, v in obj.items() if k != "base"}, tmp_path / "nobase.pt")
+    assert "base generator is missing" in _bad(["generate", "--checkpoint", tmp_path / "nobase.pt", "--n", 5,
+                                                "--target", 1.0, "--out", m], m)
+    torch.save(dict(obj, base=dict(obj["base"], spec_fingerprint="0" * 16)), tmp_path / "basespec.pt")
+    assert "another task spec" in _bad(["generate", "--checkpoint", tmp_path / "basespec.pt", "--n", 5,
+                                        "--target", 1.0, "--out", m], m)
+    torch.save(dict(obj, base=obj), tmp_path / "nested.pt")  # a corrector as the base of a corrector
+    assert "base must be one of" in _bad(["generate", "--checkpoint", tmp_path / "nested.pt", "--n", 5,
+                                          "--target", 1.0, "--out", m], m)
+    torch.save(dict(obj, architecture=dict(obj["architecture"], hidden=7)), tmp_path / "arch.pt")
+    assert "architecture" in _bad(["generate", "--checkpoint", tmp_path / "arch.pt", "--n", 5, "--target", 1.0,
+                                   "--out", m], m)

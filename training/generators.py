@@ -38,7 +38,7 @@ STATE_FILE = "state.pt"  # full training state for --resume (not shipped)
 #: Largest change of a motion (Euclidean, over its 33 numbers [rad]) in one refinement step.
 REFINE_MAX_STEP = 0.1
 #: Families by the ``family`` field of a checkpoint -> module with ``from_checkpoint(obj, path, device)``.
-FAMILIES = {"cwgan-gp": "training.cgan", "flow": "training.flow"}
+FAMILIES = {"cwgan-gp": "training.cgan", "flow": "training.flow", "corrected": "training.corrector"}
 
 
 def shipped_names(existing_only=True) -> list[str]:

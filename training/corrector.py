@@ -1,0 +1,412 @@
+"""Beyond the paper: a learned landing corrector on top of a trained generator (family ``corrected``).
+
+The corrected generator is G'(z, p_g) = x + std * C(s, p_g), with x = G(z, p_g) the motion of a
+frozen *base* generator (any family: the flow, the cWGAN-GP), s = (x - mean) / std its
+standardised form and C a residual MLP whose last layer starts at zero (so G' = G at step 0).
+C is trained on the base's samples (z ~ U[-1, 1]^d, the flow's base at ``base_temperature``,
+p_g ~ U[target range]) to minimise
+
+    consistency_weight * E[|x_land(G') - p_g|]        through the differentiable analytic simulator
+                                                      (throws released, in contact at t = 0)
+  + validity_weight    * E[validity hinges]           Table I, contact at t = 0, release
+  + anchor_weight      * E[|C(s, p_g)|^2]             small moves (in data standard deviations)
+  + data_weight        * E[|C(s_i, x_land,i)|^2]      the dataset's throws at their own landing
+
+The last term is what keeps the base's coverage. A data throw already lands on its own target,
+so C must leave it where it is: C learns to correct *off* the data manifold, and every mode of
+the data, the rare ones included, stays where the base put it. A global accuracy term on the
+generator itself moves mass off the hard modes instead (docs/reproduction.md, "Recipes tried").
+It is landing refinement amortised into one network call: no simulator at generation time, and
+the latent space (the base's) is searched by the same CMA-ES.
+
+Train with ``throwing train --config flow-corrected --data DATA.npz --out RUN_DIR``; the RUN_DIR's
+generator.pt holds the base's checkpoint too, so it loads on its own.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from throwing import fileio
+from throwing.errors import UserError
+from throwing.spec import DEFAULT_SPEC, TaskSpec
+
+from . import runs
+from .generators import (FAMILIES, GENERATOR_FILE, STATE_FILE, Generator, load_checkpoint_dict, pick_device,
+                         resolve_checkpoint)
+
+FAMILY = "corrected"
+CHECKPOINT_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class CorrectorConfig:
+    """Hyperparameters of one corrector training run (all of them; stored in RUN_DIR/config.json)."""
+
+    name: str = "flow-corrected"
+    """Name of the config."""
+    base: str = "flow"
+    """The generator to correct: a shipped name, a RUN_DIR or a generator.pt (frozen)."""
+    base_temperature: float | None = 0.85
+    """Temperature of the base's samples during training (flow bases; None: the base's own)."""
+    hidden: int = 256
+    """Width of the corrector's hidden layers."""
+    depth: int = 3
+    """Hidden layers of the corrector."""
+    epochs: float = 2.7
+    """Passes of the data term over the dataset. Steps = floor(epochs * N / batch_size)."""
+    batch_size: int = 512
+    """Base samples (and data throws) per step."""
+    lr: float = 1e-3
+    """Adam learning rate at the start; cosine decay to ``lr_final``."""
+    lr_final: float = 1e-5
+    """Learning rate at the last step."""
+    grad_clip: float = 1.0
+    """Clip of the gradient's global norm."""
+    consistency_weight: float = 20.0
+    """Weight of E[|x_land - p_g|] [per metre] on corrected samples."""
+    validity_weight: float = 20.0
+    """Weight of the hinge penalties on Table I, contact at t = 0 and release."""
+    validity_slack: float = 0.02
+    """Safety margin of those hinges, as a fraction of each limit's range."""
+    anchor_weight: float = 0.3
+    """Weight of E[|C|^2] on samples (standardised units)."""
+    data_weight: float = 10.0
+    """Weight of E[|C|^2] on the dataset's throws at their own landing (keeps the data's modes)."""
+    temperature: float | None = 0.7
+    """Generation: the temperature of a flow base (stored in the checkpoint; None: the base's own)."""
+    seed: int = 0
+    """Seed of initialisation, base samples and data batches."""
+    checkpoint_every: float = 30.0
+    """Seconds between checkpoints (and always at the end)."""
+    explode_threshold: float = 1e6
+    """A loss whose magnitude exceeds this (or is NaN/inf) stops the run."""
+
+    def total_steps(self, n_data: int) -> int:
+        return max(1, int(self.epochs * n_data / self.batch_size))
+
+    def architecture(self, spec: TaskSpec = DEFAULT_SPEC) -> dict:
+        return {"features": spec.motion_dim, "hidden": self.hidden, "depth": self.depth}
+
+
+CONFIGS = {
+    # The shipped default's recipe: the shipped flow, corrected (docs/reproduction.md, "Corrector").
+    "flow-corrected": CorrectorConfig(),
+    # The paper's family with the same corrector: the cWGAN-GP that keeps the most modes.
+    "diverse-corrected": CorrectorConfig(name="diverse-corrected", base="diverse", base_temperature=None,
+                                         temperature=None),
+    # A small budget for smoke runs and tests of the plumbing.
+    "corrected-quick": CorrectorConfig(name="corrected-quick", hidden=32, depth=1, epochs=0.05, batch_size=128),
+}
+DEFAULT_CONFIG = "flow-corrected"
+CSV_FIELDS = ("step", "epoch", "loss", "consistency", "validity", "anchor", "data", "lr", "seconds")
+
+
+# ====================================================================== model
+def build_net(arch: dict):
+    """The residual MLP C: (standardised motion (33), condition (1)) -> correction (33); last layer zero."""
+    import torch
+
+    n, h, d = int(arch["features"]), int(arch["hidden"]), int(arch["depth"])
+    layers, width = [], n + 1
+    for _ in range(d):
+        layers += [torch.nn.Linear(width, h), torch.nn.SiLU()]
+        width = h
+    layers.append(torch.nn.Linear(width, n))
+    net = torch.nn.Sequential(*layers)
+    torch.nn.init.zeros_(net[-1].weight)
+    torch.nn.init.zeros_(net[-1].bias)
+    return net
+
+
+class Correction:
+    """C with its normalisation: correct(x (N, 33) torch, target (N,) torch) -> x' (differentiable)."""
+
+    def __init__(self, net, mean, std, target_range, device="cpu"):
+        import torch
+
+        t = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float64), dtype=torch.float32, device=device)
+        self.net, self.mean, self.std, self.target_range = net, t(mean), t(std), t(target_range)
+
+    def condition(self, target):
+        lo, hi = self.target_range[0], self.target_range[1]
+        return 2 * (target.reshape(-1, 1) - lo) / (hi - lo) - 1
+
+    def delta(self, s, target):
+        """The correction in standardised units, (N, 33)."""
+        import torch
+
+        return self.net(torch.cat([s, self.condition(target)], 1))
+
+    def correct(self, x, target):
+        s = (x - self.mean) / self.std
+        return self.mean + (s + self.delta(s, target)) * self.std
+
+
+def _base_module(family):
+    import importlib
+
+    if family not in FAMILIES or family == FAMILY:
+        raise UserError(f"a corrector's base must be one of {', '.join(f for f in FAMILIES if f != FAMILY)}, "
+                        f"got '{family}'")
+    return importlib.import_module(FAMILIES[family])
+
+
+def _load_base(base, device, spec, temperature):
+    """(base generator, its checkpoint dict, the checkpoint file's sha256)."""
+    path = resolve_checkpoint(base)
+    obj = load_checkpoint_dict(path)
+    if obj.get("spec_fingerprint") != spec.fingerprint():
+        raise UserError(f"base checkpoint {path} was trained for another task spec")
+    gen = _base_module(obj.get("family", "cwgan-gp")).from_checkpoint(obj, path, device, spec)
+    _set_temperature(gen, temperature)
+    return gen, obj, hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
+def _set_temperature(gen, temperature):
+    if temperature is not None:
+        if not hasattr(gen, "temperature"):
+            raise UserError(f"a temperature applies to a base with a base distribution (flow), not to {gen.family}")
+        gen.temperature = float(temperature)
+
+
+# ====================================================================== training
+def train(data_path, run_dir, config: CorrectorConfig, resume=False, device="cpu", spec: TaskSpec = DEFAULT_SPEC,
+          progress=True, max_steps=None, evaluate_after=True):
+    """Train a corrector for ``config.base`` on a dataset file; writes RUN_DIR (see training.runs).
+
+    max_steps: stop (with a checkpoint) after this many steps in this call (the run is resumable).
+    """
+    import torch
+
+    from throwing.progress import bar as progress_bar
+    from throwing.torchsim import TorchSim
+    from training.dataset import load_dataset
+
+    from .evaluation import evaluate
+
+    run_dir = Path(run_dir)
+    th, w, landing, dmeta = load_dataset(data_path, spec)
+    x = fileio.flatten(th, w)
+    n = len(x)
+    if n < config.batch_size:
+        raise UserError(f"dataset {data_path} has {n} motions, fewer than the batch size {config.batch_size}")
+    dev = pick_device(device)
+    base, base_obj, base_sha = _load_base(config.base, dev, spec, config.base_temperature)
+    state_path, cfg_path = run_dir / STATE_FILE, run_dir / "config.json"
+    key = {"config": dataclasses.asdict(config), "spec_fingerprint": spec.fingerprint(), "family": FAMILY,
+           "base_sha256": base_sha, "dataset": {"size": n, "fingerprint": runs.data_fingerprint(x, landing)}}
+    runs.check_run_dir(run_dir, state_path, resume)
+    threads = runs.set_threads()
+    run_dir.mkdir(exist_ok=True)
+
+    mean, std = x.mean(0), np.maximum(x.std(0), 1e-6)
+    lo, hi = runs.data_ranges(x)
+    t_range = base.target_range
+    arch = config.architecture(spec)
+    torch.manual_seed(config.seed)
+    model = Correction(build_net(arch).to(dev), mean, std, t_range, dev)
+    params = list(model.net.parameters())
+    opt = torch.optim.Adam(params, lr=config.lr)
+    noise = torch.Generator(device="cpu").manual_seed(config.seed + 1)
+    sim = TorchSim(spec, device=dev)
+    rows, step, elapsed = [], 0, 0.0
+    if resume:
+        st = runs.load_state(state_path)
+        if not runs.same_run(st["key"], key, dataclasses.asdict(CorrectorConfig())):
+            raise UserError(f"--resume: {run_dir} was trained with another config, base, spec or dataset; "
+                            "rerun with those or choose another --out")
+        model.net.load_state_dict(st["net"])
+        opt.load_state_dict(st["opt"])
+        noise.set_state(st["noise"])
+        step, elapsed, rows = st["step"], st["elapsed"], [tuple(r) for r in st["rows"]]
+    else:
+        fileio.save_json(cfg_path, {"config": dataclasses.asdict(config), "architecture": arch, "family": FAMILY,
+                                    "base": {"name": config.base, "family": base.family, "sha256": base_sha},
+                                    "data": str(data_path), "dataset": key["dataset"],
+                                    "spec_fingerprint": spec.fingerprint(), "device": str(dev),
+                                    "threads": threads})
+        fileio.save_json(run_dir / "dataset_meta.json", dmeta)
+
+    x_all = torch.as_tensor(x, dtype=torch.float32, device=dev)
+    land_all = torch.as_tensor(landing, dtype=torch.float32, device=dev)
+    total = config.total_steps(n)
+    stop_at = total if max_steps is None else min(total, step + max_steps)
+    nj, B = spec.n_joints, config.batch_size
+    tlo, thi = t_range
+
+    def lr_at(k):  # cosine from lr to lr_final over the run
+        return config.lr_final + 0.5 * (config.lr - config.lr_final) * (1 + math.cos(math.pi * min(1.0, k / total)))
+
+    def save():
+        nonlocal last_save
+        st = {"key": key, "net": model.net.state_dict(), "opt": opt.state_dict(), "noise": noise.get_state(),
+              "step": step, "elapsed": elapsed, "rows": rows}
+        runs.atomic_torch_save(state_path, st)
+        save_generator(run_dir / GENERATOR_FILE, model, arch, base_obj, mean, std, lo, hi, t_range, spec, config,
+                       step, total)
+        runs.write_csv(run_dir / "losses.csv", rows, CSV_FIELDS)
+        last_save = time.perf_counter()
+
+    bar = progress_bar(total=total, initial=step, desc=f"train {config.name}", unit="step", quiet=not progress)
+    last_save = time.perf_counter()
+    t0 = time.perf_counter() - elapsed
+    stopped, interrupted = None, False
+    try:
+        with runs.StopFlag() as stop:
+            while step < stop_at:
+                lr = lr_at(step)
+                for g in opt.param_groups:
+                    g["lr"] = lr
+                # The base's samples (frozen) and a data batch, both from the run's own generator.
+                z = 2 * torch.rand(B, base.latent_dim, generator=noise, dtype=torch.float64) - 1
+                target = tlo + (thi - tlo) * torch.rand(B, generator=noise, dtype=torch.float64)
+                idx = torch.randint(0, n, (B,), generator=noise).to(dev)
+                xb = torch.as_tensor(base.motion_vectors(z.numpy(), target.numpy()), dtype=torch.float32,
+                                     device=dev)
+                tb = target.to(device=dev, dtype=torch.float32)
+                s = (xb - model.mean) / model.std
+                d = model.delta(s, tb)
+                xc = model.mean + (s + d) * model.std
+                out = sim(xc[:, :nj], xc[:, nj:].reshape(B, nj, -1))
+                ok = ((out["margin0"] >= 0) & out["released"]).to(xc.dtype)
+                cons = ((out["landing_x"] - tb).abs() * ok).sum() / ok.sum().clamp(min=1.0)
+                val = sim.validity_penalty(out, config.validity_slack).mean()
+                anchor = (d * d).sum(1).mean()
+                sd = (x_all[idx] - model.mean) / model.std
+                dd = model.delta(sd, land_all[idx])
+                data = (dd * dd).sum(1).mean()
+                loss = (config.consistency_weight * cons + config.validity_weight * val
+                        + config.anchor_weight * anchor + config.data_weight * data)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                values = [float(v.detach()) for v in (loss, cons, val, anchor, data)]
+                if not runs.losses_ok(values, config.explode_threshold):
+                    stopped = (f"loss became {'NaN/inf' if not all(map(math.isfinite, values)) else 'too large'} "
+                               f"at step {step + 1}; the last good checkpoint "
+                               f"(step {runs.saved_step(state_path)}) is kept in {run_dir}")
+                    break
+                torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
+                opt.step()
+                step += 1
+                elapsed = time.perf_counter() - t0
+                rows.append((step, round(step * B / n, 4), *[round(v, 6) for v in values], lr, round(elapsed, 2)))
+                bar.update(1)
+                if step % 20 == 0:
+                    bar.set_postfix(cons=f"{values[1] * 100:.2f}cm", val=f"{values[2]:.3f}", data=f"{values[4]:.4f}")
+                if stop.requested:
+                    interrupted = True
+                    break
+                if time.perf_counter() - last_save > config.checkpoint_every:
+                    save()
+    except KeyboardInterrupt:
+        interrupted = True
+        stopped = stopped or f"interrupted hard; the last checkpoint (step {runs.saved_step(state_path)}) is kept"
+    finally:
+        bar.close()
+    runs.finish(run_dir, state_path, rows, CSV_FIELDS, stopped, interrupted, step, total, save,
+                lambda: plot_losses(run_dir / "losses.png", rows, config))
+    summary = {"run_dir": str(run_dir), "family": FAMILY, "config": config.name, "steps": step,
+               "total_steps": total, "seconds": round(elapsed, 1), "done": step >= total}
+    if step >= total and evaluate_after:
+        summary["evaluation"] = evaluate(run_dir, n=1000, backend="analytic", seed=0, out_dir=run_dir,
+                                         spec=spec, device=device)
+    return summary
+
+
+def save_generator(path, model: Correction, arch, base_obj, mean, std, lo, hi, target_range, spec, config, step,
+                   total):
+    obj = runs.generator_checkpoint(FAMILY, CHECKPOINT_FORMAT, spec, arch, model.net, config, step, total,
+                                    base=base_obj, mean=np.asarray(mean).tolist(), std=np.asarray(std).tolist(),
+                                    lo=np.asarray(lo).tolist(), hi=np.asarray(hi).tolist(),
+                                    target_range=list(target_range), temperature=config.temperature)
+    runs.atomic_torch_save(path, obj)
+
+
+def plot_losses(path, rows, config):
+    """The corrected samples' landing error and validity, and the two move terms, per step (smoothed)."""
+    figure = runs.loss_figure(rows)
+    if figure is None:
+        return
+    a, s, smooth, fig, axes = figure
+    axes[0].plot(s, smooth(a[:, 3] * 100), label="consistency |x_land - p_g| [cm] (corrected samples)")
+    axes[0].plot(s, smooth(a[:, 4]), label="validity hinge (corrected samples)")
+    axes[0].set(xlabel="step", yscale="log", title=f"Corrector ({config.name}, base {config.base})")
+    axes[0].legend()
+    axes[1].plot(s, smooth(a[:, 5]), label="|C|^2 on samples")
+    axes[1].plot(s, smooth(a[:, 6]), label="|C|^2 on data throws")
+    axes[1].set(xlabel="step", yscale="log", title="Moves (standardised units)")
+    axes[1].legend()
+    runs.save_figure(path, fig)
+
+
+# ====================================================================== the generator interface
+class CorrectedGenerator(Generator):
+    """A base generator followed by its corrector (latent space and target range: the base's)."""
+
+    family = FAMILY
+
+    def __init__(self, base: Generator, model: Correction, meta, path, device, spec: TaskSpec = DEFAULT_SPEC):
+        super().__init__(meta, path, device, spec)
+        self.base, self.model = base, model
+
+    def __getattr__(self, name):
+        # ``temperature`` exists exactly when the base has one (load_generator checks hasattr).
+        if name == "temperature":
+            return getattr(self.__dict__["base"], "temperature")
+        raise AttributeError(name)
+
+    def __setattr__(self, name, value):
+        if name == "temperature":
+            setattr(self.base, "temperature", value)
+        else:
+            super().__setattr__(name, value)
+
+    def motion_vectors(self, z, target):
+        import torch
+
+        x = self.base.motion_vectors(z, target)
+        with torch.no_grad():
+            xt = torch.as_tensor(x, dtype=torch.float32, device=self.device)
+            tt = torch.as_tensor(np.asarray(target), dtype=torch.float32, device=self.device)
+            return self.model.correct(xt, tt).cpu().numpy().astype(np.float64)
+
+
+def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC) -> CorrectedGenerator:
+    """A :class:`CorrectedGenerator` from a checked checkpoint dict (see training.generators.load_generator)."""
+    if obj.get("format") != CHECKPOINT_FORMAT:
+        raise UserError(f"checkpoint {path} has format {obj.get('format')}, this code reads {CHECKPOINT_FORMAT}")
+    base_obj, arch = obj.get("base"), obj.get("architecture")
+    if not isinstance(base_obj, dict) or base_obj.get("kind") != "throwing-generator":
+        raise UserError(f"checkpoint {path}: its base generator is missing")
+    if base_obj.get("spec_fingerprint") != spec.fingerprint():
+        raise UserError(f"checkpoint {path}: its base generator was trained for another task spec")
+    base = _base_module(base_obj.get("family", "cwgan-gp")).from_checkpoint(base_obj, path, device, spec)
+    if not isinstance(arch, dict) or arch.get("features") != spec.motion_dim:
+        raise UserError(f"checkpoint {path}: features {arch.get('features') if isinstance(arch, dict) else None} "
+                        f"!= the spec's motion_dim {spec.motion_dim}")
+    try:
+        net = build_net(arch)
+        net.load_state_dict(obj["state_dict"])
+        mean, std = np.asarray(obj["mean"], dtype=np.float64), np.asarray(obj["std"], dtype=np.float64)
+        if mean.shape != (spec.motion_dim,) or std.shape != (spec.motion_dim,) or not (std > 0).all():
+            raise ValueError("normalisation")
+        temperature = obj.get("temperature")
+        if temperature is not None and not (math.isfinite(float(temperature)) and float(temperature) > 0):
+            raise ValueError("temperature")
+    except Exception as e:  # noqa: BLE001
+        raise UserError(f"checkpoint {path}: weights do not match its architecture {arch} "
+                        f"({e.__class__.__name__})") from None
+    _set_temperature(base, temperature)
+    model = Correction(net.to(device).eval(), mean, std, obj["target_range"], device)
+    meta = {k: v for k, v in obj.items() if k not in ("state_dict", "base")}
+    meta["latent_dim"] = int(base.latent_dim)
+    meta["base"] = {"family": base.family, "name": base_obj.get("config", {}).get("name")}
+    return CorrectedGenerator(base, model, meta, path, device, spec)
