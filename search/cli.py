@@ -55,6 +55,7 @@ def summary_of(res, situation, target, args_like, other):
         "restarts": res.restarts,
         "space": args_like["space"],
         "backend": args_like["backend"],
+        "robot": args_like.get("robot", "ideal"),
         "situation": situation.name,
         "target": target,
         "target_role": ", ".join(filter(None, [
@@ -98,7 +99,7 @@ def cmd_search(args):
     from throwing.backends import get_backend
 
     try:
-        get_backend(args.backend)
+        get_backend(args.backend, args.robot)
     except ImportError as e:
         raise UserError(f"backend '{args.backend}' is not available ({e})") from None
     fileio.check_writable(args.out)
@@ -119,8 +120,9 @@ def cmd_search(args):
                            max_updates=args.max_updates, popsize=args.popsize, generator=gen,
                            max_evaluations=args.max_evaluations, restarts=args.restarts,
                            require_valid=not args.no_require_valid, action_start=args.action_start,
-                           action_sigma0=args.action_sigma, progress=progress)
-    other = (engine.other_backend_landing(res.theta_init, res.weights, args.backend) if not args.no_verify
+                           action_sigma0=args.action_sigma, progress=progress, robot=args.robot)
+    other = (engine.other_backend_landing(res.theta_init, res.weights, args.backend, robot=args.robot)
+             if not args.no_verify
              else ("mujoco" if args.backend == "analytic" else "analytic", None, None, "skipped (--no-verify)"))
     summary = summary_of(res, situation, args.target, vars(args), other)
     if gen is not None:
@@ -160,6 +162,9 @@ def register(sub):
     p.add_argument("--target", type=float, required=True, help="landing target [m]")
     p.add_argument("--space", default="latent", help="latent (default) or action")
     p.add_argument("--backend", default="analytic", help="where throws are simulated: analytic or mujoco")
+    from throwing.backends import add_robot_argument
+
+    add_robot_argument(p)
     p.add_argument("--seed", type=seed_arg, default=0, help="CMA-ES seed (default 0)")
     p.add_argument("--max-updates", type=int, default=engine.MAX_UPDATES,
                    help=f"budget in CMA-ES updates (default {engine.MAX_UPDATES})")

@@ -137,12 +137,13 @@ class ActionSpace:
 class Evaluator:
     """Objective of a batch of motions: kinematic terms closed-form, landing on `backend`."""
 
-    def __init__(self, situation: Situation, target, backend="analytic", spec: TaskSpec = DEFAULT_SPEC):
+    def __init__(self, situation: Situation, target, backend="analytic", spec: TaskSpec = DEFAULT_SPEC,
+                 robot="ideal"):
         from throwing.backends import get_backend
 
         self.situation, self.target, self.spec = situation, float(target), spec
-        self.backend = backend
-        self.simulate = get_backend(backend)
+        self.backend, self.robot = backend, robot
+        self.simulate = get_backend(backend, robot)
 
     def __call__(self, theta_init, weights):
         """Returns (objective (N,), terms, landing_x (N,), valid (N,), validity (N,))."""
@@ -327,8 +328,9 @@ def check_target(target, space_name, generator=None, spec: TaskSpec = DEFAULT_SP
 def search(situation: Situation, target, space="latent", backend="analytic", seed=0,
            max_updates=MAX_UPDATES, popsize=POPSIZE, generator=None, checkpoint=None,
            max_evaluations=None, restarts=0, require_valid=True, action_sigma0=None,
-           action_start="centre", progress=None, spec: TaskSpec = DEFAULT_SPEC):
-    """One search; returns (SearchResult, space object). Loads the generator if needed."""
+           action_start="centre", progress=None, spec: TaskSpec = DEFAULT_SPEC, robot="ideal"):
+    """One search; returns (SearchResult, space object). Loads the generator if needed.
+    robot: the MuJoCo robot ('ideal' or 'servo') where backend is 'mujoco'."""
     if space == "latent":
         if generator is None:
             from training.generators import load_generator
@@ -341,14 +343,14 @@ def search(situation: Situation, target, space="latent", backend="analytic", see
         sp = ActionSpace(spec, sigma0=action_sigma0, start=action_start)
     else:
         raise UserError(f"unknown search space '{space}' (choose latent or action)")
-    ev = Evaluator(situation, target, backend, spec)
+    ev = Evaluator(situation, target, backend, spec, robot)
     res = run_search(sp, ev, seed=seed, max_updates=max_updates, popsize=popsize,
                      max_evaluations=max_evaluations, restarts=restarts, require_valid=require_valid,
                      progress=progress)
     return res, sp
 
 
-def other_backend_landing(theta_init, weights, backend, spec: TaskSpec = DEFAULT_SPEC):
+def other_backend_landing(theta_init, weights, backend, spec: TaskSpec = DEFAULT_SPEC, robot="ideal"):
     """(name, landing_x, valid, error) of the motion(s) on the other backend.
 
     landing_x / valid are floats / bools for one motion, arrays for several; None with an
@@ -358,7 +360,7 @@ def other_backend_landing(theta_init, weights, backend, spec: TaskSpec = DEFAULT
 
     other = "mujoco" if backend == "analytic" else "analytic"
     try:
-        r = get_backend(other)(theta_init, weights, spec)
+        r = get_backend(other, robot)(theta_init, weights, spec)
     except Exception as e:  # noqa: BLE001 -- verification must never lose a finished search
         return other, None, None, f"{e.__class__.__name__}: {e}"
     x = np.asarray(r["landing_x"], dtype=float)

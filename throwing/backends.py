@@ -7,13 +7,20 @@ trajectories=False) -> dict`` returning at least the fields of
 
 from __future__ import annotations
 
+import functools
+
 from .errors import UserError
 
 BACKENDS = ("analytic", "mujoco")
+#: The MuJoCo robot variants, see :data:`throwing.model.ROBOTS` (kept here without importing MuJoCo).
+ROBOTS = ("ideal", "servo")
 
 
-def get_backend(name: str):
-    """The simulate function of backend `name` ('analytic' or 'mujoco')."""
+def get_backend(name: str, robot: str = "ideal"):
+    """The simulate function of backend `name` ('analytic' or 'mujoco'); `robot` picks the
+    MuJoCo robot ('ideal' or 'servo', see :mod:`throwing.servo`; the analytic backend has none)."""
+    if robot not in ROBOTS:
+        raise UserError(f"unknown robot '{robot}' (choose from {', '.join(ROBOTS)})")
     if name == "analytic":
         from .analytic import simulate
 
@@ -21,5 +28,12 @@ def get_backend(name: str):
     if name == "mujoco":
         from .mujoco_backend import simulate
 
-        return simulate
+        return simulate if robot == "ideal" else functools.partial(simulate, robot=robot)
     raise UserError(f"unknown backend '{name}' (choose from {', '.join(BACKENDS)})")
+
+
+def add_robot_argument(parser):
+    """The ``--robot ideal|servo`` option of every command that runs MuJoCo."""
+    parser.add_argument("--robot", default="ideal", choices=ROBOTS,
+                        help="MuJoCo robot: ideal (kinematic replay, default) or servo (a physical "
+                             "arm under computed-torque control with torque limits)")

@@ -14,6 +14,7 @@ import sys
 
 import numpy as np
 
+from .backends import add_robot_argument
 from .errors import UserError
 from .spec import DEFAULT_SPEC
 
@@ -67,11 +68,14 @@ def cmd_simulate(args):
     from . import fileio
     from .backends import get_backend
 
-    simulate = get_backend(args.backend)
+    simulate = get_backend(args.backend, args.robot)
     fileio.check_writable(args.out)
     th, w, _ = fileio.load_motions(args.motions)
+    if args.trials is not None:
+        return _simulate_trials(args, th, w)
     result = simulate(th, w, DEFAULT_SPEC, trajectories=args.trajectories)
-    meta = {"backend": args.backend, "spec": DEFAULT_SPEC.to_dict(), "source": str(args.motions)}
+    meta = {"backend": args.backend, "robot": args.robot, "spec": DEFAULT_SPEC.to_dict(),
+            "source": str(args.motions)}
     fileio.save_npz(args.out, meta=meta, **result)
     summary = _summary(result, args.backend)
     summary["out"] = str(args.out)
@@ -80,6 +84,33 @@ def cmd_simulate(args):
     else:
         print(f"{summary['n']} motions on {args.backend}: {summary['released']} released, "
               f"{summary['valid']} valid -> {args.out}")
+
+
+def _simulate_trials(args, th, w):
+    from . import fileio
+    from .robot import trials
+
+    if args.backend != "mujoco":
+        raise UserError("--trials needs --backend mujoco (the analytic backend has no variation)")
+    r = trials(th, w, args.trials, seed=args.seed, robot=args.robot, spec=DEFAULT_SPEC)
+    meta = {"backend": args.backend, "robot": args.robot, "trials": args.trials, "seed": args.seed,
+            "spec": DEFAULT_SPEC.to_dict(), "source": str(args.motions)}
+    fileio.save_npz(args.out, meta=meta, **r)
+    rows = [{"index": i, "landing_x_mean": _num(r["landing_mean"][i]), "landing_x_std": _num(r["landing_std"][i]),
+             "released_trials": int(r["released"][i].sum())} for i in range(len(th))]
+    if args.json:
+        print(json.dumps({"n": len(th), "trials": args.trials, "robot": args.robot, "seed": args.seed,
+                          "out": str(args.out), "motions": rows}, indent=2))
+    else:
+        for row in rows:
+            m, s = row["landing_x_mean"], row["landing_x_std"]
+            txt = "no throw" if m is None else f"{100 * m:.1f} +- {100 * s:.1f} cm"
+            print(f"motion {row['index']}: {txt} ({row['released_trials']}/{args.trials} trials released)")
+        print(f"-> {args.out}")
+
+
+def _num(v):
+    return float(v) if np.isfinite(v) else None
 
 
 def register(sub):
@@ -95,6 +126,11 @@ def register(sub):
     p.add_argument("--backend", default="analytic", help="analytic (default) or mujoco")
     p.add_argument("--out", required=True, help="output RESULT.npz")
     p.add_argument("--trajectories", action="store_true", help="also store the full trajectories")
+    add_robot_argument(p)
+    p.add_argument("--trials", type=int, metavar="K",
+                   help="run every motion K times with randomised ball, friction, start offset and "
+                        "sensor noise (the spec's trial_* ranges); writes landing mean / std (MuJoCo only)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the trial variation (default 0)")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(func=cmd_simulate)
 

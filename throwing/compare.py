@@ -27,13 +27,14 @@ def _pct(a, q):
     return float(np.percentile(a, q)) if len(a) else None
 
 
-def compare(theta_init, weights, target=None, spec: TaskSpec = DEFAULT_SPEC, progress=False):
-    """Simulate N motions on both backends. Returns (summary dict, per-motion arrays dict)."""
+def compare(theta_init, weights, target=None, spec: TaskSpec = DEFAULT_SPEC, progress=False, robot="ideal"):
+    """Simulate N motions on both backends (MuJoCo with `robot`). Returns (summary dict,
+    per-motion arrays dict)."""
     from . import analytic, mujoco_backend
 
     a = analytic.simulate(theta_init, weights, spec)
     t0 = time.perf_counter()
-    m = mujoco_backend.simulate(theta_init, weights, spec, progress=progress)
+    m = mujoco_backend.simulate(theta_init, weights, spec, progress=progress, robot=robot)
     dt = time.perf_counter() - t0
     n = len(theta_init)
     both = a["released"] & m["released"]
@@ -44,6 +45,7 @@ def compare(theta_init, weights, target=None, spec: TaskSpec = DEFAULT_SPEC, pro
     target = a["landing_x"] if target is None else np.asarray(target, dtype=float)
     summary = {
         "n": n,
+        "robot": robot,
         "released_analytic": float(a["released"].mean()) if n else 0.0,
         "released_mujoco": float(m["released"].mean()) if n else 0.0,
         "released_both": float(both.mean()) if n else 0.0,
@@ -174,7 +176,7 @@ def cmd_compare(args):
         source = f"{len(th)} fresh valid motions (seed {args.seed})"
     out_dir.mkdir(parents=True, exist_ok=True)
     fileio.check_writable(out_dir / "compare.json")
-    summary, arrays = compare(th, w, target, DEFAULT_SPEC, progress=not args.json)
+    summary, arrays = compare(th, w, target, DEFAULT_SPEC, progress=not args.json, robot=args.robot)
     summary["source"] = source
     summary["seed"] = args.seed
     plot(arrays, out_dir / "compare.png")
@@ -184,7 +186,7 @@ def cmd_compare(args):
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
-        print(f"analytic vs MuJoCo on {source}")
+        print(f"analytic vs MuJoCo ({args.robot} robot) on {source}")
         print(_table(summary))
         print(f"-> {out_dir}/compare.json, compare.png, compare.npz")
 
@@ -200,5 +202,8 @@ def register(sub):
                         "without --data: fresh valid motions, default 1000)")
     p.add_argument("--seed", type=seed_arg, default=0, help="seed of the subset / fresh motions")
     p.add_argument("--out-dir", default="out/compare", help="output folder (default out/compare)")
+    from .backends import add_robot_argument
+
+    add_robot_argument(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_compare)

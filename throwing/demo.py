@@ -39,7 +39,8 @@ def _run(cmd, log, dry_run):
     return proc.returncode, proc.stdout
 
 
-def run(out_dir="out/demo", target=1.0, seed=0, n_compare=200, video=True, dry_run=False) -> dict:
+def run(out_dir="out/demo", target=1.0, seed=0, n_compare=200, video=True, dry_run=False,
+        robot="ideal") -> dict:
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out-dir {out} exists and is not a directory")
@@ -49,18 +50,19 @@ def run(out_dir="out/demo", target=1.0, seed=0, n_compare=200, video=True, dry_r
         for sit in SEARCHES:
             motion = out / f"{sit}.npz"
             _, stdout = _run(["search", "--situation", sit, "--target", target, "--seed", seed,
-                              "--out", motion, "--plot", out / f"{sit}_convergence.png", "--json"], log, dry_run)
+                              "--out", motion, "--plot", out / f"{sit}_convergence.png", "--json",
+                              "--robot", robot], log, dry_run)
             res = json.loads(stdout)
             files += [motion, out / f"{sit}_convergence.png"]
             for ext in ("png", "mp4") if video else ("png",):
                 path = out / f"{sit}.{ext}"
-                _run(["render", motion, "--backend", "both", "--out", path], log, dry_run)
+                _run(["render", motion, "--backend", "both", "--out", path, "--robot", robot], log, dry_run)
                 files.append(path)
             rows.append({"situation": sit, "generator": res.get("generator", "-"), **{k: res.get(k) for k in (
                 "solved", "objective", "updates", "seconds", "landing_x_analytic", "landing_x_mujoco",
                 "valid", "valid_other_backend")}})
-        _, stdout = _run(["compare", "--n", n_compare, "--seed", seed, "--out-dir", out / "compare", "--json"],
-                         log, dry_run)
+        _, stdout = _run(["compare", "--n", n_compare, "--seed", seed, "--out-dir", out / "compare", "--json",
+                          "--robot", robot], log, dry_run)
         cmp = json.loads(stdout)
         files += [out / "compare" / "compare.png", out / "compare" / "compare.json"]
     summary = {"target": target, "seed": seed, "searches": rows, "compare": {k: cmp.get(k) for k in (
@@ -98,7 +100,7 @@ def format_summary(s) -> str:
 
 def cmd_demo(args):
     s = run(args.out_dir, target=args.target, seed=args.seed, n_compare=args.n_compare,
-            video=not args.no_video, dry_run=args.dry_run)
+            video=not args.no_video, dry_run=args.dry_run, robot=args.robot)
     if not args.dry_run:
         print(json.dumps(s, indent=2) if args.json else "\n" + format_summary(s))
 
@@ -112,5 +114,8 @@ def register(sub):
     p.add_argument("--n-compare", type=int, default=200, help="throws in the backend comparison (default 200)")
     p.add_argument("--no-video", action="store_true", help="snapshot sheets only")
     p.add_argument("--dry-run", action="store_true", help="print the commands without running them")
+    from .backends import add_robot_argument
+
+    add_robot_argument(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_demo)

@@ -47,7 +47,13 @@ if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 ARM_FILE = "arm.xml"
+SERVO_ARM_FILE = "arm_servo.xml"
 SCENE_FILE = "scene.xml"
+#: The robot variants (``--robot``): ``ideal`` replays the reference kinematically (huge
+#: armature and gains, this module's constants); ``servo`` is a physical arm with
+#: computed-torque control and torque limits (the spec's ``servo_*`` fields, throwing.servo).
+ROBOTS = ("ideal", "servo")
+ROBOT_FILES = {"ideal": ARM_FILE, "servo": SERVO_ARM_FILE}
 PREFIX = "arm/"
 
 #: Joint armature [kg m^2]: makes the arm insensitive to the ball's contact forces.
@@ -135,8 +141,26 @@ def bowl_euler(spec: TaskSpec = DEFAULT_SPEC) -> float:
     return math.pi / 2 - spec.bowl_normal_offset
 
 
-def arm_xml(spec: TaskSpec = DEFAULT_SPEC) -> str:
-    """The robot's MJCF text (Menagerie style) for `spec`."""
+def check_robot(robot: str) -> str:
+    """`robot` if it is one of :data:`ROBOTS`, else UserError."""
+    if robot not in ROBOTS:
+        raise UserError(f"unknown robot '{robot}' (choose from {', '.join(ROBOTS)})")
+    return robot
+
+
+def arm_xml(spec: TaskSpec = DEFAULT_SPEC, robot: str = "ideal") -> str:
+    """The robot's MJCF text (Menagerie style) for `spec`.
+
+    robot: 'ideal' (armature ARMATURE, gains KP / KV, link mass LINK_MASS) or 'servo'
+    (masses, armature, damping, friction, gains and torque limits from the spec's
+    ``servo_*`` fields, see :mod:`throwing.servo`).
+    """
+    check_robot(robot)
+    servo = robot == "servo"
+    if servo:
+        from .servo import gains
+
+        kp, kv = gains(spec)
     L = spec.link_lengths
     lo, hi = spec.joint_min, spec.joint_max
     rl = spec.link_radius
@@ -157,9 +181,13 @@ def arm_xml(spec: TaskSpec = DEFAULT_SPEC) -> str:
     p()
     p('  <default>')
     p('    <default class="arm">')
-    p(f'      <joint axis="0 -1 0" armature="{_f(ARMATURE)}" damping="0"/>')
-    p(f'      <general gaintype="fixed" biastype="affine" gainprm="{_f(KP)}" '
-      f'biasprm="0 {_f(-KP)} {_f(-KV)}"/>')
+    if servo:  # per-joint values on the joints and actuators themselves
+        p('      <joint axis="0 -1 0"/>')
+        p('      <general gaintype="fixed" biastype="affine" forcelimited="true"/>')
+    else:
+        p(f'      <joint axis="0 -1 0" armature="{_f(ARMATURE)}" damping="0"/>')
+        p(f'      <general gaintype="fixed" biastype="affine" gainprm="{_f(KP)}" '
+          f'biasprm="0 {_f(-KP)} {_f(-KV)}"/>')
     p('      <default class="visual">')
     p('        <geom type="capsule" contype="0" conaffinity="0" group="2" density="0" '
       'material="link"/>')
@@ -189,9 +217,16 @@ def arm_xml(spec: TaskSpec = DEFAULT_SPEC) -> str:
     indent = "      "
     for i in range(3):
         p(f'{indent}<body name="link{i + 1}" pos="{body_pos[i]}">')
-        p(f'{indent}  <joint name="joint{i + 1}" range="{_v(lo[i], hi[i])}"/>')
-        p(f'{indent}  <inertial pos="{_v(L[i] / 2, 0, 0)}" mass="{_f(LINK_MASS)}" '
-          f'diaginertia="{_v(1e-4, LINK_MASS * L[i] ** 2 / 12, LINK_MASS * L[i] ** 2 / 12)}"/>')
+        if servo:
+            mass, com = spec.servo_link_mass[i], spec.servo_link_com[i] * L[i]
+            p(f'{indent}  <joint name="joint{i + 1}" range="{_v(lo[i], hi[i])}" '
+              f'armature="{_f(spec.servo_armature[i])}" damping="{_f(spec.servo_damping[i])}" '
+              f'frictionloss="{_f(spec.servo_friction[i])}"/>')
+        else:
+            mass, com = LINK_MASS, L[i] / 2
+            p(f'{indent}  <joint name="joint{i + 1}" range="{_v(lo[i], hi[i])}"/>')
+        p(f'{indent}  <inertial pos="{_v(com, 0, 0)}" mass="{_f(mass)}" '
+          f'diaginertia="{_v(1e-4, mass * L[i] ** 2 / 12, mass * L[i] ** 2 / 12)}"/>')
         p(f'{indent}  <geom name="joint{i + 1}" class="visual" type="cylinder" '
           f'fromto="0 -{_f(2 * rl)} 0 0 {_f(2 * rl)} 0" size="{_f(1.6 * rl)}" material="joint"/>')
         end = (L[i], 0, 0) if i < 2 else l3_end
@@ -214,7 +249,13 @@ def arm_xml(spec: TaskSpec = DEFAULT_SPEC) -> str:
     p()
     p('  <actuator>')
     for i in range(3):
-        p(f'    <general name="joint{i + 1}" class="arm" joint="joint{i + 1}"/>')
+        if servo:
+            lim = spec.servo_torque_limit[i]
+            p(f'    <general name="joint{i + 1}" class="arm" joint="joint{i + 1}" '
+              f'gainprm="{_f(kp[i])}" biasprm="0 {_f(-kp[i])} {_f(-kv[i])}" '
+              f'forcerange="{_v(-lim, lim)}"/>')
+        else:
+            p(f'    <general name="joint{i + 1}" class="arm" joint="joint{i + 1}"/>')
     p('  </actuator>')
     p('</mujoco>')
     return w.getvalue()
@@ -281,20 +322,25 @@ def scene_xml(spec: TaskSpec = DEFAULT_SPEC) -> str:
     return w.getvalue()
 
 
+def _model_texts(spec: TaskSpec):
+    return ((ARM_FILE, arm_xml(spec)), (SERVO_ARM_FILE, arm_xml(spec, "servo")),
+            (SCENE_FILE, scene_xml(spec)))
+
+
 def write_model_files(spec: TaskSpec = DEFAULT_SPEC, model_dir=MODELS_DIR):
-    """(Re)write arm.xml and scene.xml in `model_dir` from `spec`."""
+    """(Re)write arm.xml, arm_servo.xml and scene.xml in `model_dir` from `spec`."""
     from .fileio import atomic_write
 
     model_dir = Path(model_dir)
     model_dir.mkdir(parents=True, exist_ok=True)
-    for name, text in ((ARM_FILE, arm_xml(spec)), (SCENE_FILE, scene_xml(spec))):
+    for name, text in _model_texts(spec):
         atomic_write(model_dir / name, lambda tmp, text=text: Path(tmp).write_text(text))
 
 
 def check_model_files(spec: TaskSpec = DEFAULT_SPEC, model_dir=MODELS_DIR) -> list[str]:
     """Names of the model files in `model_dir` that differ from what `spec` generates."""
     bad = []
-    for name, text in ((ARM_FILE, arm_xml(spec)), (SCENE_FILE, scene_xml(spec))):
+    for name, text in _model_texts(spec):
         path = Path(model_dir) / name
         if not path.exists() or path.read_text() != text:
             bad.append(str(path))
@@ -314,6 +360,8 @@ class Model:
     ball_dof: np.ndarray = field(default=None)
     sensor_bowl: int = -1  # sensordata address: contacts ball-bowl (count)
     sensor_arm: int = -1  # contacts ball-any arm geom (count)
+    sensor_torque: np.ndarray = field(default=None)  # (3,) sensordata of the actuator forces [N m]
+    robot: str = "ideal"
     bowl_body: int = -1
     camera: int = -1
     xml: str = ""
@@ -339,7 +387,7 @@ def _mjcf_from_text(text: str, model_dir, what: str):
         raise UserError(f"MJCF {what} is invalid: {msg}") from None
 
 
-def build(spec: TaskSpec = DEFAULT_SPEC, situation=None, model_dir=MODELS_DIR) -> Model:
+def build(spec: TaskSpec = DEFAULT_SPEC, situation=None, model_dir=MODELS_DIR, robot: str = "ideal") -> Model:
     """Compose and compile the scene with dm_control.mjcf.
 
     Args:
@@ -349,13 +397,15 @@ def build(spec: TaskSpec = DEFAULT_SPEC, situation=None, model_dir=MODELS_DIR) -
         situation: optional :class:`throwing.situation.Situation` (or anything
             :meth:`Situation.of` takes: a name, a TOML path, a flat dict); its walls and floor
             limit [m] are drawn as translucent visual geoms.
+        robot: 'ideal' (arm.xml) or 'servo' (arm_servo.xml), see :data:`ROBOTS`.
     Returns: a :class:`Model`. Raises UserError for missing / broken / mismatched files.
     """
     import mujoco
 
+    check_robot(robot)
     if model_dir is not None:
         model_dir = Path(model_dir)
-        arm_root = _load_xml(model_dir / ARM_FILE, "robot")
+        arm_root = _load_xml(model_dir / ROBOT_FILES[robot], "robot")
         scene_root = _load_xml(model_dir / SCENE_FILE, "scene")
         bad = check_model_files(spec, model_dir)
         arm_text = ET.tostring(arm_root, encoding="unicode")
@@ -364,31 +414,34 @@ def build(spec: TaskSpec = DEFAULT_SPEC, situation=None, model_dir=MODELS_DIR) -
             raise UserError(f"MJCF file(s) {', '.join(bad)} do not match the task specification "
                             f"(regenerate with 'python -m throwing.model')")
     else:
-        arm_text = arm_xml(spec)
+        arm_text = arm_xml(spec, robot)
         scene_el = ET.fromstring(scene_xml(spec))
     for inc in scene_el.findall("include"):
         scene_el.remove(inc)
-    robot = _mjcf_from_text(arm_text, model_dir, "robot")
+    arm = _mjcf_from_text(arm_text, model_dir, "robot")
     scene = _mjcf_from_text(ET.tostring(scene_el, encoding="unicode"), model_dir, "scene")
-    robot.model = PREFIX.rstrip("/")
-    scene.attach(robot)
+    arm.model = PREFIX.rstrip("/")
+    scene.attach(arm)
     ball = scene.find("body", "ball")
-    bowl = robot.find("body", "bowl")
-    base = robot.find("body", "base")
+    bowl = arm.find("body", "bowl")
+    base = arm.find("body", "base")
     if ball is None or bowl is None or base is None:
         raise UserError("MJCF is missing the 'ball', 'bowl' or 'base' body")
-    _explicit_pairs(scene, robot, spec)
+    _explicit_pairs(scene, arm, spec)
     scene.sensor.add("contact", name="ball_bowl", body1=ball, subtree2=bowl, data="found",
                      reduce="mindist", num=1)
     scene.sensor.add("contact", name="ball_arm", body1=ball, subtree2=base, data="found",
                      reduce="mindist", num=1)
+    for i in range(3):
+        scene.sensor.add("actuatorfrc", name=f"torque{i + 1}",
+                         actuator=arm.find("actuator", f"joint{i + 1}"))
     _add_situation(scene, Situation.of(situation), spec)
     xml = scene.to_xml_string()
     try:
         m = mujoco.MjModel.from_xml_string(xml, scene.get_assets())
     except Exception as e:
         raise UserError(f"MJCF does not compile: {str(e).strip().splitlines()[0]}") from None
-    out = Model(model=m, spec=spec, xml=xml)
+    out = Model(model=m, spec=spec, xml=xml, robot=robot)
     jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{PREFIX}joint{i + 1}") for i in range(3)]
     bid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in ("ball_x", "ball_z")]
     if min(jid + bid) < 0:
@@ -400,6 +453,8 @@ def build(spec: TaskSpec = DEFAULT_SPEC, situation=None, model_dir=MODELS_DIR) -
     sb = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, "ball_bowl")
     sa = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, "ball_arm")
     out.sensor_bowl, out.sensor_arm = int(m.sensor_adr[sb]), int(m.sensor_adr[sa])
+    st = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"torque{i + 1}") for i in range(3)]
+    out.sensor_torque = m.sensor_adr[st].copy()
     out.bowl_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{PREFIX}bowl")
     out.camera = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "side")
     if m.nu != 3:
@@ -464,7 +519,7 @@ def main(argv=None):
             print(f"{b} differs from the task specification", file=sys.stderr)
         return 1 if bad else 0
     write_model_files(DEFAULT_SPEC, a.dir)
-    print(f"wrote {a.dir}/{ARM_FILE} and {a.dir}/{SCENE_FILE}")
+    print(f"wrote {a.dir}/{ARM_FILE}, {a.dir}/{SERVO_ARM_FILE} and {a.dir}/{SCENE_FILE}")
     return 0
 
 

@@ -46,21 +46,24 @@ POST_T = 0.4
 MAX_SPEED = 50.0
 
 EXTRA_FIELDS = ("unstable", "track_rms", "track_max", "landing_x_z0", "arm_contact_after_release",
-                "clear_time", "clear_state")
+                "clear_time", "clear_state", "torque_peak", "torque_demand_peak", "saturated_steps",
+                "saturated")
 
 
-@functools.lru_cache(maxsize=4)
-def _cached_model(spec: TaskSpec, model_dir):
+@functools.lru_cache(maxsize=8)
+def _cached_model(spec: TaskSpec, model_dir, robot="ideal"):
     from . import model
 
-    return model.build(spec, model_dir=model_dir)
+    return model.build(spec, model_dir=model_dir, robot=robot)
 
 
-def get_model(spec: TaskSpec = DEFAULT_SPEC):
-    """The compiled scene for `spec` (models/*.xml for the default spec, else generated)."""
+def get_model(spec: TaskSpec = DEFAULT_SPEC, robot: str = "ideal"):
+    """The compiled scene for `spec` and `robot` (models/*.xml for the default spec, else
+    generated)."""
     from . import model
 
-    return _cached_model(spec, str(model.MODELS_DIR) if spec == DEFAULT_SPEC else None)
+    model.check_robot(robot)
+    return _cached_model(spec, str(model.MODELS_DIR) if spec == DEFAULT_SPEC else None, robot)
 
 
 def _reference(theta_init, weights, spec, n0, n1, h):
@@ -208,7 +211,8 @@ def may_touch(theta_init, weights, t0: float, ball, spec: TaskSpec = DEFAULT_SPE
 
 
 def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: bool = False,
-             threads: int | None = None, progress: bool = False):
+             threads: int | None = None, progress: bool = False, robot: str = "ideal",
+             variation=None):
     """Simulate N motions in MuJoCo.
 
     Args:
@@ -218,12 +222,19 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
             the arm, resting where it lands).
         threads: rollout threads (default: all cores).
         progress: show a tqdm progress bar.
+        robot: 'ideal' (kinematic replay) or 'servo' (computed-torque control of a physical
+            arm, :mod:`throwing.servo`).
+        variation: a :class:`throwing.servo.Variation` (every row its own ball, friction,
+            start offset and sensor noise; the draws are returned as ``trial_*`` fields) or None.
     Returns:
         dict with the fields of :data:`throwing.analytic.RESULT_FIELDS` (same shapes and
         units; release_index = first sample index k with t_k >= release_time) plus
         unstable (N, bool), track_rms / track_max (N, 3) [rad] (|q - q_ref| over the
         simulated steps), landing_x_z0 (N) [m], arm_contact_after_release (N, bool),
-        mj_warnings (MuJoCo warning counts, summed), mj_steps (steps simulated, total).
+        mj_warnings (MuJoCo warning counts, summed), mj_steps (steps simulated, total),
+        torque_peak / torque_demand_peak (N, 3) [N m] (largest |actuator force| applied /
+        asked for by the control law before the torque limit), saturated_steps (N, 3) (steps
+        at the limit), saturated (N, bool).
     """
     import mujoco
     from mujoco import rollout
@@ -231,7 +242,9 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
     theta_init = np.ascontiguousarray(theta_init, dtype=np.float64)
     weights = np.ascontiguousarray(weights, dtype=np.float64)
     n = len(theta_init)
-    M = get_model(spec)
+    from . import servo
+
+    M = get_model(spec, robot)
     m = M.model
     h = m.opt.timestep
     g = spec.gravity
@@ -262,6 +275,19 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
         traj_q = np.full((n, 3, K), np.nan)
     warnings = np.zeros(mujoco.mjtWarning.mjNWARNING.value, dtype=np.int64)
     total_steps = 0
+    gain = m.actuator_gainprm[:3, 0].copy()
+    bias = m.actuator_biasprm[:3, :3].copy()  # force = gain ctrl + b0 + b1 q + b2 qd
+    limit = np.where(m.actuator_forcelimited[:3] > 0, m.actuator_forcerange[:3, 1], np.inf)
+    torque_peak = np.zeros((n, 3))
+    demand_peak = np.zeros((n, 3))
+    sat_steps = np.zeros((n, 3), dtype=np.int64)
+    va = 1 + m.nq + M.arm_dof
+    draws = models = None
+    if variation is not None:
+        draws = servo.draw(variation, n, n_max, spec)
+        models = servo.varied_models(M, draws)
+        # Measured = true + noise, so the law's ctrl shifts by -(n_q + KV / KP n_qd).
+        noise_shift = -(draws.noise_q + (-bias[:, 2] / gain) * draws.noise_qd)
 
     bar = None
     if progress:
@@ -274,6 +300,15 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
         for b0 in range(0, n, BATCH):
             rows = np.arange(b0, min(b0 + BATCH, n))
             state = initial_states(M, theta_init[rows])
+            if draws is not None:
+                state[:, ib] = servo.ball_start(theta_init[rows], draws.ball_radius[rows],
+                                                   draws.offset[rows], spec)
+            if robot == "servo":  # feed-forward of the whole horizon, (B, n_max, 3)
+                qs, vs, accs = servo.reference_steps(
+                    _reference(theta_init[rows], weights[rows], spec, 0, n_max, h), h)
+                ff = servo.feedforward(qs, vs, accs, spec)
+                ff_ctrl = qs + (ff + (-bias[:, 2]) * vs) / gain
+                ff_row = {int(r): k for k, r in enumerate(rows)}
             if trajectories:
                 traj_q[rows, :, 0] = theta_init[rows]
                 traj_ball[rows, :, 0] = state[:, ib]
@@ -281,7 +316,15 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
             while len(rows) and step < n_max:
                 ms = min(CHUNK, n_max - step)
                 qref = _reference(theta_init[rows], weights[rows], spec, step, step + ms, h)
-                st, sd = runner.rollout(m, datas, state, _controls(qref, h))
+                if robot == "servo":
+                    ctrl = ff_ctrl[[ff_row[int(r)] for r in rows], step:step + ms]
+                else:
+                    ctrl = _controls(qref, h)
+                if draws is not None:
+                    ctrl = ctrl + noise_shift[rows, step:step + ms]
+                ctrl = np.ascontiguousarray(ctrl)
+                mods = m if models is None else [models[r] for r in rows]
+                st, sd = runner.rollout(mods, datas, state, ctrl)
                 total_steps += len(rows) * ms
                 for d in datas:
                     warnings += [wn.number for wn in d.warning]
@@ -320,6 +363,15 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
                 la = idx[ms - 1 - np.argmax(arm[:, ::-1], axis=1)]
                 last_bowl[rows] = np.where(any_b, lb, last_bowl[rows])
                 last_arm[rows] = np.where(any_a, la, last_arm[rows])
+                # Torques: applied (sensor, after the limit) and asked for (the law before it);
+                # the law acts at the step's start state: the previous step's end.
+                tq = np.where(within[:, :, None], np.abs(sd[:, :, M.sensor_torque]), 0.0)
+                prev = np.concatenate([state[:, None], st[:, :-1]], axis=1)
+                dem = gain * ctrl + bias[:, 0] + bias[:, 1] * prev[:, :, ia] + bias[:, 2] * prev[:, :, va]
+                dem = np.where(within[:, :, None], np.abs(dem), 0.0)
+                torque_peak[rows] = np.maximum(torque_peak[rows], tq.max(axis=1))
+                demand_peak[rows] = np.maximum(demand_peak[rows], dem.max(axis=1))
+                sat_steps[rows] += (tq >= limit * (1 - 1e-9)).sum(axis=1)
                 err = np.abs(st[:, :, ia] - qref[:, :, 2:].transpose(0, 2, 1))
                 err = np.where(within[:, :, None], err, 0.0)
                 sq_err[rows] += (err**2).sum(axis=1)
@@ -383,7 +435,13 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
         "arm_contact_after_release": released & (last_arm > last_bowl),
         "clear_time": done_step * h * nan,
         "clear_state": done_state * nan[:, None],
+        "torque_peak": torque_peak,
+        "torque_demand_peak": demand_peak,
+        "saturated_steps": sat_steps,
+        "saturated": (sat_steps > 0).any(axis=1),
     }
+    if draws is not None:
+        out.update({"trial_" + k: v for k, v in draws.as_dict().items()})
     out["valid"] = analytic.is_valid(out["landing_x"], out["contact_at_start"], within, spec) & ~unstable
     out["mj_warnings"] = warnings
     out["mj_steps"] = np.array(total_steps)

@@ -41,7 +41,7 @@ GL_HINT = ("install OSMesa (apt-get install libosmesa6) and run with MUJOCO_GL=o
 
 
 # ------------------------------------------------------------------------ trajectories
-def throw_of(theta_init, weights, backend: str, spec: TaskSpec = DEFAULT_SPEC) -> dict:
+def throw_of(theta_init, weights, backend: str, spec: TaskSpec = DEFAULT_SPEC, robot: str = "ideal") -> dict:
     """One motion's trajectory for rendering (arrays for a single throw).
 
     Returns dict: backend, times (K,), q (3, K), ball (2, K) centre of the ball [m],
@@ -60,7 +60,7 @@ def throw_of(theta_init, weights, backend: str, spec: TaskSpec = DEFAULT_SPEC) -
     elif backend == "mujoco":
         from . import mujoco_backend
 
-        res = mujoco_backend.simulate(th, w, spec, trajectories=True)
+        res = mujoco_backend.simulate(th, w, spec, trajectories=True, robot=robot)
         if res["unstable"][0]:
             raise UserError("this motion drives the MuJoCo model unstable; nothing to render")
         t0 = res["clear_time"][0]
@@ -176,8 +176,10 @@ class Scene:
         self._markers(scn, landing_x, target)
         return self.renderer.render().copy()
 
-    def sheet(self, throw, target=None):
-        """A snapshot sheet (H, W, 3) uint8: strobe poses, ball path, landing, target."""
+    def sheet(self, throw, target=None, overlay=None):
+        """A snapshot sheet (H, W, 3) uint8: strobe poses, ball path, landing, target.
+        overlay: another throw (e.g. the analytic one) whose ball path and landing are drawn
+        over it in blue."""
         mj = self.mujoco
         spec = self.spec
         t_rel = throw["release_time"] if np.isfinite(throw["release_time"]) else spec.duration
@@ -210,6 +212,14 @@ class Scene:
         path = [throw["ball_at"](t) for t in ts]
         for a, b in zip(path[:-1], path[1:]):
             self._line(scn, a, b, 0.004, [0.9, 0.45, 0.1, 0.8])
+        if overlay is not None:
+            ts = np.arange(0.0, overlay["t_land"] + 1e-9, spec.dt)
+            path = [overlay["ball_at"](t) for t in ts]
+            for a, b in zip(path[:-1], path[1:]):
+                self._line(scn, a, b, 0.003, [0.1, 0.3, 0.95, 0.9])
+            if np.isfinite(overlay["landing_x"]):
+                self._add(scn, mj.mjtGeom.mjGEOM_BOX, [0.006, 0.05, 0.03],
+                          [overlay["landing_x"], 0.0, 0.03], [0.1, 0.3, 0.95, 1.0])
         self._markers(scn, throw["landing_x"], target)
         return self.renderer.render().copy()
 
@@ -241,7 +251,8 @@ def _caption(throw, target):
 
 
 def render(path_in, out, index: int | None = None, backend: str = "both", near: float | None = None,
-           situation=None, spec: TaskSpec = DEFAULT_SPEC, width=WIDTH, height=HEIGHT) -> dict:
+           situation=None, spec: TaskSpec = DEFAULT_SPEC, width=WIDTH, height=HEIGHT,
+           robot: str = "ideal") -> dict:
     """Render motion `index` (or the one landing nearest `near` m) of a MOTIONS file to `out`.
 
     Args: out: FILE.png (snapshot sheet), FILE.mp4 or FILE.gif (real-time video);
@@ -280,7 +291,7 @@ def render(path_in, out, index: int | None = None, backend: str = "both", near: 
         tg = np.asarray(data["target"], dtype=float).reshape(n, -1)
         target = float(tg[index, 0])
     backends = ["analytic", "mujoco"] if backend == "both" else [backend]
-    throws = [throw_of(th[index], w[index], b, spec) for b in backends]
+    throws = [throw_of(th[index], w[index], b, spec, robot) for b in backends]
     with Scene(spec, situation, width, height) as sc:
         if ext == ".png":
             panes = [_label(sc.sheet(t, target), [_caption(t, target)]) for t in throws]
@@ -358,7 +369,7 @@ def _situation_of(args):
 def cmd_render(args):
     situation = _situation_of(args)
     s = render(args.motions, args.out, index=args.index, backend=args.backend, near=args.near,
-               situation=situation)
+               situation=situation, robot=args.robot)
     if args.json:
         import json
 
@@ -386,4 +397,7 @@ def register(sub):
     p.add_argument("--front-x-max", type=float, help="draw a wall at this x [m]")
     p.add_argument("--floor-min-height", type=float, help="draw a floor limit at this height [m]")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
+    from .backends import add_robot_argument
+
+    add_robot_argument(p)
     p.set_defaults(func=cmd_render)

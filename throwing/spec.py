@@ -87,6 +87,41 @@ class TaskSpec:
     """Ball contacts' friction: (sliding [1], torsional [m], rolling [m]); condim 1 / 3 / 6
     when all are 0 / only sliding is non-zero / otherwise."""
 
+    # ------------------------------------- servo robot (`--robot servo`, throwing.servo)
+    # A physical stand-in for the paper's ToroboArm; each value's reason is in
+    # docs/reproduction.md "Servo robot". The `ideal` robot (throwing.model) ignores them.
+    servo_link_mass: tuple[float, float, float] = (2.5, 1.5, 0.6)
+    """Mass of links 1-3 [kg]; link 1 and 2 carry the next joint's drive, link 3 the bowl."""
+    servo_link_com: tuple[float, float, float] = (0.5, 0.5, 0.6)
+    """Centre of mass of each link along it, as a fraction of its length [1]; the link's
+    inertia about its centre of mass is the slender rod's m L^2 / 12."""
+    servo_armature: tuple[float, float, float] = (0.15, 0.10, 0.03)
+    """Reflected rotor inertia of each joint's drive (rotor inertia x gear ratio^2) [kg m^2]."""
+    servo_damping: tuple[float, float, float] = (1.0, 0.8, 0.3)
+    """Viscous joint damping [N m s / rad]."""
+    servo_friction: tuple[float, float, float] = (2.0, 1.5, 0.5)
+    """Coulomb joint friction (MuJoCo frictionloss) [N m]."""
+    servo_torque_limit: tuple[float, float, float] = (60.0, 30.0, 8.0)
+    """Peak torque of each joint's drive; the actuator force is clipped to +-limit [N m]."""
+    servo_bandwidth: float = 40.0
+    """PD feedback bandwidth w [rad/s]: KP = I w^2, KV = 2 I w with I the joint's nominal
+    inertia (armature + the distal links, arm stretched), critically damped."""
+    servo_friction_vel: float = 0.05
+    """Velocity scale of the feed-forward's friction compensation f tanh(qd* / v) [rad/s]."""
+    # Trial-to-trial variation (`--trials K`): half-widths of uniform ranges, std of noise.
+    trial_ball_mass: float = 0.10
+    """Relative half-width of the ball's mass range [1] (0.1: mass x U[0.9, 1.1])."""
+    trial_ball_radius: float = 0.05
+    """Relative half-width of the ball's radius range [1]."""
+    trial_friction: float = 0.30
+    """Relative half-width of the ball-bowl friction range (sliding and rolling) [1]."""
+    trial_ball_offset: float = 0.003
+    """Half-width of the ball's initial offset along the bowl's surface [m]."""
+    trial_noise_q: float = 1e-4
+    """Std of the joint-angle sensor noise in the feedback [rad]."""
+    trial_noise_qd: float = 0.02
+    """Std of the joint-velocity sensor noise in the feedback [rad/s]."""
+
     # ------------------------------------------------------------------ derived
     @property
     def n_joints(self) -> int:

@@ -64,7 +64,7 @@ def diversity_for_target(gen, target, n=200, seed=0, dataset_std=None):
 
 
 def evaluate(checkpoint=None, n=1000, backend="analytic", seed=0, out_dir=None, spec: TaskSpec = DEFAULT_SPEC,
-             device="cpu", refine_steps=0, temperature=None):
+             device="cpu", refine_steps=0, temperature=None, robot="ideal"):
     """The paper's evaluation: n motions, targets U[target_range], z U[-1, 1]^d, simulated by `backend`.
 
     Error counts a motion that never releases as landing at x = 0 (the search's convention);
@@ -74,7 +74,7 @@ def evaluate(checkpoint=None, n=1000, backend="analytic", seed=0, out_dir=None, 
 
     if n <= 0:
         raise UserError(f"--n must be positive, got {n}")
-    simulate = get_backend(backend)
+    simulate = get_backend(backend, robot)
     if out_dir is not None:
         out_dir = Path(out_dir)
         if out_dir.exists() and not out_dir.is_dir():
@@ -121,9 +121,13 @@ def evaluate(checkpoint=None, n=1000, backend="analytic", seed=0, out_dir=None, 
         },
     }
     result["refine_steps"] = int(refine_steps)
+    if backend == "mujoco":
+        result["robot"] = robot
     if out_dir is not None:
         out_dir.mkdir(exist_ok=True)
         name = "evaluation.json" if backend == "analytic" else f"evaluation_{backend}.json"
+        if backend == "mujoco" and robot != "ideal":
+            name = name.replace(".json", f"_{robot}.json")
         if refine_steps:
             name = name.replace(".json", f"_refine{refine_steps}.json")
         fileio.save_json(out_dir / name, result)
@@ -165,7 +169,8 @@ def cmd_generate(args):
 
 def cmd_evaluate(args):
     r = evaluate(args.checkpoint, n=args.n, backend=args.backend, seed=args.seed, out_dir=args.out_dir,
-                 device=args.device, refine_steps=args.refine_steps, temperature=args.temperature)
+                 device=args.device, refine_steps=args.refine_steps, temperature=args.temperature,
+                 robot=args.robot)
     if args.json:
         print(json.dumps(r, indent=2))
     else:
@@ -200,7 +205,10 @@ def register(sub):
     p.add_argument("--n", type=int, default=1000, help="number of motions (default 1000, as the paper)")
     p.add_argument("--backend", default="analytic", help="analytic (default) or mujoco")
     p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
-    p.add_argument("--out-dir", default=None, help="write evaluation[_BACKEND][_refineN].json and .png here")
+    p.add_argument("--out-dir", default=None, help="write evaluation[_BACKEND][_ROBOT][_refineN].json and .png here")
+    from throwing.backends import add_robot_argument
+
+    add_robot_argument(p)
     p.add_argument("--temperature", type=positive_float, default=None,
                    help="flow only: scale of the base sample instead of the checkpoint's own")
     p.add_argument("--refine-steps", type=int, default=0,
