@@ -30,6 +30,7 @@ COMMAND_MODULES = (
     "search.battery",
     "throwing.compare",
     "throwing.render",
+    "throwing.robot",
     "throwing.demo",
     "throwing.report",
 )
