@@ -14,7 +14,7 @@ export MUJOCO_GL ?= osmesa
 
 STAMP := $(VENV)/.installed
 
-.PHONY: install sysdeps test demo data data-paper data-heldout coverage primitives train train-diverse train-flow evaluate search compare render bench report reproduce sweep model clean help
+.PHONY: install sysdeps test demo robot-experiments data data-paper data-heldout coverage primitives train train-diverse train-flow evaluate search compare render bench report reproduce sweep model clean help
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | column -t -s "$$(printf '\t')"
@@ -123,6 +123,10 @@ evaluate: install  ## accuracy of every shipped generator (1000 motions) on both
 	  $(THROWING) evaluate --checkpoint $$g --n 1000 --backend analytic --out-dir training/checkpoints/$$g || exit $$?; \
 	  $(THROWING) evaluate --checkpoint $$g --n 1000 --backend mujoco --out-dir training/checkpoints/$$g || exit $$?; \
 	done
+
+robot-experiments: install $(OUT)/data.npz  ## the paper's real-robot Tables III and IV on the servo robot, a correction table (~1 min after the data) -> reports/ROBOT.md
+	$(THROWING) robot --data $(OUT)/data.npz --n 2000 --seed $(SEED) --out-dir $(OUT)/robot
+	$(PY) -m search.robot --out-dir $(OUT)/robot --measure $(OUT)/robot/robot.json --report reports/ROBOT.md
 
 search: install  ## the paper's search experiments (l1, l2, latent vs action on 20 seeds) -> out/search/
 	$(PY) -m search.experiments --out $(OUT)/search
