@@ -225,7 +225,12 @@ def summary_numbers(rows3, rows4):
         return [abs(r["servo_mean"] - r["analytic"]) for r in rows
                 if r["servo_mean"] is not None and r["analytic"] is not None]
 
+    def diffs_ideal(rows):
+        return [abs(r["servo_mean"] - r["ideal"]) for r in rows
+                if r["servo_mean"] is not None and r["ideal"] is not None]
+
     return {"servo_minus_analytic_III": diffs(rows3), "servo_minus_analytic_IV": diffs(rows4),
+            "servo_minus_ideal": diffs_ideal(rows3 + rows4),
             "paper_III": [abs(p[3] - p[2]) for p in PAPER_III], "paper_IV": [abs(p[3] - p[2]) for p in PAPER_IV],
             "std_III": [r["servo_std"] for r in rows3 if r["servo_std"] is not None],
             "std_IV": [r["servo_std"] for r in rows4 if r["servo_std"] is not None]}
@@ -253,6 +258,12 @@ def write_report(path, res, measure, fig_dir_rel):
         f"trials in {len(n_hit)} of {len(c)} rows.",
         f"- **Paper (ToroboArm)**: actual robot {rng(s['paper_III'])} from the simulation for generated throws, "
         f"{rng(s['paper_IV'])} for searched ones; std 0.5-1.7 cm.",
+        f"- **Where our gap comes from**: the servo robot's trial mean is {rng(s['servo_minus_ideal'])} from the "
+        "`ideal` robot's landing, so most of the servo - analytic gap is the contact model (ideal MuJoCo vs the "
+        "analytic rule), not control deviation. A well-modelled computed-torque arm within its torque limits "
+        "does not reproduce the paper's larger gaps, in particular not the 5-15 cm of its searched throws; "
+        "they would need errors this stand-in does not model (for example a mis-modelled end-effector, joint "
+        "elasticity or a slower servo).",
         "",
     ]
     if measure is not None:
