@@ -45,7 +45,8 @@ N_CANDIDATES = 32
 SEARCH_SEEDS = tuple(range(10))
 #: Trials per row (the paper's "mean +- std").
 TRIALS = 10
-#: Seed of the trial variation; row i uses TRIAL_SEED + i.
+#: Seed of the trial variation of each table (all its rows in one batch, as
+#: ``throwing simulate TABLE.npz --backend mujoco --robot servo --trials 10 --seed 1000``).
 TRIAL_SEED = 1000
 #: Correction: landing tolerance [m], most trials, refinement steps per re-aim.
 TOLERANCE = 0.02
@@ -99,18 +100,18 @@ def measure_rows(rows, progress=print, spec=DEFAULT_SPEC):
     a = analytic.simulate(th, w, spec)
     ri = mujoco_backend.simulate(th, w, spec)
     rs = mujoco_backend.simulate(th, w, spec, robot="servo")
+    tr = trials(th, w, TRIALS, seed=TRIAL_SEED, spec=spec)
+    limit = spec.array("servo_torque_limit")
     out = []
     for i, (no, target, _, _, note) in enumerate(rows):
-        tr = trials(th[i:i + 1], w[i:i + 1], TRIALS, seed=TRIAL_SEED + no, spec=spec)
-        limit = spec.array("servo_torque_limit")
         out.append({
             "no": no, "target": target, "note": note,
             "analytic": _f(a["landing_x"][i]), "ideal": _f(ri["landing_x"][i]),
             "servo_nominal": _f(rs["landing_x"][i]),
-            "servo_mean": _f(tr["landing_mean"][0]), "servo_std": _f(tr["landing_std"][0]),
-            "servo_trials": [_f(x) for x in tr["landing"][0]],
-            "released_trials": int(tr["released"][0].sum()),
-            "saturated_trials": int(tr["saturated"][0].sum()),
+            "servo_mean": _f(tr["landing_mean"][i]), "servo_std": _f(tr["landing_std"][i]),
+            "servo_trials": [_f(x) for x in tr["landing"][i]],
+            "released_trials": int(tr["released"][i].sum()),
+            "saturated_trials": int(tr["saturated"][i].sum()),
             "track_rms_mrad": (1000 * rs["track_rms"][i]).tolist(),
             "torque_peak_of_limit": (rs["torque_demand_peak"][i] / limit).tolist(),
             "theta_init": th[i].tolist(), "weights": w[i].tolist(),
@@ -291,6 +292,13 @@ def write_report(path, res, measure, fig_dir_rel):
         "",
         f"![row {res['table_IV'][0]['no']} on the servo robot]({fig_dir_rel}/table4_row7.png)",
         "",
+        "The motions of both tables are in "
+        f"[{fig_dir_rel}/table3_motions.npz]({fig_dir_rel}/table3_motions.npz) and "
+        f"[{fig_dir_rel}/table4_motions.npz]({fig_dir_rel}/table4_motions.npz); "
+        f"`throwing simulate {Path(path).parent / fig_dir_rel}/table3_motions.npz --backend mujoco --robot servo --trials {TRIALS} "
+        f"--seed {TRIAL_SEED} --out R.npz` re-simulates a table's servo column (drop `--trials`/`--seed` and "
+        "`--robot` for the ideal one, use `--backend analytic` for the analytic one).",
+        "",
         "## Beyond the paper: closing the gap on the robot",
         "",
         f"After each single servo trial the aim moves by the target minus the observed landing, and the row's "
@@ -329,6 +337,11 @@ def run(out_dir="out/robot", report=None, measure_path=None, checkpoint=None, pr
     res = {"generator": str(getattr(gen, "name", gen.checkpoint)), "table_III": rows3, "table_IV": rows4,
            "correction": corr, "summary": summary_numbers(rows3, rows4),
            "paper_III": PAPER_III, "paper_IV": PAPER_IV, "trials": TRIALS}
+    for name, rows in (("table3_motions.npz", rows3), ("table4_motions.npz", rows4)):
+        fileio.save_npz(out / name, meta={"trial_seed": TRIAL_SEED, "trials": TRIALS},
+                        theta_init=np.array([r["theta_init"] for r in rows]),
+                        weights=np.array([r["weights"] for r in rows]),
+                        target=np.array([r["target"] for r in rows]), no=np.array([r["no"] for r in rows]))
     render_sheet(rows3[1], out / "table3_row2.png", title=f"Table III row {rows3[1]['no']}")
     render_sheet(rows4[0], out / "table4_row7.png", situation=sit, title=f"Table IV row {rows4[0]['no']} (l1)")
     res["seconds"] = time.perf_counter() - t0
@@ -339,7 +352,8 @@ def run(out_dir="out/robot", report=None, measure_path=None, checkpoint=None, pr
         fig_dir.mkdir(parents=True, exist_ok=True)
         import shutil
 
-        for name in ("table3_row2.png", "table4_row7.png", "robot.png"):
+        for name in ("table3_row2.png", "table4_row7.png", "robot.png", "table3_motions.npz",
+                     "table4_motions.npz"):
             src = (out / name) if name != "robot.png" or measure_path is None else Path(measure_path).parent / name
             if src.exists():
                 shutil.copyfile(src, fig_dir / name)

@@ -95,9 +95,29 @@ def bench_mujoco(quick=False):
             "goal": 500, "n": r["n"], "threads": r["threads"]}
 
 
+def bench_servo(quick=False):
+    """The servo robot's throws/s (computed torque, mj_inverse feed-forward) beside the ideal
+    robot's on the same motions, in the same run."""
+    import time
+
+    from . import mujoco_backend
+
+    n = 100 if quick else 1000
+    th, w = mujoco_backend.sample_valid(n, 0)
+    rates = {}
+    for robot in ("ideal", "servo"):
+        mujoco_backend.simulate(th[:4], w[:4], robot=robot)  # warm-up: model compile, threads
+        t0 = time.perf_counter()
+        mujoco_backend.simulate(th, w, robot=robot)
+        rates[robot] = n / (time.perf_counter() - t0)
+    return {"name": "MuJoCo simulate, servo robot", "unit": "throws/s", "rate": rates["servo"],
+            "baseline": rates["ideal"], "baseline_name": "ideal robot (same motions)", "goal": None, "n": n}
+
+
 #: Extra benchmark rows from later stages: name -> "module:function" returning a row or rows.
 EXTRA = {
     "mujoco": "throwing.bench:bench_mujoco",
+    "servo": "throwing.bench:bench_servo",
     "search": "search.bench:bench_search",
 }
 
