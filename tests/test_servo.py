@@ -127,3 +127,11 @@ def test_robot_option_and_trials_cli(tmp_path, cli):
     assert bad.returncode == 2 and not (tmp_path / "x.npz").exists()
     bad = cli("simulate", f, "--trials", 3, "--out", tmp_path / "y.npz")
     assert bad.returncode == 2 and "--trials" in bad.stderr and not (tmp_path / "y.npz").exists()
+
+
+def test_trials_do_not_depend_on_the_batch_size(motions, monkeypatch):
+    th, w = motions
+    a = trials(th[:2], w[:2], 3, seed=7)
+    monkeypatch.setattr(mb, "BATCH", 4)  # 6 rows in batches of 4 and 2
+    b = trials(th[:2], w[:2], 3, seed=7)
+    np.testing.assert_array_equal(a["landing"], b["landing"])

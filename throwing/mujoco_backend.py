@@ -284,10 +284,7 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
     va = 1 + m.nq + M.arm_dof
     draws = models = None
     if variation is not None:
-        draws = servo.draw(variation, n, n_max, spec)
-        models = servo.varied_models(M, draws)
-        # Measured = true + noise, so the law's ctrl shifts by -(n_q + KV / KP n_qd).
-        noise_shift = -(draws.noise_q + (-bias[:, 2] / gain) * draws.noise_qd)
+        draws = servo.draw(variation, n, spec)
 
     bar = None
     if progress:
@@ -300,9 +297,14 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
         for b0 in range(0, n, BATCH):
             rows = np.arange(b0, min(b0 + BATCH, n))
             state = initial_states(M, theta_init[rows])
-            if draws is not None:
+            if draws is not None:  # this batch's models and sensor noise
                 state[:, ib] = servo.ball_start(theta_init[rows], draws.ball_radius[rows],
                                                    draws.offset[rows], spec)
+                models = dict(zip(rows.tolist(), servo.varied_models(M, draws, rows)))
+                n_q, n_qd = draws.noise(rows, n_max)
+                # Measured = true + noise, so the law's ctrl shifts by -(n_q + KV / KP n_qd).
+                noise_shift = -(n_q + (-bias[:, 2] / gain) * n_qd)
+                noise_row = {int(r): k for k, r in enumerate(rows)}
             if robot == "servo":  # feed-forward of the whole horizon, (B, n_max, 3)
                 qs, vs, accs = servo.reference_steps(
                     _reference(theta_init[rows], weights[rows], spec, 0, n_max, h), h)
@@ -321,9 +323,9 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
                 else:
                     ctrl = _controls(qref, h)
                 if draws is not None:
-                    ctrl = ctrl + noise_shift[rows, step:step + ms]
+                    ctrl = ctrl + noise_shift[[noise_row[int(r)] for r in rows], step:step + ms]
                 ctrl = np.ascontiguousarray(ctrl)
-                mods = m if models is None else [models[r] for r in rows]
+                mods = m if models is None else [models[int(r)] for r in rows]
                 st, sd = runner.rollout(mods, datas, state, ctrl)
                 total_steps += len(rows) * ms
                 for d in datas:

@@ -125,7 +125,9 @@ def reference_steps(qref, h):
 @dataclass(frozen=True)
 class Variation:
     """Trial-to-trial randomisation of a batch: every row draws its own values from the
-    spec's ``trial_*`` ranges, from ``numpy.random.default_rng(seed)`` (same seed, same draws).
+    spec's ``trial_*`` ranges: the ball, friction and offset from one stream
+    ``numpy.random.default_rng(seed)``, the sensor noise of row i from its own stream
+    ``default_rng([seed, i])`` (drawn batch by batch; same seed, same draws).
     ``scale`` multiplies every range (0: no variation, for tests of the spread)."""
 
     seed: int = 0
@@ -141,8 +143,21 @@ class Draws:
     slide_friction: np.ndarray  # [1]
     roll_friction: np.ndarray  # [m]
     offset: np.ndarray  # along the bowl's bottom face [m]
-    noise_q: np.ndarray  # (N, n_steps, 3) [rad]
-    noise_qd: np.ndarray  # (N, n_steps, 3) [rad/s]
+    seed: int
+    scale: float
+    noise_q_std: float  # [rad]
+    noise_qd_std: float  # [rad/s]
+
+    def noise(self, rows, n_steps: int):
+        """Sensor noise of `rows` over `n_steps` steps: (n_q [rad], n_qd [rad/s]), each
+        (len(rows), n_steps, 3); row i's noise comes from its own stream (batch-independent)."""
+        q = np.empty((len(rows), n_steps, 3))
+        qd = np.empty_like(q)
+        for k, r in enumerate(rows):
+            rng = np.random.default_rng([int(self.seed), int(r)])
+            q[k] = self.noise_q_std * rng.standard_normal((n_steps, 3))
+            qd[k] = self.noise_qd_std * rng.standard_normal((n_steps, 3))
+        return q, qd
 
     def as_dict(self):
         return {"ball_mass": self.ball_mass, "ball_radius": self.ball_radius,
@@ -150,8 +165,8 @@ class Draws:
                 "ball_offset": self.offset}
 
 
-def draw(variation: Variation, n: int, n_steps: int, spec: TaskSpec = DEFAULT_SPEC) -> Draws:
-    """The draws of `n` rows over `n_steps` MuJoCo steps."""
+def draw(variation: Variation, n: int, spec: TaskSpec = DEFAULT_SPEC) -> Draws:
+    """The draws of `n` rows (the sensor noise on demand, :meth:`Draws.noise`)."""
     rng = np.random.default_rng(int(variation.seed))
     s = float(variation.scale)
     u = lambda: rng.uniform(-1.0, 1.0, n)  # noqa: E731
@@ -162,13 +177,13 @@ def draw(variation: Variation, n: int, n_steps: int, spec: TaskSpec = DEFAULT_SP
         slide_friction=mu * (1 + s * spec.trial_friction * u()),
         roll_friction=roll * (1 + s * spec.trial_friction * u()),
         offset=s * spec.trial_ball_offset * u(),
-        noise_q=s * spec.trial_noise_q * rng.standard_normal((n, n_steps, 3)),
-        noise_qd=s * spec.trial_noise_qd * rng.standard_normal((n, n_steps, 3)),
+        seed=int(variation.seed), scale=s,
+        noise_q_std=s * spec.trial_noise_q, noise_qd_std=s * spec.trial_noise_qd,
     )
 
 
-def varied_models(M, d: Draws):
-    """One MjModel per row with that row's ball mass, radius and ball-bowl friction."""
+def varied_models(M, d: Draws, rows):
+    """One MjModel per row of `rows` with that row's ball mass, radius and ball-bowl friction."""
     import mujoco
 
     m0 = M.model
@@ -179,7 +194,7 @@ def varied_models(M, d: Draws):
              if {int(m0.pair_geom1[p]), int(m0.pair_geom2[p])} & bowl]
     out = []
     data = mujoco.MjData(m0)
-    for i in range(len(d.ball_mass)):
+    for i in rows:
         m = copy.copy(m0)
         r, mass = d.ball_radius[i], d.ball_mass[i]
         m.geom_size[ball_geom, 0] = r
