@@ -15,7 +15,7 @@ import sys
 import numpy as np
 
 from .backends import add_robot_argument
-from .errors import UserError
+from .errors import UserError, seed_arg
 from .spec import DEFAULT_SPEC
 
 #: Modules contributing subcommands (each defines ``register(subparsers)``).
@@ -131,7 +131,7 @@ def register(sub):
     p.add_argument("--trials", type=int, metavar="K",
                    help="run every motion K times with randomised ball, friction, start offset and "
                         "sensor noise (the spec's trial_* ranges); writes landing mean / std (MuJoCo only)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the trial variation (default 0)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="seed of the trial variation (default 0)")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(func=cmd_simulate)
 
