@@ -115,12 +115,30 @@ def bench_vector_env(quick=False, n_envs=None):
         env.close()
     return {"name": f"Throw-v0 vector env (N={n})", "unit": "env steps/s", "rate": rates["vector_entry_point"],
             "baseline": rates["sync"], "baseline_name": f"SyncVectorEnv, N={n}", "goal": None, "n": n}
+def bench_servo(quick=False):
+    """The servo robot's throws/s (computed torque, mj_inverse feed-forward) beside the ideal
+    robot's on the same motions, in the same run."""
+    import time
+
+    from . import mujoco_backend
+
+    n = 100 if quick else 1000
+    th, w = mujoco_backend.sample_valid(n, 0)
+    rates = {}
+    for robot in ("ideal", "servo"):
+        mujoco_backend.simulate(th[:4], w[:4], robot=robot)  # warm-up: model compile, threads
+        t0 = time.perf_counter()
+        mujoco_backend.simulate(th, w, robot=robot)
+        rates[robot] = n / (time.perf_counter() - t0)
+    return {"name": "MuJoCo simulate, servo robot", "unit": "throws/s", "rate": rates["servo"],
+            "baseline": rates["ideal"], "baseline_name": "ideal robot (same motions)", "goal": None, "n": n}
 
 
 #: Extra benchmark rows from later stages: name -> "module:function" returning a row or rows.
 EXTRA = {
     "mujoco": "throwing.bench:bench_mujoco",
     "envs": "throwing.bench:bench_vector_env",
+    "servo": "throwing.bench:bench_servo",
     "search": "search.bench:bench_search",
 }
 
