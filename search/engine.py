@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from throwing.errors import UserError
+from throwing.errors import MAX_RESTARTS, UserError, check_integer, check_seed
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 from . import objective as objective_mod
@@ -226,7 +226,8 @@ def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, po
     if max_evaluations is not None and max_evaluations < 1:
         raise UserError(f"--max-evaluations must be at least 1, got {max_evaluations}")
     budget = int(max_evaluations) if max_evaluations is not None else int(max_updates) * int(popsize)
-    seed = int(seed)
+    seed = check_seed(seed, "--seed")
+    check_integer(restarts, "--restarts", 0, MAX_RESTARTS)
     hist = {k: [] for k in ("best", "best_fitness", "median", "sigma", "best_so_far", "evaluations", "popsize", "restart")}
     best = {"f": np.inf, "fit": np.inf}
     t0 = time.perf_counter()

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
+import signal
 import sys
 
 import numpy as np
@@ -56,7 +56,9 @@ def cmd_config(args):
     d["n_samples"] = DEFAULT_SPEC.n_samples
     d["fingerprint"] = DEFAULT_SPEC.fingerprint()
     if args.json:
-        print(json.dumps(d, indent=2))
+        from .fileio import json_text
+
+        print(json_text(d))
     else:
         width = max(map(len, d))
         for k, v in d.items():
@@ -65,18 +67,19 @@ def cmd_config(args):
 
 def cmd_simulate(args):
     from . import fileio
-    from .backends import get_backend
+    from .backends import check_batch, get_backend
 
     simulate = get_backend(args.backend)
-    fileio.check_writable(args.out)
+    fileio.check_output(args.out, inputs=[args.motions])
     th, w, _ = fileio.load_motions(args.motions)
+    check_batch(len(th), args.trajectories)
     result = simulate(th, w, DEFAULT_SPEC, trajectories=args.trajectories)
     meta = {"backend": args.backend, "spec": DEFAULT_SPEC.to_dict(), "source": str(args.motions)}
     fileio.save_npz(args.out, meta=meta, **result)
     summary = _summary(result, args.backend)
     summary["out"] = str(args.out)
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(fileio.json_text(summary))
     else:
         print(f"{summary['n']} motions on {args.backend}: {summary['released']} released, "
               f"{summary['valid']} valid -> {args.out}")
@@ -113,17 +116,27 @@ def build_parser():
     return parser
 
 
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt  # SIGTERM cleans up like Ctrl-C: no temporary file left, progress saved
+
+
 def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
+    old = signal.signal(signal.SIGTERM, _sigterm)
     try:
-        return args.func(args) or 0
+        import numpy as np
+
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+            return args.func(args) or 0
     except UserError as e:
         print(f"throwing {args.command}: error: {e}", file=sys.stderr)
         return e.exit_code
     except KeyboardInterrupt:
         print(f"throwing {args.command}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,15 @@
-"""Errors a user can fix; the command line prints them on one line and exits with status 2."""
+"""Errors a user can fix, and the argument types of every subcommand.
+
+A :class:`UserError` is printed on one line and the command exits with status 2. The argparse
+types below (:func:`number`, :func:`integer` and the ready-made ones) are the one place where
+numeric arguments are checked: finite, inside their bounds, seeds inside what every consumer
+of a seed takes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
 
 
 class UserError(Exception):
@@ -13,28 +24,106 @@ class Interrupted(UserError):
     exit_code = 130
 
 
-def positive_float(text: str) -> float:
-    """argparse type for a finite number > 0 (e.g. --temperature)."""
-    import argparse
-    import math
+#: Most IPOP restarts of one search (each doubles the population; 30 is already 2^30 times).
+MAX_RESTARTS = 100
+#: Largest --seed. pycma takes seeds below 2**32 and the search hands it seed * 1000 + restart + 1
+#: (search.engine), so seed * 1000 + MAX_RESTARTS + 1 must stay below 2**32; numpy and torch take more.
+SEED_MAX = (2**32 - 1 - MAX_RESTARTS - 1) // 1000
+#: Largest count argument (--n, --size, --popsize, ...) before any memory check: far above any real use.
+COUNT_MAX = 10**12
 
+
+def _fmt_bound(lo, hi, lo_open, hi_open):
+    parts = []
+    if lo is not None:
+        parts.append(f"{'>' if lo_open else '>='} {lo:g}")
+    if hi is not None:
+        parts.append(f"{'<' if hi_open else '<='} {hi:g}")
+    return " and ".join(parts)
+
+
+def check_number(value, what="value", lo=None, hi=None, lo_open=False, hi_open=False) -> float:
+    """`value` as a float: a finite number within the bounds; UserError naming `what` otherwise."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        try:
+            import numpy as np
+
+            ok = isinstance(value, np.number) and not isinstance(value, np.complexfloating)
+        except ImportError:  # pragma: no cover
+            ok = False
+        if not ok:
+            raise UserError(f"{what} must be a number, got {type(value).__name__}")
     try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got '{text}'") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
-    return value
+        v = float(value)
+    except OverflowError:
+        raise UserError(f"{what} must be a finite number, got {value}") from None
+    if not math.isfinite(v):
+        raise UserError(f"{what} must be a finite number, got {value}")
+    if ((lo is not None and (v <= lo if lo_open else v < lo))
+            or (hi is not None and (v >= hi if hi_open else v > hi))):
+        raise UserError(f"{what} must be {_fmt_bound(lo, hi, lo_open, hi_open)}, got {value}")
+    return v
 
 
-def seed_arg(text: str) -> int:
-    """argparse type for --seed: a non-negative integer (numpy seeds cannot be negative)."""
-    import argparse
+def check_integer(value, what="value", lo=None, hi=None) -> int:
+    """`value` as an int within [lo, hi]; UserError naming `what` otherwise."""
+    import numbers
 
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"seed must be an integer, got '{text}'") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"seed must be >= 0, got {value}")
-    return value
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise UserError(f"{what} must be an integer, got {type(value).__name__}")
+    v = int(value)
+    if (lo is not None and v < lo) or (hi is not None and v > hi):
+        raise UserError(f"{what} must be {_fmt_bound(lo, hi, False, False)}, got {v}")
+    return v
+
+
+def check_seed(seed, what="seed") -> int:
+    """A seed every consumer takes: an integer in [0, SEED_MAX]."""
+    return check_integer(seed, what, 0, SEED_MAX)
+
+
+def number(lo=None, hi=None, lo_open=False, hi_open=False):
+    """argparse type: a finite float within the bounds (open bounds exclude the value)."""
+
+    def parse(text):
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a number, got '{text}'") from None
+        try:
+            return check_number(value, "it", lo, hi, lo_open, hi_open)
+        except UserError as e:
+            raise argparse.ArgumentTypeError(f"{str(e).removeprefix('it ')} (got '{text}')") from None
+
+    parse.__name__ = "number"
+    return parse
+
+
+def integer(lo=None, hi=None):
+    """argparse type: a (decimal) integer within [lo, hi]."""
+
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer, got '{text}'") from None
+        try:
+            return check_integer(value, "it", lo, hi)
+        except UserError as e:
+            raise argparse.ArgumentTypeError(str(e).removeprefix("it ")) from None
+
+    parse.__name__ = "integer"
+    return parse
+
+
+#: A finite number (a target, a wall position, ...).
+finite_float = number()
+#: A finite number > 0 (e.g. --temperature, --epochs).
+positive_float = number(0, lo_open=True)
+#: A count >= 0 (--restarts, --refine-steps).
+count = integer(0, COUNT_MAX)
+#: A count >= 1 (--n, --size, --workers, ...).
+positive_int = integer(1, COUNT_MAX)
+#: --seed: an integer in [0, SEED_MAX] (see SEED_MAX).
+seed_arg = integer(0, SEED_MAX)
+seed_arg.__name__ = "seed"

@@ -1,16 +1,30 @@
-"""Motion and result files (.npz), written atomically, read with validation.
+"""Motion and result files (.npz), written atomically, read with validation; the one output-path
+check, the one npz loader, the one JSON writer.
 
 A MOTIONS file holds ``theta_init`` (N, 3) and ``weights`` (N, 3, J), float, radians;
 any other arrays (``target``, ``z``, ...) are carried along. Metadata is stored as a
 JSON string under ``meta``.
+
+Outputs (:func:`check_output`, used by every subcommand before any work): an output may not be
+one of the command's inputs, an existing non-regular file (a device such as /dev/null, a FIFO, a
+socket, a directory), a name longer than the file system allows, or in a directory that cannot
+be written. An output that is a symlink is written *through*: its regular target is replaced
+atomically and the link stays. :func:`atomic_write` writes to a temporary name beside the
+target and renames it into place; on any error or interrupt (SIGINT, and SIGTERM, which the CLI
+turns into an interrupt) the temporary file is removed.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
+import math
 import os
+import stat
 import tempfile
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -18,17 +32,134 @@ import numpy as np
 from .errors import UserError
 from .spec import DEFAULT_SPEC, TaskSpec
 
+#: Longest part of the output name kept in its temporary name (so a legal name always has a legal
+#: temporary name: '.' + 64 + '.' + 8 random + '.tmp' + suffix).
+_TMP_NAME_KEEP = 64
 
-def check_writable(path) -> Path:
-    """Fail early (before any work) if `path` cannot be written."""
+
+# ------------------------------------------------------------------ memory
+def human_bytes(n: float) -> str:
+    """1536 -> '1.5 KiB'."""
+    n = float(n)
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB", "EiB"):
+        if abs(n) < 1024 or unit == "EiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    return f"{n:.1f} EiB"  # pragma: no cover
+
+
+def available_memory() -> int:
+    """Bytes of memory a command may use: THROWING_MEMORY_LIMIT if set, else MemAvailable."""
+    env = os.environ.get("THROWING_MEMORY_LIMIT")
+    if env:
+        try:
+            return int(float(env))
+        except ValueError:
+            raise UserError(f"THROWING_MEMORY_LIMIT must be a number of bytes, got '{env}'") from None
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover
+        return 1 << 62
+
+
+def check_memory(nbytes, what: str):
+    """UserError (before allocating) when `what` would need more than the available memory."""
+    avail = available_memory()
+    if nbytes > avail:
+        raise UserError(f"{what} would need {human_bytes(nbytes)} of memory, more than the "
+                        f"{human_bytes(avail)} available")
+
+
+# ------------------------------------------------------------------ outputs
+def _name_max(directory) -> int:
+    try:
+        return os.pathconf(directory, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        return 255
+
+
+def _probe_writable(directory: Path, what: str):
+    """Create and remove a file in `directory` (os.access says yes to root on read-only mounts)."""
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".throwing-probe-", dir=directory)
+    except OSError as e:
+        raise UserError(f"{what} directory {directory} is not writable ({e.strerror})") from None
+    os.close(fd)
+    os.unlink(probe)
+    try:
+        st = os.statvfs(directory)
+        if st.f_bavail * st.f_frsize == 0:
+            raise UserError(f"{what} directory {directory} has no free space")
+    except OSError:  # pragma: no cover - statvfs unsupported
+        pass
+
+
+def _same_file(a, b) -> bool:
+    try:
+        return os.path.realpath(a) == os.path.realpath(b) or (
+            os.path.exists(a) and os.path.exists(b) and os.path.samefile(a, b))
+    except OSError:  # pragma: no cover
+        return False
+
+
+def check_output(path, inputs=(), what="output", extra_suffixes=()) -> Path:
+    """The one output-path check, before any work; returns the path to write (a symlink resolved
+    to its target). `inputs`: the command's input paths (None entries are skipped);
+    `extra_suffixes`: files the command also writes beside the output (e.g. '.partial.npz')."""
     path = Path(path)
-    parent = path.parent if str(path.parent) else Path(".")
-    if path.is_dir():
-        raise UserError(f"output path {path} is a directory")
+    real = Path(os.path.realpath(path))
+    for inp in inputs:
+        if inp is not None and _same_file(real, inp):
+            raise UserError(f"{what} {path} is also an input of this command ({inp}); choose another path")
+    if os.path.lexists(real):
+        mode = os.stat(real).st_mode if os.path.exists(real) else 0
+        if stat.S_ISDIR(mode):
+            raise UserError(f"{what} {path} is a directory")
+        if os.path.exists(real) and not stat.S_ISREG(mode):
+            raise UserError(f"{what} {path} exists and is not a regular file (a device, FIFO or socket); "
+                            "choose another path")
+    parent = real.parent
     if not parent.is_dir():
-        raise UserError(f"output directory {parent} does not exist")
-    if not os.access(parent, os.W_OK):
-        raise UserError(f"output directory {parent} is not writable")
+        raise UserError(f"{what} directory {path.parent} does not exist")
+    limit = _name_max(parent)
+    for name in [real.name] + [real.name + s for s in extra_suffixes]:
+        if len(os.fsencode(name)) > limit:
+            raise UserError(f"{what} name {name[:40]}... is too long ({len(os.fsencode(name))} bytes; "
+                            f"the file system allows {limit})")
+    _probe_writable(parent, what)
+    return real
+
+
+def check_writable(path, inputs=()) -> Path:
+    """Alias of :func:`check_output` (older name)."""
+    return check_output(path, inputs)
+
+
+def check_output_dir(path, inputs=(), what="output") -> Path:
+    """The output check for a folder (--out-dir, RUN_DIR): an existing directory, or a new one in an
+    existing directory; either way writable. Creates nothing."""
+    path = Path(path)
+    for inp in inputs:
+        if inp is not None and _same_file(path, inp):
+            raise UserError(f"{what} {path} is also an input of this command ({inp}); choose another path")
+    if path.exists():
+        if not path.is_dir():
+            raise UserError(f"{what} {path} exists and is not a directory")
+        _probe_writable(path, what)
+        return path
+    parent = path.parent
+    if not parent.is_dir():
+        raise UserError(f"{what} directory {parent} does not exist")
+    if len(os.fsencode(path.name)) > _name_max(parent):
+        raise UserError(f"{what} name {path.name[:40]}... is too long")
+    _probe_writable(parent, what)
     return path
 
 
@@ -39,25 +170,90 @@ def _umask() -> int:
 
 
 def atomic_write(path, write_fn, suffix=""):
-    """Call write_fn(tmp_path) and move the result into place; never leaves a partial file."""
-    path = check_writable(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + suffix, dir=path.parent or ".")
-    os.close(fd)
+    """Call write_fn(tmp_path) and move the result into place; never leaves a partial or a
+    temporary file. A symlink is written through (its target is replaced). OSError (disk full,
+    read-only) becomes a one-line UserError."""
+    real = check_output(path)
+    tmp = None
     try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{real.name[:_TMP_NAME_KEEP]}.", suffix=".tmp" + suffix,
+                                   dir=real.parent)
+        os.close(fd)
         write_fn(tmp)
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600; give the file normal permissions
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
+        os.replace(tmp, real)
+        tmp = None
+    except OSError as e:
+        raise UserError(f"cannot write {path}: {e.strerror or e}") from None
+    finally:
+        if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
-        raise
-    return path
+    return Path(path)
+
+
+@contextlib.contextmanager
+def output_lock(path):
+    """Hold ``PATH.lock`` (an flock, with this process's PID in it) while a long job writes `path`;
+    a second job on the same output gets a UserError naming the first one's PID."""
+    lock = Path(str(os.path.realpath(path)) + ".lock")
+    while True:
+        try:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as e:
+            raise UserError(f"cannot create the lock file {lock}: {e.strerror}") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            try:
+                other = os.read(fd, 64).decode(errors="replace").strip() or "unknown"
+            finally:
+                os.close(fd)
+            raise UserError(f"another run (PID {other}) is writing {path} (lock file {lock}); wait for it "
+                            "to finish or stop it") from None
+        try:
+            same = os.fstat(fd).st_ino == os.stat(lock).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)  # the holder removed the file between our open and flock: take the new one
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        yield lock
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(lock)
+        os.close(fd)
+
+
+# ------------------------------------------------------------------ JSON
+def plain(obj):
+    """`obj` with numpy scalars / arrays as Python values and NaN / +-inf as None (strict JSON)."""
+    if isinstance(obj, dict):
+        return {str(k): plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return plain(obj.tolist())
+    if isinstance(obj, np.generic):
+        return plain(obj.item())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def json_text(obj, indent=2) -> str:
+    """The one JSON writer (stdout --json, .json files, npz meta): never NaN / Infinity (null)."""
+    return json.dumps(plain(obj), indent=indent, allow_nan=False)
 
 
 def save_npz(path, meta: dict | None = None, **arrays):
     """Atomically write arrays (and a JSON `meta` dict) to an .npz file."""
     if meta is not None:
-        arrays["meta"] = np.array(json.dumps(meta))
+        arrays["meta"] = np.array(json_text(meta, indent=None))
 
     def write(tmp):
         with open(tmp, "wb") as f:
@@ -67,30 +263,108 @@ def save_npz(path, meta: dict | None = None, **arrays):
 
 
 def save_json(path, obj):
+    text = json_text(obj) + "\n"
+
     def write(tmp):
         with open(tmp, "w") as f:
-            json.dump(obj, f, indent=2)
-            f.write("\n")
+            f.write(text)
 
     return atomic_write(path, write)
 
 
+# ------------------------------------------------------------------ the npz loader
+def _read_header(f):
+    version = np.lib.format.read_magic(f)
+    if version == (1, 0):
+        return np.lib.format.read_array_header_1_0(f)
+    if version == (2, 0):
+        return np.lib.format.read_array_header_2_0(f)
+    return np.lib.format._read_array_header(f, version)  # (3, 0): utf-8 header, no public reader
+
+
+def _check_members(path, what):
+    """Every member of the zip is an .npy array of a plain dtype whose data is really there, and all of
+    them fit in memory: checked from the headers, before anything is allocated."""
+    total = 0
+    with zipfile.ZipFile(path) as z:
+        for info in z.infolist():
+            key = info.filename.removesuffix(".npy")
+            if not info.filename.endswith(".npy"):
+                raise UserError(f"{what} {path}: member '{info.filename}' is not an array")
+            try:
+                with z.open(info) as f:
+                    shape, _, dtype = _read_header(f)
+                    header = f.tell()
+            except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error, SyntaxError, TypeError) as e:
+                raise UserError(f"{what} {path}: array '{key}' is corrupt ({e.__class__.__name__})") from None
+            if dtype.hasobject:
+                raise UserError(f"{what} {path}: array '{key}' holds Python objects (never loaded: a pickle "
+                                "could run code)")
+            nbytes = math.prod(shape) * dtype.itemsize
+            if nbytes > info.file_size - header:
+                raise UserError(f"{what} {path}: array '{key}' claims shape {tuple(shape)}, which would need "
+                                f"{human_bytes(nbytes)} of memory, but the file holds "
+                                f"{human_bytes(max(info.file_size - header, 0))} of it (corrupt or truncated)")
+            total += nbytes
+    check_memory(total, f"reading {what} {path}")
+
+
 def load_npz(path, what="file") -> dict:
-    """All arrays of an .npz file as a dict (``meta`` decoded); UserError on any problem."""
+    """All arrays of an .npz file as a dict (``meta`` decoded to a dict); UserError on any problem:
+    not a zip, a member that is not a plain array, a header claiming more data than the file holds
+    or more memory than there is (checked before allocating), a ``meta`` that is no JSON object."""
     path = Path(path)
     if not path.exists():
         raise UserError(f"{what} {path} does not exist")
+    if not path.is_file():
+        raise UserError(f"{what} {path} is not a regular file")
     try:
+        is_zip = zipfile.is_zipfile(path)
+        with open(path, "rb") as f:
+            magic = f.read(6)
+    except OSError as e:
+        raise UserError(f"{what} {path} cannot be read ({e.strerror})") from None
+    if not is_zip:
+        hint = "; it is a .npy file" if magic == b"\x93NUMPY" else ""
+        raise UserError(f"{what} {path} is not an .npz file (not a readable zip archive{hint})")
+    try:
+        _check_members(path, what)
         with np.load(path, allow_pickle=False) as f:
             data = {k: f[k] for k in f.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+    except UserError:
+        raise
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, zlib.error, KeyError, MemoryError) as e:
         raise UserError(f"{what} {path} is not a readable .npz file ({e.__class__.__name__})") from None
     if "meta" in data:
+        m = data["meta"]
+        if m.ndim != 0 or m.dtype.kind != "U":
+            raise UserError(f"{what} {path}: 'meta' must be a JSON string")
         try:
-            data["meta"] = json.loads(str(data["meta"]))
-        except json.JSONDecodeError:
+            data["meta"] = json.loads(str(m))
+        except (json.JSONDecodeError, RecursionError):
             raise UserError(f"{what} {path}: 'meta' is not valid JSON") from None
+        if not isinstance(data["meta"], dict):
+            raise UserError(f"{what} {path}: 'meta' must be a JSON object, got {type(data['meta']).__name__}")
     return data
+
+
+def array(data: dict, key: str, where: str, shape=None, finite=True, required=True):
+    """data[key] as float64, checked: a real number array (no strings, bools, objects), of `shape`
+    (a tuple with None for any length), finite. None when absent and not `required`."""
+    if key not in data:
+        if required:
+            raise UserError(f"{where} has no '{key}' array")
+        return None
+    a = np.asarray(data[key])
+    if a.dtype.kind not in "fiu":
+        raise UserError(f"{where}: '{key}' must be a number array, got dtype {a.dtype}")
+    if shape is not None and (a.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, a.shape))):
+        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+        raise UserError(f"{where}: '{key}' must have shape {want}, got {a.shape}")
+    a = a.astype(np.float64)
+    if finite and not np.isfinite(a).all():
+        raise UserError(f"{where}: '{key}' contains non-finite values")
+    return a
 
 
 def check_motions(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, where="motions"):
@@ -98,13 +372,9 @@ def check_motions(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, where="mot
     for name, arr in (("theta_init", theta_init), ("weights", weights)):
         if not np.issubdtype(np.asarray(arr).dtype, np.floating):
             raise UserError(f"{where}: '{name}' must be a float array, got dtype {np.asarray(arr).dtype}")
-    theta_init = np.asarray(theta_init, dtype=np.float64)
-    weights = np.asarray(weights, dtype=np.float64)
-    if theta_init.ndim != 2 or theta_init.shape[1] != spec.n_joints:
-        raise UserError(f"{where}: 'theta_init' must have shape (N, {spec.n_joints}), got {theta_init.shape}")
-    want = (len(theta_init), spec.n_joints, spec.n_primitives)
-    if weights.shape != want:
-        raise UserError(f"{where}: 'weights' must have shape {want}, got {weights.shape}")
+    d = {"theta_init": theta_init, "weights": weights}
+    theta_init = array(d, "theta_init", where, (None, spec.n_joints), finite=False)
+    weights = array(d, "weights", where, (len(theta_init), spec.n_joints, spec.n_primitives), finite=False)
     for name, arr in (("theta_init", theta_init), ("weights", weights)):
         if not np.isfinite(arr).all():
             raise UserError(f"{where}: '{name}' contains non-finite values")

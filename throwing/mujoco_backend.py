@@ -28,6 +28,7 @@ Events:
 from __future__ import annotations
 
 import functools
+import logging
 import os
 import time
 
@@ -35,6 +36,18 @@ import numpy as np
 
 from . import analytic, kinematics
 from .spec import DEFAULT_SPEC, TaskSpec
+
+
+class _QuietUnstable(logging.Filter):
+    """Drop MuJoCo's "Nan, Inf or huge value in ... The simulation is unstable" warnings (relayed by
+    dm_control to the absl logger, one line per environment): an extreme motion makes one per throw,
+    and the backend already reports such a throw (not released, not valid; render says so)."""
+
+    def filter(self, record):
+        return "simulation is unstable" not in record.getMessage()
+
+
+logging.getLogger("absl").addFilter(_QuietUnstable())
 
 #: Steps per rollout call; finished motions leave the batch between calls.
 CHUNK = 50

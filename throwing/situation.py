@@ -5,7 +5,10 @@ MuJoCo model (walls drawn as geoms), the renderer and the environments.
 Keys (all optional): name, description, joint_angle_weight (default 10), velocity_max [3]
 (rad/s, symmetric), floor_min_height (m), behind_x_min (m), front_x_max (m),
 landing_tolerance (m), targets [m] (the coverage battery's targets; search ignores it).
-Unknown keys and wrong types are errors naming the key.
+Unknown keys and wrong types are errors naming the key, and so are values that are nonsense
+(a negative weight or tolerance, a non-positive speed limit) or a situation impossible on its face
+for the task spec (:func:`impossibility`: walls crossing, a wall or a floor the elbow cannot
+clear, speed limits that freeze the arm); such a situation is refused before any search.
 Built-in situations live in ``throwing/situations/*.toml``; the coverage battery's extra ones in
 ``throwing/situations/battery/*.toml`` (loaded as ``battery/NAME``). The battery's cells
 (``search.situations.battery_cells``) are (situation, target) for every situation file, built-in
@@ -80,13 +83,47 @@ class Situation:
 def _number(key, value, where):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise UserError(f"{where}: key '{key}' must be a number, got {type(value).__name__}")
-    if not math.isfinite(value):
+    try:
+        v = float(value)
+    except OverflowError:
+        v = math.inf
+    if not math.isfinite(v):
         raise UserError(f"{where}: key '{key}' must be finite, got {value}")
-    return float(value)
+    return v
+
+
+def impossibility(s: Situation, spec=DEFAULT_SPEC) -> str | None:
+    """Why no motion can satisfy `s` on the face of it (None when it may be possible). The penalised
+    points are the elbow, the wrist and the tip; the elbow is always within L1 of the shoulder
+    (x in [-L1, L1], height at most shoulder_height + L1)."""
+    l1 = spec.link_lengths[0]
+    top = spec.shoulder_height + l1
+    if s.behind_x_min is not None and s.front_x_max is not None and s.behind_x_min >= s.front_x_max:
+        return (f"behind_x_min ({s.behind_x_min} m) must be below front_x_max ({s.front_x_max} m): "
+                "no arm fits between the walls")
+    if s.behind_x_min is not None and s.behind_x_min > l1:
+        return f"behind_x_min ({s.behind_x_min} m) is beyond the elbow's reach ({l1} m): the elbow is always behind it"
+    if s.front_x_max is not None and s.front_x_max < -l1:
+        return f"front_x_max ({s.front_x_max} m) is behind the elbow's reach (-{l1} m): the elbow is always beyond it"
+    if s.floor_min_height is not None and s.floor_min_height > top:
+        return (f"floor_min_height ({s.floor_min_height} m) is above the highest point the elbow can reach "
+                f"({top:.2f} m)")
+    if s.velocity_max is not None:
+        # Over the whole motion joint i turns at most velocity_max[i] * duration, so the bowl moves at
+        # most sum_i velocity_max[i] * duration * (distance from joint i to the tip).
+        reach = [sum(spec.link_lengths[i:]) for i in range(spec.n_joints)]
+        travel = sum(v * spec.duration * r for v, r in zip(s.velocity_max, reach))
+        if travel < spec.ball_radius:
+            return (f"velocity_max {list(s.velocity_max)} rad/s lets the bowl move at most {travel * 1000:.3g} mm "
+                    f"in the whole motion, less than the ball's radius: no throw is possible")
+    return None
 
 
 def from_dict(d: dict, where: str = "situation") -> Situation:
-    """Build a Situation from a flat dict, checking keys and types."""
+    """Build a Situation from a flat dict, checking keys, types, values and that it is not
+    impossible on its face (:func:`impossibility`)."""
+    if not isinstance(d, dict):
+        raise UserError(f"{where}: a situation must be a table of keys, got {type(d).__name__}")
     fields = {f.name for f in dataclasses.fields(Situation)}
     out = {}
     for key, value in d.items():
@@ -116,7 +153,14 @@ def from_dict(d: dict, where: str = "situation") -> Situation:
             out[key] = _number(key, value, where)
     if out.get("landing_tolerance", 0.0) < 0:
         raise UserError(f"{where}: key 'landing_tolerance' must be >= 0")
-    return Situation(**out)
+    if out.get("joint_angle_weight", 0.0) < 0:
+        raise UserError(f"{where}: key 'joint_angle_weight' must be >= 0 (a negative weight rewards leaving "
+                        "the joint limits)")
+    s = Situation(**out)
+    why = impossibility(s)
+    if why is not None:
+        raise UserError(f"{where} is impossible: {why}")
+    return s
 
 
 def builtin_names() -> list[str]:

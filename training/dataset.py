@@ -6,16 +6,22 @@ levelled: the target range is cut into equal bins and every bin gets the same co
 
 Determinism: candidate chunk c is drawn from ``default_rng([seed, c])`` and chunks are
 consumed in order, so the file depends on the seed only (not on the worker count).
-Resume: progress is saved atomically to ``OUT.partial.npz`` every few seconds and on
-interruption; running the same command again continues from there. The final file
-appears atomically (written to a temporary name, then renamed).
+Resume: progress is saved atomically to ``OUT.partial.npz`` every few seconds, on every
+interruption (Ctrl-C, SIGTERM, a second Ctrl-C while saving waits for the save) and once all
+motions are in, before the final file is written; running the same command again continues from
+there. The final file appears atomically (written to a temporary name, then renamed).
+``OUT.lock`` (holding the PID) keeps a second run off the same output while one runs.
+Workers: :class:`_Workers`, which never waits on a worker when it shuts down (no hang however
+many workers there are).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import multiprocessing as mp
 import os
+import queue
 import signal
 import time
 from dataclasses import asdict, dataclass
@@ -24,7 +30,7 @@ import numpy as np
 
 from throwing import analytic, fileio, primitives
 from throwing.analytic import sample_candidates
-from throwing.errors import Interrupted, UserError, seed_arg
+from throwing.errors import Interrupted, UserError, integer, positive_int, seed_arg
 from throwing.spec import DEFAULT_SPEC, PAPER_WEIGHT_RANGE, TaskSpec
 
 #: Weight ranges by recipe name; "uniform" is the project's default (see docs/reproduction.md).
@@ -36,6 +42,13 @@ CHUNK = 1 << 17
 #: Seconds between progress saves.
 SAVE_EVERY = 30.0
 DATASET_FORMAT = 1
+#: Most --workers (each is a process of its own).
+MAX_WORKERS = 512
+#: Bytes per kept motion while building (the arrays, their concatenation and the shuffled copy).
+BYTES_PER_KEPT = 4 * 8 * (3 + 3 * DEFAULT_SPEC.n_primitives + 1)
+#: Bytes one worker needs to screen a chunk (its candidates, 264 B each, and the 8192-motion
+#: screening batches, 1.1 KB per motion measured with tracemalloc), rounded up.
+BYTES_PER_WORKER = CHUNK * 400
 
 
 @dataclass(frozen=True)
@@ -83,6 +96,78 @@ def _worker_init():
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
 
 
+def _worker_loop(tasks, results, parent):
+    _worker_init()
+    while True:
+        try:
+            item = tasks.get(timeout=1.0)
+        except queue.Empty:
+            if os.getppid() != parent:  # the parent was killed: do not linger as an orphan
+                return
+            continue
+        if item is None:
+            return
+        c, args = item
+        results.put((c, screen_chunk(args)))
+
+
+class _Workers:
+    """Worker processes screening chunks, results fetched by chunk index. Unlike
+    ``multiprocessing.Pool`` (whose ``terminate()`` waits forever when a worker is blocked
+    sending a large result nobody reads, issue 11), :meth:`close` kills the workers and never
+    waits on them; a worker that dies is reported instead of waited for."""
+
+    def __init__(self, n):
+        ctx = mp.get_context("spawn")
+        self.tasks, self.results, self.buffer = ctx.Queue(), ctx.Queue(), {}
+        self.procs = [ctx.Process(target=_worker_loop, args=(self.tasks, self.results, os.getpid()), daemon=True)
+                      for _ in range(n)]
+        for p in self.procs:
+            p.start()
+
+    def submit(self, c, args):
+        self.tasks.put((c, args))
+
+    def result(self, c):
+        while c not in self.buffer:
+            try:
+                k, r = self.results.get(timeout=1.0)
+            except queue.Empty:
+                dead = [p for p in self.procs if p.exitcode not in (None, 0)]
+                if dead:
+                    raise UserError(f"a worker process died (exit code {dead[0].exitcode}; out of memory?); "
+                                    "progress is saved, rerun to resume (perhaps with fewer --workers)") from None
+                continue
+            self.buffer[k] = r
+        return self.buffer.pop(c)
+
+    def close(self):
+        for p in self.procs:
+            if p.is_alive():
+                p.kill()
+        for p in self.procs:
+            p.join()
+        for q in (self.tasks, self.results):
+            q.cancel_join_thread()
+            q.close()
+
+
+@contextlib.contextmanager
+def _held_signals(reraise=True):
+    """Hold SIGINT / SIGTERM for the duration (a save, a state update); one that arrived meanwhile is
+    raised as KeyboardInterrupt at the end (or dropped, with reraise=False, when already stopping).
+    Handlers, not a signal mask: a mask would miss signals delivered to the helper threads."""
+    got = []
+    old = {s: signal.signal(s, lambda signum, frame: got.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    if got and reraise:
+        raise KeyboardInterrupt
+
+
 class _State:
     """Accepted motions per bin plus counters; saved/loaded for resume."""
 
@@ -106,12 +191,8 @@ class _State:
 
     def add(self, th, w, x):
         # Counters and arrays must change together: hold Ctrl-C / SIGTERM until both have.
-        blocked = {signal.SIGINT, signal.SIGTERM}
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, blocked)
-        try:
+        with _held_signals():
             self._add(th, w, x)
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
     def _add(self, th, w, x):
         self.next_chunk += 1
@@ -143,13 +224,39 @@ class _State:
 
     def load(self, path):
         d = fileio.load_npz(path, "resume file")
-        if d["meta"].get("key") != self.key():
+        meta = d.get("meta")
+        if not isinstance(meta, dict):
+            raise UserError(f"resume file {path} is corrupt (no 'meta'); delete it to start over")
+        if meta.get("key") != self.key():
             raise UserError(f"{path} belongs to a run with other arguments; delete it or rerun those")
-        self.next_chunk = d["meta"]["next_chunk"]
-        self.candidates = d["meta"]["candidates"]
-        self.elapsed = d["meta"]["elapsed"]
-        self.seen, self.count = d["seen"], d["count"]
-        self.th, self.w, self.x = [d["theta_init"]], [d["weights"]], [d["landing_x"]]
+        try:
+            self._load(d, meta, path)
+        except UserError as e:
+            raise UserError(f"resume file {path} is corrupt ({str(e).removeprefix(f'resume file {path}: ')}); "
+                            "delete it to start over") from None
+
+    def _load(self, d, meta, path):
+        where, nb, spec = f"resume file {path}", self.config.n_bins, self.spec
+        for k in ("next_chunk", "candidates"):
+            if isinstance(meta.get(k), bool) or not isinstance(meta.get(k), int) or meta[k] < 0:
+                raise UserError(f"'{k}' must be a count")
+        if meta["candidates"] != meta["next_chunk"] * CHUNK:
+            raise UserError("'candidates' does not match 'next_chunk'")
+        elapsed = meta.get("elapsed")
+        if isinstance(elapsed, bool) or not isinstance(elapsed, (int, float)) or not 0 <= elapsed < float("inf"):
+            raise UserError("'elapsed' must be a number of seconds")
+        th, w = fileio.check_motions(fileio.array(d, "theta_init", where, finite=False),
+                                     fileio.array(d, "weights", where, finite=False), spec, where)
+        x = fileio.array(d, "landing_x", where, (len(th),))
+        seen, count = (fileio.array(d, k, where, (nb,)) for k in ("seen", "count"))
+        if not all(np.array_equal(a, np.round(a)) and (a >= 0).all() for a in (seen, count)):
+            raise UserError("'seen' and 'count' must be counts")
+        if (count > self.quota).any() or (count > seen).any() or \
+                not np.array_equal(np.bincount(self.bins(x), minlength=nb), count):
+            raise UserError("'count' does not match the motions")
+        self.next_chunk, self.candidates, self.elapsed = meta["next_chunk"], meta["candidates"], float(elapsed)
+        self.seen, self.count = seen.astype(np.int64), count.astype(np.int64)
+        self.th, self.w, self.x = [th], [w], [x]
 
 
 def diversity(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, weight_range=None, n=2000, seed=0):
@@ -196,57 +303,90 @@ def situation_shares(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, names=(
 def generate(config: DataConfig, out, workers: int | None = None, spec: TaskSpec = DEFAULT_SPEC,
              progress: bool = True) -> dict:
     """Build the levelled dataset and write it atomically to `out`; returns its metadata."""
-    if config.size <= 0:
-        raise UserError(f"--size must be positive, got {config.size}")
+    if isinstance(config.size, bool) or not isinstance(config.size, int) or config.size <= 0:
+        raise UserError(f"--size must be a positive integer, got {config.size}")
     if config.n_bins <= 0 or config.size < config.n_bins:
         raise UserError(f"--size ({config.size}) must be at least the number of bins ({config.n_bins})")
     if config.recipe not in RECIPES:
         raise UserError(f"unknown recipe '{config.recipe}' (choose from {', '.join(RECIPES)})")
-    out = fileio.check_writable(out)
-    workers = max(1, workers or os.cpu_count() or 1)
+    if workers is not None and not 1 <= workers <= MAX_WORKERS:
+        raise UserError(f"--workers must be between 1 and {MAX_WORKERS}, got {workers}")
+    workers = workers or min(os.cpu_count() or 1, MAX_WORKERS)
+    fileio.check_memory(config.size * BYTES_PER_KEPT + workers * BYTES_PER_WORKER,
+                        f"a dataset of {config.size:,} motions with {workers} workers")
+    out = fileio.check_output(out, extra_suffixes=(".partial.npz", ".lock"))
     partial = out.with_name(out.name + ".partial.npz")
+    old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        with fileio.output_lock(out):
+            return _generate(config, out, partial, workers, spec, progress)
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
+
+
+def _generate(config, out, partial, workers, spec, progress):
     state = _State(config, spec)
     if partial.exists():
         state.load(partial)
     from tqdm import tqdm
 
+    saved = state.done  # a finished state read back needs no second save
     bar = tqdm(total=config.size, initial=int(state.count.sum()), unit="motion", disable=not progress,
                desc="dataset", smoothing=0.1, mininterval=0.5)
     t_start, last_save = time.perf_counter() - state.elapsed, time.perf_counter()
-    pool = mp.get_context("spawn").Pool(workers, initializer=_worker_init) if workers > 1 else None
-    old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+    pool = _Workers(workers) if workers > 1 and not state.done else None
+    ahead = 2 * workers  # chunks in flight
+
+    def task(c):
+        return (config.seed, c, config.weight_range, spec)
+
     try:
+        if pool:
+            for c in range(state.next_chunk, state.next_chunk + ahead):
+                pool.submit(c, task(c))
         while not state.done:
             if state.candidates >= config.max_candidates:
                 raise UserError(f"gave up after {state.candidates} candidates: bins "
                                 f"{np.flatnonzero(state.count < state.quota).tolist()} stay short")
-            batch = [(config.seed, c, config.weight_range, spec)
-                     for c in range(state.next_chunk, state.next_chunk + 2 * workers)]
-            results = pool.imap(screen_chunk, batch) if pool else map(screen_chunk, batch)
-            for th, w, x in results:
-                before = int(state.count.sum())
-                state.add(th, w, x)
-                state.elapsed = time.perf_counter() - t_start
-                bar.update(int(state.count.sum()) - before)
-                bar.set_postfix(accept=f"{state.seen.sum() / state.candidates:.2e}",
-                                cand_s=f"{state.candidates / max(state.elapsed, 1e-9):.2e}")
-                if state.done:
-                    break
+            c = state.next_chunk
+            if pool:
+                th, w, x = pool.result(c)
+                pool.submit(c + ahead, task(c + ahead))
+            else:
+                th, w, x = screen_chunk(task(c))
+            before = int(state.count.sum())
+            state.add(th, w, x)
+            state.elapsed = time.perf_counter() - t_start
+            bar.update(int(state.count.sum()) - before)
+            bar.set_postfix(accept=f"{state.seen.sum() / state.candidates:.2e}",
+                            cand_s=f"{state.candidates / max(state.elapsed, 1e-9):.2e}")
             if time.perf_counter() - last_save > SAVE_EVERY and not state.done:
-                state.save(partial)
+                with _held_signals():
+                    state.save(partial)
                 last_save = time.perf_counter()
-    except KeyboardInterrupt:
-        state.save(partial)
-        bar.close()
-        raise Interrupted(f"interrupted; progress saved to {partial}, rerun the same command to resume") from None
-    finally:
-        signal.signal(signal.SIGTERM, old_term)
+        if not saved:  # every motion is in: keep them before the (slow) final statistics and write
+            with _held_signals():
+                state.save(partial)
+    except BaseException as e:
         if pool:
-            pool.terminate()
+            pool.close()
+            pool = None
         bar.close()
-    meta = _finish(state, out)
-    if partial.exists():
-        partial.unlink()
+        with _held_signals(reraise=False):  # a second Ctrl-C waits for this save
+            state.save(partial)
+        if isinstance(e, KeyboardInterrupt):
+            raise Interrupted(f"interrupted; progress saved to {partial}, rerun the same command to resume") from None
+        raise
+    finally:
+        if pool:
+            pool.close()
+        bar.close()
+    try:
+        meta = _finish(state, out)
+    except KeyboardInterrupt:
+        raise Interrupted(f"interrupted while writing {out}; every motion is saved in {partial}, rerun the same "
+                          "command to finish") from None
+    partial.unlink()
     return meta
 
 
@@ -311,7 +451,7 @@ def cmd_data(args):
                                     "situation_shares", "diversity")}
     summary["out"] = str(args.out)
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(fileio.json_text(summary))
     else:
         print(f"{meta['size']} motions from {meta['candidates']:,} candidates "
               f"(valid rate {meta['valid_rate']:.2e}, {meta['candidates_per_s']:,.0f} candidates/s, "
@@ -322,14 +462,15 @@ def register(sub):
     p = sub.add_parser("data", help="generate a levelled training dataset",
                        description="Generate valid throws by the paper's self-supervised recipe and level "
                                    "them over the target range. Resumes after an interruption.")
-    p.add_argument("--size", type=int, default=DEFAULT_SIZE, help=f"number of motions (default {DEFAULT_SIZE}; "
+    p.add_argument("--size", type=positive_int, default=DEFAULT_SIZE, help=f"number of motions (default {DEFAULT_SIZE}; "
                    f"paper {PAPER_SIZE})")
     p.add_argument("--out", required=True, help="output DATA.npz")
     p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--workers", type=integer(1, MAX_WORKERS), default=None,
+                   help=f"worker processes, 1 to {MAX_WORKERS} (default: all cores)")
     p.add_argument("--recipe", default="uniform", choices=sorted(RECIPES),
                    help="weight range: uniform = spec.weight_range (default), paper = [-2, 2)")
-    p.add_argument("--bins", type=int, default=24, help="levelling bins (default 24)")
+    p.add_argument("--bins", type=positive_int, default=24, help="levelling bins (default 24)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(func=cmd_data)
