@@ -10,14 +10,13 @@ under the same loop.
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 
 import numpy as np
 
 from throwing import fileio
-from throwing.errors import UserError, positive_float
+from throwing.errors import SEED_MAX, UserError, integer, positive_float, refine_steps_arg
 
 from . import engine, situations
 
@@ -79,12 +78,12 @@ def format_table(result) -> str:
 
 def cmd_search_battery(args):
     if args.out is not None:
-        fileio.check_writable(args.out)
+        fileio.check_output(args.out, inputs=[args.checkpoint], what="--out")
     result = run(args.checkpoint, args.refine_steps, args.seeds, args.cells, progress=not (args.quiet or args.json),
                  temperature=args.temperature)
     if args.out is not None:
         fileio.save_json(args.out, result)
-    print(json.dumps(result, indent=2) if args.json else format_table(result))
+    print(fileio.json_text(result) if args.json else format_table(result))
     return 0 if result["all_solved"] else 1
 
 
@@ -95,11 +94,11 @@ def register(sub):
                                    "--seeds seeds: solved share, seconds and evaluations per cell. Exit 0 when "
                                    "every run solved, 1 otherwise.")
     p.add_argument("--checkpoint", default=None, help="generator (default: the default generator)")
-    p.add_argument("--refine-steps", type=int, default=None,
+    p.add_argument("--refine-steps", type=refine_steps_arg, default=None,
                    help=f"landing refinement steps (default: the search's default, {engine.DEFAULT_REFINE_STEPS})")
     p.add_argument("--temperature", type=positive_float, default=None,
                    help="flow only: scale of the base sample instead of the checkpoint's own")
-    p.add_argument("--seeds", type=int, default=20, help="seeds 0..N-1 per cell (default 20)")
+    p.add_argument("--seeds", type=integer(1, SEED_MAX + 1), default=20, help="seeds 0..N-1 per cell (default 20)")
     p.add_argument("--cells", nargs="+", default=None, help="only these cells: situation names or cell ids NAME@D (e.g. front_040@0.85)")
     p.add_argument("--out", default=None, help="also write the result as JSON here")
     p.add_argument("--json", action="store_true", help="print JSON")

@@ -7,14 +7,13 @@ still written), 2 bad input (one line on stderr, nothing written).
 from __future__ import annotations
 
 import dataclasses
-
-import json
 import sys
 
 import numpy as np
 
 from throwing import fileio
-from throwing.errors import UserError, positive_float, seed_arg
+from throwing.errors import (MAX_RESTARTS, COUNT_MAX, UserError, finite_float, integer, positive_float, positive_int,
+                             refine_steps_arg, seed_arg)
 from throwing.spec import DEFAULT_SPEC
 
 from . import engine, situations
@@ -29,7 +28,7 @@ def cmd_situations(args):
         rows.append({"name": name, "description": s.description, "keys": keys, "battery": name in battery,
                      "path": str(situations.BUILTIN_DIR / f"{name}.toml")})
     if args.json:
-        print(json.dumps(rows, indent=2))
+        print(fileio.json_text(rows))
         return
     for r in rows:
         print(f"{r['name']}{' [coverage battery]' if r['battery'] else ''}: {r['description']}")
@@ -101,9 +100,11 @@ def cmd_search(args):
         get_backend(args.backend)
     except ImportError as e:
         raise UserError(f"backend '{args.backend}' is not available ({e})") from None
-    fileio.check_writable(args.out)
+    inputs = [situations.path_of(args.situation), args.checkpoint]
+    fileio.check_output(args.out, inputs=inputs, what="--out")
     if args.plot:
-        fileio.check_writable(args.plot)
+        fileio.check_output(args.plot, inputs=inputs + [args.out], what="--plot")
+    engine.check_population(args.popsize, args.restarts, args.max_evaluations or args.max_updates * args.popsize)
     if not np.isfinite(args.target):
         raise UserError(f"--target must be finite, got {args.target}")
     gen = None
@@ -134,7 +135,7 @@ def cmd_search(args):
                           title=f"{situation.name}, target {args.target} m")
         summary["plot"] = str(args.plot)
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(fileio.json_text(summary))
     else:
         state = "solved" if res.solved else f"NOT solved ({res.stop_reason})"
         lx = "no throw" if summary["landing_x"] is None else f"{res.landing_x:.3f} m"
@@ -157,21 +158,21 @@ def register(sub):
                                    "motion = G(z, target)) or directly in the 33-D action space. "
                                    "Exit 0 solved, 1 budget spent (best motion written), 2 bad input.")
     p.add_argument("--situation", required=True, help="built-in name (see 'throwing situations') or TOML path")
-    p.add_argument("--target", type=float, required=True, help="landing target [m]")
+    p.add_argument("--target", type=finite_float, required=True, help="landing target [m]")
     p.add_argument("--space", default="latent", help="latent (default) or action")
     p.add_argument("--backend", default="analytic", help="where throws are simulated: analytic or mujoco")
     p.add_argument("--seed", type=seed_arg, default=0, help="CMA-ES seed (default 0)")
-    p.add_argument("--max-updates", type=int, default=engine.MAX_UPDATES,
+    p.add_argument("--max-updates", type=positive_int, default=engine.MAX_UPDATES,
                    help=f"budget in CMA-ES updates (default {engine.MAX_UPDATES})")
-    p.add_argument("--max-evaluations", type=int, default=None,
+    p.add_argument("--max-evaluations", type=positive_int, default=None,
                    help="budget in evaluations (default max-updates x popsize)")
-    p.add_argument("--popsize", type=int, default=engine.POPSIZE, help=f"candidates per update (default {engine.POPSIZE})")
-    p.add_argument("--restarts", type=int, default=0,
-                   help="IPOP restarts (popsize doubled) when CMA-ES stops early (default 0)")
+    p.add_argument("--popsize", type=integer(2, COUNT_MAX), default=engine.POPSIZE, help=f"candidates per update (default {engine.POPSIZE})")
+    p.add_argument("--restarts", type=integer(0, MAX_RESTARTS), default=0,
+                   help=f"IPOP restarts (popsize doubled) when CMA-ES stops early, 0 to {MAX_RESTARTS} (default 0)")
     p.add_argument("--action-start", default="centre",
                    help="action space only: 'centre' (centre of the limits, zero weights, coordinates "
                         "scaled by their ranges; default) or 'zero' (raw x0 = 0, sigma 0.4 rad)")
-    p.add_argument("--action-sigma", type=float, default=None,
+    p.add_argument("--action-sigma", type=positive_float, default=None,
                    help=f"action space only: initial sigma (default {engine.ACTION_SIGMA0} of each range; "
                         "0.4 rad with --action-start zero)")
     p.add_argument("--no-require-valid", action="store_true",
@@ -182,7 +183,7 @@ def register(sub):
                    help="generator: a shipped name (see 'throwing coverage') or a RUN_DIR (default: the default generator)")
     p.add_argument("--temperature", type=positive_float, default=None,
                    help="flow only: scale of the base sample instead of the checkpoint's own")
-    p.add_argument("--refine-steps", type=int, default=engine.DEFAULT_REFINE_STEPS,
+    p.add_argument("--refine-steps", type=refine_steps_arg, default=engine.DEFAULT_REFINE_STEPS,
                    help="beyond the paper: Gauss-Newton steps that move each generated motion onto its "
                         f"target landing through the analytic simulator (default {engine.DEFAULT_REFINE_STEPS}; "
                         "0 = the paper)")

@@ -197,6 +197,22 @@ def _fmt(v):
     return f"{v:.4g}" if np.isfinite(v) else "inf"
 
 
+#: Bytes one candidate of a population needs (decoding, both simulators' screens, the objective's
+#: trajectories; 73 KB measured with tracemalloc for the action space), rounded up.
+BYTES_PER_CANDIDATE = 96 * 1024
+
+
+def check_population(popsize, restarts=0, budget=None):
+    """UserError (before any work) when the largest population the search can ask for (popsize doubled
+    per restart, never much beyond the evaluation budget) would not fit in memory."""
+    from throwing import fileio
+
+    largest = int(popsize) * 2 ** int(restarts)
+    if budget is not None:
+        largest = min(largest, max(int(popsize), 2 * int(budget)))
+    fileio.check_memory(largest * BYTES_PER_CANDIDATE, f"a CMA-ES population of {largest:,} candidates")
+
+
 def run_search(space, evaluator: Evaluator, **kw) -> SearchResult:
     """CMA-ES over `space`; see :func:`_run_search`. BLAS runs single-threaded: on these small
     matrices (pycma's 33 x 33 eigendecomposition) its threads only add overhead."""
@@ -228,6 +244,7 @@ def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, po
     budget = int(max_evaluations) if max_evaluations is not None else int(max_updates) * int(popsize)
     seed = check_seed(seed, "--seed")
     check_integer(restarts, "--restarts", 0, MAX_RESTARTS)
+    check_population(popsize, restarts, budget)
     hist = {k: [] for k in ("best", "best_fitness", "median", "sigma", "best_so_far", "evaluations", "popsize", "restart")}
     best = {"f": np.inf, "fit": np.inf}
     t0 = time.perf_counter()

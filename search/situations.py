@@ -10,7 +10,7 @@ import math
 
 from throwing.errors import UserError
 from throwing.situation import (BATTERY_DIR, BUILTIN_DIR, Situation, battery_names, builtin_names,  # noqa: F401
-                                from_dict, load)
+                                from_dict, load, path_of)
 
 __all__ = ["BATTERY_DIR", "BUILTIN_DIR", "Situation", "battery_names", "builtin_names", "from_dict",
            "load", "cell_id", "battery_cells", "select_cells"]

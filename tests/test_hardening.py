@@ -100,8 +100,15 @@ def test_output_that_is_an_input_is_refused(tmp_path):
 
 def test_non_regular_outputs_are_refused(tmp_path):
     src = _motions_file(tmp_path / "m.npz")
-    _bad("simulate", src, "--out", "/dev/null", message="not a regular file")
-    assert os.path.exists("/dev/null") and not os.path.isfile("/dev/null")
+    # A private twin of /dev/null (never the real one: code without this check would replace it).
+    null = tmp_path / "null"
+    try:
+        os.mknod(null, 0o666 | __import__("stat").S_IFCHR, os.makedev(1, 3))
+    except (PermissionError, OSError):
+        null = None
+    if null is not None:
+        _bad("simulate", src, "--out", null, message="not a regular file")
+        assert null.exists() and not null.is_file()
     fifo = tmp_path / "fifo.npz"
     os.mkfifo(fifo)
     _bad("simulate", src, "--out", fifo, message="not a regular file")

@@ -7,7 +7,6 @@ even on a noisy shared machine. Goals are checked here, never in timed tests.
 
 from __future__ import annotations
 
-import json
 import os
 import time
 
@@ -143,11 +142,11 @@ def cmd_bench(args):
     from . import fileio
 
     if args.out:
-        fileio.check_writable(args.out)
+        fileio.check_output(args.out, what="--out")
     result = run(quick=args.quick)
     if args.out:
         fileio.save_json(args.out, result)
-    print(json.dumps(result, indent=2) if args.json else format_table(result))
+    print(fileio.json_text(result) if args.json else format_table(result))
 
 
 def register(sub):

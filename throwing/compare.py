@@ -10,13 +10,11 @@ Writes ``DIR/compare.json`` and ``DIR/compare.npz`` (per-motion results), atomic
 
 from __future__ import annotations
 
-import json
 import time
-from pathlib import Path
 
 import numpy as np
 
-from .errors import UserError, seed_arg
+from .errors import UserError, positive_int, seed_arg
 from .spec import DEFAULT_SPEC, TaskSpec
 
 #: The issue's goals over dataset motions [m].
@@ -149,9 +147,8 @@ def _table(s):
 def cmd_compare(args):
     from . import fileio
 
-    out_dir = Path(args.out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise UserError(f"--out-dir {out_dir} is not a directory")
+    out_dir = fileio.check_output_dir(args.out_dir, inputs=[args.data], what="--out-dir",
+                                      names=("compare.json", "compare.png", "compare.npz"))
     if args.n is not None and args.n <= 0:
         raise UserError("--n must be positive")
     target = None
@@ -182,7 +179,7 @@ def cmd_compare(args):
                     **arrays)
     fileio.save_json(out_dir / "compare.json", summary)
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(fileio.json_text(summary))
     else:
         print(f"analytic vs MuJoCo on {source}")
         print(_table(summary))
@@ -195,7 +192,7 @@ def register(sub):
                                    "report their agreement (table or JSON, scatter PNG).")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--data", help="MOTIONS/DATA.npz to take motions from")
-    p.add_argument("--n", type=int, default=None,
+    p.add_argument("--n", type=positive_int, default=None,
                    help="number of motions (from --data: a random subset; default: all of it; "
                         "without --data: fresh valid motions, default 1000)")
     p.add_argument("--seed", type=seed_arg, default=0, help="seed of the subset / fresh motions")

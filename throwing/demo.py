@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from . import fileio
-from .errors import UserError, seed_arg
+from .errors import UserError, finite_float, positive_int, seed_arg
 
 
 #: The paper's two situations, searched with the default generator and the search's defaults.
@@ -43,6 +43,8 @@ def run(out_dir="out/demo", target=1.0, seed=0, n_compare=200, video=True, dry_r
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out-dir {out} exists and is not a directory")
+    if out.parent.is_dir() or out.is_dir():
+        fileio.check_output_dir(out, what="--out-dir")
     out.mkdir(parents=True, exist_ok=True)
     rows, files = [], []
     with open(out / "demo.log", "w") as log:
@@ -100,16 +102,16 @@ def cmd_demo(args):
     s = run(args.out_dir, target=args.target, seed=args.seed, n_compare=args.n_compare,
             video=not args.no_video, dry_run=args.dry_run)
     if not args.dry_run:
-        print(json.dumps(s, indent=2) if args.json else "\n" + format_summary(s))
+        print(fileio.json_text(s) if args.json else "\n" + format_summary(s))
 
 
 def register(sub):
     p = sub.add_parser("demo", help="run the main job end to end on the shipped generator",
                        description=__doc__.split("\n\n")[0])
     p.add_argument("--out-dir", default="out/demo", help="output folder (default out/demo)")
-    p.add_argument("--target", type=float, default=1.0, help="target distance [m] (default 1.0, as the paper)")
+    p.add_argument("--target", type=finite_float, default=1.0, help="target distance [m] (default 1.0, as the paper)")
     p.add_argument("--seed", type=seed_arg, default=0, help="search seed (default 0)")
-    p.add_argument("--n-compare", type=int, default=200, help="throws in the backend comparison (default 200)")
+    p.add_argument("--n-compare", type=positive_int, default=200, help="throws in the backend comparison (default 200)")
     p.add_argument("--no-video", action="store_true", help="snapshot sheets only")
     p.add_argument("--dry-run", action="store_true", help="print the commands without running them")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")

@@ -127,3 +127,7 @@ positive_int = integer(1, COUNT_MAX)
 #: --seed: an integer in [0, SEED_MAX] (see SEED_MAX).
 seed_arg = integer(0, SEED_MAX)
 seed_arg.__name__ = "seed"
+#: Most landing-refinement steps (--refine-steps; 3 is the search's default).
+MAX_REFINE_STEPS = 100
+#: --refine-steps: an integer in [0, MAX_REFINE_STEPS].
+refine_steps_arg = integer(0, MAX_REFINE_STEPS)

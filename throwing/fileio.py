@@ -142,10 +142,16 @@ def check_writable(path, inputs=()) -> Path:
     return check_output(path, inputs)
 
 
-def check_output_dir(path, inputs=(), what="output") -> Path:
+def check_output_dir(path, inputs=(), what="output", names=()) -> Path:
     """The output check for a folder (--out-dir, RUN_DIR): an existing directory, or a new one in an
-    existing directory; either way writable. Creates nothing."""
+    existing directory; either way writable; the files `names` it will hold pass
+    :func:`check_output` (against `inputs` too). Creates nothing."""
     path = Path(path)
+    for name in names:
+        if len(os.fsencode(name)) > _name_max(path if path.is_dir() else path.parent):
+            raise UserError(f"{what} name {name[:40]}... is too long")
+        if path.is_dir():
+            check_output(path / name, inputs, what)
     for inp in inputs:
         if inp is not None and _same_file(path, inp):
             raise UserError(f"{what} {path} is also an input of this command ({inp}); choose another path")

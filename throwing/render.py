@@ -15,7 +15,6 @@ the default here; ``MUJOCO_GL=egl`` where an EGL driver exists).
 
 from __future__ import annotations
 
-import dataclasses
 import os
 
 if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
@@ -26,8 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from . import fileio
-from .errors import UserError
-from .situation import Situation, from_dict, load as load_situation
+from .errors import UserError, check_number, finite_float
+from .situation import Situation, from_dict, load as load_situation, path_of
 from .spec import DEFAULT_SPEC, TaskSpec
 
 FPS = 50
@@ -255,18 +254,26 @@ def render(path_in, out, index: int | None = None, backend: str = "both", near: 
         raise UserError(f"output {out} must end in {', '.join(FORMATS)}")
     if backend not in ("analytic", "mujoco", "both"):
         raise UserError(f"unknown backend '{backend}' (analytic, mujoco or both)")
-    fileio.check_writable(out)
+    fileio.check_output(out, inputs=[path_in])
     th, w, data = fileio.load_motions(path_in, spec)
     n = len(th)
     if n == 0:
         raise UserError(f"motions file {path_in} holds no motions")
+    where = f"motions file {path_in}"
+    tg = fileio.array(data, "target", where, finite=False, required=False)
+    if tg is not None and (tg.shape[:1] != (n,) or tg.ndim > 2 or tg.size < n):
+        raise UserError(f"{where}: 'target' must have shape ({n},) or ({n}, 1), got {tg.shape}")
     if near is not None:
-        ref = data.get("landing_x", data.get("target"))
+        near = check_number(near, "--near")
+        key = "landing_x" if "landing_x" in data else "target"
+        ref = fileio.array(data, key, where, finite=False, required=False)
         if ref is None:
             from . import analytic
 
             ref = analytic.simulate(th, w, spec)["landing_x"]
-        ref = np.asarray(ref, dtype=float).reshape(-1)
+        elif ref.shape[:1] != (n,) or ref.ndim > 2:
+            raise UserError(f"{where}: '{key}' must have shape ({n},), got {ref.shape}")
+        ref = np.asarray(ref, dtype=float).reshape(n, -1)[:, 0]
         if len(ref) != n or not np.isfinite(ref).any():
             raise UserError(f"motions file {path_in}: no landing distances to choose from")
         index = int(np.nanargmin(np.abs(ref - near)))
@@ -276,9 +283,10 @@ def render(path_in, out, index: int | None = None, backend: str = "both", near: 
         raise UserError(f"index {index} is out of range: {path_in} holds {n} motions (0..{n - 1})")
     index %= n
     target = None
-    if "target" in data:
-        tg = np.asarray(data["target"], dtype=float).reshape(n, -1)
-        target = float(tg[index, 0])
+    if tg is not None:
+        target = float(tg.reshape(n, -1)[index, 0])
+        if not np.isfinite(target):
+            target = None
     backends = ["analytic", "mujoco"] if backend == "both" else [backend]
     throws = [throw_of(th[index], w[index], b, spec) for b in backends]
     with Scene(spec, situation, width, height) as sc:
@@ -340,29 +348,31 @@ def _write_video(out, frames):
 def _situation_of(args):
     """The situation to draw: --situation, else the one a search stored in the file, then any
     --behind-x-min / --front-x-max / --floor-min-height flags over it (None: nothing to draw)."""
+    keys = ("behind_x_min", "front_x_max", "floor_min_height")
     if args.situation:
         sit = load_situation(args.situation)
     else:
-        meta = fileio.load_npz(args.motions, "motions file").get("meta")
-        stored = meta.get("situation") if isinstance(meta, dict) else None
-        keys = ("behind_x_min", "front_x_max", "floor_min_height")
-        sit = (from_dict({k: stored[k] for k in keys if stored.get(k) is not None},
-                                   where=f"{args.motions}: the stored situation")
-               if isinstance(stored, dict) else Situation())
-    flags = {k: getattr(args, k) for k in ("behind_x_min", "front_x_max", "floor_min_height")
-             if getattr(args, k) is not None}
-    sit = dataclasses.replace(sit, **flags)
+        meta = fileio.load_npz(args.motions, "motions file").get("meta", {})
+        stored = meta.get("situation")
+        where = f"{args.motions}: the stored situation"
+        if stored is not None and not isinstance(stored, dict):
+            raise UserError(f"{where} must be a table of keys, got {type(stored).__name__}")
+        sit = from_dict({k: stored[k] for k in keys if stored.get(k) is not None}, where=where) if stored else Situation()
+    flags = {k: getattr(args, k) for k in keys if getattr(args, k) is not None}
+    if flags:  # through from_dict: the same checks as a file (walls crossing, ...)
+        d = {k: v for k, v in sit.to_dict().items() if v is not None}
+        sit = from_dict({**d, **flags}, where="the situation with the --behind-x-min / --front-x-max / "
+                                              "--floor-min-height flags")
     return sit if sit.has_geometry() else None
 
 
 def cmd_render(args):
+    fileio.check_output(args.out, inputs=[args.motions, path_of(args.situation) if args.situation else None])
     situation = _situation_of(args)
     s = render(args.motions, args.out, index=args.index, backend=args.backend, near=args.near,
                situation=situation)
     if args.json:
-        import json
-
-        print(json.dumps(s, indent=2))
+        print(fileio.json_text(s))
     else:
         lx = ", ".join(f"{k} {v:.3f} m" if v is not None else f"{k} no throw" for k, v in s["landing_x"].items())
         print(f"motion {s['index']}: {lx} -> {s['out']} ({s['frames']} frame{'s' if s['frames'] > 1 else ''})")
@@ -375,15 +385,15 @@ def register(sub):
     p.add_argument("motions", help="MOTIONS.npz (theta_init, weights; optional target, landing_x)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--index", type=int, help="motion index (default 0)")
-    g.add_argument("--near", type=float, metavar="X",
+    g.add_argument("--near", type=finite_float, metavar="X",
                    help="the motion nearest X m by the file's landing_x, else its target, else the analytic landing")
     p.add_argument("--backend", default="both", choices=("analytic", "mujoco", "both"))
     p.add_argument("--out", required=True, help="FILE.png, FILE.mp4 or FILE.gif")
     p.add_argument("--situation", metavar="NAME|PATH",
                    help="draw this situation's walls and floor limit (default: the one stored by "
                         "'throwing search' in the file, if any)")
-    p.add_argument("--behind-x-min", type=float, help="draw a wall at this x [m]")
-    p.add_argument("--front-x-max", type=float, help="draw a wall at this x [m]")
-    p.add_argument("--floor-min-height", type=float, help="draw a floor limit at this height [m]")
+    p.add_argument("--behind-x-min", type=finite_float, help="draw a wall at this x [m]")
+    p.add_argument("--front-x-max", type=finite_float, help="draw a wall at this x [m]")
+    p.add_argument("--floor-min-height", type=finite_float, help="draw a floor limit at this height [m]")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(func=cmd_render)

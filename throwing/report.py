@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from . import fileio
-from .errors import UserError, seed_arg
+from .errors import UserError, finite_float, integer, seed_arg
 
 PAPER = {
     "dataset_size": 282_500,
@@ -597,7 +597,7 @@ def diversity_sheet(out, target=1.1, n=6, seed=0, checkpoint=None, allow_extrapo
 
     from . import render
 
-    out = fileio.check_writable(out)
+    out = fileio.check_output(out, inputs=[checkpoint], what="--out")
     if out.suffix.lower() != ".png":
         raise UserError(f"--out must be a .png file, got {out.name}")
     gen = load_generator(checkpoint)
@@ -650,8 +650,8 @@ def register(sub):
     p = sub.add_parser("diversity-sheet", help="render several latent samples for one target",
                        description="Render N generated throws for the same target (different z) into one PNG.")
     p.add_argument("--out", required=True, help="output PNG")
-    p.add_argument("--target", type=float, default=1.1, help="target [m] (default 1.1)")
-    p.add_argument("--n", type=int, default=6, help="number of samples, even (default 6)")
+    p.add_argument("--target", type=finite_float, default=1.1, help="target [m] (default 1.1)")
+    p.add_argument("--n", type=integer(2, 1000), default=6, help="number of samples, even (default 6)")
     p.add_argument("--seed", type=seed_arg, default=0, help="seed of the latent samples (default 0)")
     p.add_argument("--checkpoint", default=None, help="generator RUN_DIR (default: the shipped one)")
     p.add_argument("--allow-extrapolation", action="store_true",

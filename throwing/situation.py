@@ -172,10 +172,16 @@ def battery_names() -> list[str]:
     return sorted(f"{BATTERY_DIR.name}/{p.stem}" for p in BATTERY_DIR.glob("*.toml"))
 
 
+def path_of(name_or_path) -> Path:
+    """The TOML file of a built-in name (e.g. 'l1' or 'battery/front_040'), else the path itself."""
+    s = str(name_or_path)
+    return BUILTIN_DIR / f"{s}.toml" if s in builtin_names() + battery_names() else Path(s)
+
+
 def load(name_or_path) -> Situation:
     """A built-in situation by name (e.g. 'l1' or 'battery/front_040') or a TOML file by path."""
     s = str(name_or_path)
-    path = BUILTIN_DIR / f"{s}.toml" if s in builtin_names() + battery_names() else Path(s)
+    path = path_of(s)
     if not path.exists():
         raise UserError(f"situation '{s}' is neither a built-in ({', '.join(builtin_names())}, "
                         f"battery/NAME) nor a file")

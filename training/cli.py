@@ -10,11 +10,15 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
-import json
+import shutil
 
-from throwing.errors import UserError, seed_arg
+from throwing import fileio
+from throwing.errors import UserError, number, positive_int, seed_arg
 
-from .generators import FAMILIES
+from .generators import FAMILIES, STATE_FILE
+
+#: Largest --epochs (far beyond any run; keeps the step count finite).
+MAX_EPOCHS = 1e6
 
 #: The config `throwing train` uses without --config: the recipe of the default generator.
 DEFAULT_TRAIN_CONFIG = "flow"
@@ -44,15 +48,19 @@ def cmd_train(args):
         raise UserError(f"config '{name}' belongs to family '{family}', not '{args.family}'")
     config = dataclasses.replace(mod.CONFIGS[name], seed=args.seed)
     if args.epochs is not None:
-        if not args.epochs > 0:
-            raise UserError(f"--epochs must be positive, got {args.epochs}")
         config = dataclasses.replace(config, epochs=args.epochs)
-    if args.max_steps is not None and args.max_steps <= 0:
-        raise UserError(f"--max-steps must be positive, got {args.max_steps}")
-    summary = mod.train(args.data, args.out, config, resume=args.resume, device=args.device,
-                        progress=not args.quiet, max_steps=args.max_steps)
+    run_dir = fileio.check_output_dir(args.out, inputs=[args.data], what="--out")
+    fresh = not run_dir.exists()
+    try:
+        summary = mod.train(args.data, run_dir, config, resume=args.resume, device=args.device,
+                            progress=not args.quiet, max_steps=args.max_steps)
+    except BaseException:
+        # A run that stopped before its first checkpoint leaves nothing to resume: no half-made RUN_DIR.
+        if fresh and run_dir.is_dir() and not (run_dir / STATE_FILE).exists():
+            shutil.rmtree(run_dir, ignore_errors=True)
+        raise
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(fileio.json_text(summary))
     else:
         line = (f"{family} {name}: {summary['steps']}/{summary['total_steps']} steps in "
                 f"{summary['seconds']:.0f} s -> {args.out}")
@@ -78,8 +86,9 @@ def register(sub):
     p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
     p.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR from its last checkpoint")
     p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
-    p.add_argument("--epochs", type=float, default=None, help="override the config's epochs")
-    p.add_argument("--max-steps", type=int, default=None, help="stop (resumably) after this many steps")
+    p.add_argument("--epochs", type=number(0, MAX_EPOCHS, lo_open=True), default=None,
+                   help="override the config's epochs (> 0)")
+    p.add_argument("--max-steps", type=positive_int, default=None, help="stop (resumably) after this many steps")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(func=cmd_train)

@@ -25,7 +25,6 @@ generated ones with targets uniform in that bin. See :func:`prdc`.
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -33,7 +32,7 @@ import numpy as np
 
 from search.situations import cell_id, select_cells
 from throwing import analytic, fileio
-from throwing.errors import UserError, positive_float, seed_arg
+from throwing.errors import UserError, positive_float, positive_int, refine_steps_arg, seed_arg
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 #: A throw counts for a target D when it lands within this distance of D [m].
@@ -388,10 +387,7 @@ def cmd_coverage(args):
         raise UserError(f"--n must be positive, got {args.n}")
     out_dir = None if args.out_dir is None else Path(args.out_dir)
     if out_dir is not None:
-        if out_dir.exists() and not out_dir.is_dir():
-            raise UserError(f"--out-dir {out_dir} is not a directory")
-        if not out_dir.parent.is_dir():
-            raise UserError(f"output directory {out_dir.parent} does not exist")
+        fileio.check_output_dir(out_dir, inputs=[args.data], what="--out-dir", names=("coverage.json", "coverage.png"))
     set_threads()
     cells = select_cells(args.cells)  # bad names -> exit 2 before any work
     load_reference(args.data)  # likewise a missing or bad dataset (it is read again below)
@@ -409,7 +405,7 @@ def cmd_coverage(args):
         plot(result, out_dir / "coverage.png")
         fileio.save_json(out_dir / "coverage.json", result)
     if args.json:
-        print(json.dumps(result, indent=2))
+        print(fileio.json_text(result))
     else:
         print(table(result))
         print(f"{time.perf_counter() - t0:.0f} s" + (f" -> {out_dir}/coverage.json, coverage.png" if out_dir else ""))
@@ -424,13 +420,13 @@ def register(sub):
                                    "density / coverage per target bin.")
     p.add_argument("--checkpoint", action="append", default=None, metavar="NAME|RUN_DIR",
                    help="a generator (repeatable; default: every shipped generator present)")
-    p.add_argument("--refine-steps", type=int, nargs="+", default=[0], metavar="N",
+    p.add_argument("--refine-steps", type=refine_steps_arg, nargs="+", default=[0], metavar="N",
                    help="landing-refinement steps; several values evaluate each generator with each (default 0)")
     p.add_argument("--temperature", type=positive_float, default=None,
                    help="flow only: scale of the base sample instead of each checkpoint's own")
     p.add_argument("--data", default=str(DEFAULT_DATA),
                    help=f"reference (held-out) dataset (default {DEFAULT_DATA}, from 'make data-heldout')")
-    p.add_argument("--n", type=int, default=N_SAMPLES, help=f"generated motions per cell (default {N_SAMPLES})")
+    p.add_argument("--n", type=positive_int, default=N_SAMPLES, help=f"generated motions per cell (default {N_SAMPLES})")
     p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
     p.add_argument("--cells", nargs="+", default=None, metavar="CELL",
                    help="only these cells (NAME@D, e.g. l2@0.90) or situations (all their targets)")

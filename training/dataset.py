@@ -437,10 +437,16 @@ def load_dataset(path, spec: TaskSpec = DEFAULT_SPEC):
     if meta.get("spec_fingerprint") != spec.fingerprint():
         raise UserError(f"dataset file {path} was made for another task spec "
                         f"({meta.get('spec_fingerprint')} != {spec.fingerprint()})")
-    th, w = fileio.check_motions(d["theta_init"], d["weights"], spec, where=f"dataset file {path}")
-    x = np.asarray(d["landing_x"], dtype=np.float64)
-    if x.shape != (len(th),) or not np.isfinite(x).all():
-        raise UserError(f"dataset file {path}: 'landing_x' must be finite with shape ({len(th)},)")
+    where = f"dataset file {path}"
+    th, w = fileio.check_motions(d["theta_init"], d["weights"], spec, where=where)
+    try:
+        x = fileio.array(d, "landing_x", where, (len(th),))
+    except UserError as e:
+        raise UserError(f"{e} ('landing_x' must be finite with shape ({len(th)},))") from None
+    lo, hi = spec.target_range
+    if len(x) and not ((x >= lo - 1e-9) & (x <= hi + 1e-9)).all():
+        raise UserError(f"{where}: 'landing_x' leaves the target range [{lo}, {hi}] m "
+                        f"(from {x.min():.3g} to {x.max():.3g} m): not a dataset of valid throws")
     return th, w, x, meta
 
 

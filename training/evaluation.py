@@ -8,13 +8,12 @@ for one target. It knows nothing of the family: it uses :mod:`training.generator
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
 
 import numpy as np
 
 from throwing import fileio
-from throwing.errors import UserError, positive_float, seed_arg
+from throwing.backends import check_batch
+from throwing.errors import UserError, finite_float, positive_float, positive_int, refine_steps_arg, seed_arg
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 from .generators import check_targets, load_generator, sample_inputs
@@ -26,7 +25,8 @@ def generate(checkpoint, n, out, target=None, target_range=None, seed=0, allow_e
         raise UserError(f"--n must be positive, got {n}")
     if target_range is not None and not target_range[0] <= target_range[1]:
         raise UserError(f"--target-range A B needs A <= B, got {target_range}")
-    out = fileio.check_writable(out)
+    out = fileio.check_output(out, inputs=[checkpoint])
+    fileio.check_memory(n * BYTES_PER_GENERATED, f"generating {n:,} motions")
     gen = load_generator(checkpoint, device)
     if target is not None:
         check_targets([target], gen, allow_extrapolation)
@@ -39,6 +39,10 @@ def generate(checkpoint, n, out, target=None, target_range=None, seed=0, allow_e
     fileio.save_npz(out, meta=meta, theta_init=th, weights=w, target=t, z=z)
     return out
 
+
+#: Bytes per generated motion: z, target, the network's float32 output and its float64 copies
+#: (the network itself runs in batches of 65,536), rounded up.
+BYTES_PER_GENERATED = 1024
 
 #: A throw "drops the ball" (the paper's failure case) when it never releases, or lands short of
 #: the target by more than this fraction of the target (released far too early).
@@ -75,12 +79,14 @@ def evaluate(checkpoint=None, n=1000, backend="analytic", seed=0, out_dir=None, 
     if n <= 0:
         raise UserError(f"--n must be positive, got {n}")
     simulate = get_backend(backend)
+    name = "evaluation.json" if backend == "analytic" else f"evaluation_{backend}.json"
+    if refine_steps:
+        name = name.replace(".json", f"_refine{refine_steps}.json")
     if out_dir is not None:
-        out_dir = Path(out_dir)
-        if out_dir.exists() and not out_dir.is_dir():
-            raise UserError(f"--out-dir {out_dir} is not a directory")
-        if not out_dir.parent.is_dir():
-            raise UserError(f"output directory {out_dir.parent} does not exist")
+        out_dir = fileio.check_output_dir(out_dir, inputs=[checkpoint], what="--out-dir",
+                                          names=[name, name.replace(".json", ".png")])
+    fileio.check_memory(n * BYTES_PER_GENERATED, f"generating {n:,} motions")
+    check_batch(n)
     gen = load_generator(checkpoint, device, spec, refine_steps=refine_steps, temperature=temperature)
     z, t = sample_inputs(n, gen.latent_dim, target_range=gen.target_range, seed=seed)
     th, w = gen.generate(z, t)
@@ -123,9 +129,6 @@ def evaluate(checkpoint=None, n=1000, backend="analytic", seed=0, out_dir=None, 
     result["refine_steps"] = int(refine_steps)
     if out_dir is not None:
         out_dir.mkdir(exist_ok=True)
-        name = "evaluation.json" if backend == "analytic" else f"evaluation_{backend}.json"
-        if refine_steps:
-            name = name.replace(".json", f"_refine{refine_steps}.json")
         fileio.save_json(out_dir / name, result)
         plot_accuracy(out_dir / (name.replace(".json", ".png")), t, xl, released, valid, result)
         result["out"] = str(out_dir / name)
@@ -167,7 +170,7 @@ def cmd_evaluate(args):
     r = evaluate(args.checkpoint, n=args.n, backend=args.backend, seed=args.seed, out_dir=args.out_dir,
                  device=args.device, refine_steps=args.refine_steps, temperature=args.temperature)
     if args.json:
-        print(json.dumps(r, indent=2))
+        print(fileio.json_text(r))
     else:
         d = r["diversity"]
         print(f"{r['n']} motions on {r['backend']}: mean error {r['mean_error_pct']:.2f} % "
@@ -181,10 +184,10 @@ def register(sub):
                        description="Generate N motions (theta_init, weights, target, z) for a target or a "
                                    "range of targets, z ~ U[-1, 1]^d.")
     p.add_argument("--checkpoint", default=None, help="RUN_DIR or generator.pt (default: the shipped generator)")
-    p.add_argument("--n", type=int, required=True, help="number of motions")
+    p.add_argument("--n", type=positive_int, required=True, help="number of motions")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--target", type=float, default=None, help="one target distance D [m]")
-    g.add_argument("--target-range", type=float, nargs=2, metavar=("A", "B"), default=None,
+    g.add_argument("--target", type=finite_float, default=None, help="one target distance D [m]")
+    g.add_argument("--target-range", type=finite_float, nargs=2, metavar=("A", "B"), default=None,
                    help="targets uniform in [A, B] [m]")
     p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
     p.add_argument("--out", required=True, help="output MOTIONS.npz")
@@ -197,13 +200,13 @@ def register(sub):
                        description="Generate motions for targets uniform over the target range and "
                                    "simulate them: mean error, valid and drop fractions, diversity, a PNG.")
     p.add_argument("--checkpoint", default=None, help="RUN_DIR or generator.pt (default: the shipped generator)")
-    p.add_argument("--n", type=int, default=1000, help="number of motions (default 1000, as the paper)")
+    p.add_argument("--n", type=positive_int, default=1000, help="number of motions (default 1000, as the paper)")
     p.add_argument("--backend", default="analytic", help="analytic (default) or mujoco")
     p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
     p.add_argument("--out-dir", default=None, help="write evaluation[_BACKEND][_refineN].json and .png here")
     p.add_argument("--temperature", type=positive_float, default=None,
                    help="flow only: scale of the base sample instead of the checkpoint's own")
-    p.add_argument("--refine-steps", type=int, default=0,
+    p.add_argument("--refine-steps", type=refine_steps_arg, default=0,
                    help="beyond the paper: Gauss-Newton landing refinement steps on each generated motion "
                         "(default 0 = the paper)")
     p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
