@@ -211,7 +211,7 @@ def test_api_bad_input(data):
 @pytest.mark.parametrize("args, needle", [
     (["--data", "{tmp}/none.npz"], "make data-heldout"),
     (["--data", "{data}", "--checkpoint", "{tmp}/nosuch"], "does not exist"),
-    (["--data", "{data}", "--n", "0"], "--n must be positive"),
+    (["--data", "{data}", "--n", "0"], "--n: must be positive"),
     (["--data", "{data}", "--cells", "nosuch@1.00"], "unknown cell"),
     (["--data", "{data}", "--refine-steps", "-1"], "refine-steps"),
 ])

@@ -77,6 +77,30 @@ def test_data_more_workers_than_cores_does_not_hang(tmp_path):
     assert len(np.load(out)["landing_x"]) == 48
 
 
+def _big_result(i):
+    time.sleep(0.3)
+    return b"x" * (8 << 20)  # far more than a pipe holds: the sender blocks until someone reads
+
+
+def test_worker_pool_closes_while_workers_are_blocked_sending():
+    """multiprocessing.Pool.terminate() hung in 1 of 3 tries of this (8 workers, 8 MB results, one
+    read): a worker blocked writing holds the queue's lock that terminate() needs. _Workers kills."""
+    import threading
+
+    from training.dataset import _Workers
+
+    for _ in range(2):
+        pool = _Workers(8, fn=_big_result)
+        for c in range(16):
+            pool.submit(c, c)
+        assert len(pool.result(0)) == 8 << 20
+        t = threading.Thread(target=pool.close, daemon=True)
+        t.start()
+        t.join(60)
+        assert not t.is_alive(), "closing the worker pool hung"
+        assert all(p.exitcode is not None for p in pool.procs)
+
+
 def test_workers_must_be_positive(tmp_path):
     _bad("data", "--size", 48, "--workers", -1, "--out", tmp_path / "d.npz", message="--workers")
     _bad("data", "--size", 48, "--workers", 0, "--out", tmp_path / "d.npz", message="--workers")

@@ -33,13 +33,16 @@ SEED_MAX = (2**32 - 1 - MAX_RESTARTS - 1) // 1000
 COUNT_MAX = 10**12
 
 
-def _fmt_bound(lo, hi, lo_open, hi_open):
-    parts = []
-    if lo is not None:
-        parts.append(f"{'>' if lo_open else '>='} {lo:g}")
-    if hi is not None:
-        parts.append(f"{'<' if hi_open else '<='} {hi:g}")
-    return " and ".join(parts)
+def _bound_error(v, lo, hi, lo_open=False, hi_open=False) -> str | None:
+    """Why v is outside the bounds ('must be positive', 'must be <= 100', ...), or None."""
+    fmt = lambda b: str(b) if isinstance(b, int) else f"{b:g}"
+    if lo is not None and (v <= lo if lo_open else v < lo):
+        if lo == 0 and lo_open or lo == 1 and isinstance(lo, int) and isinstance(v, int):
+            return "must be positive"
+        return f"must be {'>' if lo_open else '>='} {fmt(lo)}"
+    if hi is not None and (v >= hi if hi_open else v > hi):
+        return f"must be {'<' if hi_open else '<='} {fmt(hi)}"
+    return None
 
 
 def check_number(value, what="value", lo=None, hi=None, lo_open=False, hi_open=False) -> float:
@@ -59,9 +62,9 @@ def check_number(value, what="value", lo=None, hi=None, lo_open=False, hi_open=F
         raise UserError(f"{what} must be a finite number, got {value}") from None
     if not math.isfinite(v):
         raise UserError(f"{what} must be a finite number, got {value}")
-    if ((lo is not None and (v <= lo if lo_open else v < lo))
-            or (hi is not None and (v >= hi if hi_open else v > hi))):
-        raise UserError(f"{what} must be {_fmt_bound(lo, hi, lo_open, hi_open)}, got {value}")
+    why = _bound_error(v, lo, hi, lo_open, hi_open)
+    if why:
+        raise UserError(f"{what} {why}, got {value}")
     return v
 
 
@@ -72,8 +75,9 @@ def check_integer(value, what="value", lo=None, hi=None) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise UserError(f"{what} must be an integer, got {type(value).__name__}")
     v = int(value)
-    if (lo is not None and v < lo) or (hi is not None and v > hi):
-        raise UserError(f"{what} must be {_fmt_bound(lo, hi, False, False)}, got {v}")
+    why = _bound_error(v, lo, hi)
+    if why:
+        raise UserError(f"{what} {why}, got {v}")
     return v
 
 
@@ -93,7 +97,7 @@ def number(lo=None, hi=None, lo_open=False, hi_open=False):
         try:
             return check_number(value, "it", lo, hi, lo_open, hi_open)
         except UserError as e:
-            raise argparse.ArgumentTypeError(f"{str(e).removeprefix('it ')} (got '{text}')") from None
+            raise argparse.ArgumentTypeError(str(e).removeprefix('it ')) from None
 
     parse.__name__ = "number"
     return parse

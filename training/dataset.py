@@ -96,7 +96,7 @@ def _worker_init():
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
 
 
-def _worker_loop(tasks, results, parent):
+def _worker_loop(tasks, results, parent, fn):
     _worker_init()
     while True:
         try:
@@ -108,7 +108,7 @@ def _worker_loop(tasks, results, parent):
         if item is None:
             return
         c, args = item
-        results.put((c, screen_chunk(args)))
+        results.put((c, fn(args)))
 
 
 class _Workers:
@@ -117,10 +117,10 @@ class _Workers:
     sending a large result nobody reads, issue 11), :meth:`close` kills the workers and never
     waits on them; a worker that dies is reported instead of waited for."""
 
-    def __init__(self, n):
+    def __init__(self, n, fn=screen_chunk):
         ctx = mp.get_context("spawn")
         self.tasks, self.results, self.buffer = ctx.Queue(), ctx.Queue(), {}
-        self.procs = [ctx.Process(target=_worker_loop, args=(self.tasks, self.results, os.getpid()), daemon=True)
+        self.procs = [ctx.Process(target=_worker_loop, args=(self.tasks, self.results, os.getpid(), fn), daemon=True)
                       for _ in range(n)]
         for p in self.procs:
             p.start()
