@@ -181,3 +181,17 @@ def test_npz_with_lying_headers(shape, descr, payload):
         z.writestr("theta_init.npy", _npy(shape, descr, payload))
         z.writestr("weights.npy", _npy((1, 3, 10), "<f8", b"\0" * 240))
     _load_all(path)
+
+
+# ------------------------------------------------------------------ output paths
+@SETTINGS
+@given(st.text(max_size=300))
+def test_output_paths(name):
+    d = _tmpdir()
+    for check in (fileio.check_output, fileio.check_output_dir):
+        try:
+            p = check(d / name.lstrip("/").replace("..", "_") if name else name)
+        except UserError as e:
+            assert str(e)
+        else:
+            assert isinstance(p, Path)

@@ -229,8 +229,8 @@ def test_target_outside_generator_range(standin):
 
 # ------------------------------------------------------------------ the command line
 def test_cli_budget_exhausted_exit_1_writes_best(tmp_path, capsys):
-    sit = tmp_path / "impossible.toml"
-    sit.write_text("floor_min_height = 5.0\n")
+    sit = tmp_path / "hard.toml"
+    sit.write_text("floor_min_height = 1.19\n")  # the elbow reaches 1.2 m at most: hard, not impossible on its face
     out = tmp_path / "m.npz"
     rc = cli.main(["search", "--situation", str(sit), "--target", "1.0", "--space", "action",
                    "--max-updates", "3", "--out", str(out), "--json", "--quiet"])

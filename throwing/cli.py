@@ -122,7 +122,10 @@ def _sigterm(signum, frame):
 
 def main(argv=None):
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # --help (0) or a usage / argument-type error (2, one line already printed)
+        return e.code if isinstance(e.code, int) else 2
     old = signal.signal(signal.SIGTERM, _sigterm)
     try:
         import numpy as np

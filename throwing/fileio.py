@@ -109,11 +109,17 @@ def _same_file(a, b) -> bool:
         return False
 
 
+def _plain_path(path, what) -> Path:
+    if "\0" in str(path) or not str(path):
+        raise UserError(f"{what} path {str(path)!r} is not a usable file name")
+    return Path(path)
+
+
 def check_output(path, inputs=(), what="output", extra_suffixes=()) -> Path:
     """The one output-path check, before any work; returns the path to write (a symlink resolved
     to its target). `inputs`: the command's input paths (None entries are skipped);
     `extra_suffixes`: files the command also writes beside the output (e.g. '.partial.npz')."""
-    path = Path(path)
+    path = _plain_path(path, what)
     real = Path(os.path.realpath(path))
     for inp in inputs:
         if inp is not None and _same_file(real, inp):
@@ -146,7 +152,7 @@ def check_output_dir(path, inputs=(), what="output", names=()) -> Path:
     """The output check for a folder (--out-dir, RUN_DIR): an existing directory, or a new one in an
     existing directory; either way writable; the files `names` it will hold pass
     :func:`check_output` (against `inputs` too). Creates nothing."""
-    path = Path(path)
+    path = _plain_path(path, what)
     for name in names:
         if len(os.fsencode(name)) > _name_max(path if path.is_dir() else path.parent):
             raise UserError(f"{what} name {name[:40]}... is too long")

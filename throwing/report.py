@@ -429,7 +429,7 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
     """Write the report from the stage outputs under `inputs`; returns its path."""
     inputs, out = Path(inputs), Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fileio.check_writable(out)
+    fileio.check_output(out, inputs=[data, data_paper], what="--out")
     fig_dir = out.parent / figures
     fig_dir.mkdir(parents=True, exist_ok=True)
     doc = _Doc(fig_dir, figures)
