@@ -370,13 +370,13 @@ def test_render_bad_file_contents(tmp_path):
 
 
 def test_seeds_and_epochs_bounded(tmp_path):
-    data = _motions_file(tmp_path / "d.npz")
+    data = _dataset_file(tmp_path / "d.npz", size=256)  # one batch of flow-quick: the old code got as far as RUN_DIR
     _bad("search", "--situation", "l1", "--target", 1.0, "--seed", SEED_MAX + 1, "--out", tmp_path / "s.npz",
          message="--seed")
-    for args in (["--seed", str(2**64)], ["--epochs", "nan"], ["--epochs", "inf"], ["--epochs", "-1"],
-                 ["--max-steps", "0"]):
+    for args in (["--seed", str(2**64)], ["--epochs", "nan"], ["--epochs", "inf"], ["--epochs", "1e300"],
+                 ["--epochs", "-1"], ["--max-steps", "0"]):
         run = tmp_path / "run"
-        _bad("train", "--data", data, "--out", run, *args)
+        _bad("train", "--data", data, "--out", run, "--config", "flow-quick", *args)
         assert not run.exists()
 
 
@@ -391,11 +391,26 @@ def test_largest_seed_works_for_search(tmp_path):
         engine.search(situation.load("l1"), 1.0, space="action", seed=SEED_MAX + 1, max_updates=1, popsize=4)
 
 
-def test_train_leaves_no_half_made_run_dir(tmp_path):
-    data = _motions_file(tmp_path / "d.npz")  # not a dataset: refused, and no RUN_DIR made
+def test_train_leaves_no_half_made_run_dir(tmp_path, monkeypatch, capsys):
+    from pathlib import Path
+
+    from throwing import cli
+    from training import flow
+
+    data = _dataset_file(tmp_path / "d.npz")
     run = tmp_path / "run"
-    _bad("train", "--data", data, "--out", run, message="dataset")
+
+    def fails_after_starting(data_path, run_dir, *a, **k):
+        Path(run_dir).mkdir(exist_ok=True)
+        (Path(run_dir) / "config.json").write_text("{}")
+        raise UserError("something went wrong before the first checkpoint")
+
+    monkeypatch.setattr(flow, "train", fails_after_starting)
+    assert cli.main(["train", "--data", str(data), "--out", str(run), "--config", "flow-quick"]) == 2
     assert not run.exists()
+    run.mkdir()  # an existing RUN_DIR is never removed
+    assert cli.main(["train", "--data", str(data), "--out", str(run), "--config", "flow-quick"]) == 2
+    assert run.exists()
 
 
 def test_state_holding_a_list_is_refused(tmp_path):
@@ -407,10 +422,10 @@ def test_state_holding_a_list_is_refused(tmp_path):
         runs.load_state(tmp_path / "state.pt")
 
 
-def _dataset_file(path, **change):
+def _dataset_file(path, size=24, **change):
     from training import dataset
 
-    dataset.generate(_small(size=24), path, workers=1, progress=False)
+    dataset.generate(_small(size=size), path, workers=1, progress=False)
     d = dict(np.load(path))
     d.update(change)
     np.savez(path, **d)
