@@ -90,7 +90,8 @@ def test_situation_from_dict(d):
 toml_values = (st.integers(-10**18, 10**18).map(str) | st.floats(allow_nan=True, allow_infinity=True).map(
     lambda f: "nan" if f != f else ("inf" if f == math.inf else "-inf" if f == -math.inf else repr(f)))
     | st.text(max_size=6).map(json.dumps) | st.sampled_from(["true", "[1, 2, 3]", "[0.5, 0.5, 0.5]", "[]", "{a = 1}",
-                                                             "[1e-300, 1e-300, 1e-300]", "1979-05-27", '"x"']))
+                                                             "[1e-300, 1e-300, 1e-300]", "1979-05-27", '"x"',
+                                                             "[" * 3000 + "]" * 3000]))
 
 
 @SETTINGS

@@ -126,7 +126,10 @@ def main(argv=None):
         args = parser.parse_args(argv)
     except SystemExit as e:  # --help (0) or a usage / argument-type error (2, one line already printed)
         return e.code if isinstance(e.code, int) else 2
-    old = signal.signal(signal.SIGTERM, _sigterm)
+    import threading
+
+    main_thread = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGTERM, _sigterm) if main_thread else None
     try:
         import numpy as np
 
@@ -139,7 +142,8 @@ def main(argv=None):
         print(f"throwing {args.command}: interrupted", file=sys.stderr)
         return 130
     finally:
-        signal.signal(signal.SIGTERM, old)
+        if main_thread:
+            signal.signal(signal.SIGTERM, old)
 
 
 if __name__ == "__main__":

@@ -133,7 +133,8 @@ def check_output(path, inputs=(), what="output", extra_suffixes=()) -> Path:
                             "choose another path")
     parent = real.parent
     if not parent.is_dir():
-        raise UserError(f"{what} directory {path.parent} does not exist")
+        link = f" (where the symlink {path} points)" if os.path.islink(path) else ""
+        raise UserError(f"{what} directory {parent if link else path.parent}{link} does not exist")
     limit = _name_max(parent)
     for name in [real.name] + [real.name + s for s in extra_suffixes]:
         if len(os.fsencode(name)) > limit:

@@ -190,6 +190,8 @@ def load(name_or_path) -> Situation:
             d = tomllib.load(f)
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise UserError(f"situation file {path} is not valid TOML: {e}") from None
+    except RecursionError:
+        raise UserError(f"situation file {path} is nested too deeply to be a situation") from None
     except OSError as e:
         raise UserError(f"situation file {path} cannot be read: {e.strerror}") from None
     d.setdefault("name", path.stem)

@@ -157,6 +157,11 @@ def _held_signals(reraise=True):
     """Hold SIGINT / SIGTERM for the duration (a save, a state update); one that arrived meanwhile is
     raised as KeyboardInterrupt at the end (or dropped, with reraise=False, when already stopping).
     Handlers, not a signal mask: a mask would miss signals delivered to the helper threads."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():  # signals only reach the main thread
+        yield
+        return
     got = []
     old = {s: signal.signal(s, lambda signum, frame: got.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -316,12 +321,16 @@ def generate(config: DataConfig, out, workers: int | None = None, spec: TaskSpec
                         f"a dataset of {config.size:,} motions with {workers} workers")
     out = fileio.check_output(out, extra_suffixes=(".partial.npz", ".lock"))
     partial = out.with_name(out.name + ".partial.npz")
-    old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+    import threading
+
+    main = threading.current_thread() is threading.main_thread()
+    old_term = signal.signal(signal.SIGTERM, _raise_interrupt) if main else None
     try:
         with fileio.output_lock(out):
             return _generate(config, out, partial, workers, spec, progress)
     finally:
-        signal.signal(signal.SIGTERM, old_term)
+        if main:
+            signal.signal(signal.SIGTERM, old_term)
 
 
 def _generate(config, out, partial, workers, spec, progress):
