@@ -101,6 +101,59 @@ def test_worker_pool_closes_while_workers_are_blocked_sending():
         assert all(p.exitcode is not None for p in pool.procs)
 
 
+def _children(pid):
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(d))
+            except (OSError, IndexError, ValueError):
+                pass
+    return out
+
+
+def _alive(pids):
+    alive = []
+    for p in pids:
+        try:
+            with open(f"/proc/{p}/stat") as f:
+                if f.read().rsplit(")", 1)[1].split()[0] != "Z":
+                    alive.append(p)
+        except OSError:
+            pass
+    return alive
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="needs /proc")
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_data_leaves_no_orphan_workers(tmp_path, sig):
+    out = tmp_path / "d.npz"
+    p = subprocess.Popen([sys.executable, "-m", "throwing", "data", "--size", "200000", "--workers", "2", "--quiet",
+                          "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    kids = []
+    for _ in range(300):
+        kids = _children(p.pid)
+        if len(kids) >= 2 and out.with_name(out.name + ".lock").exists():
+            break
+        time.sleep(0.1)
+    time.sleep(1.0)
+    kids = _children(p.pid)
+    assert kids, "no worker processes seen"
+    p.send_signal(sig)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == (130 if sig == signal.SIGTERM else -signal.SIGKILL), err
+    for _ in range(100):
+        if not _alive(kids):
+            break
+        time.sleep(0.1)
+    left = _alive(kids)
+    for k in left:
+        os.kill(k, signal.SIGKILL)
+    assert not left, f"orphaned workers after {sig.name}"
+
+
 def test_workers_must_be_positive(tmp_path):
     _bad("data", "--size", 48, "--workers", -1, "--out", tmp_path / "d.npz", message="--workers")
     _bad("data", "--size", 48, "--workers", 0, "--out", tmp_path / "d.npz", message="--workers")

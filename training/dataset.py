@@ -96,16 +96,25 @@ def _worker_init():
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
 
 
+def _die_with_parent():
+    """Linux: have the kernel kill this worker when its parent dies (even by kill -9)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux: the getppid checks below still apply
+        pass
+
+
 def _worker_loop(tasks, results, parent, fn):
     _worker_init()
-    while True:
+    _die_with_parent()
+    while os.getppid() == parent:  # else the parent was killed: do not linger as an orphan
         try:
             item = tasks.get(timeout=1.0)
         except queue.Empty:
-            if os.getppid() != parent:  # the parent was killed: do not linger as an orphan
-                return
             continue
-        if item is None:
+        if item is None or os.getppid() != parent:
             return
         c, args = item
         results.put((c, fn(args)))
