@@ -4,6 +4,7 @@ and the argument types raises a UserError naming the problem, never another exce
 import argparse
 import json
 import math
+import os
 import tempfile
 import zipfile
 from pathlib import Path
@@ -17,7 +18,10 @@ from hypothesis.extra import numpy as hnp
 from throwing import errors, fileio, situation
 from throwing.errors import SEED_MAX, UserError
 
-SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# Fixed examples by default (a CI run is repeatable); THROWING_HYPOTHESIS_EXAMPLES=N explores N random ones.
+_EXPLORE = int(os.environ.get("THROWING_HYPOTHESIS_EXAMPLES", "0"))
+SETTINGS = settings(max_examples=_EXPLORE or 60, derandomize=not _EXPLORE, deadline=None, database=None,
+                    suppress_health_check=[HealthCheck.too_slow])
 FIELDS = [f for f in situation.Situation.__dataclass_fields__]
 
 json_scalars = (st.none() | st.booleans() | st.integers(-10**30, 10**30) | st.floats(allow_nan=True, allow_infinity=True)

@@ -286,6 +286,10 @@ def save_json(path, obj):
 
 
 # ------------------------------------------------------------------ the npz loader
+#: What reading a damaged zip or .npy member can raise (zipfile: NotImplementedError for an unknown
+#: compression or version, RuntimeError for an encrypted member).
+_READ_ERRORS = (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error, SyntaxError, TypeError, KeyError,
+                NotImplementedError, RuntimeError, OverflowError, MemoryError)
 def _read_header(f):
     version = np.lib.format.read_magic(f)
     if version == (1, 0):
@@ -308,7 +312,7 @@ def _check_members(path, what):
                 with z.open(info) as f:
                     shape, _, dtype = _read_header(f)
                     header = f.tell()
-            except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error, SyntaxError, TypeError) as e:
+            except _READ_ERRORS as e:
                 raise UserError(f"{what} {path}: array '{key}' is corrupt ({e.__class__.__name__})") from None
             if dtype.hasobject:
                 raise UserError(f"{what} {path}: array '{key}' holds Python objects (never loaded: a pickle "
@@ -346,7 +350,7 @@ def load_npz(path, what="file") -> dict:
             data = {k: f[k] for k in f.files}
     except UserError:
         raise
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError, zlib.error, KeyError, MemoryError) as e:
+    except _READ_ERRORS as e:
         raise UserError(f"{what} {path} is not a readable .npz file ({e.__class__.__name__})") from None
     if "meta" in data:
         m = data["meta"]

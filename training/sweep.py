@@ -8,11 +8,10 @@ satisfy the paper's situations l1 / l2. The evidence behind the spec's defaults.
 from __future__ import annotations
 
 import argparse
-import json
 
 import numpy as np
 
-from throwing import analytic
+from throwing import analytic, fileio
 from throwing.spec import DEFAULT_SPEC
 
 from .dataset import sample_candidates, situation_shares
@@ -75,7 +74,7 @@ def main(argv=None):
                 print(f"h={h:.1f} m  w=[-{a}, {a})  valid {r['valid_rate']:.2e}  last 5 cm {r['rate_last_5cm']:.2e}"
                       f"  l1 {r['share_l1']:.3f}  l2 {r['share_l2']:.3f}", flush=True)
     if args.json:
-        print(json.dumps(rows, indent=2))
+        print(fileio.json_text(rows))
 
 
 if __name__ == "__main__":
