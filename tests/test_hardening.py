@@ -83,8 +83,8 @@ def _big_result(i):
 
 
 def test_worker_pool_closes_while_workers_are_blocked_sending():
-    """multiprocessing.Pool.terminate() hung in 1 of 3 tries of this (8 workers, 8 MB results, one
-    read): a worker blocked writing holds the queue's lock that terminate() needs. _Workers kills."""
+    """multiprocessing.Pool.terminate() can hang on this load (8 workers, 8 MB results, one read): a
+    worker blocked writing holds the queue's lock that terminate() needs. _Workers kills instead."""
     import threading
 
     from training.dataset import _Workers
