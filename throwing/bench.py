@@ -7,7 +7,6 @@ even on a noisy shared machine. Goals are checked here, never in timed tests.
 
 from __future__ import annotations
 
-import json
 import os
 import time
 
@@ -101,7 +100,7 @@ def bench_vector_env(quick=False, n_envs=None):
     import gymnasium as gym
     from gymnasium.vector import AutoresetMode
 
-    from . import envs  # noqa: F401 (registers the environments)
+    from . import envs  # noqa: F401 - registers the environments
 
     n = n_envs or (64 if quick else 1024)
     rates = {}
@@ -184,11 +183,11 @@ def cmd_bench(args):
     from . import fileio
 
     if args.out:
-        fileio.check_writable(args.out)
+        fileio.check_output(args.out, what="--out")
     result = run(quick=args.quick)
     if args.out:
         fileio.save_json(args.out, result)
-    print(json.dumps(result, indent=2) if args.json else format_table(result))
+    print(fileio.json_text(result) if args.json else format_table(result))
 
 
 def register(sub):

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
+import signal
 import sys
 
 import numpy as np
@@ -59,7 +59,9 @@ def cmd_config(args):
     d["n_samples"] = DEFAULT_SPEC.n_samples
     d["fingerprint"] = DEFAULT_SPEC.fingerprint()
     if args.json:
-        print(json.dumps(d, indent=2))
+        from .fileio import json_text
+
+        print(json_text(d))
     else:
         width = max(map(len, d))
         for k, v in d.items():
@@ -68,13 +70,14 @@ def cmd_config(args):
 
 def cmd_simulate(args):
     from . import fileio
-    from .backends import get_backend
+    from .backends import check_batch, get_backend
 
     simulate = get_backend(args.backend, args.robot)
-    fileio.check_writable(args.out)
+    fileio.check_output(args.out, inputs=[args.motions])
     th, w, _ = fileio.load_motions(args.motions)
     if args.trials is not None:
         return _simulate_trials(args, th, w)
+    check_batch(len(th), args.trajectories)
     result = simulate(th, w, DEFAULT_SPEC, trajectories=args.trajectories)
     meta = {"backend": args.backend, "robot": args.robot, "spec": DEFAULT_SPEC.to_dict(),
             "source": str(args.motions)}
@@ -82,7 +85,7 @@ def cmd_simulate(args):
     summary = _summary(result, args.backend)
     summary["out"] = str(args.out)
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(fileio.json_text(summary))
     else:
         print(f"{summary['n']} motions on {args.backend}: {summary['released']} released, "
               f"{summary['valid']} valid -> {args.out}")
@@ -101,8 +104,8 @@ def _simulate_trials(args, th, w):
     rows = [{"index": i, "landing_x_mean": _num(r["landing_mean"][i]), "landing_x_std": _num(r["landing_std"][i]),
              "released_trials": int(r["released"][i].sum())} for i in range(len(th))]
     if args.json:
-        print(json.dumps({"n": len(th), "trials": args.trials, "robot": args.robot, "seed": args.seed,
-                          "out": str(args.out), "motions": rows}, indent=2))
+        print(fileio.json_text({"n": len(th), "trials": args.trials, "robot": args.robot, "seed": args.seed,
+                                "out": str(args.out), "motions": rows}))
     else:
         for row in rows:
             m, s = row["landing_x_mean"], row["landing_x_std"]
@@ -151,17 +154,34 @@ def build_parser():
     return parser
 
 
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt  # SIGTERM cleans up like Ctrl-C: no temporary file left, progress saved
+
+
 def main(argv=None):
     parser = build_parser()
-    args = parser.parse_args(argv)
     try:
-        return args.func(args) or 0
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # --help (0) or a usage / argument-type error (2, one line already printed)
+        return e.code if isinstance(e.code, int) else 2
+    import threading
+
+    main_thread = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGTERM, _sigterm) if main_thread else None
+    try:
+        import numpy as np
+
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+            return args.func(args) or 0
     except UserError as e:
         print(f"throwing {args.command}: error: {e}", file=sys.stderr)
         return e.exit_code
     except KeyboardInterrupt:
         print(f"throwing {args.command}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, old)
 
 
 if __name__ == "__main__":
