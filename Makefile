@@ -14,7 +14,7 @@ export MUJOCO_GL ?= osmesa
 
 STAMP := $(VENV)/.installed
 
-.PHONY: install sysdeps test demo robot-experiments data data-paper data-heldout coverage primitives train train-diverse train-flow evaluate search compare render bench report reproduce sweep model clean help
+.PHONY: install sysdeps test demo robot-experiments data data-paper data-heldout coverage primitives train train-diverse train-flow train-flow-corrected evaluate search compare render bench report reproduce sweep model clean help
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | column -t -s "$$(printf '\t')"
@@ -117,6 +117,15 @@ train-flow: install $(OUT)/data_paper.npz  ## train the shipped "flow" generator
 	  $(CURDIR)/training/checkpoints/flow/
 	$(THROWING) evaluate --checkpoint flow --n 1000 --backend analytic --out-dir training/checkpoints/flow
 	$(THROWING) evaluate --checkpoint flow --n 1000 --backend mujoco --out-dir training/checkpoints/flow
+
+train-flow-corrected: install $(OUT)/data_paper.npz  ## train the shipped default "flow-corrected" (the shipped flow + a learned landing corrector, ~25 min on 1 core)
+	$(THROWING) train --data $(OUT)/data_paper.npz --out $(OUT)/run-flow-corrected --config flow-corrected \
+	  --seed $(SEED) --device $(or $(DEVICE),cpu) $$(test -f $(OUT)/run-flow-corrected/state.pt && echo --resume)
+	@mkdir -p training/checkpoints/flow-corrected
+	cd $(OUT)/run-flow-corrected && cp generator.pt config.json dataset_meta.json losses.csv losses.png \
+	  $(CURDIR)/training/checkpoints/flow-corrected/
+	$(THROWING) evaluate --checkpoint flow-corrected --n 1000 --backend analytic --out-dir training/checkpoints/flow-corrected
+	$(THROWING) evaluate --checkpoint flow-corrected --n 1000 --backend mujoco --out-dir training/checkpoints/flow-corrected
 
 evaluate: install  ## accuracy of every shipped generator (1000 motions) on both backends, into its checkpoint folder
 	for g in $(SHIPPED_NAMES); do \

@@ -21,7 +21,7 @@ from .generators import FAMILIES, STATE_FILE
 MAX_EPOCHS = 1e6
 
 #: The config `throwing train` uses without --config: the recipe of the default generator.
-DEFAULT_TRAIN_CONFIG = "flow"
+DEFAULT_TRAIN_CONFIG = "flow-corrected"
 
 
 def family_configs() -> dict:
@@ -49,6 +49,10 @@ def cmd_train(args):
     config = dataclasses.replace(mod.CONFIGS[name], seed=args.seed)
     if args.epochs is not None:
         config = dataclasses.replace(config, epochs=args.epochs)
+    if args.base is not None:
+        if family != "corrected":
+            raise UserError(f"--base applies to the corrector family, not to config '{name}' ({family})")
+        config = dataclasses.replace(config, base=args.base)
     run_dir = fileio.check_output_dir(args.out, inputs=[args.data], what="--out")
     fresh = not run_dir.exists()
     try:
@@ -83,6 +87,8 @@ def register(sub):
     p.add_argument("--family", default=None, help=f"{' | '.join(FAMILIES)} (default: the config's family)")
     p.add_argument("--config", default=None,
                    help=f"training recipe (default {DEFAULT_TRAIN_CONFIG}, or the family's default with --family)")
+    p.add_argument("--base", default=None, metavar="NAME|RUN_DIR",
+                   help="corrector configs only: the generator to correct (default: the config's, the shipped flow)")
     p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
     p.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR from its last checkpoint")
     p.add_argument("--device", default="cpu", help="cpu (default) or cuda")

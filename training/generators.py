@@ -30,9 +30,9 @@ from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
 #: Shipped generators by name (any --checkpoint also takes these names), best first.
-SHIPPED = {name: CHECKPOINT_DIR / name for name in ("flow", "default", "diverse", "paper")}
+SHIPPED = {name: CHECKPOINT_DIR / name for name in ("flow-corrected", "flow", "default", "diverse", "paper")}
 #: The generator every --checkpoint defaults to (chosen by the coverage battery; docs/reproduction.md).
-DEFAULT_NAME = "flow"
+DEFAULT_NAME = "flow-corrected"
 GENERATOR_FILE = "generator.pt"  # weights + normalisation + architecture (shipped)
 STATE_FILE = "state.pt"  # full training state for --resume (not shipped)
 #: Largest change of a motion (Euclidean, over its 33 numbers [rad]) in one refinement step.
