@@ -77,11 +77,15 @@ class LatentSpace:
     name = "latent"
 
     def __init__(self, generator, target):
+        from training.generators import REFINE_STEP_EVALUATIONS
+
         self.generator = generator
         self.target = float(target)
         self.dim = int(generator.latent_dim)
         self.x0 = np.zeros(self.dim)
         self.sigma0 = LATENT_SIGMA0
+        #: Simulated motions one candidate costs: its own evaluation plus its refinement steps.
+        self.evaluation_cost = 1 + REFINE_STEP_EVALUATIONS * int(getattr(generator, "refine_steps", 0) or 0)
 
     def decode(self, y):
         y = np.asarray(y, dtype=np.float64)
@@ -114,6 +118,7 @@ class ActionSpace:
         else:
             raise UserError(f"unknown action-space start '{start}' (choose centre or zero)")
         self.start = start
+        self.evaluation_cost = 1
         if not (np.isfinite(sigma0) and sigma0 > 0):
             raise UserError(f"--action-sigma must be positive, got {sigma0}")
         self.dim = spec.motion_dim
@@ -210,8 +215,10 @@ def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, po
                 max_evaluations=None, restarts=0, require_valid=True, progress=None) -> SearchResult:
     """CMA-ES (pycma, plain ask/tell) over `space` until solved or out of budget.
 
-    max_evaluations: the budget in objective evaluations (default max_updates * popsize);
-    the search also stops after max_updates updates when restarts == 0.
+    max_evaluations: the budget in simulated motions (default max_updates * popsize); a
+    candidate costs ``space.evaluation_cost`` of them (1, plus what its landing refinement
+    simulates), and a population that would overrun the budget is not asked for. The search
+    also stops after max_updates updates when restarts == 0.
     restarts: IPOP restarts allowed (popsize doubles each time) when pycma stops early.
     progress: callable(str) for one line per update (None: silent).
     Among the solved candidates of the solving update the one landing closest to the
@@ -226,6 +233,10 @@ def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, po
     if max_evaluations is not None and max_evaluations < 1:
         raise UserError(f"--max-evaluations must be at least 1, got {max_evaluations}")
     budget = int(max_evaluations) if max_evaluations is not None else int(max_updates) * int(popsize)
+    cost = int(getattr(space, "evaluation_cost", 1))
+    if cost * int(popsize) > budget:
+        raise UserError(f"the budget of {budget} evaluations is less than one population "
+                        f"({popsize} candidates x {cost} simulated motions each)")
     seed = int(seed)
     hist = {k: [] for k in ("best", "best_fitness", "median", "sigma", "best_so_far", "evaluations", "popsize", "restart")}
     best = {"f": np.inf, "fit": np.inf}
@@ -247,7 +258,7 @@ def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, po
                 "verb_log": 0, "verb_disp": 0, "maxiter": np.inf}
         es = cma.CMAEvolutionStrategy(space.x0, space.sigma0, opts)
         while True:
-            if evaluations >= budget or (restarts == 0 and updates >= max_updates):
+            if evaluations + cost * pop > budget or (restarts == 0 and updates >= max_updates):
                 break
             X = np.asarray(es.ask())
             th, w, extra = space.decode(X)
@@ -260,7 +271,7 @@ def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, po
             fit = np.where(np.isnan(fit), np.inf, fit)
             es.tell(list(X), [float(v) for v in fit])
             updates += 1
-            evaluations += len(X)
+            evaluations += cost * len(X)
             ok = (f <= 0) & (valid if require_valid else True)
             i = int(np.argmin(fit))
             if fit[i] < best["fit"] and not best.get("solved"):
@@ -290,13 +301,13 @@ def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, po
             if es.stop():
                 stop_reason = "cma: " + ", ".join(sorted(es.stop()))
                 break
-        if solved_at or restart >= restarts or evaluations >= budget:
+        if solved_at or restart >= restarts or evaluations + cost * 2 * pop > budget:
             break
         restart += 1
         pop *= 2
     if solved_at is None and stop_reason == "solved":
         stop_reason = "budget"
-    if solved_at is None and (evaluations >= budget or (restarts == 0 and updates >= max_updates)):
+    if solved_at is None and (evaluations + cost * pop > budget or (restarts == 0 and updates >= max_updates)):
         stop_reason = "budget"
     seconds = time.perf_counter() - t0
     if "th" not in best:  # every candidate was inf: return the last population's first one

@@ -27,6 +27,7 @@ COMMAND_MODULES = (
     "training.coverage",
     "search.cli",
     "search.battery",
+    "search.suite",
     "throwing.compare",
     "throwing.render",
     "throwing.demo",

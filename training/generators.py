@@ -37,6 +37,11 @@ GENERATOR_FILE = "generator.pt"  # weights + normalisation + architecture (shipp
 STATE_FILE = "state.pt"  # full training state for --resume (not shipped)
 #: Largest change of a motion (Euclidean, over its 33 numbers [rad]) in one refinement step.
 REFINE_MAX_STEP = 0.1
+#: Simulated motions one landing-refinement step costs per motion, as the suite counts evaluations:
+#: one forward simulation for the landing plus one reverse-mode gradient pass for its Jacobian
+#: (d landing / d x, 1 x 33), which costs about one more simulation (the cheap-gradient principle;
+#: docs/reproduction.md, "Suite"). A black-box simulator would need 33 more (finite differences).
+REFINE_STEP_EVALUATIONS = 2
 #: Families by the ``family`` field of a checkpoint -> module with ``from_checkpoint(obj, path, device)``.
 FAMILIES = {"cwgan-gp": "training.cgan", "flow": "training.flow"}
 

@@ -1,0 +1,458 @@
+"""`throwing suite`: every search method on every cell, counted in simulated motions (`make suite`).
+
+A *cell* is a (situation, target D [m]) pair: by default every cell of the coverage battery
+(:func:`search.situations.battery_cells`). A run *solves* a cell when its returned motion has
+objective 0 for the cell's situation, is a valid throw on the search backend, and lands within the
+cell's tolerance of D: the situation's ``landing_tolerance``, or :data:`training.coverage.WINDOW`
+(3 cm) where it has none -- the suite adds that landing term to every cell, so that every method
+is asked for the same thing (without it an action-space search is done by any throw landing
+anywhere in 0.8-1.4 m). A cell is *witnessed* when the dataset holds a throw that solves it.
+
+Every method gets the same budget of simulated motions (:data:`BUDGET`, 6,400 = 100 updates x
+64): a candidate sent through the backend costs 1, each landing-refinement step
+:data:`training.generators.REFINE_STEP_EVALUATIONS` (= 2: a forward simulation and a gradient
+pass) more per motion. The methods are listed by :func:`method_table` (``throwing suite --list``).
+
+Each (method, cell, seed) run is independent and deterministic: it runs in a local process pool
+(``--workers``) or as Ray tasks (``--executor ray``) with the same results, and each result is
+written atomically to ``OUT_DIR/runs/METHOD/CELL/SEED.json`` as it arrives, so a rerun with the
+same ``--out-dir`` skips what is done. Afterwards every found motion is re-simulated on the other
+backend and its distance to the nearest dataset throw measured (:mod:`search.suite_report`), and
+the tables and figures are written.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from throwing import fileio
+from throwing.errors import UserError, seed_arg
+
+from . import engine, situations
+
+#: The default evaluation budget per run (simulated motions): the paper's 100 updates x 64.
+BUDGET = engine.MAX_UPDATES * engine.POPSIZE
+#: Landing-refinement steps of the "with refinement" methods.
+REFINE_STEPS = 3
+#: Initial step size of the action-space CMA-ES started at the best dataset throw, in units of each
+#: coordinate's range (a quarter of engine.ACTION_SIGMA0: the start is already a throw, keep near it).
+DATASET_SIGMA0 = 0.05
+#: Version of the run files; a different one is not resumed from.
+RUN_FORMAT = 1
+#: The paper's comparison as a preset: its three situations at 1.0 m and the methods it compared.
+PRESETS = {
+    "paper": {"cells": [("l1", 1.0), ("l2", 1.0), ("compare", 1.0)],
+              "methods": ["latent-{default}", "latent-{default}-refine3", "action-centre", "action-literal",
+                          "action-ipop", "dataset-refine3", "dataset-cma"]},
+}
+
+
+def default_data() -> Path:
+    """The paper-scale dataset where it was made (`make data-paper`), else the Makefile's default."""
+    return Path("out/data_paper.npz") if Path("out/data_paper.npz").exists() else Path("out/data.npz")
+
+
+# ---------------------------------------------------------------------------- methods
+@dataclasses.dataclass(frozen=True)
+class Method:
+    name: str
+    kind: str  # latent, random, action, dataset, dataset-cma
+    description: str
+    generator: str | None = None
+    refine_steps: int = 0
+    start: str = "centre"
+    restarts: int = 0
+
+
+def methods(generators=None) -> dict[str, Method]:
+    """Every method of the suite by name, for the shipped generators (or those named)."""
+    from training.generators import DEFAULT_NAME, shipped_names
+
+    gens = list(generators) if generators else shipped_names()
+    out = {}
+    for g in gens:
+        out[f"latent-{g}"] = Method(f"latent-{g}", "latent", f"latent CMA-ES on the '{g}' generator (the paper's "
+                                    "method: mean 0, sigma 0.4, popsize 64)", generator=g)
+        out[f"latent-{g}-refine{REFINE_STEPS}"] = Method(
+            f"latent-{g}-refine{REFINE_STEPS}", "latent", f"latent CMA-ES on '{g}', every candidate refined "
+            f"{REFINE_STEPS} Gauss-Newton steps towards the target", generator=g, refine_steps=REFINE_STEPS)
+    dflt = DEFAULT_NAME if DEFAULT_NAME in gens else gens[0]
+    out[f"random-{dflt}"] = Method(f"random-{dflt}", "random", f"latent random sampling on '{dflt}' "
+                                   "(z ~ U[-1, 1]^d, 64 per population, no CMA-ES)", generator=dflt)
+    out["action-centre"] = Method("action-centre", "action", "action-space CMA-ES from the centre of the limits, "
+                                  f"range-scaled, sigma {engine.ACTION_SIGMA0} of each range")
+    out["action-literal"] = Method("action-literal", "action", "action-space CMA-ES, the paper's literal start "
+                                   "(x0 = 0 rad, sigma 0.4 rad, unscaled)", start="zero")
+    out["action-ipop"] = Method("action-ipop", "action", "action-space CMA-ES (centred, range-scaled) with IPOP "
+                                "restarts (popsize doubled each time pycma stops)", restarts=20)
+    out[f"dataset-refine{REFINE_STEPS}"] = Method(
+        f"dataset-refine{REFINE_STEPS}", "dataset", "dataset lookup: the stored throws satisfying the situation "
+        f"nearest the target, {REFINE_STEPS} refinement steps each, 64 at a time (no generator)",
+        refine_steps=REFINE_STEPS)
+    out["dataset-cma"] = Method("dataset-cma", "dataset-cma", "action-space CMA-ES (range-scaled) started at the "
+                                f"best stored throw, sigma {DATASET_SIGMA0} of each range")
+    return out
+
+
+def resolve_methods(names, generators=None) -> list[Method]:
+    """Method objects for `names` (None: all); '{default}' in a name is the default generator."""
+    from training.generators import DEFAULT_NAME
+
+    table = methods(generators)
+    if not names:
+        return list(table.values())
+    out = []
+    for n in names:
+        n = n.replace("{default}", DEFAULT_NAME)
+        if n not in table:
+            raise UserError(f"unknown method '{n}' (methods: {', '.join(table)})")
+        if table[n] not in out:
+            out.append(table[n])
+    return out
+
+
+# ---------------------------------------------------------------------------- cells
+def cell_situation(situation, tolerance=None):
+    """The situation a suite cell asks for: its own landing tolerance, else the coverage window."""
+    from training.coverage import WINDOW
+
+    if situation.landing_tolerance is not None:
+        return situation
+    return dataclasses.replace(situation, landing_tolerance=float(WINDOW if tolerance is None else tolerance))
+
+
+def resolve_cells(source=None, targets=None, cells=None):
+    """[(cell id, Situation, target)] from --situations (None / 'battery': the built-in and battery
+    situation files; a folder of TOML files), --targets (replaces every situation's own targets)
+    and --cells (cell ids NAME@D or situation names)."""
+    from throwing.spec import DEFAULT_SPEC
+
+    if source in (None, "battery"):
+        files = [situations.BUILTIN_DIR / f"{n}.toml" for n in situations.builtin_names() + situations.battery_names()]
+        sits = [situations.load(n) for n in situations.builtin_names() + situations.battery_names()]
+    else:
+        d = Path(source)
+        if not d.is_dir():
+            raise UserError(f"--situations {source}: not a folder of situation TOML files (or 'battery')")
+        files = sorted(d.glob("*.toml"))
+        if not files:
+            raise UserError(f"--situations {source}: the folder holds no .toml files")
+        sits = [situations.load(f) for f in files]
+    if targets:
+        base = [(s, float(t)) for s in sits for t in targets]
+    else:
+        base = [(s, float(t)) for s in sits for t in s.targets or ()]
+        if not base:
+            raise UserError(f"--situations {source}: no file has a 'targets' key (give --targets)")
+    if cells:
+        chosen = []
+        for c in cells:
+            hit = [b for b in base if situations._matches(c, b[0], b[1])]
+            if not hit:
+                raise UserError(f"unknown cell '{c}' (cells: {', '.join(situations.cell_id(s, t) for s, t in base)})")
+            chosen += [h for h in hit if h not in chosen]
+        base = chosen
+    lo, hi = DEFAULT_SPEC.target_range
+    out = []
+    for s, t in base:
+        if not (np.isfinite(t) and lo - 1e-12 <= t <= hi + 1e-12):
+            raise UserError(f"target {t} m is outside the task's target range [{lo}, {hi}] m")
+        cid = situations.cell_id(s, t)
+        if cid in [c[0] for c in out]:
+            raise UserError(f"two cells are named {cid} (situation names must differ)")
+        out.append((cid, s, t))
+    return out
+
+
+def preset_cells(name):
+    p = PRESETS[name]
+    return [(situations.cell_id(situations.load(s), t), situations.load(s), float(t)) for s, t in p["cells"]]
+
+
+# ---------------------------------------------------------------------------- one run (worker side)
+_CACHE: dict = {}
+
+
+def _generator(name, refine_steps):
+    key = ("gen", name, refine_steps)
+    if key not in _CACHE:
+        from training.generators import load_generator
+
+        _CACHE[key] = load_generator(name, device="cpu", refine_steps=refine_steps)
+    return _CACHE[key]
+
+
+def _dataset(path):
+    key = ("data", str(path))
+    if key not in _CACHE:
+        from training.dataset import load_dataset
+
+        _CACHE[key] = load_dataset(path)[:3]
+    return _CACHE[key]
+
+
+def _ranking(path, situation, target):
+    from .baselines import rank_dataset
+
+    key = ("rank", str(path), json.dumps(situation.to_dict(), sort_keys=True), round(target, 9))
+    if key not in _CACHE:
+        th, w, x = _dataset(path)
+        _CACHE[key] = rank_dataset(th, w, x, situation, target)[0]
+    return _CACHE[key]
+
+
+def run_one(task: dict) -> dict:
+    """One (method, cell, seed) run; `task` is JSON-able (it travels to pool or Ray workers).
+
+    Returns the run's result dict (see :func:`_summary`)."""
+    import torch
+
+    torch.set_num_threads(1)
+    from .baselines import dataset_lookup, random_sampling
+
+    m = Method(**task["method"])
+    sit = situations.from_dict(task["situation"])
+    target, seed, budget, backend = float(task["target"]), int(task["seed"]), int(task["budget"]), task["backend"]
+    ev = engine.Evaluator(sit, target, backend)
+    # Loading a generator, the dataset and its ranking happens once per worker (cached): not timed.
+    if m.generator is not None:
+        _generator(m.generator, m.refine_steps)
+    if m.kind.startswith("dataset"):
+        _ranking(task["data"], sit, target)
+    t0 = time.perf_counter()
+    if m.kind == "latent":
+        gen = _generator(m.generator, m.refine_steps)
+        res = engine.run_search(engine.LatentSpace(gen, target), ev, seed=seed, max_evaluations=budget,
+                                max_updates=budget)
+    elif m.kind == "random":
+        res = random_sampling(_generator(m.generator, m.refine_steps), ev, seed=seed, budget=budget)
+    elif m.kind == "action":
+        sp = engine.ActionSpace(start=m.start)
+        res = engine.run_search(sp, ev, seed=seed, max_evaluations=budget, restarts=m.restarts,
+                                max_updates=budget if m.restarts else engine.MAX_UPDATES * 1000)
+    elif m.kind in ("dataset", "dataset-cma"):
+        th, w, _ = _dataset(task["data"])
+        order = _ranking(task["data"], sit, target)
+        if m.kind == "dataset":
+            res = dataset_lookup(th, w, order, ev, refine_steps=m.refine_steps, budget=budget)
+        else:
+            sp = engine.ActionSpace(start="centre", sigma0=DATASET_SIGMA0)
+            sp.x0 = sp.encode(th[order[:1]], w[order[:1]])[0]
+            res = engine.run_search(sp, ev, seed=seed, max_evaluations=budget, max_updates=budget)
+    else:  # pragma: no cover - Method objects come from methods()
+        raise UserError(f"unknown method kind '{m.kind}'")
+    wall = time.perf_counter() - t0
+    landing = res.landing_x if np.isfinite(res.landing_x) else None
+    return {"format": RUN_FORMAT, "key": task["key"], "method": m.name, "cell": task["cell"], "seed": seed,
+            "backend": backend, "budget": budget, "solved": bool(res.solved), "evaluations": int(res.evaluations),
+            "updates": int(res.updates), "restarts": int(res.restarts), "stop_reason": res.stop_reason,
+            "objective": float(res.objective) if np.isfinite(res.objective) else None,
+            "landing_x": landing, "valid": bool(res.valid),
+            "motion": fileio.flatten(res.theta_init, res.weights)[0].tolist(), "seconds": wall}
+
+
+# ---------------------------------------------------------------------------- executors
+def _run_path(out_dir, task):
+    return Path(out_dir) / "runs" / task["method"]["name"] / task["cell"] / f"{task['seed']}.json"
+
+
+def _done(path, task):
+    try:
+        r = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+    return r if r.get("format") == RUN_FORMAT and r.get("key") == task["key"] else None
+
+
+def _pool_map(tasks, workers):
+    """Yield run_one(task) for every task from a process pool of `workers` (closed and joined on exit)."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    ctx = mp.get_context("spawn")  # no fork of a process holding torch / OpenMP threads
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    try:
+        futs = {ex.submit(run_one, t): t for t in tasks}
+        for f in as_completed(futs):
+            yield f.result()
+    finally:
+        ex.shutdown(wait=True, cancel_futures=True)
+
+
+def _ray_map(tasks, workers):
+    """Yield run_one(task) for every task as Ray tasks on RAY_ADDRESS (a local instance when unset)."""
+    try:
+        import ray
+    except ImportError:
+        raise UserError("--executor ray needs Ray: pip install -e \".[cluster]\"") from None
+    started = not ray.is_initialized()
+    if started:
+        kw = {} if os.environ.get("RAY_ADDRESS") else {"num_cpus": workers, "include_dashboard": False}
+        ray.init(log_to_driver=False, **kw)
+    try:
+        remote = ray.remote(num_cpus=1)(run_one)
+        pending = [remote.remote(t) for t in tasks]
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(ready[0])
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, out_dir="out/suite", data=None,
+              executor="local", workers=None, seed=0, progress=True):
+    """Run every (method, cell, seed) not already in out_dir; returns the list of run results."""
+    from tqdm import tqdm
+
+    from throwing.backends import get_backend
+
+    if seeds < 1:
+        raise UserError(f"--seeds must be at least 1, got {seeds}")
+    if budget < engine.POPSIZE:
+        raise UserError(f"--budget must be at least one population ({engine.POPSIZE}), got {budget}")
+    if executor not in ("local", "ray"):
+        raise UserError(f"unknown --executor '{executor}' (choose local or ray)")
+    workers = os.cpu_count() or 1 if workers is None else int(workers)
+    if workers < 1:
+        raise UserError(f"--workers must be at least 1, got {workers}")
+    try:
+        get_backend(backend)
+    except (ImportError, KeyError, ValueError) as e:
+        raise UserError(f"backend '{backend}' is not available ({e})") from None
+    data = Path(data) if data is not None else default_data()
+    if any(m.kind.startswith("dataset") for m in method_list) and not data.exists():
+        raise UserError(f"dataset {data} does not exist (make data, or pass --data)")
+    if executor == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise UserError("--executor ray needs Ray: pip install -e \".[cluster]\"") from None
+    for m in method_list:  # a missing generator -> one line before any work
+        if m.generator is not None:
+            from training.generators import resolve_checkpoint
+
+            resolve_checkpoint(m.generator)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fileio.check_writable(out_dir / "suite.json")
+    seed_list = [int(seed) + k for k in range(seeds)]
+    tasks = []
+    for cid, sit, target in cells:
+        csit = cell_situation(sit)
+        for m in method_list:
+            for s in seed_list:
+                t = {"method": dataclasses.asdict(m), "cell": cid, "situation": {k: v for k, v in csit.to_dict().items() if v is not None and k != "targets"},
+                     "target": target,
+                     "seed": s, "budget": int(budget), "backend": backend, "data": str(data)}
+                t["key"] = json.dumps({k: v for k, v in t.items() if k != "data"}, sort_keys=True)
+                tasks.append(t)
+    results, todo = {}, []
+    for t in tasks:
+        r = _done(_run_path(out_dir, t), t)
+        if r is None:
+            todo.append(t)
+        else:
+            results[t["key"]] = r
+    bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc=f"suite ({backend})", unit="run",
+               disable=not progress, file=sys.stderr)
+    by_key = {t["key"]: t for t in tasks}
+    if not todo:
+        it = iter(())
+    elif executor == "ray":
+        it = _ray_map(todo, workers)
+    elif workers == 1 or len(todo) == 1:
+        it = map(run_one, todo)
+    else:
+        it = _pool_map(todo, min(workers, len(todo)))
+    for r in it:
+        path = _run_path(out_dir, by_key[r["key"]])
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fileio.save_json(path, r)
+        results[r["key"]] = r
+        bar.update(1)
+    bar.close()
+    return [results[t["key"]] for t in tasks]
+
+
+# ---------------------------------------------------------------------------- command line
+def cmd_suite(args):
+    from . import suite_report
+
+    if args.list:
+        for m in methods().values():
+            print(f"{m.name:<24} {m.description}")
+        return 0
+    if args.preset:
+        if args.situations or args.targets or args.cells:
+            raise UserError("--preset sets the cells; leave out --situations, --targets and --cells")
+        cells = preset_cells(args.preset)
+        method_list = resolve_methods(args.methods or PRESETS[args.preset]["methods"])
+    else:
+        cells = resolve_cells(args.situations, args.targets, args.cells)
+        method_list = resolve_methods(args.methods)
+    if args.report:
+        fileio.check_writable(args.report)
+    data = Path(args.data) if args.data else default_data()
+    t0 = time.perf_counter()
+    runs = run_suite(cells, method_list, seeds=args.seeds, backend=args.backend, budget=args.budget,
+                     out_dir=args.out_dir, data=data, executor=args.executor, workers=args.workers, seed=args.seed,
+                     progress=not (args.quiet or args.json))
+    result = suite_report.summarise(runs, cells, method_list, data=data, backend=args.backend, budget=args.budget,
+                                    seeds=args.seeds, seed=args.seed, verify=not args.no_verify)
+    result["seconds"] = time.perf_counter() - t0
+    result["command"] = "throwing suite " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["suite"] else None
+    out_dir = Path(args.out_dir)
+    fileio.save_json(out_dir / "suite.json", result)
+    report = Path(args.report) if args.report else out_dir / "SUITE.md"
+    suite_report.write_markdown(result, runs, cells, report, figures=args.figures)
+    print(json.dumps(result, indent=2) if args.json else suite_report.format_table(result))
+    return 0
+
+
+def register(sub):
+    from training.coverage import WINDOW
+
+    p = sub.add_parser(
+        "suite", help="every search method on every battery cell, counted in simulated motions",
+        description=(f"Run every search method on every (situation, target) cell for --seeds seeds under one budget "
+                     f"of simulated motions (default {BUDGET:,} = 100 updates x 64; a landing-refinement step costs "
+                     "2 per motion). A run solves a cell when its motion satisfies the situation, is a valid throw "
+                     f"and lands within the situation's landing tolerance (else {WINDOW * 100:g} cm) of the target. "
+                     "Writes OUT_DIR/runs/METHOD/CELL/SEED.json per run (a rerun skips finished runs), "
+                     "OUT_DIR/suite.json and the markdown report with its figures."))
+    p.add_argument("--situations", default=None, metavar="DIR|battery",
+                   help="situation TOML files with a 'targets' key (default: the coverage battery)")
+    p.add_argument("--targets", type=float, nargs="+", default=None, metavar="D",
+                   help="targets [m] for every situation instead of each file's own")
+    p.add_argument("--cells", nargs="+", default=None, help="only these cells: ids NAME@D or situation names")
+    p.add_argument("--preset", choices=sorted(PRESETS), default=None,
+                   help="paper: the paper's comparison (l1, l2, compare at 1.0 m; its methods)")
+    p.add_argument("--methods", nargs="+", default=None, help="methods by name (default all; see --list)")
+    p.add_argument("--list", action="store_true", help="list the methods and exit")
+    p.add_argument("--seeds", type=int, default=20, help="runs per method and cell (default 20)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="first seed (runs use seed .. seed + seeds - 1)")
+    p.add_argument("--backend", choices=("analytic", "mujoco"), default="analytic",
+                   help="simulator of the search's objective and of 'solved' (default analytic)")
+    p.add_argument("--budget", type=int, default=BUDGET, metavar="EVALS",
+                   help=f"simulated motions per run (default {BUDGET})")
+    p.add_argument("--data", default=None, help="dataset for witnesses, lookup and distances "
+                                                "(default out/data_paper.npz if present, else out/data.npz)")
+    p.add_argument("--out-dir", default="out/suite", help="runs, suite.json and figures (default out/suite)")
+    p.add_argument("--report", default=None, help="markdown report path (default OUT_DIR/SUITE.md); "
+                                                  "figures go beside it into FIGURES")
+    p.add_argument("--figures", default=None, help="figure folder, relative to the report (default figures/suite-BACKEND)")
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="local process pool, or Ray tasks on RAY_ADDRESS (a local instance when unset)")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: the core count)")
+    p.add_argument("--no-verify", action="store_true", help="skip the re-simulation on the other backend")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_suite)

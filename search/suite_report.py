@@ -1,0 +1,351 @@
+"""The suite's measures, tables and figures (:mod:`search.suite`).
+
+Per method and cell, over its runs (seeds): solved share; evaluations to solve (median, p90, over
+the solved runs); ERT, the expected running time of the COCO/BBOB benchmarks (evaluations spent
+over all runs / number of solved runs; inf with none solved); median wall seconds per run; the
+landing error [cm] of the solved runs' motions on the search backend and re-simulated on the other
+backend, and how many stay solved there; the distance of the solved motions to the nearest dataset
+throw (Euclidean over the 33 numbers [rad]; 0 = a copy of a stored throw).
+
+Figures: the ECDF of evaluations to solve per method over the witnessed cells (COCO's runtime
+distribution), the solved share by method and cell (heat map), and a snapshot sheet of the found
+throws for a few cells side by side across methods.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from throwing import fileio
+
+#: Solved motions whose nearest-dataset distance is computed per chunk (memory: chunk x dataset).
+DIST_CHUNK = 256
+#: Methods shown in the snapshot sheet (those present), and how many cells.
+SHEET_CELLS = 3
+
+
+def _q(values, p):
+    v = [x for x in values if x is not None and np.isfinite(x)]
+    return float(np.percentile(v, p)) if v else None
+
+
+def nearest_distance(motions, data_x):
+    """Distance [rad, Euclidean over 33 numbers] of each motion (M, 33) to its nearest row of data_x (N, 33)."""
+    motions = np.asarray(motions, dtype=np.float64)
+    if not len(motions):
+        return np.zeros(0)
+    dn = (data_x ** 2).sum(1)
+    out = np.empty(len(motions))
+    for i in range(0, len(motions), DIST_CHUNK):
+        m = motions[i:i + DIST_CHUNK]
+        d2 = (m ** 2).sum(1)[:, None] + dn[None] - 2 * m @ data_x.T
+        out[i:i + DIST_CHUNK] = np.sqrt(np.maximum(d2.min(1), 0.0))
+    return out
+
+
+def _verify(runs, backend):
+    """Re-simulate every run's motion on the other backend (one batched call): (name, x, valid, error)."""
+    from throwing.fileio import unflatten
+
+    from .engine import other_backend_landing
+
+    if not runs:
+        return None, np.zeros(0), np.zeros(0, bool), None
+    th, w = unflatten(np.array([r["motion"] for r in runs]))
+    other, x, v, err = other_backend_landing(np.ascontiguousarray(th), np.ascontiguousarray(w), backend)
+    if err is None:
+        x, v = np.atleast_1d(np.asarray(x, dtype=float)), np.atleast_1d(np.asarray(v, dtype=bool))
+    return other, x, v, err
+
+
+def summarise(runs, cells, method_list, data, backend, budget, seeds, seed=0, verify=True) -> dict:
+    """The suite's JSON summary: cells (with dataset witnesses), per (method, cell) rows, per method totals."""
+    from training.coverage import dataset_share
+    from training.dataset import load_dataset
+
+    from .suite import cell_situation
+
+    dth, dw, dx, _ = load_dataset(data)
+    cell_info = {}
+    for cid, sit, target in cells:
+        csit = cell_situation(sit)
+        share = dataset_share(dth, dw, dx, csit, target)
+        cell_info[cid] = {"cell": cid, "situation": sit.name, "target": target,
+                          "tolerance": csit.landing_tolerance, "witnesses": share["witnesses"],
+                          "near": share["near"], "feasible": share["witnesses"] > 0}
+    other, ox, ov, oerr = _verify(runs, backend) if verify else (None, None, None, "not verified")
+    solved_idx = [i for i, r in enumerate(runs) if r["solved"]]
+    dist = np.full(len(runs), np.nan)
+    if solved_idx:
+        dist[solved_idx] = nearest_distance([runs[i]["motion"] for i in solved_idx],
+                                            fileio.flatten(dth, dw))
+    for i, r in enumerate(runs):
+        c = cell_info[r["cell"]]
+        r["landing_error_cm"] = None if r["landing_x"] is None else abs(r["landing_x"] - c["target"]) * 100
+        r["other_backend"] = other
+        xo = None if oerr is not None or not np.isfinite(ox[i]) else float(ox[i])
+        r["landing_x_other"] = xo
+        r["landing_error_other_cm"] = None if xo is None else abs(xo - c["target"]) * 100
+        # Still solved there: the kinematic terms do not depend on the backend, the landing does.
+        r["solved_other"] = (None if oerr is not None else
+                             bool(r["solved"] and ov[i] and xo is not None
+                                  and abs(xo - c["target"]) <= c["tolerance"] + 1e-12))
+        r["dataset_distance"] = None if not np.isfinite(dist[i]) else float(dist[i])
+    rows = []
+    for m in method_list:
+        for cid, _, _ in cells:
+            rs = [r for r in runs if r["method"] == m.name and r["cell"] == cid]
+            rows.append(_row(m.name, cid, rs, cell_info[cid]))
+    totals = {m.name: _totals(m, [r for r in rows if r["method"] == m.name], runs, cell_info) for m in method_list}
+    return {"kind": "throwing-suite", "backend": backend, "other_backend": other, "other_backend_error": oerr,
+            "budget": budget, "seeds": seeds, "first_seed": seed, "data": str(data),
+            "methods": {m.name: m.description for m in method_list}, "cells": list(cell_info.values()),
+            "rows": rows, "totals": totals,
+            "definition": {
+                "solved": "objective 0 for the situation (kinematic terms and the landing term with the cell's "
+                          "tolerance), a valid throw on the search backend",
+                "evaluations": "motions simulated: 1 per candidate sent through the backend, plus 2 per candidate "
+                               "and landing-refinement step (a forward simulation and a gradient pass)",
+                "ERT": "evaluations spent over all runs / solved runs (COCO)",
+                "dataset_distance": "Euclidean distance over the 33 numbers [rad] to the nearest dataset throw",
+                "witnesses": "dataset throws that solve the cell (analytic landing as stored)"}}
+
+
+def _row(method, cid, rs, cell):
+    solved = [r for r in rs if r["solved"]]
+    ev = [r["evaluations"] for r in solved]
+    spent = sum(r["evaluations"] for r in rs)
+    so = [r["solved_other"] for r in solved if r.get("solved_other") is not None]
+    return {"method": method, "cell": cid, "feasible": cell["feasible"], "runs": len(rs), "solved": len(solved),
+            "share": len(solved) / len(rs) if rs else None,
+            "evaluations_median": _q(ev, 50), "evaluations_p90": _q(ev, 90),
+            "ert": spent / len(solved) if solved else None, "evaluations_spent": spent,
+            "seconds_median": _q([r["seconds"] for r in rs], 50),
+            "landing_error_cm_median": _q([r["landing_error_cm"] for r in solved], 50),
+            "landing_error_other_cm_median": _q([r["landing_error_other_cm"] for r in solved], 50),
+            "solved_other": sum(so) if so else (0 if solved else None),
+            "dataset_distance_median": _q([r["dataset_distance"] for r in solved], 50)}
+
+
+def _totals(m, rows, runs, cell_info):
+    feas = [r for r in rows if r["feasible"]]
+    rs = [r for r in runs if r["method"] == m.name and cell_info[r["cell"]]["feasible"]]
+    solved = [r for r in rs if r["solved"]]
+    return {"cells": len(rows), "witnessed_cells": len(feas),
+            "witnessed_cells_all_solved": sum(r["solved"] == r["runs"] for r in feas),
+            "witnessed_runs": len(rs), "witnessed_solved": len(solved),
+            "no_witness_solved": sum(r["solved"] for r in rows if not r["feasible"]),
+            "ert_witnessed": (sum(r["evaluations"] for r in rs) / len(solved)) if solved else None,
+            "evaluations_median": _q([r["evaluations"] for r in solved], 50),
+            "seconds_median": _q([r["seconds"] for r in rs], 50),
+            "landing_error_cm_median": _q([r["landing_error_cm"] for r in solved], 50),
+            "solved_other": sum(bool(r.get("solved_other")) for r in solved),
+            "dataset_distance_median": _q([r["dataset_distance"] for r in solved], 50)}
+
+
+# ---------------------------------------------------------------------------- text
+def _f(v, fmt=".0f", none="-"):
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return none
+    return format(v, fmt)
+
+
+def totals_table(result) -> list[str]:
+    other = result.get("other_backend") or "other backend"
+    lines = [f"| method | witnessed cells all solved | runs solved (witnessed cells) | ERT [evals] | median evals "
+             f"to solve | median s per run | median landing error [cm] | solved when re-simulated on {other} | "
+             "median distance to dataset [rad] | runs solved on no-witness cells |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, t in result["totals"].items():
+        lines.append(f"| `{name}` | {t['witnessed_cells_all_solved']}/{t['witnessed_cells']} | "
+                     f"{t['witnessed_solved']}/{t['witnessed_runs']} | {_f(t['ert_witnessed'])} | "
+                     f"{_f(t['evaluations_median'])} | {_f(t['seconds_median'], '.3f')} | "
+                     f"{_f(t['landing_error_cm_median'], '.2f')} | {t['solved_other']}/{t['witnessed_solved']} | "
+                     f"{_f(t['dataset_distance_median'], '.3f')} | {t['no_witness_solved']} |")
+    return lines
+
+
+def cell_tables(result) -> list[str]:
+    out = []
+    cells = result["cells"]
+    for c in cells:
+        out += [f"**{c['cell']}** (tolerance {c['tolerance'] * 100:g} cm; dataset witnesses {c['witnesses']}"
+                f"/{c['near']} throws near the target{'' if c['feasible'] else ', **no witness**'})", "",
+                "| method | solved | evals median / p90 | ERT | median s | landing error [cm] search / other | "
+                "solved on other | dataset distance |", "|---|---|---|---|---|---|---|---|"]
+        for r in result["rows"]:
+            if r["cell"] != c["cell"]:
+                continue
+            out.append(f"| `{r['method']}` | {r['solved']}/{r['runs']} | {_f(r['evaluations_median'])} / "
+                       f"{_f(r['evaluations_p90'])} | {_f(r['ert'])} | {_f(r['seconds_median'], '.3f')} | "
+                       f"{_f(r['landing_error_cm_median'], '.2f')} / {_f(r['landing_error_other_cm_median'], '.2f')} | "
+                       f"{_f(r['solved_other'], 'd')} | {_f(r['dataset_distance_median'], '.3f')} |")
+        out.append("")
+    return out
+
+
+def format_table(result) -> str:
+    lines = [f"suite: {len(result['cells'])} cells ({sum(c['feasible'] for c in result['cells'])} witnessed), "
+             f"{result['seeds']} seeds, budget {result['budget']} evaluations, backend {result['backend']}",
+             f"{'method':<24} {'cells':>7} {'runs':>9} {'ERT':>7} {'evals':>6} {'err cm':>7} {'other':>9}"]
+    for name, t in result["totals"].items():
+        lines.append(f"{name:<24} {t['witnessed_cells_all_solved']:>3}/{t['witnessed_cells']:<3} "
+                     f"{t['witnessed_solved']:>4}/{t['witnessed_runs']:<4} {_f(t['ert_witnessed'], '7.0f', '    inf')} "
+                     f"{_f(t['evaluations_median'], '6.0f', '     -')} {_f(t['landing_error_cm_median'], '7.2f', '      -')} "
+                     f"{t['solved_other']:>4}/{t['witnessed_solved']:<4}")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------- figures
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path):
+    plt = _plt()
+    fileio.atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png", bbox_inches="tight"))
+    plt.close(fig)
+
+
+def ecdf_figure(result, runs, path):
+    """Share of runs on witnessed cells solved within x evaluations, per method (log x)."""
+    plt = _plt()
+    feas = {c["cell"] for c in result["cells"] if c["feasible"]}
+    fig, ax = plt.subplots(figsize=(7.5, 4.6))
+    budget = result["budget"]
+    xs = np.unique(np.r_[np.geomspace(1, budget, 200), budget])
+    for i, name in enumerate(result["totals"]):
+        rs = [r for r in runs if r["method"] == name and r["cell"] in feas]
+        if not rs:
+            continue
+        ev = np.sort([r["evaluations"] for r in rs if r["solved"]])
+        y = np.searchsorted(ev, xs, side="right") / len(rs)
+        ax.step(xs, y, where="post", lw=1.6, ls="-" if i < 10 else "--", label=name)
+    ax.set_xscale("log")
+    ax.set_xlim(1, budget * 1.05)
+    ax.set_ylim(0, 1.02)
+    ax.set_xlabel("simulated motions (evaluations)")
+    ax.set_ylabel("share of runs solved")
+    ax.set_title(f"Runtime distribution over {len(feas)} witnessed cells x {result['seeds']} seeds "
+                 f"({result['backend']} backend)", fontsize=10)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
+    _save(fig, path)
+
+
+def heatmap_figure(result, path):
+    """Solved share by method (rows) and cell (columns); no-witness cells marked."""
+    plt = _plt()
+    names = list(result["totals"])
+    cells = [c["cell"] for c in result["cells"]]
+    share = np.full((len(names), len(cells)), np.nan)
+    for r in result["rows"]:
+        share[names.index(r["method"]), cells.index(r["cell"])] = r["share"]
+    fig, ax = plt.subplots(figsize=(max(6, 0.42 * len(cells) + 3), 0.42 * len(names) + 2))
+    im = ax.imshow(share, vmin=0, vmax=1, cmap="viridis", aspect="auto")
+    ax.set_xticks(range(len(cells)))
+    ax.set_xticklabels([c + ("" if result["cells"][j]["feasible"] else " (no witness)") for j, c in enumerate(cells)],
+                       rotation=70, ha="right", fontsize=7)
+    ax.set_yticks(range(len(names)))
+    ax.set_yticklabels(names, fontsize=7)
+    for i in range(len(names)):
+        for j in range(len(cells)):
+            if np.isfinite(share[i, j]):
+                ax.text(j, i, f"{share[i, j] * 100:.0f}", ha="center", va="center", fontsize=6,
+                        color="w" if share[i, j] < 0.6 else "k")
+    fig.colorbar(im, ax=ax, label="share of seeds solved")
+    ax.set_title(f"Solved share (%) by method and cell, {result['seeds']} seeds, {result['backend']} backend",
+                 fontsize=10)
+    _save(fig, path)
+
+
+def sheet_figure(result, runs, cells, path, spec=None):
+    """Found throws (arm frames overlaid, ball path, limits) for a few witnessed cells x methods."""
+    from throwing import analytic
+    from throwing.fileio import unflatten
+    from throwing.spec import DEFAULT_SPEC
+
+    from .plots import _draw_limits
+
+    spec = spec or DEFAULT_SPEC
+    plt = _plt()
+    feas = [c for c in cells if next(x for x in result["cells"] if x["cell"] == c[0])["feasible"]]
+    pick = [feas[int(round(k))] for k in np.linspace(0, len(feas) - 1, min(SHEET_CELLS, len(feas)))] if feas else []
+    pick = list(dict.fromkeys(pick))
+    names = list(result["totals"])
+    if not pick:
+        return False
+    fig, axes = plt.subplots(len(pick), len(names), figsize=(2.0 * len(names), 2.0 * len(pick)), squeeze=False)
+    sh = spec.shoulder_height
+    for i, (cid, sit, target) in enumerate(pick):
+        for j, name in enumerate(names):
+            a = axes[i, j]
+            rs = sorted((r for r in runs if r["method"] == name and r["cell"] == cid), key=lambda r: r["seed"])
+            r = next((r for r in rs if r["solved"]), rs[0] if rs else None)
+            _draw_limits(a, sit, target, False)
+            if r is not None:
+                th, w = unflatten(np.array([r["motion"]]), spec)
+                sim = analytic.simulate(np.ascontiguousarray(th), np.ascontiguousarray(w), spec, trajectories=True)
+                pts, ball = sim["points"][0], sim["ball"][0]
+                for k in np.linspace(0, pts.shape[-1] - 1, 6).round().astype(int):
+                    a.plot(np.r_[0.0, pts[:, 0, k]], np.r_[sh, pts[:, 1, k]], "-", color="tab:blue", lw=0.8,
+                           alpha=0.35 + 0.65 * k / pts.shape[-1])
+                a.plot(ball[0], ball[1], "--", color="tab:red", lw=0.8)
+                a.set_title(f"seed {r['seed']}: " + ("solved" if r["solved"] else "not solved"), fontsize=6,
+                            color="k" if r["solved"] else "tab:red")
+            a.set_xlim(-0.6, 1.5)
+            a.set_ylim(-0.05, sh + 0.8)
+            a.set_aspect("equal")
+            a.set_xticks([])
+            a.set_yticks([])
+            if i == 0:
+                a.text(0.5, 1.25, name, transform=a.transAxes, ha="center", fontsize=6.5, weight="bold")
+            if j == 0:
+                a.set_ylabel(cid, fontsize=7)
+    fig.suptitle(f"Found throws (first solved seed) by cell and method, {result['backend']} backend", fontsize=9)
+    _save(fig, path)
+    return True
+
+
+def write_markdown(result, runs, cells, report, figures=None):
+    """The report (markdown) at `report` with its figures in the folder `figures` beside it."""
+    report = Path(report)
+    fig_rel = Path(figures) if figures else Path("figures") / f"suite-{result['backend']}"
+    fig_dir = report.parent / fig_rel
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    ecdf_figure(result, runs, fig_dir / "ecdf.png")
+    heatmap_figure(result, fig_dir / "heatmap.png")
+    has_sheet = sheet_figure(result, runs, cells, fig_dir / "sheet.png")
+    n_feas = sum(c["feasible"] for c in result["cells"])
+    d = result["definition"]
+    md = [f"# Search suite ({result['backend']} backend)", "",
+          f"Printed by `{result.get('command') or 'throwing suite'}` in {result.get('seconds', 0):.0f} s. "
+          f"{len(result['cells'])} cells ({n_feas} with a dataset witness), {len(result['methods'])} methods, "
+          f"{result['seeds']} seeds each (seeds {result['first_seed']}..{result['first_seed'] + result['seeds'] - 1}), "
+          f"budget {result['budget']:,} simulated motions per run; dataset `{result['data']}`.", "",
+          f"- **Solved**: {d['solved']}.",
+          f"- **Evaluations**: {d['evaluations']}.",
+          f"- **ERT**: {d['ERT']}. **Dataset distance**: {d['dataset_distance']}.",
+          f"- **Witnesses**: {d['witnesses']}.", "",
+          "## Methods", "", "| method | what it does |", "|---|---|"]
+    md += [f"| `{k}` | {v} |" for k, v in result["methods"].items()]
+    md += ["", "## All cells", "", *totals_table(result), "",
+           f"![Runtime distribution](" + str(fig_rel / "ecdf.png") + ")", "",
+           "*The share of runs on witnessed cells solved within x simulated motions (COCO's runtime distribution).*",
+           "", f"![Solved share by cell](" + str(fig_rel / "heatmap.png") + ")", ""]
+    if has_sheet:
+        md += [f"![Found throws](" + str(fig_rel / "sheet.png") + ")", "",
+               "*Found throws of a few cells across methods (arm frames light to dark, ball dashed, limits "
+               "dash-dotted, target marked).*", ""]
+    md += ["## Per cell", "", *cell_tables(result)]
+    text = "\n".join(md) + "\n"
+    fileio.atomic_write(report, lambda tmp: Path(tmp).write_text(text))
+    return report
