@@ -14,7 +14,7 @@ export MUJOCO_GL ?= osmesa
 
 STAMP := $(VENV)/.installed
 
-.PHONY: install sysdeps test demo data data-paper data-heldout coverage primitives train train-diverse train-flow evaluate search compare render bench report reproduce sweep model clean help
+.PHONY: install sysdeps test demo data data-paper data-heldout coverage primitives train train-diverse train-flow evaluate search suite suite-mujoco compare render bench report reproduce sweep model clean help
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | column -t -s "$$(printf '\t')"
@@ -23,7 +23,7 @@ $(STAMP): pyproject.toml
 	@test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e ".[test]"
+	$(PY) -m pip install -q -e ".[test,cluster]"
 	@touch $@
 
 sysdeps:  ## install libosmesa6 (off-screen rendering) where missing
@@ -126,6 +126,20 @@ evaluate: install  ## accuracy of every shipped generator (1000 motions) on both
 
 search: install  ## the paper's search experiments (l1, l2, latent vs action on 20 seeds) -> out/search/
 	$(PY) -m search.experiments --out $(OUT)/search
+
+# The suite's dataset: the paper-scale one where it was made, else the default one.
+SUITE_DATA = $(if $(wildcard $(OUT)/data_paper.npz),$(OUT)/data_paper.npz,$(OUT)/data.npz)
+SUITE_SEEDS ?= 20
+SUITE_MUJOCO_SEEDS ?= 3
+SUITE_ARGS ?=
+
+suite: install $(OUT)/data.npz  ## every search method on every battery cell, 20 seeds, analytic backend (resumable) -> reports/SUITE.md
+	$(THROWING) suite --seeds $(SUITE_SEEDS) --backend analytic --data $(SUITE_DATA) --out-dir $(OUT)/suite \
+	  --report reports/SUITE.md $(SUITE_ARGS)
+
+suite-mujoco: install $(OUT)/data.npz  ## the same with MuJoCo in the loop, 3 seeds (SUITE_MUJOCO_SEEDS; resumable) -> reports/SUITE_mujoco.md
+	$(THROWING) suite --seeds $(SUITE_MUJOCO_SEEDS) --backend mujoco --data $(SUITE_DATA) --out-dir $(OUT)/suite-mujoco \
+	  --report reports/SUITE_mujoco.md $(SUITE_ARGS)
 
 # The shipped generators present (training.generators.shipped_names), for the batteries of `report`.
 SHIPPED_NAMES = $$($(PY) -c "from training.generators import shipped_names; print(' '.join(shipped_names()))")

@@ -226,6 +226,10 @@ def run_one(task: dict) -> dict:
         _generator(m.generator, m.refine_steps)
     if m.kind.startswith("dataset"):
         _ranking(task["data"], sit, target)
+    if backend == "mujoco":
+        from throwing import mujoco_backend
+
+        mujoco_backend.get_model()
     t0 = time.perf_counter()
     if m.kind == "latent":
         gen = _generator(m.generator, m.refine_steps)

@@ -22,7 +22,7 @@ import numpy as np
 from throwing import fileio
 
 #: Solved motions whose nearest-dataset distance is computed per chunk (memory: chunk x dataset).
-DIST_CHUNK = 256
+DIST_CHUNK = 32
 #: Methods shown in the snapshot sheet (those present), and how many cells.
 SHEET_CELLS = 3
 
@@ -221,16 +221,19 @@ def ecdf_figure(result, runs, path):
     feas = {c["cell"] for c in result["cells"] if c["feasible"]}
     fig, ax = plt.subplots(figsize=(7.5, 4.6))
     budget = result["budget"]
-    xs = np.unique(np.r_[np.geomspace(1, budget, 200), budget])
+    lo = 16
+    xs = np.unique(np.r_[np.geomspace(lo, budget, 300), budget])
+    cmap = plt.get_cmap("tab20")
     for i, name in enumerate(result["totals"]):
         rs = [r for r in runs if r["method"] == name and r["cell"] in feas]
         if not rs:
             continue
         ev = np.sort([r["evaluations"] for r in rs if r["solved"]])
         y = np.searchsorted(ev, xs, side="right") / len(rs)
-        ax.step(xs, y, where="post", lw=1.6, ls="-" if i < 10 else "--", label=name)
+        ax.step(xs, y, where="post", lw=1.6, color=cmap(i % 20), ls="-" if name.startswith(("latent", "random"))
+                else "--", label=name)
     ax.set_xscale("log")
-    ax.set_xlim(1, budget * 1.05)
+    ax.set_xlim(lo, budget * 1.05)
     ax.set_ylim(0, 1.02)
     ax.set_xlabel("simulated motions (evaluations)")
     ax.set_ylabel("share of runs solved")
