@@ -1,0 +1,201 @@
+"""`throwing suite`: a tiny suite through the CLI on both executors, evaluation counting, resume."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from search import baselines, engine, situations, suite
+from throwing import fileio
+
+CELLS = ["plain@0.82", "l2@0.90"]
+METHODS = ["latent-flow", "action-centre", "dataset-refine3"]
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    """A small training dataset for the witnesses, the lookup and the distances."""
+    path = tmp_path_factory.mktemp("suite") / "data.npz"
+    subprocess.run([sys.executable, "-m", "throwing", "data", "--size", "1500", "--seed", "0", "--out", str(path),
+                    "--quiet"], check=True, capture_output=True, env={**os.environ, "THROWING_THREADS": "1"})
+    return path
+
+
+def _suite(cli, out, data, *extra, seeds=2, budget=256, methods=METHODS):
+    return cli("suite", "--cells", *CELLS, "--methods", *methods, "--seeds", seeds, "--budget", budget,
+               "--data", data, "--out-dir", out, "--quiet", *extra)
+
+
+def _runs(out):
+    """{relative path: run dict without the wall seconds} of a suite folder."""
+    res = {}
+    for p in sorted(Path(out, "runs").rglob("*.json")):
+        r = json.loads(p.read_text())
+        r.pop("seconds")
+        res[str(p.relative_to(out))] = r
+    return res
+
+
+def test_tiny_suite_local_pool(cli, tmp_path, dataset):
+    out = tmp_path / "local"
+    r = _suite(cli, out, dataset, "--workers", 2, "--json")
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert [c["cell"] for c in res["cells"]] == ["l2@0.90", "plain@0.82"]
+    assert len(_runs(out)) == len(CELLS) * len(METHODS) * 2
+    for row in res["rows"]:
+        assert row["runs"] == 2 and 0 <= row["solved"] <= 2
+        assert row["evaluations_spent"] <= 2 * 256  # never over budget
+        if row["solved"]:
+            assert row["ert"] >= row["evaluations_median"]
+    # plain@0.82 is easy: the flow's latent search solves it within the budget on both seeds
+    assert next(r for r in res["rows"] if r["method"] == "latent-flow" and r["cell"] == "plain@0.82")["solved"] == 2
+    assert json.loads((out / "suite.json").read_text())["rows"] == res["rows"]
+    md = (out / "SUITE.md").read_text()
+    assert "## All cells" in md and "`dataset-refine3`" in md
+    for f in ("ecdf.png", "heatmap.png", "sheet.png"):
+        assert (out / "figures" / "suite-analytic" / f).stat().st_size > 1000
+    # the same seeds in one process give the same results as the pool
+    one = tmp_path / "one"
+    assert _suite(cli, one, dataset, "--workers", 1).returncode == 0
+    assert _runs(one) == _runs(out)
+
+
+def test_tiny_suite_ray_same_results(cli, tmp_path, dataset):
+    pytest.importorskip("ray")
+    local, ray = tmp_path / "local", tmp_path / "ray"
+    assert _suite(cli, local, dataset, "--workers", 1, "--no-verify", methods=METHODS[:2]).returncode == 0
+    r = _suite(cli, ray, dataset, "--executor", "ray", "--workers", 2, "--no-verify", methods=METHODS[:2])
+    assert r.returncode == 0, r.stderr
+    assert _runs(ray) == _runs(local) and len(_runs(ray)) == 8
+
+
+def test_local_executor_without_ray(tmp_path, dataset):
+    """The local path never imports Ray; --executor ray without it is a one-line error."""
+    code = ("import sys; sys.modules['ray'] = None; from throwing.cli import main; "
+            "sys.exit(main(sys.argv[1:]))")
+    base = [sys.executable, "-c", code, "suite", "--cells", "plain@0.82", "--methods", "action-centre", "--seeds", "1",
+            "--budget", "128", "--data", str(dataset), "--quiet", "--no-verify", "--workers", "1"]
+    r = subprocess.run(base + ["--out-dir", str(tmp_path / "a")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run(base + ["--out-dir", str(tmp_path / "b"), "--executor", "ray"], capture_output=True, text=True)
+    assert r.returncode == 2 and "Ray" in r.stderr and r.stderr.count("\n") == 1, r.stderr
+    assert not (tmp_path / "b" / "suite.json").exists()
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--cells", "nope@1.00"], "unknown cell"),
+    (["--methods", "latent-nope"], "unknown method"),
+    (["--seeds", "0"], "--seeds"),
+    (["--budget", "10"], "--budget"),
+    (["--targets", "2.0"], "outside"),
+    (["--situations", "/nonexistent"], "not a folder"),
+])
+def test_bad_input_one_line(cli, tmp_path, dataset, args, needle):
+    r = cli("suite", "--data", dataset, "--out-dir", tmp_path / "o", "--quiet", *args)
+    assert r.returncode == 2 and needle in r.stderr and r.stderr.count("\n") == 1, r.stderr
+    assert not (tmp_path / "o" / "suite.json").exists()
+
+
+def test_resume_after_interrupt(tmp_path, dataset):
+    """A suite killed mid-way keeps its finished runs; the rerun skips them and ends as a fresh one would."""
+    out = tmp_path / "s"
+    cmd = [sys.executable, "-m", "throwing", "suite", "--cells", *CELLS, "--methods", "action-literal",
+           "action-centre", "--seeds", "3", "--budget", "640", "--data", str(dataset), "--out-dir", str(out),
+           "--quiet", "--no-verify", "--workers", "1"]
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    t0 = time.time()
+    while time.time() - t0 < 120 and len(list(out.rglob("*.json"))) < 3:
+        time.sleep(0.05)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    before = {f: f.stat().st_mtime_ns for f in out.rglob("runs/**/*.json")}
+    assert 3 <= len(before) < 12, len(before)
+    for f in before:  # every run file there is complete
+        json.loads(f.read_text())
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    after = {f: f.stat().st_mtime_ns for f in out.rglob("runs/**/*.json")}
+    assert len(after) == 12 and all(after[f] == t for f, t in before.items())
+    fresh = tmp_path / "fresh"
+    assert subprocess.run([c if c != str(out) else str(fresh) for c in cmd], capture_output=True).returncode == 0
+    assert _runs(out) == _runs(fresh)
+
+
+# ---------------------------------------------------------------------------- counting
+class _FixedGenerator:
+    """Hand-made generator: every z gives the same motion; claims `refine_steps` refinement steps."""
+
+    latent_dim = 2
+    target_range = (0.8, 1.4)
+
+    def __init__(self, th, w, refine_steps=0):
+        self.th, self.w, self.refine_steps = th, w, refine_steps
+
+    def generate(self, z, target):
+        n = len(z)  # a small z-dependence keeps the fitness from being flat (pycma would stop)
+        return np.repeat(self.th, n, 0) + 0.01 * np.asarray(z)[:, :1], np.repeat(self.w, n, 0)
+
+
+UNSOLVABLE = situations.Situation(name="never", front_x_max=-5.0)  # every arm point is in front of x = -5
+ANYWHERE = situations.Situation(name="anywhere", landing_tolerance=10.0)
+
+
+def test_counting_latent_cma_with_refinement(valid_motions):
+    th, w = valid_motions[0][:1], valid_motions[1][:1]
+    ev = engine.Evaluator(UNSOLVABLE, 1.0)
+    # 3 refinement steps: 1 + 3 x 2 = 7 simulated motions per candidate, 448 per population of 64;
+    # a budget of 1000 holds two populations (896), a third would overrun it.
+    res = engine.run_search(engine.LatentSpace(_FixedGenerator(th, w, 3), 1.0), ev, seed=0, max_evaluations=1000,
+                            max_updates=1000)
+    assert not res.solved and res.updates == 2 and res.evaluations == 896
+    res = engine.run_search(engine.LatentSpace(_FixedGenerator(th, w, 0), 1.0), ev, seed=0, max_evaluations=500,
+                            max_updates=1000)
+    assert res.updates == 7 and res.evaluations == 448  # 7 x 64; no refinement
+    with pytest.raises(Exception, match="less than one population"):
+        engine.run_search(engine.LatentSpace(_FixedGenerator(th, w, 3), 1.0), ev, max_evaluations=400)
+
+
+def test_counting_dataset_lookup_and_random_sampling(valid_motions):
+    th, w = valid_motions
+    th, w = th[:100].copy(), w[:100].copy()
+    th[:70] = np.nan  # the first 70 candidates are no motion at all (objective inf)
+    ev = engine.Evaluator(ANYWHERE, 1.0)
+    res = baselines.dataset_lookup(th, w, np.arange(100), ev, refine_steps=0, budget=6400)
+    # population 1 (0..63) holds no solution; population 2 (64..99, 36 candidates) does
+    assert res.solved and res.updates == 2 and res.evaluations == 64 + 36
+    assert int(res.extra["index"]) >= 70
+    res = baselines.dataset_lookup(th, w, np.arange(100), engine.Evaluator(UNSOLVABLE, 1.0), budget=6400)
+    assert not res.solved and res.evaluations == 100 and res.stop_reason == "candidates exhausted"
+    # with 1 refinement step (3 per candidate) a budget of 250 buys one population of 64 (192)
+    res = baselines.dataset_lookup(th, w, np.arange(100), engine.Evaluator(UNSOLVABLE, 1.0), refine_steps=1,
+                                   budget=250)
+    assert res.evaluations == 192 and res.updates == 1
+    gen = _FixedGenerator(valid_motions[0][:1], valid_motions[1][:1], refine_steps=0)
+    res = baselines.random_sampling(gen, engine.Evaluator(UNSOLVABLE, 1.0), seed=0, budget=300)
+    assert not res.solved and res.evaluations == 256 and res.updates == 4
+
+
+def test_cell_situation_adds_the_coverage_window():
+    from training.coverage import WINDOW
+
+    s = suite.cell_situation(situations.load("l1"))
+    assert s.landing_tolerance == WINDOW
+    assert suite.cell_situation(situations.load("compare")).landing_tolerance == 0.1
+    assert [c[0] for c in suite.preset_cells("paper")] == ["l1@1.00", "l2@1.00", "compare@1.00"]
+
+
+def test_nearest_distance_is_zero_for_a_stored_throw(valid_motions):
+    from search.suite_report import nearest_distance
+
+    x = fileio.flatten(*valid_motions)[:50]
+    d = nearest_distance(np.r_[x[3:4], x[3:4] + 0.1], x)
+    assert d[0] == pytest.approx(0, abs=1e-6) and 0 < d[1] <= np.sqrt(33 * 0.01) + 1e-9
