@@ -124,8 +124,8 @@ evaluate: install  ## accuracy of every shipped generator (1000 motions) on both
 	  $(THROWING) evaluate --checkpoint $$g --n 1000 --backend mujoco --out-dir training/checkpoints/$$g || exit $$?; \
 	done
 
-search: install  ## the paper's search experiments (l1, l2, latent vs action on 20 seeds) -> out/search/
-	$(PY) -m search.experiments --out $(OUT)/search
+search: install $(OUT)/data.npz  ## the paper's search experiments: the suite's paper preset (l1, l2, compare at 1.0 m; 20 seeds) -> out/search/
+	$(THROWING) suite --preset paper --seeds 20 --data $(SUITE_DATA) --out-dir $(OUT)/search
 
 # The suite's dataset: the paper-scale one where it was made, else the default one.
 SUITE_DATA = $(if $(wildcard $(OUT)/data_paper.npz),$(OUT)/data_paper.npz,$(OUT)/data.npz)
@@ -154,7 +154,7 @@ report: install $(OUT)/data.npz $(OUT)/data_heldout.npz  ## quick reproduction r
 	cp training/checkpoints/$(DEFAULT_GENERATOR)/losses.png $(R)/losses.png
 	$(THROWING) diversity-sheet --target 1.1 --n 6 --out $(R)/diversity.png
 	$(THROWING) compare --data $(OUT)/data.npz --n 1000 --seed $(SEED) --out-dir $(R)/compare
-	$(PY) -m search.experiments --out $(R)/search --data $(OUT)/data.npz
+	$(THROWING) suite --preset paper --seeds 20 --quiet --data $(SUITE_DATA) --out-dir $(R)/search
 	$(THROWING) bench --out $(R)/bench.json
 	$(THROWING) coverage --data $(OUT)/data_heldout.npz --refine-steps 0 3 --seed $(SEED) --out-dir $(R)/coverage
 	@rm -rf $(R)/search_battery && mkdir -p $(R)/search_battery
@@ -179,7 +179,8 @@ reproduce: install $(OUT)/data_heldout.npz  ## every stage at paper scale (datas
 	cp $(P)/run-paper/losses.png $(P)/losses.png
 	$(THROWING) diversity-sheet --checkpoint $(P)/run-paper --target 1.1 --n 6 --out $(P)/diversity.png
 	$(THROWING) compare --data $(OUT)/data_paper.npz --n 1000 --seed $(SEED) --out-dir $(P)/compare
-	$(PY) -m search.experiments --checkpoint $(P)/run-paper --out $(P)/search --data $(OUT)/data_paper.npz
+	$(THROWING) suite --preset paper --seeds 20 --quiet --generators $(P)/run-paper $(SHIPPED_NAMES) \
+	  --data $(OUT)/data_paper.npz --out-dir $(P)/search
 	$(THROWING) bench --out $(P)/bench.json
 	$(THROWING) coverage --checkpoint $(P)/run-paper \
 	  $$(for g in $(SHIPPED_NAMES); do echo --checkpoint $$g; done) \

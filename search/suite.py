@@ -75,17 +75,19 @@ def methods(generators=None) -> dict[str, Method]:
     """Every method of the suite by name, for the shipped generators (or those named)."""
     from training.generators import DEFAULT_NAME, shipped_names
 
-    gens = list(generators) if generators else shipped_names()
+    gens = [str(g) for g in generators] if generators else shipped_names()
     out = {}
     for g in gens:
-        out[f"latent-{g}"] = Method(f"latent-{g}", "latent", f"latent CMA-ES on the '{g}' generator (the paper's "
-                                    "method: mean 0, sigma 0.4, popsize 64)", generator=g)
-        out[f"latent-{g}-refine{REFINE_STEPS}"] = Method(
-            f"latent-{g}-refine{REFINE_STEPS}", "latent", f"latent CMA-ES on '{g}', every candidate refined "
+        lab = generator_label(g)
+        out[f"latent-{lab}"] = Method(f"latent-{lab}", "latent", f"latent CMA-ES on the '{lab}' generator (the "
+                                      "paper's method: mean 0, sigma 0.4, popsize 64)", generator=g)
+        out[f"latent-{lab}-refine{REFINE_STEPS}"] = Method(
+            f"latent-{lab}-refine{REFINE_STEPS}", "latent", f"latent CMA-ES on '{lab}', every candidate refined "
             f"{REFINE_STEPS} Gauss-Newton steps towards the target", generator=g, refine_steps=REFINE_STEPS)
     dflt = DEFAULT_NAME if DEFAULT_NAME in gens else gens[0]
-    out[f"random-{dflt}"] = Method(f"random-{dflt}", "random", f"latent random sampling on '{dflt}' "
-                                   "(z ~ U[-1, 1]^d, 64 per population, no CMA-ES)", generator=dflt)
+    lab = generator_label(dflt)
+    out[f"random-{lab}"] = Method(f"random-{lab}", "random", f"latent random sampling on '{lab}' "
+                                  "(z ~ U[-1, 1]^d, 64 per population, no CMA-ES)", generator=dflt)
     out["action-centre"] = Method("action-centre", "action", "action-space CMA-ES from the centre of the limits, "
                                   f"range-scaled, sigma {engine.ACTION_SIGMA0} of each range")
     out["action-literal"] = Method("action-literal", "action", "action-space CMA-ES, the paper's literal start "
@@ -101,16 +103,29 @@ def methods(generators=None) -> dict[str, Method]:
     return out
 
 
+def generator_label(g) -> str:
+    """A generator's name in method names: a shipped name as it is, a RUN_DIR or file by its folder."""
+    from training.generators import SHIPPED
+
+    g = str(g)
+    if g in SHIPPED:
+        return g
+    p = Path(g)
+    return p.parent.name if p.suffix == ".pt" else p.name
+
+
 def resolve_methods(names, generators=None) -> list[Method]:
-    """Method objects for `names` (None: all); '{default}' in a name is the default generator."""
+    """Method objects for `names` (None: all); '{default}' in a name is the default generator
+    (the first of `generators` where those are given)."""
     from training.generators import DEFAULT_NAME
 
     table = methods(generators)
     if not names:
         return list(table.values())
+    dflt = generator_label(generators[0]) if generators else DEFAULT_NAME
     out = []
     for n in names:
-        n = n.replace("{default}", DEFAULT_NAME)
+        n = n.replace("{default}", dflt)
         if n not in table:
             raise UserError(f"unknown method '{n}' (methods: {', '.join(table)})")
         if table[n] not in out:
@@ -158,7 +173,7 @@ def resolve_cells(source=None, targets=None, cells=None):
             if not hit:
                 raise UserError(f"unknown cell '{c}' (cells: {', '.join(situations.cell_id(s, t) for s, t in base)})")
             chosen += [h for h in hit if h not in chosen]
-        base = chosen
+        base = [b for b in base if b in chosen]  # in the source's order, as search-battery
     lo, hi = DEFAULT_SPEC.target_range
     out = []
     for s, t in base:
@@ -322,6 +337,13 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
         raise UserError(f"--seeds must be at least 1, got {seeds}")
     if budget < engine.POPSIZE:
         raise UserError(f"--budget must be at least one population ({engine.POPSIZE}), got {budget}")
+    from training.generators import REFINE_STEP_EVALUATIONS
+
+    for m in method_list:
+        need = engine.POPSIZE * (1 + REFINE_STEP_EVALUATIONS * m.refine_steps)
+        if budget < need:
+            raise UserError(f"--budget {budget} is less than one population of {m.name} "
+                            f"({engine.POPSIZE} candidates x {need // engine.POPSIZE} simulated motions = {need})")
     if executor not in ("local", "ray"):
         raise UserError(f"unknown --executor '{executor}' (choose local or ray)")
     workers = os.cpu_count() or 1 if workers is None else int(workers)
@@ -391,17 +413,17 @@ def cmd_suite(args):
     from . import suite_report
 
     if args.list:
-        for m in methods().values():
+        for m in methods(args.generators).values():
             print(f"{m.name:<24} {m.description}")
         return 0
     if args.preset:
         if args.situations or args.targets or args.cells:
             raise UserError("--preset sets the cells; leave out --situations, --targets and --cells")
         cells = preset_cells(args.preset)
-        method_list = resolve_methods(args.methods or PRESETS[args.preset]["methods"])
+        method_list = resolve_methods(args.methods or PRESETS[args.preset]["methods"], args.generators)
     else:
         cells = resolve_cells(args.situations, args.targets, args.cells)
-        method_list = resolve_methods(args.methods)
+        method_list = resolve_methods(args.methods, args.generators)
     if args.report:
         fileio.check_writable(args.report)
     data = Path(args.data) if args.data else default_data()
@@ -440,6 +462,8 @@ def register(sub):
     p.add_argument("--preset", choices=sorted(PRESETS), default=None,
                    help="paper: the paper's comparison (l1, l2, compare at 1.0 m; its methods)")
     p.add_argument("--methods", nargs="+", default=None, help="methods by name (default all; see --list)")
+    p.add_argument("--generators", nargs="+", default=None, metavar="CHECKPOINT",
+                   help="generators of the latent methods: shipped names or RUN_DIRs (default: every shipped one)")
     p.add_argument("--list", action="store_true", help="list the methods and exit")
     p.add_argument("--seeds", type=int, default=20, help="runs per method and cell (default 20)")
     p.add_argument("--seed", type=seed_arg, default=0, help="first seed (runs use seed .. seed + seeds - 1)")

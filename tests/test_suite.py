@@ -29,7 +29,7 @@ def dataset(tmp_path_factory):
     return path
 
 
-def _suite(cli, out, data, *extra, seeds=2, budget=256, methods=METHODS):
+def _suite(cli, out, data, *extra, seeds=2, budget=512, methods=METHODS):
     return cli("suite", "--cells", *CELLS, "--methods", *methods, "--seeds", seeds, "--budget", budget,
                "--data", data, "--out-dir", out, "--quiet", *extra)
 
@@ -53,7 +53,7 @@ def test_tiny_suite_local_pool(cli, tmp_path, dataset):
     assert len(_runs(out)) == len(CELLS) * len(METHODS) * 2
     for row in res["rows"]:
         assert row["runs"] == 2 and 0 <= row["solved"] <= 2
-        assert row["evaluations_spent"] <= 2 * 256  # never over budget
+        assert row["evaluations_spent"] <= 2 * 512  # never over budget
         if row["solved"]:
             assert row["ert"] >= row["evaluations_median"]
     # plain@0.82 is easy: the flow's latent search solves it within the budget on both seeds
@@ -96,6 +96,7 @@ def test_local_executor_without_ray(tmp_path, dataset):
     (["--methods", "latent-nope"], "unknown method"),
     (["--seeds", "0"], "--seeds"),
     (["--budget", "10"], "--budget"),
+    (["--budget", "256", "--methods", "dataset-refine3"], "less than one population of dataset-refine3"),
     (["--targets", "2.0"], "outside"),
     (["--situations", "/nonexistent"], "not a folder"),
 ])

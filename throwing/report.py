@@ -85,6 +85,51 @@ FAIL = "✗"
 _READ_ERRORS = (OSError, ValueError, KeyError, TypeError, AttributeError, IndexError)
 
 
+#: The paper's search experiments: the suite's paper preset (search.suite.PRESETS).
+SEARCH_CMD = "throwing suite --preset paper --seeds 20 --out-dir DIR/search"
+
+
+def _paper_suite_rows(doc, srch):
+    """Summary rows of the suite's paper preset: each cell's default latent search, and the paper's
+    comparison (latent vs action space on `compare`) in the suite's counts."""
+    rows = {(r["method"], r["cell"]): r for r in srch["rows"]}
+    latent = next((m for m in srch["methods"] if m.startswith("latent-") and "refine" not in m), None)
+    n = srch["seeds"]
+    for cell in ("l1@1.00", "l2@1.00"):
+        r = rows.get((latent, cell))
+        if r:
+            doc(f"| latent search {cell.split('@')[0]}, target 1.0 m (within 3 cm) | objective 0 | `{latent}`: "
+                f"{r['solved']}/{r['runs']} seeds solved, median landing error "
+                f"{_val(r['landing_error_cm_median'], ' cm')} | `{SEARCH_CMD}` |")
+    lat, act, lit = (rows.get((m, "compare@1.00")) for m in (latent, "action-centre", "action-literal"))
+    if lat and act and lit:
+        doc(f"| latent vs action space on `compare` ({n} seeds, {srch['budget']:,} simulated motions each) | "
+            "5/5 vs 0/5 solved; 6 % vs 20 % error; 295 s vs 796 s | "
+            f"`{latent}` {lat['solved']}/{lat['runs']}, ERT {_val(lat['ert'], '', '.0f')} evaluations; "
+            f"action space, paper's start {lit['solved']}/{lit['runs']}, ERT {_val(lit['ert'], '', '.0f')}; "
+            f"centred and range-scaled {act['solved']}/{act['runs']}, ERT {_val(act['ert'], '', '.0f')} | "
+            f"`{SEARCH_CMD}` |")
+
+
+def _val(x, unit="", fmt=".2f"):
+    return "-" if x is None else f"{x:{fmt}}{unit}"
+
+
+def _paper_suite_section(doc, srch, inputs):
+    from search import suite_report
+
+    doc(f"The paper's three situations at 1.0 m as a preset of the search suite (`{SEARCH_CMD}`; the whole "
+        "battery: [SUITE.md](SUITE.md)). "
+        f"{srch['seeds']} seeds per method, {srch['budget']:,} simulated motions per run; a run solves a cell when "
+        "its throw satisfies the situation and lands within the situation's tolerance (3 cm where it has none) of "
+        f"the target, on the {srch['backend']} backend; {srch['seconds']:.0f} s in all.", "")
+    doc(*suite_report.totals_table(srch), "", *suite_report.cell_tables(srch))
+    figs = inputs / "search" / "figures" / f"suite-{srch['backend']}"
+    doc.figure(figs / "sheet.png", "search_sheet.png", "Throws found for l1, l2 and compare (target 1.0 m) by each "
+               "method (first solved seed).")
+    doc.figure(figs / "ecdf.png", "search_ecdf.png", "Share of runs solved within x simulated motions, per method.")
+
+
 def _try_json(path):
     """The JSON at path, or None where it is missing or unreadable."""
     try:
@@ -436,7 +481,7 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
     ev = _load_json(inputs / "evaluation.json")
     ev_mj = _load_json(inputs / "evaluation_mujoco.json")
     cmp = _load_json(inputs / "compare" / "compare.json")
-    srch = _load_json(inputs / "search" / "summary.json")
+    srch = _try_json(inputs / "search" / "suite.json")
     bench = _load_json(inputs / "bench.json")
     cov = _try_json(inputs / "coverage" / "coverage.json")
     batteries, bad_batteries = _load_batteries(inputs / "search_battery")
@@ -469,22 +514,7 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
             f"({ev_mj['mean_error_cm']:.2f} cm), {_pct(ev_mj['valid_fraction'])} valid | "
             f"`throwing evaluate --backend mujoco` |")
     if srch:
-        rows = srch["rows"]
-        for key, name in (("l1", "l1"), ("l2", "l2"), ("l2_diverse", "l2, `diverse` generator"),
-                          ("l2_tol5_diverse", "l2 + 5 cm landing tolerance, `diverse` generator"),
-                          ("l2_diverse_refined", "l2, `diverse` generator, 3 landing-refinement steps")):
-            r = rows.get(key)
-            if r:
-                doc(f"| latent search {name}, target 1.0 m | objective 0 | {r['solved']}/{r['runs']} seeds solved, "
-                    f"median landing error {_pct(r['median_error_rel'])} | `python -m search.experiments` |")
-        by_row = {r.get("row"): r for r in rows.get("compare", [])}
-        lat, act = by_row.get("ours: latent space"), by_row.get("ours: action space")
-        if lat and act:
-            doc(f"| latent vs action space on `compare` | 5/5 vs 0/5 solved; 6 % vs 20 % error; 295 s vs 796 s | "
-                f"{lat['solved']}/{lat['runs']} vs {act['solved']}/{act['runs']} solved; "
-                f"{_pct(lat['median_error_rel'])} vs {_pct(act['median_error_rel'])} error; "
-                f"{lat['median_seconds'] or float('nan'):.3f} s vs {act['median_seconds'] or float('nan'):.3f} s "
-                f"(median to success) | `python -m search.experiments` |")
+        _guarded(doc, None, _paper_suite_rows, srch)
     _guarded(doc, None, _summary_rows, cov, gens)
     if cmp:
         doc(f"| analytic vs MuJoCo landing, {cmp['n']} throws | - | median {_cm(cmp['landing_abs_diff_median'])}, "
@@ -522,20 +552,10 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
         doc("*not run (`throwing evaluate`).*", "")
 
     doc("## Latent search (the paper's Simulation Results)", "")
-    cm_path = inputs / "search" / "comparison.md"
-    if srch and cm_path.exists():
-        doc("Printed by `python -m search.experiments` "
-            f"({srch['seeds']} seeds, {srch['seconds']:.0f} s in all):", "")
-        doc(*(("#" + ln) if ln.startswith("#") else ln for ln in cm_path.read_text().splitlines()), "")
-        for sit, what in (("l1", "l1"), ("l2", "l2 (best found; unsolved with the default generator)"),
-                          ("l2_diverse_refined", "l2 with the `diverse` generator and 3 landing-refinement steps")):
-            if (inputs / "search" / f"{sit}_render.png").exists():
-                doc.figure(inputs / "search" / f"{sit}_render.png", f"search_{sit}.png",
-                           f"Throw found by latent search for {what} (target 1.0 m); walls and floor limit in red.")
-        doc.figure(inputs / "search" / "compare_convergence.png", "search_convergence.png",
-                   "Convergence of latent vs action-space search on `compare`.")
+    if srch:
+        _guarded(doc, "paper preset of the suite", _paper_suite_section, srch, inputs)
     else:
-        doc("*not run (`python -m search.experiments`).*", "")
+        doc(f"*not run (`{SEARCH_CMD}`).*", "")
 
     doc("## Generators: coverage battery", "")
     if cov is not None and any(e["coverage"] is not None for e in gens.values()):
