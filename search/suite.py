@@ -371,10 +371,12 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
     fileio.check_writable(out_dir / "suite.json")
     seed_list = [int(seed) + k for k in range(seeds)]
     tasks = []
-    for cid, sit, target in cells:
-        csit = cell_situation(sit)
-        for m in method_list:
-            for s in seed_list:
+    # Seed-major order: an interrupted suite holds whole seeds of every cell, so a rerun with fewer
+    # --seeds has nothing left to do (a worker caches each cell's dataset ranking, so order costs nothing).
+    for s in seed_list:
+        for cid, sit, target in cells:
+            csit = cell_situation(sit)
+            for m in method_list:
                 t = {"method": dataclasses.asdict(m), "cell": cid, "situation": {k: v for k, v in csit.to_dict().items() if v is not None and k != "targets"},
                      "target": target,
                      "seed": s, "budget": int(budget), "backend": backend, "data": str(data)}
