@@ -213,14 +213,15 @@ def _dataset(path):
     return _CACHE[key]
 
 
-def _ranking(path, situation, target):
+def dataset_candidates(path, situation, target, n):
+    """The first n stored throws in lookup order (:func:`search.baselines.rank_dataset`) as (n, 33)
+    motion vectors. Computed once per cell by the driver and sent with the task, so a worker (a
+    Ray node too) needs neither the dataset file nor the ranking."""
     from .baselines import rank_dataset
 
-    key = ("rank", str(path), json.dumps(situation.to_dict(), sort_keys=True), round(target, 9))
-    if key not in _CACHE:
-        th, w, x = _dataset(path)
-        _CACHE[key] = rank_dataset(th, w, x, situation, target)[0]
-    return _CACHE[key]
+    th, w, x = _dataset(path)
+    order = rank_dataset(th, w, x, situation, target)[0][:n]
+    return fileio.flatten(th[order], w[order])
 
 
 def run_one(task: dict) -> dict:
@@ -239,8 +240,6 @@ def run_one(task: dict) -> dict:
     # Loading a generator, the dataset and its ranking happens once per worker (cached): not timed.
     if m.generator is not None:
         _generator(m.generator, m.refine_steps)
-    if m.kind.startswith("dataset"):
-        _ranking(task["data"], sit, target)
     if backend == "mujoco":
         from throwing import mujoco_backend
 
@@ -257,13 +256,13 @@ def run_one(task: dict) -> dict:
         res = engine.run_search(sp, ev, seed=seed, max_evaluations=budget, restarts=m.restarts,
                                 max_updates=budget if m.restarts else engine.MAX_UPDATES * 1000)
     elif m.kind in ("dataset", "dataset-cma"):
-        th, w, _ = _dataset(task["data"])
-        order = _ranking(task["data"], sit, target)
+        th, w = fileio.unflatten(np.asarray(task["candidates"], dtype=np.float64))
+        th, w = np.ascontiguousarray(th), np.ascontiguousarray(w)
         if m.kind == "dataset":
-            res = dataset_lookup(th, w, order, ev, refine_steps=m.refine_steps, budget=budget)
+            res = dataset_lookup(th, w, np.arange(len(th)), ev, refine_steps=m.refine_steps, budget=budget)
         else:
             sp = engine.ActionSpace(start="centre", sigma0=DATASET_SIGMA0)
-            sp.x0 = sp.encode(th[order[:1]], w[order[:1]])[0]
+            sp.x0 = sp.encode(th[:1], w[:1])[0]
             res = engine.run_search(sp, ev, seed=seed, max_evaluations=budget, max_updates=budget)
     else:  # pragma: no cover - Method objects come from methods()
         raise UserError(f"unknown method kind '{m.kind}'")
@@ -389,6 +388,22 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
             todo.append(t)
         else:
             results[t["key"]] = r
+    need = {}  # cell -> stored throws its pending dataset runs may evaluate
+    for t in todo:
+        m = Method(**t["method"])
+        if m.kind.startswith("dataset"):
+            # one population more than the budget can pay for, so the budget (not the list) ends a run
+            n = 1 if m.kind == "dataset-cma" else engine.POPSIZE * (
+                budget // (engine.POPSIZE * (1 + REFINE_STEP_EVALUATIONS * m.refine_steps)) + 1)
+            need[t["cell"]] = max(need.get(t["cell"], 0), n)
+    cands = {}
+    for cid, sit, target in tqdm([c for c in cells if c[0] in need], desc="ranking the dataset per cell",
+                                 unit="cell", disable=not progress or not need, file=sys.stderr):
+        cands[cid] = dataset_candidates(data, cell_situation(sit), target, need[cid])
+    for t in todo:
+        if Method(**t["method"]).kind.startswith("dataset"):
+            n = 1 if t["method"]["kind"] == "dataset-cma" else need[t["cell"]]
+            t["candidates"] = cands[t["cell"]][:n].tolist()
     bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc=f"suite ({backend})", unit="run",
                disable=not progress, file=sys.stderr)
     by_key = {t["key"]: t for t in tasks}

@@ -29,6 +29,11 @@ def dataset(tmp_path_factory):
     return path
 
 
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "throwing", *map(str, args)], capture_output=True, text=True,
+                          timeout=600)
+
+
 def _suite(cli, out, data, *extra, seeds=2, budget=512, methods=METHODS):
     return cli("suite", "--cells", *CELLS, "--methods", *methods, "--seeds", seeds, "--budget", budget,
                "--data", data, "--out-dir", out, "--quiet", *extra)
@@ -44,12 +49,18 @@ def _runs(out):
     return res
 
 
-def test_tiny_suite_local_pool(cli, tmp_path, dataset):
-    out = tmp_path / "local"
-    r = _suite(cli, out, dataset, "--workers", 2, "--json")
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, dataset):
+    """The tiny suite run in one process (--workers 1): (out dir, its JSON summary)."""
+    out = tmp_path_factory.mktemp("suite") / "one"
+    r = _suite(_cli, out, dataset, "--workers", 1, "--json")
     assert r.returncode == 0, r.stderr
-    res = json.loads(r.stdout)
-    assert [c["cell"] for c in res["cells"]] == ["l2@0.90", "plain@0.82"]
+    return out, json.loads(r.stdout)
+
+
+def test_tiny_suite_one_process(reference):
+    out, res = reference
+    assert [c["cell"] for c in res["cells"]] == ["l2@0.90", "plain@0.82"]  # the battery's order
     assert len(_runs(out)) == len(CELLS) * len(METHODS) * 2
     for row in res["rows"]:
         assert row["runs"] == 2 and 0 <= row["solved"] <= 2
@@ -63,19 +74,21 @@ def test_tiny_suite_local_pool(cli, tmp_path, dataset):
     assert "## All cells" in md and "`dataset-refine3`" in md
     for f in ("ecdf.png", "heatmap.png", "sheet.png"):
         assert (out / "figures" / "suite-analytic" / f).stat().st_size > 1000
-    # the same seeds in one process give the same results as the pool
-    one = tmp_path / "one"
-    assert _suite(cli, one, dataset, "--workers", 1).returncode == 0
-    assert _runs(one) == _runs(out)
 
 
-def test_tiny_suite_ray_same_results(cli, tmp_path, dataset):
-    pytest.importorskip("ray")
-    local, ray = tmp_path / "local", tmp_path / "ray"
-    assert _suite(cli, local, dataset, "--workers", 1, "--no-verify", methods=METHODS[:2]).returncode == 0
-    r = _suite(cli, ray, dataset, "--executor", "ray", "--workers", 2, "--no-verify", methods=METHODS[:2])
+def test_tiny_suite_pool_same_results(cli, tmp_path, dataset, reference):
+    out = tmp_path / "pool"
+    r = _suite(cli, out, dataset, "--workers", 3, "--no-verify")  # more workers than this machine's 2 cores
     assert r.returncode == 0, r.stderr
-    assert _runs(ray) == _runs(local) and len(_runs(ray)) == 8
+    assert _runs(out) == _runs(reference[0])
+
+
+def test_tiny_suite_ray_same_results(cli, tmp_path, dataset, reference):
+    pytest.importorskip("ray")
+    out = tmp_path / "ray"
+    r = _suite(cli, out, dataset, "--executor", "ray", "--workers", 2, "--no-verify")
+    assert r.returncode == 0, r.stderr
+    assert _runs(out) == _runs(reference[0])
 
 
 def test_local_executor_without_ray(tmp_path, dataset):
@@ -109,23 +122,22 @@ def test_bad_input_one_line(cli, tmp_path, dataset, args, needle):
 def test_resume_after_interrupt(tmp_path, dataset):
     """A suite killed mid-way keeps its finished runs; the rerun skips them and ends as a fresh one would."""
     out = tmp_path / "s"
-    cmd = [sys.executable, "-m", "throwing", "suite", "--cells", *CELLS, "--methods", "action-literal",
-           "action-centre", "--seeds", "3", "--budget", "640", "--data", str(dataset), "--out-dir", str(out),
-           "--quiet", "--no-verify", "--workers", "1"]
+    cmd = [sys.executable, "-m", "throwing", "suite", "--cells", *CELLS, "--methods", "action-literal", "--seeds", "2",
+           "--data", str(dataset), "--out-dir", str(out), "--quiet", "--no-verify", "--workers", "1"]
     p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     t0 = time.time()
-    while time.time() - t0 < 120 and len(list(out.rglob("*.json"))) < 3:
-        time.sleep(0.05)
-    p.send_signal(signal.SIGKILL)
+    while time.time() - t0 < 120 and not list(out.rglob("runs/**/*.json")):
+        time.sleep(0.02)
+    p.send_signal(signal.SIGKILL)  # a crash: no cleanup of any kind
     p.wait()
     before = {f: f.stat().st_mtime_ns for f in out.rglob("runs/**/*.json")}
-    assert 3 <= len(before) < 12, len(before)
+    assert 1 <= len(before) < 4, len(before)  # action-literal never solves: each run spends 6,400 evaluations
     for f in before:  # every run file there is complete
         json.loads(f.read_text())
     r = subprocess.run(cmd, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     after = {f: f.stat().st_mtime_ns for f in out.rglob("runs/**/*.json")}
-    assert len(after) == 12 and all(after[f] == t for f, t in before.items())
+    assert len(after) == 4 and all(after[f] == t for f, t in before.items())
     fresh = tmp_path / "fresh"
     assert subprocess.run([c if c != str(out) else str(fresh) for c in cmd], capture_output=True).returncode == 0
     assert _runs(out) == _runs(fresh)
