@@ -227,7 +227,10 @@ def dataset_candidates(path, situation, target, n):
 def run_one(task: dict) -> dict:
     """One (method, cell, seed) run; `task` is JSON-able (it travels to pool or Ray workers).
 
-    Returns the run's result dict (see :func:`_summary`)."""
+    Returns the run's result: solved, evaluations (simulated motions), updates, restarts,
+    stop_reason, objective, landing_x [m], valid, motion (the returned throw, 33 numbers) and
+    seconds (wall time of the search alone), with the task's key, method, cell, seed, backend
+    and budget."""
     import torch
 
     torch.set_num_threads(1)
@@ -237,7 +240,7 @@ def run_one(task: dict) -> dict:
     sit = situations.from_dict(task["situation"])
     target, seed, budget, backend = float(task["target"]), int(task["seed"]), int(task["budget"]), task["backend"]
     ev = engine.Evaluator(sit, target, backend)
-    # Loading a generator, the dataset and its ranking happens once per worker (cached): not timed.
+    # Loading a generator or the MuJoCo model happens once per worker (cached): not timed.
     if m.generator is not None:
         _generator(m.generator, m.refine_steps)
     if backend == "mujoco":
@@ -345,7 +348,7 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
                             f"({engine.POPSIZE} candidates x {need // engine.POPSIZE} simulated motions = {need})")
     if executor not in ("local", "ray"):
         raise UserError(f"unknown --executor '{executor}' (choose local or ray)")
-    workers = os.cpu_count() or 1 if workers is None else int(workers)
+    workers = (os.cpu_count() or 1) if workers is None else int(workers)
     if workers < 1:
         raise UserError(f"--workers must be at least 1, got {workers}")
     try:
@@ -371,14 +374,14 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
     seed_list = [int(seed) + k for k in range(seeds)]
     tasks = []
     # Seed-major order: an interrupted suite holds whole seeds of every cell, so a rerun with fewer
-    # --seeds has nothing left to do (a worker caches each cell's dataset ranking, so order costs nothing).
+    # --seeds has nothing left to do.
     for s in seed_list:
         for cid, sit, target in cells:
             csit = cell_situation(sit)
             for m in method_list:
-                t = {"method": dataclasses.asdict(m), "cell": cid, "situation": {k: v for k, v in csit.to_dict().items() if v is not None and k != "targets"},
-                     "target": target,
-                     "seed": s, "budget": int(budget), "backend": backend, "data": str(data)}
+                sd = {k: v for k, v in csit.to_dict().items() if v is not None and k != "targets"}
+                t = {"method": dataclasses.asdict(m), "cell": cid, "situation": sd, "target": target, "seed": s,
+                     "budget": int(budget), "backend": backend, "data": str(data)}
                 t["key"] = json.dumps({k: v for k, v in t.items() if k != "data"}, sort_keys=True)
                 tasks.append(t)
     results, todo = {}, []

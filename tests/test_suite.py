@@ -212,3 +212,18 @@ def test_nearest_distance_is_zero_for_a_stored_throw(valid_motions):
     x = fileio.flatten(*valid_motions)[:50]
     d = nearest_distance(np.r_[x[3:4], x[3:4] + 0.1], x)
     assert d[0] == pytest.approx(0, abs=1e-6) and 0 < d[1] <= np.sqrt(33 * 0.01) + 1e-9
+
+
+def test_paper_preset_feeds_the_report(cli, tmp_path, dataset):
+    """`make search` / `make report`: the paper's table is the suite's preset, and the report reads it."""
+    inputs = tmp_path / "inputs"
+    r = cli("suite", "--preset", "paper", "--methods", "latent-flow", "action-centre", "action-literal", "--seeds", 1,
+            "--budget", 512, "--data", dataset, "--out-dir", inputs / "search", "--quiet", "--no-verify", "--workers", 1)
+    assert r.returncode == 0, r.stderr
+    res = json.loads((inputs / "search" / "suite.json").read_text())
+    assert [c["cell"] for c in res["cells"]] == ["l1@1.00", "l2@1.00", "compare@1.00"]
+    r = cli("report", "--inputs", inputs, "--out", tmp_path / "R.md", "--data", dataset)
+    assert r.returncode == 0, r.stderr
+    text = (tmp_path / "R.md").read_text()
+    assert "| latent vs action space on `compare` (1 seeds, 512 simulated motions each) | 5/5 vs 0/5 solved" in text
+    assert "`latent-flow`: " in text and "**compare@1.00**" in text
