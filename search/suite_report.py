@@ -32,8 +32,9 @@ def _q(values, p):
     return float(np.percentile(v, p)) if v else None
 
 
-def nearest_distance(motions, data_x):
-    """Distance [rad, Euclidean over 33 numbers] of each motion (M, 33) to its nearest row of data_x (N, 33)."""
+def nearest_distance(motions, data_x, exclude=None):
+    """Distance [rad, Euclidean over 33 numbers] of each motion (M, 33) to its nearest row of data_x
+    (N, 33); exclude (M,) int: a row of data_x each motion may not match (itself), or None."""
     motions = np.asarray(motions, dtype=np.float64)
     if not len(motions):
         return np.zeros(0)
@@ -42,8 +43,14 @@ def nearest_distance(motions, data_x):
     for i in range(0, len(motions), DIST_CHUNK):
         m = motions[i:i + DIST_CHUNK]
         d2 = (m ** 2).sum(1)[:, None] + dn[None] - 2 * m @ data_x.T
+        if exclude is not None:
+            d2[np.arange(len(m)), exclude[i:i + DIST_CHUNK]] = np.inf
         out[i:i + DIST_CHUNK] = np.sqrt(np.maximum(d2.min(1), 0.0))
     return out
+
+
+#: Stored throws whose distance to their nearest other stored throw gives the scale of the distances.
+SELF_SAMPLE = 500
 
 
 def _verify(runs, backend):
@@ -79,9 +86,11 @@ def summarise(runs, cells, method_list, data, backend, budget, seeds, seed=0, ve
     other, ox, ov, oerr = _verify(runs, backend) if verify else (None, None, None, "not verified")
     solved_idx = [i for i, r in enumerate(runs) if r["solved"]]
     dist = np.full(len(runs), np.nan)
+    data_x = fileio.flatten(dth, dw)
     if solved_idx:
-        dist[solved_idx] = nearest_distance([runs[i]["motion"] for i in solved_idx],
-                                            fileio.flatten(dth, dw))
+        dist[solved_idx] = nearest_distance([runs[i]["motion"] for i in solved_idx], data_x)
+    pick = np.random.default_rng(seed).choice(len(data_x), min(SELF_SAMPLE, len(data_x)), replace=False)
+    self_nn = float(np.median(nearest_distance(data_x[pick], data_x, exclude=pick))) if len(data_x) > 1 else None
     for i, r in enumerate(runs):
         c = cell_info[r["cell"]]
         r["landing_error_cm"] = None if r["landing_x"] is None else abs(r["landing_x"] - c["target"]) * 100
@@ -100,8 +109,13 @@ def summarise(runs, cells, method_list, data, backend, budget, seeds, seed=0, ve
             rs = [r for r in runs if r["method"] == m.name and r["cell"] == cid]
             rows.append(_row(m.name, cid, rs, cell_info[cid]))
     totals = {m.name: _totals(m, [r for r in rows if r["method"] == m.name], runs, cell_info) for m in method_list}
+    ref = next((m.name for m in method_list if m.kind == "latent" and not m.refine_steps), None)
+    for t in totals.values():  # ERT against the first plain latent method's (the default generator's)
+        base = totals[ref]["ert_witnessed"] if ref else None
+        t["ert_ratio"] = t["ert_witnessed"] / base if base and t["ert_witnessed"] is not None else None
+        t["ert_reference"] = ref
     return {"kind": "throwing-suite", "backend": backend, "other_backend": other, "other_backend_error": oerr,
-            "budget": budget, "seeds": seeds, "first_seed": seed, "data": str(data),
+            "budget": budget, "seeds": seeds, "first_seed": seed, "data": str(data), "dataset_nn_median": self_nn,
             "methods": {m.name: m.description for m in method_list}, "cells": list(cell_info.values()),
             "rows": rows, "totals": totals,
             "definition": {
@@ -118,7 +132,7 @@ def _row(method, cid, rs, cell):
     solved = [r for r in rs if r["solved"]]
     ev = [r["evaluations"] for r in solved]
     spent = sum(r["evaluations"] for r in rs)
-    so = [r["solved_other"] for r in solved if r.get("solved_other") is not None]
+    so = None if any(r.get("solved_other") is None for r in solved) else sum(r["solved_other"] for r in solved)
     return {"method": method, "cell": cid, "feasible": cell["feasible"], "runs": len(rs), "solved": len(solved),
             "share": len(solved) / len(rs) if rs else None,
             "evaluations_median": _q(ev, 50), "evaluations_p90": _q(ev, 90),
@@ -126,7 +140,7 @@ def _row(method, cid, rs, cell):
             "seconds_median": _q([r["seconds"] for r in rs], 50),
             "landing_error_cm_median": _q([r["landing_error_cm"] for r in solved], 50),
             "landing_error_other_cm_median": _q([r["landing_error_other_cm"] for r in solved], 50),
-            "solved_other": sum(so) if so else (0 if solved else None),
+            "solved_other": so,
             "dataset_distance_median": _q([r["dataset_distance"] for r in solved], 50)}
 
 
@@ -142,7 +156,8 @@ def _totals(m, rows, runs, cell_info):
             "evaluations_median": _q([r["evaluations"] for r in solved], 50),
             "seconds_median": _q([r["seconds"] for r in rs], 50),
             "landing_error_cm_median": _q([r["landing_error_cm"] for r in solved], 50),
-            "solved_other": sum(bool(r.get("solved_other")) for r in solved),
+            "solved_other": (None if any(r.get("solved_other") is None for r in solved)
+                             else sum(r["solved_other"] for r in solved)),
             "dataset_distance_median": _q([r["dataset_distance"] for r in solved], 50)}
 
 
@@ -153,17 +168,21 @@ def _f(v, fmt=".0f", none="-"):
     return format(v, fmt)
 
 
+def _of(k, n):
+    return "-" if k is None else f"{k}/{n}"
+
+
 def totals_table(result) -> list[str]:
     other = result.get("other_backend") or "other backend"
     lines = [f"| method | witnessed cells all solved | runs solved (witnessed cells) | ERT [evals] | median evals "
-             f"to solve | median s per run | median landing error [cm] | solved when re-simulated on {other} | "
+             f"to solve | ERT / ERT of `{next(iter(result['totals'].values()))['ert_reference']}` | median s per run | median landing error [cm] | solved when re-simulated on {other} | "
              "median distance to dataset [rad] | runs solved on no-witness cells |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, t in result["totals"].items():
         lines.append(f"| `{name}` | {t['witnessed_cells_all_solved']}/{t['witnessed_cells']} | "
                      f"{t['witnessed_solved']}/{t['witnessed_runs']} | {_f(t['ert_witnessed'])} | "
-                     f"{_f(t['evaluations_median'])} | {_f(t['seconds_median'], '.3f')} | "
-                     f"{_f(t['landing_error_cm_median'], '.2f')} | {t['solved_other']}/{t['witnessed_solved']} | "
+                     f"{_f(t['evaluations_median'])} | {_f(t['ert_ratio'], '.2f', 'inf')} | {_f(t['seconds_median'], '.3f')} | "
+                     f"{_f(t['landing_error_cm_median'], '.2f')} | {_of(t['solved_other'], t['witnessed_solved'])} | "
                      f"{_f(t['dataset_distance_median'], '.3f')} | {t['no_witness_solved']} |")
     return lines
 
@@ -195,7 +214,7 @@ def format_table(result) -> str:
         lines.append(f"{name:<24} {t['witnessed_cells_all_solved']:>3}/{t['witnessed_cells']:<3} "
                      f"{t['witnessed_solved']:>4}/{t['witnessed_runs']:<4} {_f(t['ert_witnessed'], '7.0f', '    inf')} "
                      f"{_f(t['evaluations_median'], '6.0f', '     -')} {_f(t['landing_error_cm_median'], '7.2f', '      -')} "
-                     f"{t['solved_other']:>4}/{t['witnessed_solved']:<4}")
+                     f"{_of(t['solved_other'], t['witnessed_solved']):>9}")
     return "\n".join(lines)
 
 
@@ -336,7 +355,9 @@ def write_markdown(result, runs, cells, report, figures=None):
           f"budget {result['budget']:,} simulated motions per run; dataset `{result['data']}`.", "",
           f"- **Solved**: {d['solved']}.",
           f"- **Evaluations**: {d['evaluations']}.",
-          f"- **ERT**: {d['ERT']}. **Dataset distance**: {d['dataset_distance']}.",
+          f"- **ERT**: {d['ERT']}. **Dataset distance**: {d['dataset_distance']}; for scale, a stored throw's "
+          f"distance to its nearest other stored throw has median {_f(result.get('dataset_nn_median'), '.3f')} "
+          f"({SELF_SAMPLE} sampled).",
           f"- **Witnesses**: {d['witnesses']}.", "",
           "## Methods", "", "| method | what it does |", "|---|---|"]
     md += [f"| `{k}` | {v} |" for k, v in result["methods"].items()]

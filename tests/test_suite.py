@@ -65,8 +65,8 @@ def test_tiny_suite_one_process(reference):
     for row in res["rows"]:
         assert row["runs"] == 2 and 0 <= row["solved"] <= 2
         assert row["evaluations_spent"] <= 2 * 512  # never over budget
-        if row["solved"]:
-            assert row["ert"] >= row["evaluations_median"]
+        if row["solved"]:  # ERT: evaluations spent by all runs / solved runs
+            assert row["ert"] * row["solved"] == pytest.approx(row["evaluations_spent"])
     # plain@0.82 is easy: the flow's latent search solves it within the budget on both seeds
     assert next(r for r in res["rows"] if r["method"] == "latent-flow" and r["cell"] == "plain@0.82")["solved"] == 2
     assert json.loads((out / "suite.json").read_text())["rows"] == res["rows"]
