@@ -425,6 +425,7 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
         results[r["key"]] = r
         bar.update(1)
     bar.close()
+    run_suite.resumed = len(tasks) - len(todo)  # for the report: runs taken from out_dir, not run now
     return [results[t["key"]] for t in tasks]
 
 
@@ -454,6 +455,8 @@ def cmd_suite(args):
     result = suite_report.summarise(runs, cells, method_list, data=data, backend=args.backend, budget=args.budget,
                                     seeds=args.seeds, seed=args.seed, verify=not args.no_verify)
     result["seconds"] = time.perf_counter() - t0
+    result["runs_resumed"] = getattr(run_suite, "resumed", 0)
+    result["search_seconds_total"] = float(sum(r["seconds"] for r in runs))
     result["command"] = "throwing suite " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["suite"] else None
     out_dir = Path(args.out_dir)
     fileio.save_json(out_dir / "suite.json", result)

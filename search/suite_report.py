@@ -349,7 +349,9 @@ def write_markdown(result, runs, cells, report, figures=None):
     n_feas = sum(c["feasible"] for c in result["cells"])
     d = result["definition"]
     md = [f"# Search suite ({result['backend']} backend)", "",
-          f"Printed by `{result.get('command') or 'throwing suite'}` in {result.get('seconds', 0):.0f} s. "
+          f"Printed by `{result.get('command') or 'throwing suite'}` ({result.get('seconds', 0):.0f} s for this "
+          f"invocation, {result.get('runs_resumed', 0)} of {len(runs)} runs resumed from earlier invocations; the "
+          f"searches themselves took {result.get('search_seconds_total', 0):.0f} s summed over runs). "
           f"{len(result['cells'])} cells ({n_feas} with a dataset witness), {len(result['methods'])} methods, "
           f"{result['seeds']} seeds each (seeds {result['first_seed']}..{result['first_seed'] + result['seeds'] - 1}), "
           f"budget {result['budget']:,} simulated motions per run; dataset `{result['data']}`.", "",
