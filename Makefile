@@ -14,7 +14,7 @@ export MUJOCO_GL ?= osmesa
 
 STAMP := $(VENV)/.installed
 
-.PHONY: install sysdeps test demo robot-experiments data data-paper data-heldout coverage primitives train train-diverse train-flow train-flow-corrected evaluate search compare render bench report reproduce sweep model clean help
+.PHONY: install sysdeps test demo robot-experiments data data-paper data-heldout coverage primitives train train-diverse train-flow train-flow-corrected evaluate search suite suite-mujoco compare render bench report reproduce sweep model clean help
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | column -t -s "$$(printf '\t')"
@@ -23,7 +23,7 @@ $(STAMP): pyproject.toml
 	@test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e ".[test]"
+	$(PY) -m pip install -q -e ".[test,cluster]"
 	@touch $@
 
 sysdeps:  ## install libosmesa6 (off-screen rendering) where missing
@@ -137,8 +137,22 @@ robot-experiments: install $(OUT)/data.npz  ## the paper's real-robot Tables III
 	$(THROWING) robot --data $(OUT)/data.npz --n 2000 --seed $(SEED) --out-dir $(OUT)/robot
 	$(PY) -m search.robot --out-dir $(OUT)/robot --measure $(OUT)/robot/robot.json --report reports/ROBOT.md
 
-search: install  ## the paper's search experiments (l1, l2, latent vs action on 20 seeds) -> out/search/
-	$(PY) -m search.experiments --out $(OUT)/search
+search: install $(OUT)/data.npz  ## the paper's search experiments: the suite's paper preset (l1, l2, compare at 1.0 m; 20 seeds) -> out/search/
+	$(THROWING) suite --preset paper --seeds 20 --data $(SUITE_DATA) --out-dir $(OUT)/search
+
+# The suite's dataset: the paper-scale one where it was made, else the default one.
+SUITE_DATA = $(if $(wildcard $(OUT)/data_paper.npz),$(OUT)/data_paper.npz,$(OUT)/data.npz)
+SUITE_SEEDS ?= 20
+SUITE_MUJOCO_SEEDS ?= 3
+SUITE_ARGS ?=
+
+suite: install $(OUT)/data.npz  ## every search method on every battery cell, 20 seeds, analytic backend (resumable) -> reports/SUITE.md
+	$(THROWING) suite --seeds $(SUITE_SEEDS) --backend analytic --data $(SUITE_DATA) --out-dir $(OUT)/suite \
+	  --report reports/SUITE.md $(SUITE_ARGS)
+
+suite-mujoco: install $(OUT)/data.npz  ## the same with MuJoCo in the loop, 3 seeds (SUITE_MUJOCO_SEEDS; resumable) -> reports/SUITE_mujoco.md
+	$(THROWING) suite --seeds $(SUITE_MUJOCO_SEEDS) --backend mujoco --data $(SUITE_DATA) --out-dir $(OUT)/suite-mujoco \
+	  --report reports/SUITE_mujoco.md $(SUITE_ARGS)
 
 # The shipped generators present (training.generators.shipped_names), for the batteries of `report`.
 SHIPPED_NAMES = $$($(PY) -c "from training.generators import shipped_names; print(' '.join(shipped_names()))")
@@ -153,7 +167,7 @@ report: install $(OUT)/data.npz $(OUT)/data_heldout.npz  ## quick reproduction r
 	cp training/checkpoints/$(DEFAULT_GENERATOR)/losses.png $(R)/losses.png
 	$(THROWING) diversity-sheet --target 1.1 --n 6 --out $(R)/diversity.png
 	$(THROWING) compare --data $(OUT)/data.npz --n 1000 --seed $(SEED) --out-dir $(R)/compare
-	$(PY) -m search.experiments --out $(R)/search --data $(OUT)/data.npz
+	$(THROWING) suite --preset paper --seeds 20 --quiet --data $(SUITE_DATA) --out-dir $(R)/search
 	$(THROWING) bench --out $(R)/bench.json
 	$(THROWING) coverage --data $(OUT)/data_heldout.npz --refine-steps 0 3 --seed $(SEED) --out-dir $(R)/coverage
 	@rm -rf $(R)/search_battery && mkdir -p $(R)/search_battery
@@ -178,7 +192,8 @@ reproduce: install $(OUT)/data_heldout.npz  ## every stage at paper scale (datas
 	cp $(P)/run-paper/losses.png $(P)/losses.png
 	$(THROWING) diversity-sheet --checkpoint $(P)/run-paper --target 1.1 --n 6 --out $(P)/diversity.png
 	$(THROWING) compare --data $(OUT)/data_paper.npz --n 1000 --seed $(SEED) --out-dir $(P)/compare
-	$(PY) -m search.experiments --checkpoint $(P)/run-paper --out $(P)/search --data $(OUT)/data_paper.npz
+	$(THROWING) suite --preset paper --seeds 20 --quiet --generators $(P)/run-paper $(SHIPPED_NAMES) \
+	  --data $(OUT)/data_paper.npz --out-dir $(P)/search
 	$(THROWING) bench --out $(P)/bench.json
 	$(THROWING) coverage --checkpoint $(P)/run-paper \
 	  $$(for g in $(SHIPPED_NAMES); do echo --checkpoint $$g; done) \
