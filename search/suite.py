@@ -331,7 +331,7 @@ def _ray_map(tasks, workers):
 def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, out_dir="out/suite", data=None,
               executor="local", workers=None, seed=0, progress=True):
     """Run every (method, cell, seed) not already in out_dir; returns the list of run results."""
-    from tqdm import tqdm
+    from throwing.progress import bar as progress_bar
 
     from throwing.backends import get_backend
 
@@ -400,15 +400,18 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
                 budget // (engine.POPSIZE * (1 + REFINE_STEP_EVALUATIONS * m.refine_steps)) + 1)
             need[t["cell"]] = max(need.get(t["cell"], 0), n)
     cands = {}
-    for cid, sit, target in tqdm([c for c in cells if c[0] in need], desc="ranking the dataset per cell",
-                                 unit="cell", disable=not progress or not need, file=sys.stderr):
+    ranking = progress_bar(total=len([c for c in cells if c[0] in need]), desc="ranking the dataset per cell",
+                           unit="cell", quiet=not progress or not need)
+    for cid, sit, target in [c for c in cells if c[0] in need]:
         cands[cid] = dataset_candidates(data, cell_situation(sit), target, need[cid])
+        ranking.update(1)
+    ranking.close()
     for t in todo:
         if Method(**t["method"]).kind.startswith("dataset"):
             n = 1 if t["method"]["kind"] == "dataset-cma" else need[t["cell"]]
             t["candidates"] = cands[t["cell"]][:n].tolist()
-    bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc=f"suite ({backend})", unit="run",
-               disable=not progress, file=sys.stderr)
+    bar = progress_bar(total=len(tasks), initial=len(tasks) - len(todo), desc=f"suite ({backend})", unit="run",
+                       quiet=not progress)
     by_key = {t["key"]: t for t in tasks}
     if not todo:
         it = iter(())

@@ -152,8 +152,8 @@ def test_vector_equals_single_envs(env_id, latent_generator):
     latent = "Latent" in env_id
     kw = {"generator": latent_generator} if latent else {}
     # The action env is exact; the latent one up to the float rounding of the generator's batched
-    # forward pass (one row at a time vs N rows at once).
-    same = (lambda a, b: a == b) if not latent else (lambda a, b: a == pytest.approx(b, rel=1e-4, abs=1e-6))
+    # forward pass (one row at a time vs N rows at once; a hinge term near 0 may differ by ~1e-5).
+    same = (lambda a, b: a == b) if not latent else (lambda a, b: a == pytest.approx(b, rel=1e-4, abs=1e-4))
     vec = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kw)
     rng = np.random.default_rng(0)
     actions = [rng.uniform(-1, 1, (n,) + vec.single_action_space.shape).astype(np.float32) for _ in range(steps)]
