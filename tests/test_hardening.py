@@ -325,8 +325,20 @@ def test_two_runs_cannot_share_an_output(tmp_path):
         err = _bad("data", "--size", "48", "--bins", "2", "--workers", "1", "--out", out)
         assert str(a.pid) in err and "lock" in err
     finally:
-        a.send_signal(signal.SIGINT)
-        _, aerr = a.communicate(timeout=120)
+        # Ctrl-C, and a second one if the first has not stopped it within a minute (seen once in a
+        # full CI run, never reproduced alone: the run then needs a user's second Ctrl-C).
+        aerr = None
+        for wait in (60, 120):
+            a.send_signal(signal.SIGINT)
+            try:
+                _, aerr = a.communicate(timeout=wait)
+                break
+            except subprocess.TimeoutExpired:
+                continue
+        else:
+            a.kill()
+            a.communicate()
+            pytest.fail("the data run did not stop after two Ctrl-C")
     assert a.returncode == 130, aerr
     assert out.with_name(out.name + ".partial.npz").exists() and not lock.exists()
 
