@@ -310,11 +310,19 @@ def test_second_interrupt_while_saving_keeps_the_progress(tmp_path, monkeypatch)
     assert d["meta"]["next_chunk"] == 1
 
 
+def _default_sigint():
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_two_runs_cannot_share_an_output(tmp_path):
     out = tmp_path / "d.npz"
     args = [sys.executable, "-m", "throwing", "data", "--size", "200000", "--workers", "1", "--quiet",
             "--out", str(out)]
-    a = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # The child starts with Ctrl-C deliverable whatever the test process's signal state: in a full
+    # CI run it once ignored both Ctrl-C below (inherited from the test process, never reproduced alone).
+    a = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=_default_sigint)
     lock = out.with_name(out.name + ".lock")
     try:
         for _ in range(600):
@@ -325,8 +333,7 @@ def test_two_runs_cannot_share_an_output(tmp_path):
         err = _bad("data", "--size", "48", "--bins", "2", "--workers", "1", "--out", out)
         assert str(a.pid) in err and "lock" in err
     finally:
-        # Ctrl-C, and a second one if the first has not stopped it within a minute (seen once in a
-        # full CI run, never reproduced alone: the run then needs a user's second Ctrl-C).
+        # Ctrl-C, and a second one if the first has not stopped it within a minute.
         aerr = None
         for wait in (60, 120):
             a.send_signal(signal.SIGINT)
