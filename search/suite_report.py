@@ -21,6 +21,8 @@ import numpy as np
 
 from throwing import fileio
 
+from .plots import _plt, _save
+
 #: Solved motions whose nearest-dataset distance is computed per chunk (memory: chunk x dataset).
 DIST_CHUNK = 32
 #: Methods shown in the snapshot sheet (those present), and how many cells.
@@ -219,21 +221,6 @@ def format_table(result) -> str:
 
 
 # ---------------------------------------------------------------------------- figures
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path):
-    plt = _plt()
-    fileio.atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png", bbox_inches="tight"))
-    plt.close(fig)
-
-
 def ecdf_figure(result, runs, path):
     """Share of runs on witnessed cells solved within x evaluations, per method (log x)."""
     plt = _plt()

@@ -423,23 +423,33 @@ def cmd_render(args):
         print(f"motion {s['index']}: {lx} -> {s['out']} ({s['frames']} frame{'s' if s['frames'] > 1 else ''})")
 
 
-def register(sub):
-    p = sub.add_parser("render", help="render a throw to PNG / MP4 / GIF (off-screen)",
-                       description="Render one motion of MOTIONS.npz through the MJCF scene: a "
-                                   "snapshot sheet (.png) or a real-time video (.mp4, .gif).")
+def add_motion_arguments(p):
+    """MOTIONS.npz and --index | --near: which motion to show (render and view; see :func:`pick_motion`)."""
     p.add_argument("motions", help="MOTIONS.npz (theta_init, weights; optional target, landing_x)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--index", type=int, help="motion index (default 0)")
     g.add_argument("--near", type=finite_float, metavar="X",
                    help="the motion nearest X m by the file's landing_x, else its target, else the analytic landing")
-    p.add_argument("--backend", default="both", choices=("analytic", "mujoco", "both"))
-    p.add_argument("--out", required=True, help="FILE.png, FILE.mp4 or FILE.gif")
+
+
+def add_situation_arguments(p):
+    """--situation and the wall / floor flags read by :func:`_situation_of` (render and view)."""
     p.add_argument("--situation", metavar="NAME|PATH",
                    help="draw this situation's walls and floor limit (default: the one stored by "
                         "'throwing search' in the file, if any)")
     p.add_argument("--behind-x-min", type=finite_float, help="draw a wall at this x [m]")
     p.add_argument("--front-x-max", type=finite_float, help="draw a wall at this x [m]")
     p.add_argument("--floor-min-height", type=finite_float, help="draw a floor limit at this height [m]")
+
+
+def register(sub):
+    p = sub.add_parser("render", help="render a throw to PNG / MP4 / GIF (off-screen)",
+                       description="Render one motion of MOTIONS.npz through the MJCF scene: a "
+                                   "snapshot sheet (.png) or a real-time video (.mp4, .gif).")
+    add_motion_arguments(p)
+    p.add_argument("--backend", default="both", choices=("analytic", "mujoco", "both"))
+    p.add_argument("--out", required=True, help="FILE.png, FILE.mp4 or FILE.gif")
+    add_situation_arguments(p)
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     from .backends import add_robot_argument
 

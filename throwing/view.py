@@ -99,22 +99,15 @@ def cmd_view(args):
 
 
 def register(sub):
+    from . import render
+
     p = sub.add_parser("view", help="replay a throw in MuJoCo's interactive viewer (needs a display)",
                        description="Replay one motion of MOTIONS.npz in mujoco.viewer, in real time, with "
                                    "the situation's walls. Without a display: exit 2; use 'throwing render'.")
-    p.add_argument("motions", help="MOTIONS.npz (theta_init, weights; optional target, landing_x)")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--index", type=int, help="motion index (default 0)")
-    g.add_argument("--near", type=float, metavar="X",
-                   help="the motion nearest X m by the file's landing_x, else its target, else the analytic landing")
+    render.add_motion_arguments(p)
     p.add_argument("--backend", default="mujoco", choices=("analytic", "mujoco"),
                    help="whose trajectory to replay (default mujoco)")
-    p.add_argument("--situation", metavar="NAME|PATH",
-                   help="draw this situation's walls and floor limit (default: the one stored by "
-                        "'throwing search' in the file, if any)")
-    p.add_argument("--behind-x-min", type=float, help="draw a wall at this x [m]")
-    p.add_argument("--front-x-max", type=float, help="draw a wall at this x [m]")
-    p.add_argument("--floor-min-height", type=float, help="draw a floor limit at this height [m]")
+    render.add_situation_arguments(p)
     p.add_argument("--loop", action="store_true", help="replay until the window is closed")
     p.add_argument("--speed", type=positive_float, default=1.0, help="playback speed (default 1 = real time)")
     p.set_defaults(func=cmd_view)

@@ -255,8 +255,6 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
     from throwing.torchsim import TorchSim
     from training.dataset import load_dataset
 
-    from .evaluation import evaluate
-
     torch = _torch()
     run_dir = Path(run_dir)
     th, w, landing, dmeta = load_dataset(data_path, spec)
@@ -407,12 +405,7 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
         bar.close()
     runs.finish(run_dir, state_path, rows, CSV_FIELDS, stopped, interrupted, step, total, save,
                 lambda: plot_losses(run_dir / "losses.png", rows, config))
-    summary = {"run_dir": str(run_dir), "config": config.name, "steps": step, "total_steps": total,
-               "seconds": round(elapsed, 1), "done": step >= total}
-    if step >= total and evaluate_after:
-        summary["evaluation"] = evaluate(run_dir, n=1000, backend="analytic", seed=0, out_dir=run_dir,
-                                         spec=spec, device=device)
-    return summary
+    return runs.summary(run_dir, FAMILY, config, step, total, elapsed, evaluate_after, spec, device)
 
 
 def _save_generator(path, G, arch, lo, hi, target_range, spec, config, step, total):

@@ -182,6 +182,19 @@ def finish(run_dir, state_path, rows, fields, stopped, interrupted, step, total,
                           f"'throwing train --resume' and the same arguments")
 
 
+def summary(run_dir, family, config, step, total, elapsed, evaluate_after, spec, device) -> dict:
+    """The summary a family's ``train`` returns; a finished run is also evaluated (1000 throws,
+    analytic, into RUN_DIR/evaluation.json) unless ``evaluate_after`` is False."""
+    out = {"run_dir": str(run_dir), "family": family, "config": config.name, "steps": step,
+           "total_steps": total, "seconds": round(elapsed, 1), "done": step >= total}
+    if step >= total and evaluate_after:
+        from .evaluation import evaluate
+
+        out["evaluation"] = evaluate(run_dir, n=1000, backend="analytic", seed=0, out_dir=run_dir, spec=spec,
+                                     device=device)
+    return out
+
+
 def write_csv(path, rows, fields):
     def write(tmp):
         with open(tmp, "w", newline="") as f:
