@@ -185,6 +185,14 @@ def test_train_cli_picks_the_family(data, tmp_path):
     assert generators.load_generator(tmp_path / "r").family == "flow"
 
 
+def test_a_finished_run_ends_with_its_evaluation(data, tmp_path):
+    # corrected-quick on 480 throws is one step; the run then evaluates itself into RUN_DIR.
+    r = _cli("train", "--data", data, "--out", tmp_path / "r", "--config", "corrected-quick", "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "r" / "evaluation.json").is_file()
+    assert "mean error" in r.stdout
+
+
 def test_shipped_generators_load():
     names = generators.shipped_names()
     assert generators.DEFAULT_NAME in names

@@ -188,9 +188,14 @@ def summary(run_dir, family, config, step, total, elapsed, evaluate_after, spec,
     out = {"run_dir": str(run_dir), "family": family, "config": config.name, "steps": step,
            "total_steps": total, "seconds": round(elapsed, 1), "done": step >= total}
     if step >= total and evaluate_after:
-        from .evaluation import evaluate
+        from pathlib import Path
 
-        out["evaluation"] = evaluate(run_dir, n=1000, backend="analytic", seed=0, out_dir=run_dir, spec=spec,
+        from .evaluation import evaluate
+        from .generators import GENERATOR_FILE
+
+        # The checkpoint file, not RUN_DIR: RUN_DIR is the output folder (an input may not be one).
+        out["evaluation"] = evaluate(Path(run_dir) / GENERATOR_FILE, n=1000, backend="analytic", seed=0,
+                                     out_dir=run_dir, spec=spec,
                                      device=device)
     return out
 
