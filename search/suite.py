@@ -24,6 +24,7 @@ the tables and figures are written.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 import sys
@@ -363,11 +364,12 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
             import ray  # noqa: F401
         except ImportError:
             raise UserError("--executor ray needs Ray: pip install -e \".[cluster]\"") from None
+    weights = {}  # method -> its checkpoint's sha256: a retrained generator of the same name is a new run
     for m in method_list:  # a missing generator -> one line before any work
         if m.generator is not None:
             from training.generators import resolve_checkpoint
 
-            resolve_checkpoint(m.generator)
+            weights[m.name] = hashlib.sha256(resolve_checkpoint(m.generator).read_bytes()).hexdigest()[:16]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     fileio.check_writable(out_dir / "suite.json")
@@ -382,6 +384,8 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
                 sd = {k: v for k, v in csit.to_dict().items() if v is not None and k != "targets"}
                 t = {"method": dataclasses.asdict(m), "cell": cid, "situation": sd, "target": target, "seed": s,
                      "budget": int(budget), "backend": backend, "data": str(data)}
+                if m.name in weights:
+                    t["generator_sha256"] = weights[m.name]
                 t["key"] = json.dumps({k: v for k, v in t.items() if k != "data"}, sort_keys=True)
                 tasks.append(t)
     results, todo = {}, []

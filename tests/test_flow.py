@@ -193,6 +193,20 @@ def test_a_finished_run_ends_with_its_evaluation(data, tmp_path):
     assert "mean error" in r.stdout
 
 
+@pytest.mark.parametrize("which", ["tiny", "shipped"])
+def test_the_fast_inverse_is_zukos(run, which):
+    # training/flow_sampler.py computes the sampling direction pass by pass; it must give zuko's numbers.
+    gen = generators.load_generator(run[0] if which == "tiny" else "flow")
+    assert gen.fast_inverse is not None
+    rng = np.random.default_rng(3)
+    z, t = rng.uniform(-1, 1, (300, gen.latent_dim)), rng.uniform(0.8, 1.4, 300)
+    fast = gen.motion_vectors(z, t)
+    gen.fast_inverse = None
+    slow = gen.motion_vectors(z, t)
+    assert np.isfinite(fast).all()
+    np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-4 * np.abs(slow).max())
+
+
 def test_shipped_generators_load():
     names = generators.shipped_names()
     assert generators.DEFAULT_NAME in names

@@ -143,6 +143,29 @@ def test_resume_after_interrupt(tmp_path, dataset):
     assert _runs(out) == _runs(fresh)
 
 
+def test_a_retrained_generator_is_a_new_run(tmp_path, dataset, monkeypatch):
+    """Runs are keyed by the generator's weights, not its name: a retrained checkpoint is searched again."""
+    import shutil
+
+    from training import generators
+
+    flow, other = generators.resolve_checkpoint("flow"), generators.resolve_checkpoint("flow-corrected")
+    ck = tmp_path / "generator.pt"
+    shutil.copy(flow, ck)
+    monkeypatch.setattr(generators, "resolve_checkpoint", lambda name: ck)
+    monkeypatch.setattr(suite, "_CACHE", {})
+    cells = suite.resolve_cells(None, None, ["plain@0.82"])
+    method_list = suite.resolve_methods(["latent-flow"])
+    kw = dict(seeds=1, budget=128, out_dir=tmp_path / "s", data=dataset, workers=1, progress=False)
+    suite.run_suite(cells, method_list, **kw)
+    suite.run_suite(cells, method_list, **kw)
+    assert suite.run_suite.resumed == 1  # same weights: resumed
+    shutil.copy(other, ck)  # "retrained": other weights under the same name
+    suite._CACHE.clear()
+    suite.run_suite(cells, method_list, **kw)
+    assert suite.run_suite.resumed == 0
+
+
 # ---------------------------------------------------------------------------- counting
 class _FixedGenerator:
     """Hand-made generator: every z gives the same motion; claims `refine_steps` refinement steps."""

@@ -40,7 +40,7 @@ from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 from . import runs
 from .generators import (FAMILIES, GENERATOR_FILE, STATE_FILE, Generator, load_checkpoint_dict, pick_device,
-                         resolve_checkpoint)
+                         refine, resolve_checkpoint)
 
 FAMILY = "corrected"
 CHECKPOINT_FORMAT = 1
@@ -80,6 +80,12 @@ class CorrectorConfig:
     """Weight of E[|C|^2] on samples (standardised units)."""
     data_weight: float = 10.0
     """Weight of E[|C|^2] on the dataset's throws at their own landing (keeps the data's modes)."""
+    refine_weight: float = 0.0
+    """Weight of E[|s + C - s_ref|^2] (standardised units): s_ref is the base sample after
+    ``refine_steps`` Gauss-Newton landing steps (training.generators.refine), a per-sample target
+    that amortises refinement into C (0: off)."""
+    refine_steps: int = 3
+    """Gauss-Newton steps that make s_ref (with ``refine_weight`` > 0)."""
     temperature: float | None = 0.7
     """Generation: the temperature of a flow base (stored in the checkpoint; None: the base's own)."""
     seed: int = 0
@@ -284,6 +290,12 @@ def train(data_path, run_dir, config: CorrectorConfig, resume=False, device="cpu
                 data = (dd * dd).sum(1).mean()
                 loss = (config.consistency_weight * cons + config.validity_weight * val
                         + config.anchor_weight * anchor + config.data_weight * data)
+                if config.refine_weight > 0:
+                    s_ref = (torch.as_tensor(refine(xb.double().cpu().numpy(), target.numpy(), config.refine_steps,
+                                                    spec), dtype=torch.float32, device=dev) - model.mean) / model.std
+                    gap = ((s + d - s_ref) ** 2).sum(1)
+                    finite = torch.isfinite(gap)
+                    loss = loss + config.refine_weight * torch.where(finite, gap, 0).sum() / finite.sum().clamp(min=1)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 values = [float(v.detach()) for v in (loss, cons, val, anchor, data)]

@@ -389,9 +389,13 @@ class FlowGenerator(Generator):
     family = FAMILY
 
     def __init__(self, model: FlowModule, meta, path, device, spec: TaskSpec = DEFAULT_SPEC):
+        from .flow_sampler import fast_inverse_for
+
         super().__init__(meta, path, device, spec)
         self.model = model
         self.temperature = float(meta.get("temperature", 1.0))
+        # Generation needs no gradient: the fast inverse (training/flow_sampler.py), zuko's otherwise.
+        self.fast_inverse = fast_inverse_for(model.flow)
 
     def motion_vectors(self, z, target):
         import torch
@@ -400,7 +404,11 @@ class FlowGenerator(Generator):
             zt = torch.as_tensor(z, dtype=torch.float32, device=self.device)
             tt = torch.as_tensor(target, dtype=torch.float32, device=self.device)
             e = base_from_uniform(zt, self.temperature)
-            return self.model.to_motion(self.model.sample_standardised(e, tt)).cpu().numpy().astype(np.float64)
+            if self.fast_inverse is not None:
+                s = self.fast_inverse(e, self.model.condition(tt.reshape(-1).expand(len(e))))
+            else:
+                s = self.model.sample_standardised(e, tt)
+            return self.model.to_motion(s).cpu().numpy().astype(np.float64)
 
 
 def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC) -> FlowGenerator:
