@@ -34,6 +34,7 @@ def bench_search(quick=False, checkpoint=None):
                      "rate": 1.0 / med, "baseline": 1.0 / 295.0, "baseline_name": "paper, 295 s",
                      "goal": 1.0, "median_seconds": med, "solved": len(solved), "runs": n,
                      "median_updates": float(np.median([r.updates_to_solve for r in solved])) if solved else None})
+    rows.append(bench_flow_sampling(quick))
     m = 3 if quick else 10
     res = [engine.search(sit, 1.0, space="action", seed=s)[0] for s in range(m)]
     med = float(np.median([r.seconds for r in res]))
@@ -42,3 +43,33 @@ def bench_search(quick=False, checkpoint=None):
                  "goal": None, "median_seconds": med, "solved": sum(r.solved for r in res), "runs": m,
                  "budget_updates": engine.MAX_UPDATES})
     return rows
+
+
+def bench_flow_sampling(quick=False, name="flow"):
+    """Motions/s of the shipped flow's generation for one search population (64), the fast inverse
+    (training/flow_sampler.py) against zuko's inverse of the same flow, same inputs, this run."""
+    import time
+
+    try:
+        from training.generators import load_generator
+
+        gen = load_generator(name)
+    except (UserError, ImportError) as e:
+        return {"name": "flow sampling (64 per call)", "error": str(e)}
+    rng = np.random.default_rng(0)
+    z, t = rng.uniform(-1, 1, (engine.POPSIZE, gen.latent_dim)), np.full(engine.POPSIZE, 1.1)
+
+    def rate(fast_inverse, seconds=0.5 if quick else 2.0):
+        gen.fast_inverse = fast_inverse
+        gen.motion_vectors(z, t)
+        reps, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            gen.motion_vectors(z, t)
+            reps += 1
+        return engine.POPSIZE * reps / (time.perf_counter() - t0)
+
+    fast = gen.fast_inverse
+    slow_rate = rate(None)
+    fast_rate = rate(fast)
+    return {"name": "flow sampling (64 per call)", "unit": "motions/s", "rate": fast_rate, "baseline": slow_rate,
+            "baseline_name": "zuko's inverse", "goal": None}
