@@ -241,6 +241,23 @@ def test_corrector_starts_as_its_base_and_lowers_the_landing_error(run, corr_run
     assert _landing_error(gen, z, t) < 0.8 * _landing_error(base, z, t)
 
 
+def test_corrector_refinement_target_pulls_towards_the_refined_throw(run, data, tmp_path):
+    # refine_weight > 0 (off by default): C also regresses onto the base sample after Gauss-Newton
+    # steps; trained on that term alone, it moves the base's throws towards their refined versions.
+    cfg = dataclasses.replace(TINY_CORR, base=str(run[0]), consistency_weight=0.0, validity_weight=0.0,
+                              anchor_weight=0.0, data_weight=0.0, refine_weight=10.0, refine_steps=2)
+    corrector.train(data, tmp_path / "r", cfg, progress=False, evaluate_after=False)
+    gen = generators.load_generator(tmp_path / "r")
+    base = generators.load_generator(run[0], temperature=1.0)
+    z, t = generators.sample_inputs(200, 33, target_range=DEFAULT_SPEC.target_range, seed=4)
+    x = base.motion_vectors(z, t)
+    target = generators.refine(x, t, 2)
+    std = gen.model.std.numpy()
+    before = np.mean(np.sum(((x - target) / std) ** 2, 1))
+    after = np.mean(np.sum(((gen.motion_vectors(z, t) - target) / std) ** 2, 1))
+    assert after < 0.9 * before  # with the term off, C stays zero and after == before
+
+
 def test_corrector_temperature_goes_to_its_base(corr_run, gan_run, data, tmp_path):
     out, _, cfg = corr_run
     a = generators.load_generator(out, temperature=0.5)
