@@ -119,7 +119,8 @@ def _paper_suite_section(doc, srch, inputs):
     from search import suite_report
 
     doc(f"The paper's three situations at 1.0 m as a preset of the search suite (`{SEARCH_CMD}`; the whole "
-        "battery: [SUITE.md](SUITE.md)). "
+        "battery: [SUITE.md](SUITE.md), `make suite`; with MuJoCo in the loop: [SUITE_mujoco.md](SUITE_mujoco.md), "
+        "`make suite-mujoco`). "
         f"{srch['seeds']} seeds per method, {srch['budget']:,} simulated motions per run; a run solves a cell when "
         "its throw satisfies the situation and lands within the situation's tolerance (3 cm where it has none) of "
         f"the target, on the {srch['backend']} backend; {srch['seconds']:.0f} s in all.", "")
