@@ -17,6 +17,20 @@ __all__ = ["BATTERY_DIR", "BUILTIN_DIR", "Situation", "battery_names", "builtin_
            "load", "cell_id", "battery_cells", "select_cells"]
 
 
+#: A throw counts for a target D when it lands within this distance of D [m] (a cell without a
+#: landing tolerance of its own asks for this one: the coverage battery and the suite).
+WINDOW = 0.03
+
+
+def cell_situation(situation, tolerance=None):
+    """The situation a suite cell asks for: its own landing tolerance, else the coverage window."""
+    import dataclasses
+
+    if situation.landing_tolerance is not None:
+        return situation
+    return dataclasses.replace(situation, landing_tolerance=float(WINDOW if tolerance is None else tolerance))
+
+
 def cell_id(situation: Situation, target) -> str:
     """A battery cell's name, 'NAME@D' with D [m] to the centimetre, e.g. 'front_040@0.85'."""
     return f"{situation.name}@{float(target):.2f}"

@@ -37,6 +37,7 @@ from throwing import fileio
 from throwing.errors import UserError, seed_arg
 
 from . import engine, situations
+from .situations import cell_situation
 
 #: The default evaluation budget per run (simulated motions): the paper's 100 updates x 64.
 BUDGET = engine.MAX_UPDATES * engine.POPSIZE
@@ -135,15 +136,6 @@ def resolve_methods(names, generators=None) -> list[Method]:
 
 
 # ---------------------------------------------------------------------------- cells
-def cell_situation(situation, tolerance=None):
-    """The situation a suite cell asks for: its own landing tolerance, else the coverage window."""
-    from training.coverage import WINDOW
-
-    if situation.landing_tolerance is not None:
-        return situation
-    return dataclasses.replace(situation, landing_tolerance=float(WINDOW if tolerance is None else tolerance))
-
-
 def resolve_cells(source=None, targets=None, cells=None):
     """[(cell id, Situation, target)] from --situations (None / 'battery': the built-in and battery
     situation files; a folder of TOML files), --targets (replaces every situation's own targets)

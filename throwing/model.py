@@ -161,18 +161,44 @@ def check_robot(robot: str) -> str:
     return robot
 
 
+# ---------------------------------------------------------------------------- servo gains
+# The servo arm's PD gains are part of its MJCF (throwing.servo drives them).
+def nominal_inertia(spec: TaskSpec = DEFAULT_SPEC) -> np.ndarray:
+    """Inertia about each joint of the arm stretched out, plus its armature [kg m^2], (3,).
+
+    Joint i carries links i..3; link j (mass m_j, length L_j, centre of mass at c_j L_j)
+    adds m_j L_j^2 / 12 + m_j d_ij^2, d_ij the distance from joint i to link j's centre.
+    """
+    L = spec.array("link_lengths")
+    m = spec.array("servo_link_mass")
+    c = spec.array("servo_link_com")
+    start = np.concatenate([[0.0], np.cumsum(L)[:-1]])  # joint positions along the arm
+    com = start + c * L
+    out = spec.array("servo_armature").copy()
+    for i in range(3):
+        for j in range(i, 3):
+            out[i] += m[j] * L[j] ** 2 / 12 + m[j] * (com[j] - start[i]) ** 2
+    return out
+
+
+def gains(spec: TaskSpec = DEFAULT_SPEC):
+    """PD gains (KP [N m / rad], KV [N m s / rad]), each (3,): critically damped at the
+    spec's ``servo_bandwidth`` on the nominal inertia."""
+    inertia = nominal_inertia(spec)
+    w = spec.servo_bandwidth
+    return inertia * w**2, 2.0 * inertia * w
+
+
 def arm_xml(spec: TaskSpec = DEFAULT_SPEC, robot: str = "ideal") -> str:
     """The robot's MJCF text (Menagerie style) for `spec`.
 
     robot: 'ideal' (armature ARMATURE, gains KP / KV, link mass LINK_MASS) or 'servo'
     (masses, armature, damping, friction, gains and torque limits from the spec's
-    ``servo_*`` fields, see :mod:`throwing.servo`).
+    ``servo_*`` fields and :func:`gains`; driven by :mod:`throwing.servo`).
     """
     check_robot(robot)
     servo = robot == "servo"
     if servo:
-        from .servo import gains
-
         kp, kv = gains(spec)
     L = spec.link_lengths
     lo, hi = spec.joint_min, spec.joint_max

@@ -36,34 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .model import arm_xml, gains, nominal_inertia  # noqa: F401 (the servo arm's gains: throwing.model)
 from .spec import DEFAULT_SPEC, TaskSpec
-
-
-# ---------------------------------------------------------------------------- gains
-def nominal_inertia(spec: TaskSpec = DEFAULT_SPEC) -> np.ndarray:
-    """Inertia about each joint of the arm stretched out, plus its armature [kg m^2], (3,).
-
-    Joint i carries links i..3; link j (mass m_j, length L_j, centre of mass at c_j L_j)
-    adds m_j L_j^2 / 12 + m_j d_ij^2, d_ij the distance from joint i to link j's centre.
-    """
-    L = spec.array("link_lengths")
-    m = spec.array("servo_link_mass")
-    c = spec.array("servo_link_com")
-    start = np.concatenate([[0.0], np.cumsum(L)[:-1]])  # joint positions along the arm
-    com = start + c * L
-    out = spec.array("servo_armature").copy()
-    for i in range(3):
-        for j in range(i, 3):
-            out[i] += m[j] * L[j] ** 2 / 12 + m[j] * (com[j] - start[i]) ** 2
-    return out
-
-
-def gains(spec: TaskSpec = DEFAULT_SPEC):
-    """PD gains (KP [N m / rad], KV [N m s / rad]), each (3,): critically damped at the
-    spec's ``servo_bandwidth`` on the nominal inertia."""
-    inertia = nominal_inertia(spec)
-    w = spec.servo_bandwidth
-    return inertia * w**2, 2.0 * inertia * w
 
 
 # ---------------------------------------------------------------------------- feedforward
@@ -73,8 +47,6 @@ def inverse_model(spec: TaskSpec = DEFAULT_SPEC):
     discrete-time inverse (``invdiscrete``). Returns (MjModel, MjData)."""
     import mujoco
     from dm_control import mjcf
-
-    from .model import arm_xml
 
     arm = mjcf.from_xml_string(arm_xml(spec, "servo"))
     arm.option.timestep = spec.mj_timestep

@@ -30,13 +30,11 @@ from pathlib import Path
 
 import numpy as np
 
-from search.situations import cell_id, select_cells
+from search.situations import WINDOW, cell_id, select_cells  # noqa: F401 (WINDOW: re-exported)
 from throwing import analytic, fileio
 from throwing.errors import UserError, positive_float, positive_int, refine_steps_arg, seed_arg
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
-#: A throw counts for a target D when it lands within this distance of D [m].
-WINDOW = 0.03
 #: Generated motions per cell (default of --n).
 N_SAMPLES = 20_000
 #: Motions per objective evaluation: it allocates (chunk, 3, K) trajectory arrays (K = 200 samples),
