@@ -163,8 +163,9 @@ def test_shares_and_ratio_of_a_generator_known_exactly(data):
     d = len(yes) / len(near)
     assert c["dataset"] == {"near": len(near), "witnesses": len(yes), "share": d}
     assert c["generators"]["replay"] == {"n": 40, "on_target": 40, "satisfying": 40, "share": 1.0,
-                                         "ratio": pytest.approx(1 / d)}
+                                         "any_landing_share": 1.0, "ratio": pytest.approx(1 / d)}
     assert c["generators"]["half"]["share"] == 0.5 and c["generators"]["half"]["on_target"] == 40
+    assert c["generators"]["half"]["any_landing_share"] == 0.5
     assert c["generators"]["half"]["ratio"] == pytest.approx(0.5 / d)
     assert r["generators"]["half"]["summary"]["median_ratio"] == pytest.approx(0.5 / d)
     assert len(r["generators"]["replay"]["prdc"]) == cov.PRDC_BINS
@@ -179,6 +180,11 @@ def test_a_generator_of_invalid_or_off_target_throws_scores_zero(data):
     for c in r["cells"]:
         for g in c["generators"].values():
             assert g["share"] == 0.0 and g["on_target"] == 0 and g["ratio"] == 0.0
+    # plain@0.82 has no limits: the off-target throws satisfy it whatever their landing (the
+    # any-landing share tells them from missing throws); the invalid motion leaves Table I.
+    plain = next(c for c in r["cells"] if c["cell"] == "plain@0.82")
+    assert plain["generators"]["replay"]["any_landing_share"] == 1.0
+    assert plain["generators"]["invalid"]["any_landing_share"] == 0.0
     assert r["generators"]["replay"]["summary"]["cells_missed"] == 2
 
 

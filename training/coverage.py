@@ -94,12 +94,18 @@ def _generated(gen, target, n, seed, spec):
 
 def generator_share(generated, situation, target, spec: TaskSpec = DEFAULT_SPEC) -> dict:
     """Of the generated motions (theta_init, weights, landing_x, valid): {n, on_target (valid and
-    within WINDOW of the target), satisfying (on target and objective 0), share = satisfying / n}."""
+    within WINDOW of the target), satisfying (on target and objective 0), share = satisfying / n,
+    any_landing_share = the share with objective 0 whatever their landing and validity}.
+
+    The last one tells a generator's missing throws from its inaccurate ones: a cell whose
+    any-landing share is near the data's but whose share is not has the throws, off target."""
     th, w, x, valid = generated
     with np.errstate(invalid="ignore"):
-        on = np.flatnonzero(valid & (np.abs(x - target) <= WINDOW))
-    k = int(satisfies(th[on], w[on], situation, x[on], target, spec).sum())
-    return {"n": len(th), "on_target": len(on), "satisfying": k, "share": k / len(th) if len(th) else 0.0}
+        on = valid & (np.abs(x - target) <= WINDOW)
+    ok = satisfies(th, w, situation, np.where(np.isfinite(x), x, 0.0), target, spec)
+    k, n = int((ok & on).sum()), len(th)
+    return {"n": n, "on_target": int(on.sum()), "satisfying": k, "share": k / n if n else 0.0,
+            "any_landing_share": float(ok.mean()) if n else 0.0}
 
 
 # ---------------------------------------------------------------------------- prdc
@@ -286,13 +292,14 @@ def _pct(v):
 def table(result) -> str:
     """The per-cell table (dataset share, witnesses, per generator share and ratio) and the prdc means."""
     labs = list(result["generators"])
-    head = ["cell", "dataset", "witnesses"] + [f"{lab} {q}" for lab in labs for q in ("share", "ratio")]
+    head = ["cell", "dataset", "witnesses"] + [f"{lab} {q}" for lab in labs for q in ("share", "ratio", "any x")]
     body = []
     for c in result["cells"]:
         r = [c["cell"], _pct(c["dataset"]["share"]), f"{c['dataset']['witnesses']}/{c['dataset']['near']}"]
         for lab in labs:
             g = c["generators"][lab]
-            r += [_pct(g["share"]), "-" if g["ratio"] is None else f"{g['ratio']:.2f}"]
+            r += [_pct(g["share"]), "-" if g["ratio"] is None else f"{g['ratio']:.2f}",
+                  _pct(g.get("any_landing_share"))]
         body.append(r)
     width = [max(len(str(x)) for x in col) for col in zip(head, *body)]
     fmt = lambda r: "  ".join(str(v).ljust(wd) if i == 0 else str(v).rjust(wd)
@@ -304,6 +311,8 @@ def table(result) -> str:
         lines.append(f"{lab}: ratio >= {result['ratio_goal']} in {s['cells_covered']}/{s['cells_with_data']} cells, "
                      f"missed (ratio 0) {s['cells_missed']}, median ratio {num(s['median_ratio'], '.2f')}; prdc mean "
                      + ", ".join(f"{q} {num(pm[q], '.3f')}" for q in PRDC_METRICS))
+    lines.append("(any x: the share of generated motions that satisfy the situation whatever their landing and "
+                 "validity: near the dataset's share with a low ratio = the throws are there, off target)")
     lines.append(f"(n = {result['n']} per cell, window {result['window'] * 100:g} cm, seed {result['seed']}, "
                  f"reference {result['data']}: {result['n_reference']} throws)")
     return "\n".join(lines)
