@@ -11,6 +11,8 @@ p_g ~ U[target range]) to minimise
   + validity_weight    * E[validity hinges]           Table I, contact at t = 0, release
   + anchor_weight      * E[|C(s, p_g)|^2]             small moves (in data standard deviations)
   + data_weight        * E[|C(s_i, x_land,i)|^2]      the dataset's throws at their own landing
+  + refine_weight      * E[|s + C - s_ref|^2]         optional (0 by default): s_ref the base sample
+                                                      after Gauss-Newton landing steps
 
 The last term is what keeps the base's coverage. A data throw already lands on its own target,
 so C must leave it where it is: C learns to correct *off* the data manifold, and every mode of
