@@ -102,7 +102,8 @@ def cmd_search(args):
     except ImportError as e:
         raise UserError(f"backend '{args.backend}' is not available ({e})") from None
     inputs = [situations.path_of(args.situation), args.checkpoint]
-    fileio.check_output(args.out, inputs=inputs, what="--out")
+    if args.out is not None:
+        fileio.check_output(args.out, inputs=inputs, what="--out")
     if args.plot:
         fileio.check_output(args.plot, inputs=inputs + [args.out], what="--plot")
     engine.check_population(args.popsize, args.restarts, args.max_evaluations or args.max_updates * args.popsize)
@@ -128,8 +129,9 @@ def cmd_search(args):
     summary = summary_of(res, situation, args.target, vars(args), other)
     if gen is not None:
         summary.update(generator=gen.name, family=gen.family, refine_steps=gen.refine_steps)
-    summary["out"] = str(args.out)
-    save_motion(args.out, res, situation, args.target, summary, args.space)
+    if args.out is not None:
+        summary["out"] = str(args.out)
+        save_motion(args.out, res, situation, args.target, summary, args.space)
     if args.plot:
         from . import plots
 
@@ -144,7 +146,8 @@ def cmd_search(args):
         ox = "n/a" if other[1] is None else f"{other[1]:.3f} m"
         print(f"{situation.name} / {args.space}: {state}; objective {res.objective:.4g} after {res.updates} "
               f"updates ({res.evaluations} evaluations) in {res.seconds:.3f} s; landing {lx} on "
-              f"{args.backend}, {ox} on {other[0]} (target {args.target} m) -> {args.out}")
+              f"{args.backend}, {ox} on {other[0]} (target {args.target} m)"
+              + (f" -> {args.out}" if args.out is not None else ""))
     return 0 if res.solved else 1
 
 
@@ -192,7 +195,8 @@ def register(sub):
                    help="beyond the paper: Gauss-Newton steps that move each generated motion onto its "
                         f"target landing through the analytic simulator (default {engine.DEFAULT_REFINE_STEPS}; "
                         "0 = the paper)")
-    p.add_argument("--out", required=True, help="output MOTION.npz")
+    p.add_argument("--out", default=None, help="write the found motion to this MOTION.npz (replay it with "
+                   "'throwing render --motion'); default: print the result only")
     p.add_argument("--plot", default=None, help="also write the convergence curve to this PNG")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.add_argument("--quiet", action="store_true", help="no per-update progress lines")

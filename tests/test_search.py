@@ -261,6 +261,15 @@ def test_cli_solved_exit_0_and_deterministic(tmp_path, capsys):
     assert (tmp_path / "c0.png").stat().st_size > 0
 
 
+def test_cli_without_out_prints_and_writes_nothing(tmp_path, capsys, monkeypatch):
+    # The issue's own command line: `throwing search --situation FILE --target D`, no other flag.
+    monkeypatch.chdir(tmp_path)
+    rc = cli.main(["search", "--situation", "l2", "--target", "1.0", "--quiet", "--no-verify"])
+    out = capsys.readouterr().out
+    assert rc == 0 and "l2 / latent: solved" in out and "->" not in out
+    assert list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.parametrize("args, needle", [
     (["--situation", "nosuch"], "neither a built-in"),
     (["--situation", "BADFILE"], "unknown key"),
