@@ -20,9 +20,11 @@ from throwing.errors import SEED_MAX, UserError, integer, positive_float, refine
 from . import engine, situations
 
 
-def run(checkpoint=None, refine_steps=None, seeds=20, cells=None, progress=True, temperature=None) -> dict:
-    """Search every battery cell (or those named in `cells`: see :func:`search.situations.select_cells`)
-    for `seeds` seeds.
+def run(checkpoint=None, refine_steps=None, seeds=20, cells=None, progress=True, temperature=None,
+        situations_dir=None, targets=None) -> dict:
+    """Search every battery cell (or those named in `cells`) for `seeds` seeds; `situations_dir` (a
+    folder of situation TOML files) and `targets` replace the battery's cells as in ``throwing suite``
+    (:func:`search.situations.resolve_cells`).
 
     Returns {"generator", "refine_steps", "seeds", "cells": [{cell, situation, target, solved,
     runs, seconds_median, seconds_p90, evaluations_median, landing_error_median_cm}], "all_solved"}.
@@ -34,13 +36,13 @@ def run(checkpoint=None, refine_steps=None, seeds=20, cells=None, progress=True,
     if seeds < 1:
         raise UserError(f"--seeds must be at least 1, got {seeds}")
     refine = engine.DEFAULT_REFINE_STEPS if refine_steps is None else int(refine_steps)
-    chosen = situations.select_cells(cells or None)  # bad names -> exit 2 before any work
-    todo = [c for c in situations.battery_cells() if c in chosen]  # in the battery's order
+    todo = situations.resolve_cells(situations_dir, targets, cells)  # bad names -> exit 2 before any work
     gen = load_generator(checkpoint, refine_steps=refine, temperature=temperature)
+    import cma  # noqa: F401  (imported once here: its first import, scipy.stats included, takes seconds)
     rows = []
     bar = progress_bar(total=len(todo) * seeds, desc=f"search-battery {gen.name}", unit="search",
                        quiet=not progress)
-    for sit, target, path in todo:
+    for cid, sit, target in todo:
         secs, evals, errs, solved = [], [], [], 0
         for seed in range(seeds):
             t0 = time.perf_counter()
@@ -53,14 +55,14 @@ def run(checkpoint=None, refine_steps=None, seeds=20, cells=None, progress=True,
                 errs.append(abs(res.landing_x - target) * 100)
             bar.update(1)
         q = lambda a, p: float(np.percentile(a, p)) if a else None
-        rows.append({"cell": situations.cell_id(sit, target), "situation": sit.name, "target": target, "solved": solved,
+        rows.append({"cell": cid, "situation": sit.name, "target": target, "solved": solved,
                      "runs": seeds, "seconds_median": q(secs, 50), "seconds_p90": q(secs, 90),
                      "evaluations_median": q(evals, 50), "landing_error_median_cm": q(errs, 50)})
     bar.close()
     return {"generator": gen.name, "family": gen.family, "refine_steps": refine, "seeds": seeds, "cells": rows,
             "all_solved": all(r["solved"] == r["runs"] for r in rows),
             "definition": "throwing search --situation FILE --target D --seed S with no other flag "
-                          "(seconds: wall time of the whole search, generator loaded once)"}
+                          "(seconds: wall time of the whole search, generator loaded and cma imported once)"}
 
 
 def format_table(result) -> str:
@@ -79,6 +81,7 @@ def cmd_search_battery(args):
     if args.out is not None:
         fileio.check_output(args.out, inputs=[args.checkpoint], what="--out")
     result = run(args.checkpoint, args.refine_steps, args.seeds, args.cells, progress=not (args.quiet or args.json),
+                 situations_dir=args.situations, targets=args.targets,
                  temperature=args.temperature)
     if args.out is not None:
         fileio.save_json(args.out, result)
@@ -89,15 +92,19 @@ def cmd_search_battery(args):
 def register(sub):
     p = sub.add_parser("search-battery", help="the default latent search on every battery cell, many seeds",
                        description="Run 'throwing search --situation FILE --target D --seed S' (no other flag) "
-                                   "on every cell of the coverage battery (throwing/situations/battery) for "
-                                   "--seeds seeds: solved share, seconds and evaluations per cell. Exit 0 when "
-                                   "every run solved, 1 otherwise.")
+                                   "on every cell of the coverage battery (throwing/situations/battery), or of "
+                                   "your own situation files (--situations DIR), for --seeds seeds: solved share, "
+                                   "seconds and evaluations per cell. Exit 0 when every run solved, 1 otherwise.")
     p.add_argument("--checkpoint", default=None, help="generator (default: the default generator)")
     p.add_argument("--refine-steps", type=refine_steps_arg, default=None,
                    help=f"landing refinement steps (default: the search's default, {engine.DEFAULT_REFINE_STEPS})")
     p.add_argument("--temperature", type=positive_float, default=None,
                    help="flow only: scale of the base sample instead of the checkpoint's own")
     p.add_argument("--seeds", type=integer(1, SEED_MAX + 1), default=20, help="seeds 0..N-1 per cell (default 20)")
+    p.add_argument("--situations", default=None, metavar="DIR|battery",
+                   help="situation TOML files with a 'targets' key (default: the coverage battery)")
+    p.add_argument("--targets", type=float, nargs="+", default=None, metavar="D",
+                   help="targets [m] for every situation (replace the files' own)")
     p.add_argument("--cells", nargs="+", default=None, help="only these cells: situation names or cell ids NAME@D (e.g. front_040@0.85)")
     p.add_argument("--out", default=None, help="also write the result as JSON here")
     p.add_argument("--json", action="store_true", help="print JSON")

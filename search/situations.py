@@ -77,3 +77,48 @@ def select_cells(cells=None):
                             "or a situation name for all its targets)")
         out += [h for h in hit if h not in out]
     return out
+
+
+def resolve_cells(source=None, targets=None, cells=None):
+    """[(cell id, Situation, target)] from --situations (None / 'battery': the built-in and battery
+    situation files; a folder of TOML files), --targets (replaces every situation's own targets)
+    and --cells (cell ids NAME@D or situation names)."""
+    import numpy as np
+
+    from throwing.spec import DEFAULT_SPEC
+
+    if source in (None, "battery"):
+        files = [BUILTIN_DIR / f"{n}.toml" for n in builtin_names() + battery_names()]
+        sits = [load(n) for n in builtin_names() + battery_names()]
+    else:
+        d = Path(source)
+        if not d.is_dir():
+            raise UserError(f"--situations {source}: not a folder of situation TOML files (or 'battery')")
+        files = sorted(d.glob("*.toml"))
+        if not files:
+            raise UserError(f"--situations {source}: the folder holds no .toml files")
+        sits = [load(f) for f in files]
+    if targets:
+        base = [(s, float(t)) for s in sits for t in targets]
+    else:
+        base = [(s, float(t)) for s in sits for t in s.targets or ()]
+        if not base:
+            raise UserError(f"--situations {source}: no file has a 'targets' key (give --targets)")
+    if cells:
+        chosen = []
+        for c in cells:
+            hit = [b for b in base if _matches(c, b[0], b[1])]
+            if not hit:
+                raise UserError(f"unknown cell '{c}' (cells: {', '.join(cell_id(s, t) for s, t in base)})")
+            chosen += [h for h in hit if h not in chosen]
+        base = [b for b in base if b in chosen]  # in the source's order, as search-battery
+    lo, hi = DEFAULT_SPEC.target_range
+    out = []
+    for s, t in base:
+        if not (np.isfinite(t) and lo - 1e-12 <= t <= hi + 1e-12):
+            raise UserError(f"target {t} m is outside the task's target range [{lo}, {hi}] m")
+        cid = cell_id(s, t)
+        if cid in [c[0] for c in out]:
+            raise UserError(f"two cells are named {cid} (situation names must differ)")
+        out.append((cid, s, t))
+    return out

@@ -37,7 +37,7 @@ from throwing import fileio
 from throwing.errors import UserError, seed_arg
 
 from . import engine, situations
-from .situations import cell_situation
+from .situations import cell_situation, resolve_cells  # noqa: F401 (resolve_cells: re-exported)
 
 #: The default evaluation budget per run (simulated motions): the paper's 100 updates x 64.
 BUDGET = engine.MAX_UPDATES * engine.POPSIZE
@@ -136,49 +136,6 @@ def resolve_methods(names, generators=None) -> list[Method]:
 
 
 # ---------------------------------------------------------------------------- cells
-def resolve_cells(source=None, targets=None, cells=None):
-    """[(cell id, Situation, target)] from --situations (None / 'battery': the built-in and battery
-    situation files; a folder of TOML files), --targets (replaces every situation's own targets)
-    and --cells (cell ids NAME@D or situation names)."""
-    from throwing.spec import DEFAULT_SPEC
-
-    if source in (None, "battery"):
-        files = [situations.BUILTIN_DIR / f"{n}.toml" for n in situations.builtin_names() + situations.battery_names()]
-        sits = [situations.load(n) for n in situations.builtin_names() + situations.battery_names()]
-    else:
-        d = Path(source)
-        if not d.is_dir():
-            raise UserError(f"--situations {source}: not a folder of situation TOML files (or 'battery')")
-        files = sorted(d.glob("*.toml"))
-        if not files:
-            raise UserError(f"--situations {source}: the folder holds no .toml files")
-        sits = [situations.load(f) for f in files]
-    if targets:
-        base = [(s, float(t)) for s in sits for t in targets]
-    else:
-        base = [(s, float(t)) for s in sits for t in s.targets or ()]
-        if not base:
-            raise UserError(f"--situations {source}: no file has a 'targets' key (give --targets)")
-    if cells:
-        chosen = []
-        for c in cells:
-            hit = [b for b in base if situations._matches(c, b[0], b[1])]
-            if not hit:
-                raise UserError(f"unknown cell '{c}' (cells: {', '.join(situations.cell_id(s, t) for s, t in base)})")
-            chosen += [h for h in hit if h not in chosen]
-        base = [b for b in base if b in chosen]  # in the source's order, as search-battery
-    lo, hi = DEFAULT_SPEC.target_range
-    out = []
-    for s, t in base:
-        if not (np.isfinite(t) and lo - 1e-12 <= t <= hi + 1e-12):
-            raise UserError(f"target {t} m is outside the task's target range [{lo}, {hi}] m")
-        cid = situations.cell_id(s, t)
-        if cid in [c[0] for c in out]:
-            raise UserError(f"two cells are named {cid} (situation names must differ)")
-        out.append((cid, s, t))
-    return out
-
-
 def preset_cells(name):
     p = PRESETS[name]
     return [(situations.cell_id(situations.load(s), t), situations.load(s), float(t)) for s, t in p["cells"]]

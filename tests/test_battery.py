@@ -20,6 +20,17 @@ def test_battery_runs_the_default_search_per_cell(cli, tmp_path):
     assert "solved" in battery.format_table(res)
 
 
+def test_battery_on_your_own_situation_files(cli, tmp_path):
+    d = tmp_path / "mine"
+    d.mkdir()
+    (d / "shelf.toml").write_text('name = "shelf"\nfront_x_max = 0.6\ntargets = [1.0]\n')
+    r = cli("search-battery", "--situations", d, "--targets", 0.9, 1.1, "--seeds", 1, "--quiet", "--json")
+    assert r.returncode == 0, r.stderr
+    assert [c["cell"] for c in json.loads(r.stdout)["cells"]] == ["shelf@0.90", "shelf@1.10"]
+    r = cli("search-battery", "--situations", tmp_path / "none", "--seeds", 1)
+    assert r.returncode == 2 and "not a folder" in r.stderr and r.stderr.count("\n") == 1
+
+
 def test_battery_bad_input(cli, tmp_path):
     for args in (["--cells", "nope@1.00"], ["--seeds", 0], ["--checkpoint", tmp_path / "missing"]):
         r = cli("search-battery", *map(str, args), "--out", tmp_path / "x.json")

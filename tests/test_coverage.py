@@ -220,6 +220,8 @@ def test_api_bad_input(data):
     (["--data", "{data}", "--n", "0"], "--n: must be positive"),
     (["--data", "{data}", "--cells", "nosuch@1.00"], "unknown cell"),
     (["--data", "{data}", "--refine-steps", "-1"], "refine-steps"),
+    (["--data", "{data}", "--situations", "{tmp}/none"], "not a folder"),
+    (["--data", "{data}", "--targets", "3.0"], "outside the task's target range"),
 ])
 def test_cli_bad_input_exits_2_with_one_line_and_writes_nothing(data, tmp_path, capsys, args, needle):
     out = tmp_path / "out"

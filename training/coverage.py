@@ -396,7 +396,10 @@ def cmd_coverage(args):
     if out_dir is not None:
         fileio.check_output_dir(out_dir, inputs=[args.data], what="--out-dir", names=("coverage.json", "coverage.png"))
     set_threads()
-    cells = select_cells(args.cells)  # bad names -> exit 2 before any work
+    from search.situations import resolve_cells
+
+    # bad names or files -> exit 2 before any work
+    cells = [(s, t, None) for _, s, t in resolve_cells(args.situations, args.targets, args.cells)]
     load_reference(args.data)  # likewise a missing or bad dataset (it is read again below)
     checkpoints = args.checkpoint or shipped_names()
     if not checkpoints:
@@ -435,6 +438,10 @@ def register(sub):
                    help=f"reference (held-out) dataset (default {DEFAULT_DATA}, from 'make data-heldout')")
     p.add_argument("--n", type=positive_int, default=N_SAMPLES, help=f"generated motions per cell (default {N_SAMPLES})")
     p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
+    p.add_argument("--situations", default=None, metavar="DIR|battery",
+                   help="situation TOML files with a 'targets' key (default: the coverage battery)")
+    p.add_argument("--targets", type=float, nargs="+", default=None, metavar="D",
+                   help="targets [m] for every situation (replace the files' own)")
     p.add_argument("--cells", nargs="+", default=None, metavar="CELL",
                    help="only these cells (NAME@D, e.g. l2@0.90) or situations (all their targets)")
     p.add_argument("--out-dir", default=None, help="write coverage.json and coverage.png here")
