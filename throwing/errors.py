@@ -86,38 +86,32 @@ def check_seed(seed, what="seed") -> int:
     return check_integer(seed, what, 0, SEED_MAX)
 
 
-def number(lo=None, hi=None, lo_open=False, hi_open=False):
-    """argparse type: a finite float within the bounds (open bounds exclude the value)."""
+def _arg_type(name, convert, kind, check):
+    """argparse type: convert(text) (ValueError -> "must be KIND"), then check(value) (a UserError
+    about "it" -> its message without "it ")."""
 
     def parse(text):
         try:
-            value = float(text)
+            value = convert(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"must be a number, got '{text}'") from None
+            raise argparse.ArgumentTypeError(f"must be {kind}, got '{text}'") from None
         try:
-            return check_number(value, "it", lo, hi, lo_open, hi_open)
+            return check(value)
         except UserError as e:
-            raise argparse.ArgumentTypeError(str(e).removeprefix('it ')) from None
+            raise argparse.ArgumentTypeError(str(e).removeprefix("it ")) from None
 
-    parse.__name__ = "number"
+    parse.__name__ = name
     return parse
+
+
+def number(lo=None, hi=None, lo_open=False, hi_open=False):
+    """argparse type: a finite float within the bounds (open bounds exclude the value)."""
+    return _arg_type("number", float, "a number", lambda v: check_number(v, "it", lo, hi, lo_open, hi_open))
 
 
 def integer(lo=None, hi=None):
     """argparse type: a (decimal) integer within [lo, hi]."""
-
-    def parse(text):
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be an integer, got '{text}'") from None
-        try:
-            return check_integer(value, "it", lo, hi)
-        except UserError as e:
-            raise argparse.ArgumentTypeError(str(e).removeprefix("it ")) from None
-
-    parse.__name__ = "integer"
-    return parse
+    return _arg_type("integer", int, "an integer", lambda v: check_integer(v, "it", lo, hi))
 
 
 #: A finite number (a target, a wall position, ...).
