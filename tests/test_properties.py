@@ -67,7 +67,13 @@ def test_seed_bound_is_what_pycma_takes():
 
 
 # ------------------------------------------------------------------ situations
-def _check_situation(s):
+def _check_situation(load, arg):
+    """load(arg) either raises a UserError with a message or returns a sound Situation."""
+    try:
+        s = load(arg)
+    except UserError as e:
+        assert str(e)
+        return
     assert isinstance(s, situation.Situation)
     assert s.joint_angle_weight >= 0 and situation.impossibility(s) is None
     for k in ("floor_min_height", "behind_x_min", "front_x_max", "landing_tolerance"):
@@ -83,12 +89,7 @@ situation_values = numbers | st.lists(numbers, min_size=0, max_size=4) | json_va
 @given(st.dictionaries(st.sampled_from(FIELDS), situation_values, max_size=4)
        | st.dictionaries(st.sampled_from(FIELDS) | st.text(max_size=6), json_values, max_size=6))
 def test_situation_from_dict(d):
-    try:
-        s = situation.from_dict(d)
-    except UserError as e:
-        assert str(e)
-    else:
-        _check_situation(s)
+    _check_situation(situation.from_dict, d)
 
 
 toml_values = (st.integers(-10**18, 10**18).map(str) | st.floats(allow_nan=True, allow_infinity=True).map(
@@ -106,12 +107,7 @@ def test_situation_toml_files(content):
         path.write_bytes(content)
     else:
         path.write_text("".join(f"{json.dumps(k)} = {v}\n" for k, v in content))
-    try:
-        s = situation.load(path)
-    except UserError as e:
-        assert str(e)
-    else:
-        _check_situation(s)
+    _check_situation(situation.load, path)
 
 
 # ------------------------------------------------------------------ npz files
