@@ -53,7 +53,9 @@ class FastInverse:
                 rows = (dims[:, None] * total + torch.arange(total, device=dims.device)).flatten()
                 groups.append((dims, w_last[rows], b_last[rows]))
             bins = int(t.shapes[0][0])
-            self.layers.append({"body": body, "groups": groups, "total": total, "bins": bins,
+            # knots = cumulative sums of the bin sizes, zero-padded in front: one matmul
+            upper = torch.triu(torch.ones(bins, bins + 1, dtype=w_last.dtype, device=w_last.device), diagonal=1)
+            self.layers.append({"body": body, "groups": groups, "total": total, "bins": bins, "upper": upper,
                                 "slope": float(kw.get("slope", 1e-3)), "bound": float(kw.get("bound", 5.0))})
 
     def __call__(self, e, c):
@@ -69,14 +71,16 @@ class FastInverse:
                     for kind, a, bias in layer["body"]:
                         h = F.linear(h, a, bias) if kind == "linear" else a(h)
                     phi = F.linear(h, w, b).unflatten(-1, (len(dims), layer["total"]))
-                    x[:, dims] = _rqs_inverse(y[:, dims], phi, layer["bins"], layer["bound"], layer["slope"])
+                    x[:, dims] = _rqs_inverse(y[:, dims], phi, layer["bins"], layer["bound"], layer["slope"],
+                                              layer["upper"])
                 y = x
         return y
 
 
-def _rqs_inverse(y, phi, bins, bound, slope):
+def _rqs_inverse(y, phi, bins, bound, slope, upper):
     """zuko's MonotonicRQSTransform(widths, heights, derivatives, bound, slope).inv(y), for phi
-    (N, F, 3 bins - 1) = [widths | heights | derivatives], y (N, F)."""
+    (N, F, 3 bins - 1) = [widths | heights | derivatives], y (N, F); upper (bins, bins + 1) is
+    1 above the diagonal."""
     import torch
     import torch.nn.functional as F
 
@@ -87,7 +91,6 @@ def _rqs_inverse(y, phi, bins, bound, slope):
     # axis of 8 are slow; same numbers to float rounding).
     wh = phi[..., :2 * bins].unflatten(-1, (2, bins)).contiguous()
     ex = torch.exp(wh / (1 + abs(2 * wh / log_slope)))
-    upper = torch.triu(torch.ones(bins, bins + 1, dtype=ex.dtype, device=ex.device), diagonal=1)
     cum = ex @ upper
     knots = bound * (2 * cum / cum[..., -1:] - 1)
     horizontal, vertical = knots[..., 0, :], knots[..., 1, :]
