@@ -14,7 +14,7 @@ export MUJOCO_GL ?= osmesa
 
 STAMP := $(VENV)/.installed
 
-.PHONY: install sysdeps test demo robot-experiments data data-paper data-heldout coverage primitives train train-diverse train-flow train-flow-corrected evaluate search suite suite-mujoco compare render bench report reproduce sweep model clean help
+.PHONY: install sysdeps test demo robot-experiments data data-paper data-heldout coverage primitives train train-diverse train-flow train-flow-corrected train-flow-surrogate evaluate search suite suite-mujoco compare render bench report reproduce sweep model clean help
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | column -t -s "$$(printf '\t')"
@@ -126,6 +126,25 @@ train-flow-corrected: install $(OUT)/data_paper.npz  ## train the shipped defaul
 	  $(CURDIR)/training/checkpoints/flow-corrected/
 	$(THROWING) evaluate --checkpoint flow-corrected --n 1000 --backend analytic --out-dir training/checkpoints/flow-corrected
 	$(THROWING) evaluate --checkpoint flow-corrected --n 1000 --backend mujoco --out-dir training/checkpoints/flow-corrected
+
+#: The shipped flow-surrogate's base: config flow-long stopped at this step, before its sample terms start.
+FLOW_MLE_STEPS = 8727
+
+train-flow-surrogate: install $(OUT)/data_paper.npz  ## train "flow-surrogate": flow-long's likelihood phase (8,727 steps, ~1 h on 1 core), then its landing surrogate (~20 min)
+	@done=$$($(PY) -c "from training.runs import saved_step; print(saved_step('$(OUT)/run-flow-mle/state.pt') or 0)"); \
+	if [ $$done -lt $(FLOW_MLE_STEPS) ]; then \
+	  $(THROWING) train --data $(OUT)/data_paper.npz --out $(OUT)/run-flow-mle --config flow-long --seed $(SEED) \
+	    --device $(or $(DEVICE),cpu) --max-steps $$(( $(FLOW_MLE_STEPS) - $$done )) \
+	    $$(test -f $(OUT)/run-flow-mle/state.pt && echo --resume) || exit $$?; \
+	fi
+	$(THROWING) train --data $(OUT)/data_paper.npz --out $(OUT)/run-flow-surrogate --config flow-surrogate \
+	  --base $(OUT)/run-flow-mle --seed $(SEED) --device $(or $(DEVICE),cpu) \
+	  $$(test -f $(OUT)/run-flow-surrogate/state.pt && echo --resume)
+	@mkdir -p training/checkpoints/flow-surrogate
+	cd $(OUT)/run-flow-surrogate && cp generator.pt config.json dataset_meta.json losses.csv losses.png \
+	  $(CURDIR)/training/checkpoints/flow-surrogate/
+	$(THROWING) evaluate --checkpoint flow-surrogate --n 1000 --backend analytic --out-dir training/checkpoints/flow-surrogate
+	$(THROWING) evaluate --checkpoint flow-surrogate --n 1000 --backend mujoco --out-dir training/checkpoints/flow-surrogate
 
 evaluate: install  ## accuracy of every shipped generator (1000 motions) on both backends, into its checkpoint folder
 	for g in $(SHIPPED_NAMES); do \

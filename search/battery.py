@@ -43,7 +43,10 @@ def run(checkpoint=None, refine_steps=None, seeds=20, cells=None, progress=True,
     bar = progress_bar(total=len(todo) * seeds, desc=f"search-battery {gen.name}", unit="search",
                        quiet=not progress)
     for cid, sit, target in todo:
-        secs, evals, errs, solved = [], [], [], 0
+        secs, evals, errs, solved, on_target = [], [], [], 0, 0
+        # The search trusts the generator for the landing where a situation has no landing term;
+        # on_target counts the solutions that also land within the cell's window (as the suite asks).
+        window = situations.cell_situation(sit).landing_tolerance
         for seed in range(seeds):
             t0 = time.perf_counter()
             res, _ = engine.search(sit, target, generator=gen, seed=seed)
@@ -53,10 +56,11 @@ def run(checkpoint=None, refine_steps=None, seeds=20, cells=None, progress=True,
                 secs.append(wall)
                 evals.append(res.evaluations)
                 errs.append(abs(res.landing_x - target) * 100)
+                on_target += int(abs(res.landing_x - target) <= window + 1e-12)
             bar.update(1)
         q = lambda a, p: float(np.percentile(a, p)) if a else None
         rows.append({"cell": cid, "situation": sit.name, "target": target, "solved": solved,
-                     "runs": seeds, "seconds_median": q(secs, 50), "seconds_p90": q(secs, 90),
+                     "on_target": on_target, "window_m": window, "runs": seeds, "seconds_median": q(secs, 50), "seconds_p90": q(secs, 90),
                      "evaluations_median": q(evals, 50), "landing_error_median_cm": q(errs, 50)})
     bar.close()
     return {"generator": gen.name, "family": gen.family, "refine_steps": refine, "seeds": seeds, "cells": rows,
@@ -68,12 +72,14 @@ def run(checkpoint=None, refine_steps=None, seeds=20, cells=None, progress=True,
 def format_table(result) -> str:
     lines = [f"{result['generator']} ({result['family']}), refine steps {result['refine_steps']}, "
              f"{result['seeds']} seeds per cell",
-             f"{'cell':<20} {'solved':>7} {'median s':>9} {'p90 s':>7} {'evals':>6} {'landing err':>11}"]
+             f"{'cell':<20} {'solved':>7} {'median s':>9} {'p90 s':>7} {'evals':>6} {'landing err':>11} "
+             f"{'on target':>9}"]
     f = lambda v, fmt: format("-", ">" + fmt.split(".")[0]) if v is None else format(v, fmt)
     for r in result["cells"]:
         lines.append(f"{r['cell']:<20} {r['solved']:>3}/{r['runs']:<3} {f(r['seconds_median'], '9.3f')} "
                      f"{f(r['seconds_p90'], '7.3f')} {f(r['evaluations_median'], '6.0f')} "
-                     f"{f(r['landing_error_median_cm'], '8.2f') + ' cm' if r['solved'] else '-':>11}")
+                     f"{f(r['landing_error_median_cm'], '8.2f') + ' cm' if r['solved'] else '-':>11} "
+                     f"{str(r['on_target']) + '/' + str(r['solved']) if 'on_target' in r else '-':>9}")
     return "\n".join(lines)
 
 

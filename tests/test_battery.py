@@ -18,6 +18,18 @@ def test_battery_runs_the_default_search_per_cell(cli, tmp_path):
     assert all(c["solved"] == c["runs"] == 2 for c in res["cells"]) and res["all_solved"]
     assert json.loads(out.read_text()) == res
     assert "solved" in battery.format_table(res)
+    # the accurate default lands its solutions within the cells' 3 cm window
+    assert all(c["on_target"] == c["solved"] and c["window_m"] == 0.03 for c in res["cells"])
+
+
+def test_battery_counts_solutions_off_target(cli):
+    # l1 has no landing term: the search trusts the generator for the landing. The paper config's
+    # generator (30 % mean error) solves l1 but lands its solutions centimetres off the target.
+    r = cli("search-battery", "--checkpoint", "paper", "--seeds", 4, "--cells", "l1@1.10", "--quiet", "--json")
+    assert r.returncode == 0, r.stderr
+    c = json.loads(r.stdout)["cells"][0]
+    assert c["solved"] == 4 and c["on_target"] < c["solved"]
+    assert f"{c['on_target']}/{c['solved']}" in battery.format_table(json.loads(r.stdout))
 
 
 def test_battery_on_your_own_situation_files(cli, tmp_path):

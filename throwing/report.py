@@ -261,6 +261,8 @@ def _battery_stats(r) -> dict:
     med = [(c["seconds_median"], c["cell"]) for c in cells if c.get("seconds_median") is not None]
     return {"full": sum(int(c["solved"]) == int(c["runs"]) for c in cells), "cells": len(cells),
             "solved": sum(int(c["solved"]) for c in cells), "runs": sum(int(c["runs"]) for c in cells),
+            "on_target": (sum(int(c["on_target"]) for c in cells) if all("on_target" in c for c in cells)
+                          else None),
             "median_s": float(np.median([m for m, _ in med])) if med else None,
             "max": max(med) if med else (None, None)}
 
@@ -396,7 +398,10 @@ def _battery_section(doc, gens, cov, inputs):
         doc(f"- `{gens[lab]['display']}` ({r.get('family') or '-'}, refine steps {gens[lab]['refine_steps']}, "
             f"{r.get('seeds', '-')} seeds; `{r['_file']}`): all solved: "
             f"**{'yes' if st['full'] == st['cells'] else 'no'}** "
-            f"({st['full']}/{st['cells']} cells, {st['solved']}/{st['runs']} runs); largest median "
+            f"({st['full']}/{st['cells']} cells, {st['solved']}/{st['runs']} runs"
+            + (f"; {st['on_target']} of the solutions land within the cell's window, 3 cm where it has none"
+               if st["on_target"] is not None else "")
+            + "); largest median "
             + (f"{_secs(big)} (`{where}`)." if big is not None else "- (nothing solved)."))
     doc("")
 
@@ -546,7 +551,8 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
         doc.figure(inputs / "evaluation.png", "evaluation.png",
                    "Target vs flying distance of 1000 generated throws (the paper's Fig. of the same name).")
         doc.figure(inputs / "losses.png", "losses.png", f"Training losses of `{gen_name}` (the paper's Fig. \"Training losses\" for a cWGAN-GP; "
-                   "negative log-likelihood and sample terms for a flow).")
+                   "negative log-likelihood and sample terms for a flow; the landing surrogate's regression error for the "
+                   "surrogate family, whose flow was trained before it).")
         doc.figure(inputs / "diversity.png", "diversity.png",
                    "Six latent samples for the same target (`throwing diversity-sheet`): different throws.")
     else:

@@ -83,3 +83,60 @@ class TorchSim:
         contact = relu(slack * math.pi - out["psi0"]) + relu(out["psi0"] - (1 - slack) * math.pi)
         release = torch.where(out["released"], torch.zeros_like(contact), relu(out["min_margin"] + slack * g) / g)
         return lim + contact + release
+
+
+class LimitProjection:
+    """Moves motions onto Table I and contact at t = 0 by exact least-norm steps; no simulation.
+
+    Both are linear in the motion x = (theta_init (3), weights (3 x J)): q(t_k) = theta_init +
+    W phi(t_k) and qd(t_k) = W phi'(t_k) are bounded by Table I at every sample, and since every
+    primitive starts at rest (phi'(0) = phi''(0) = 0) the contact margin at t = 0 is g sin psi0,
+    psi0 = sum(theta_init) + the bowl offset, so contact holds for psi0 in [0, pi] modulo 2 pi. Each iteration
+    moves every joint's worst violated sample of each kind to its bound (minus ``slack`` times the
+    limit's range; ``slack`` pi for psi0) by the least-norm change of that joint's numbers, all at
+    once; motions already inside move by exactly 0.
+    """
+
+    def __init__(self, spec: TaskSpec = DEFAULT_SPEC, device="cpu", dtype=None):
+        dtype = dtype or torch.float32
+        phi, dphi, ddphi = primitives.basis(spec)
+        if np.abs(dphi[0]).max() > 1e-12 or np.abs(ddphi[0]).max() > 1e-12:
+            raise ValueError("LimitProjection needs primitives that start at rest")
+        t = lambda a: torch.as_tensor(np.asarray(a), dtype=dtype, device=device)
+        self.spec = spec
+        self.phi, self.dphi = t(phi), t(dphi)  # (K, J)
+        self.qmin, self.qmax = t(spec.joint_min), t(spec.joint_max)
+        self.vmin, self.vmax = t(spec.velocity_min), t(spec.velocity_max)
+
+    def __call__(self, x, slack: float = 0.005, iters: int = 10):
+        """x (N, 3 + 3 J) torch -> the projected motions (a new tensor; no gradient)."""
+        nj = self.spec.n_joints
+        x = x.detach().clone()
+        n = len(x)
+        sq, sv = slack * (self.qmax - self.qmin), slack * (self.vmax - self.vmin)
+        for _ in range(iters):
+            th, w = x[:, :nj], x[:, nj:].reshape(n, nj, -1)
+            d_th, d_w = torch.zeros_like(th), torch.zeros_like(w)
+            for values, lo, hi, basis, moves_th in ((th[:, :, None] + w @ self.phi.T, self.qmin + sq,
+                                                     self.qmax - sq, self.phi, True),
+                                                    (w @ self.dphi.T, self.vmin + sv, self.vmax - sv, self.dphi,
+                                                     False)):
+                for excess, sign in ((values - hi[None, :, None], -1.0), (lo[None, :, None] - values, 1.0)):
+                    worst, k = excess.max(2)  # (N, nj): each joint's worst sample
+                    a = basis[k]  # (N, nj, J): d value / d weights there
+                    norm2 = (a * a).sum(2) + (1.0 if moves_th else 0.0)
+                    c = sign * worst.clamp(min=0) / norm2.clamp(min=1e-12)
+                    d_w = d_w + c[:, :, None] * a
+                    if moves_th:
+                        d_th = d_th + c
+            # psi0 modulo 2 pi, moved to the nearer end of [slack pi, (1 - slack) pi] (+ 2 pi k)
+            psi = torch.remainder(th.sum(1) + self.spec.bowl_normal_offset, 2 * math.pi)
+            lo_end, hi_end = slack * math.pi, (1 - slack) * math.pi
+            down, up = hi_end - psi, 2 * math.pi + lo_end - psi
+            d_psi = torch.where(psi < lo_end, lo_end - psi,
+                                torch.where(psi > hi_end, torch.where(-down < up, down, up), torch.zeros_like(psi)))
+            d_th = d_th + (d_psi / nj)[:, None]
+            if not (d_th.any() or d_w.any()):
+                break
+            x = torch.cat([th + d_th, (w + d_w).reshape(n, -1)], 1)
+        return x

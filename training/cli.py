@@ -20,7 +20,8 @@ from .generators import FAMILIES, STATE_FILE
 #: Largest --epochs (far beyond any run; keeps the step count finite).
 MAX_EPOCHS = 1e6
 
-#: The config `throwing train` uses without --config: the recipe of the default generator.
+#: The config `throwing train` uses without --config: one network on the shipped flow (~20 min). The
+#: default generator, flow-surrogate, has two stages with their own base (`make train-flow-surrogate`).
 DEFAULT_TRAIN_CONFIG = "flow-corrected"
 
 
@@ -50,8 +51,9 @@ def cmd_train(args):
     if args.epochs is not None:
         config = dataclasses.replace(config, epochs=args.epochs)
     if args.base is not None:
-        if family != "corrected":
-            raise UserError(f"--base applies to the corrector family, not to config '{name}' ({family})")
+        if family not in ("corrected", "surrogate"):
+            raise UserError(f"--base applies to the corrector and surrogate families, not to config '{name}' "
+                            f"({family})")
         config = dataclasses.replace(config, base=args.base)
     run_dir = fileio.check_output_dir(args.out, inputs=[args.data], what="--out")
     fresh = not run_dir.exists()
@@ -88,7 +90,8 @@ def register(sub):
     p.add_argument("--config", default=None,
                    help=f"training recipe (default {DEFAULT_TRAIN_CONFIG}, or the family's default with --family)")
     p.add_argument("--base", default=None, metavar="NAME|RUN_DIR",
-                   help="corrector configs only: the generator to correct (default: the config's, the shipped flow)")
+                   help="corrector and surrogate configs only: the generator whose throws they correct "
+                        "(default: the config's, the shipped flow)")
     p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
     p.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR from its last checkpoint")
     p.add_argument("--device", default="cpu", help="cpu (default) or cuda")

@@ -30,9 +30,10 @@ from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
 #: Shipped generators by name (any --checkpoint also takes these names), best first.
-SHIPPED = {name: CHECKPOINT_DIR / name for name in ("flow-corrected", "flow", "default", "diverse", "paper")}
+SHIPPED = {name: CHECKPOINT_DIR / name
+           for name in ("flow-surrogate", "flow-corrected", "flow", "default", "diverse", "paper")}
 #: The generator every --checkpoint defaults to (chosen by the coverage battery; docs/reproduction.md).
-DEFAULT_NAME = "flow-corrected"
+DEFAULT_NAME = "flow-surrogate"
 GENERATOR_FILE = "generator.pt"  # weights + normalisation + architecture (shipped)
 STATE_FILE = "state.pt"  # full training state for --resume (not shipped)
 #: Largest change of a motion (Euclidean, over its 33 numbers [rad]) in one refinement step.
@@ -43,7 +44,8 @@ REFINE_MAX_STEP = 0.1
 #: docs/reproduction.md, "Suite"). A black-box simulator would need 33 more (finite differences).
 REFINE_STEP_EVALUATIONS = 2
 #: Families by the ``family`` field of a checkpoint -> module with ``from_checkpoint(obj, path, device)``.
-FAMILIES = {"cwgan-gp": "training.cgan", "flow": "training.flow", "corrected": "training.corrector"}
+FAMILIES = {"cwgan-gp": "training.cgan", "flow": "training.flow", "corrected": "training.corrector",
+            "surrogate": "training.surrogate"}
 
 
 def shipped_names(existing_only=True) -> list[str]:
@@ -110,20 +112,33 @@ def refine(x, target, steps, spec: TaskSpec = DEFAULT_SPEC):
     from throwing.torchsim import TorchSim
 
     sim = TorchSim(spec, dtype=torch.float64)
+    nj = spec.n_joints
+    landing = lambda xt: sim(xt[:, :nj], xt[:, nj:].reshape(len(xt), nj, -1))["landing_x"]
     xt = torch.as_tensor(np.asarray(x), dtype=torch.float64)
     c = torch.as_tensor(np.asarray(target), dtype=torch.float64)
-    nj = spec.n_joints
+    return landing_steps(xt, c, landing, steps).numpy()
+
+
+def landing_steps(x, target, landing, steps: int):
+    """Gauss-Newton steps on a differentiable landing function: x (N, 33) torch, target (N,) [m],
+    landing(x) -> (N,) [m]. Each step moves every motion by the least-norm change that makes its
+    linearised landing equal its target, capped at :data:`REFINE_MAX_STEP`; returns x (no gradient).
+    The one rule behind refinement (the simulator's landing) and the surrogate family's layers
+    (a learned landing)."""
+    import torch
+
     for _ in range(steps):
-        xt.requires_grad_(True)
-        landing = sim(xt[:, :nj], xt[:, nj:].reshape(len(xt), nj, -1))["landing_x"]
-        grad, = torch.autograd.grad(landing.sum(), xt)
+        x = x.detach().requires_grad_(True)
+        with torch.enable_grad():
+            value = landing(x)
+            grad, = torch.autograd.grad(value.sum(), x)
         with torch.no_grad():
-            step = torch.nan_to_num(((landing - c) / (grad * grad).sum(1).clamp(min=1e-12))[:, None] * grad)
+            step = torch.nan_to_num(((value - target) / (grad * grad).sum(1).clamp(min=1e-12))[:, None] * grad)
             # A flat landing gradient would ask for a huge move: cap each step's size.
             norm = step.norm(dim=1, keepdim=True)
             step = step * torch.clamp(REFINE_MAX_STEP / norm.clamp(min=1e-12), max=1.0)
-            xt = (xt - step).detach()
-    return xt.numpy()
+            x = x - step
+    return x.detach()
 
 
 def resolve_checkpoint(checkpoint) -> Path:

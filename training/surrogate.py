@@ -1,0 +1,429 @@
+"""Beyond the paper: a flow with a learned landing surrogate and exact limit layers (family ``surrogate``).
+
+The generator is
+
+    G(z, p_g) = P( N( ... P( N( x ) ) ) ),   x = F(z, p_g) the frozen base's motion (the flow),
+
+with ``newton_steps`` pairs of layers, then one last P:
+
+- N, a Gauss-Newton step on a *learned* landing: x <- x - (L(x) - p_g) grad L / |grad L|^2
+  (:func:`training.generators.landing_steps`, the rule landing refinement uses with the
+  simulator), where L is an MLP trained to predict the analytic simulator's landing x [m] of a
+  motion;
+- P, the exact projection onto Table I and contact at t = 0
+  (:class:`throwing.torchsim.LimitProjection`): both are linear in the motion.
+
+No simulator runs at generation time: L is a network, P is the motion model's kinematics. Why
+this and not a corrector network: the base's throws that an obstacle in front asks for sit in
+its tails (T = 1), where a corrector's one-shot correction is 2x less accurate than on the bulk
+(docs/reproduction.md, "Coverage against accuracy"), while a surrogate is a plain regression
+with a dense target (the landing of every sample) and a Newton step on it inherits the
+simulator's geometry. Each layer moves a throw by the least change that fixes what it fixes, so
+the families of throws the base holds stay where they are.
+
+L is trained by regression (L1, Adam, cosine decay) on base samples at ``sample_temperatures``
+and the dataset's throws, landings from :class:`throwing.torchsim.TorchSim`; released throws
+in contact at t = 0 landing in [``landing_min``, ``landing_max``] are kept (by default all).
+
+Train with ``throwing train --config flow-surrogate --data DATA.npz --out RUN_DIR [--base
+NAME|RUN_DIR]``; the RUN_DIR's generator.pt holds the base's checkpoint too.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from throwing import fileio
+from throwing.errors import UserError
+from throwing.spec import DEFAULT_SPEC, TaskSpec
+
+from . import runs
+from .corrector import _base_module, _load_base, _set_temperature
+from .generators import GENERATOR_FILE, STATE_FILE, Generator, landing_steps, pick_device
+
+FAMILY = "surrogate"
+CHECKPOINT_FORMAT = 1
+#: Size of the held-out split of the surrogate's samples (its test error is logged).
+TEST_SAMPLES = 20_000
+#: Base samples generated per call while the training set is made.
+SAMPLE_CHUNK = 8192
+
+
+@dataclass(frozen=True)
+class SurrogateConfig:
+    """Hyperparameters of one surrogate training run (all of them; stored in RUN_DIR/config.json)."""
+
+    name: str = "flow-surrogate"
+    """Name of the config."""
+    base: str = "flow"
+    """The generator whose throws are corrected: a shipped name, a RUN_DIR or a generator.pt
+    (frozen). The shipped `flow-surrogate` uses the likelihood-only flow (docs/reproduction.md)."""
+    sample_temperatures: tuple = (1.0, 1.2)
+    """Temperatures of the base's samples in the training set (flow bases)."""
+    sample_counts: tuple = (300_000, 100_000)
+    """Base samples at each of those temperatures (targets U[target range])."""
+    landing_min: float = -5.0
+    """Samples landing nearer than this [m] are left out of the regression (the default keeps
+    every released throw: those that drop the ball early teach L where its landing falls short)."""
+    landing_max: float = 5.0
+    """Samples landing farther than this [m] are left out of the regression."""
+    hidden: int = 512
+    """Width of the surrogate's hidden layers."""
+    depth: int = 4
+    """Hidden layers of the surrogate."""
+    steps: int = 20_000
+    """Optimiser steps (``epochs`` scales them: steps * epochs)."""
+    epochs: float = 1.0
+    """Scale of ``steps`` (what `throwing train --epochs` sets)."""
+    batch_size: int = 1024
+    """Samples per step."""
+    lr: float = 1e-3
+    """Adam learning rate at the start; cosine decay to ``lr_final``."""
+    lr_final: float = 1e-5
+    """Learning rate at the last step."""
+    newton_steps: int = 3
+    """Generation: pairs of layers (projection, surrogate Newton step) after the base."""
+    projection_slack: float = 0.005
+    """Generation: margin of the projection inside Table I, as a fraction of each limit's range."""
+    final_slack: float = 0.001
+    """Generation: margin of the last projection."""
+    projection_iters: int = 10
+    """Generation: iterations of each projection."""
+    temperature: float | None = 0.9
+    """Generation: the temperature of a flow base (stored in the checkpoint; None: the base's own)."""
+    seed: int = 0
+    """Seed of initialisation, base samples and batches."""
+    test_every: int = 1000
+    """Steps between measurements of the surrogate's error on its held-out samples."""
+    checkpoint_every: float = 30.0
+    """Seconds between checkpoints (and always at the end)."""
+    explode_threshold: float = 1e6
+    """A loss whose magnitude exceeds this (or is NaN/inf) stops the run."""
+
+    def total_steps(self, n_data: int = 0) -> int:
+        return max(1, int(round(self.steps * self.epochs)))
+
+    def architecture(self, spec: TaskSpec = DEFAULT_SPEC) -> dict:
+        return {"features": spec.motion_dim, "hidden": self.hidden, "depth": self.depth}
+
+
+CONFIGS = {
+    # The shipped recipe (docs/reproduction.md, "A learned landing surrogate").
+    "flow-surrogate": SurrogateConfig(),
+    # A small budget for smoke runs and tests of the plumbing.
+    "surrogate-quick": SurrogateConfig(name="surrogate-quick", sample_counts=(4000, 1000), hidden=32, depth=2,
+                                       steps=200, batch_size=128, test_every=50),
+}
+DEFAULT_CONFIG = "flow-surrogate"
+CSV_FIELDS = ("step", "loss", "test_mae", "lr", "seconds")
+
+
+# ====================================================================== model
+def build_net(arch: dict):
+    """The surrogate MLP: standardised motion (33) -> landing x minus ``offset`` [m]."""
+    import torch
+
+    n, h, d = int(arch["features"]), int(arch["hidden"]), int(arch["depth"])
+    layers, width = [], n
+    for _ in range(d):
+        layers += [torch.nn.Linear(width, h), torch.nn.SiLU()]
+        width = h
+    layers.append(torch.nn.Linear(width, 1))
+    return torch.nn.Sequential(*layers)
+
+
+class Landing:
+    """L(x) [m] for motions x (N, 33) torch (differentiable): net((x - mean) / std) + offset."""
+
+    def __init__(self, net, mean, std, offset, device="cpu"):
+        import torch
+
+        t = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float64), dtype=torch.float32, device=device)
+        self.net, self.mean, self.std, self.offset = net, t(mean), t(std), float(offset)
+
+    def __call__(self, x):
+        return self.net((x - self.mean) / self.std)[:, 0] + self.offset
+
+
+def layers(x, target, landing: Landing, project, newton_steps, slack, final_slack, iters):
+    """The generator's layers after the base: (P, N) x newton_steps, then P. x (N, 33) torch."""
+    for _ in range(int(newton_steps)):
+        x = project(x, slack, iters)
+        x = landing_steps(x, target, landing, 1)
+    return project(x, final_slack, iters)
+
+
+# ====================================================================== training
+def training_set(base, x_data, config: SurrogateConfig, spec: TaskSpec, sim, seed: int):
+    """(motions (M, 33) float32 torch, landings (M,)) for the regression: base samples at each
+    temperature and the data's throws, kept where released, in contact at t = 0 and landing in
+    [landing_min, landing_max]; shuffled by ``seed``."""
+    import torch
+
+    rng = np.random.default_rng(seed)
+    parts = []
+    tlo, thi = base.target_range
+    old = getattr(base, "temperature", None)
+    try:
+        for temperature, count in zip(config.sample_temperatures, config.sample_counts):
+            _set_temperature(base, temperature)
+            z = rng.uniform(-1, 1, (int(count), base.latent_dim))
+            tg = rng.uniform(tlo, thi, int(count))
+            parts += [base.motion_vectors(z[i:i + SAMPLE_CHUNK], tg[i:i + SAMPLE_CHUNK])
+                      for i in range(0, int(count), SAMPLE_CHUNK)]
+    finally:
+        if old is not None:
+            base.temperature = old
+    x = torch.as_tensor(np.concatenate(parts + [x_data]), dtype=torch.float64)
+    nj = spec.n_joints
+    land, keep = [], []
+    with torch.no_grad():
+        for i in range(0, len(x), SAMPLE_CHUNK):
+            xb = x[i:i + SAMPLE_CHUNK]
+            out = sim(xb[:, :nj], xb[:, nj:].reshape(len(xb), nj, -1))
+            lx = out["landing_x"]
+            land.append(lx)
+            keep.append(out["released"] & (out["margin0"] >= 0) & (lx >= config.landing_min)
+                        & (lx <= config.landing_max) & torch.isfinite(lx))
+    land, keep = torch.cat(land), torch.cat(keep)
+    x, land = x[keep].float(), land[keep].float()
+    perm = torch.randperm(len(x), generator=torch.Generator().manual_seed(seed))
+    return x[perm], land[perm]
+
+
+def train(data_path, run_dir, config: SurrogateConfig, resume=False, device="cpu", spec: TaskSpec = DEFAULT_SPEC,
+          progress=True, max_steps=None, evaluate_after=True):
+    """Train the landing surrogate for ``config.base`` on a dataset file; writes RUN_DIR (see training.runs).
+
+    max_steps: stop (with a checkpoint) after this many steps in this call (the run is resumable).
+    """
+    import torch
+
+    from throwing.progress import bar as progress_bar
+    from throwing.torchsim import TorchSim
+    from training.dataset import load_dataset
+
+    run_dir = Path(run_dir)
+    if len(config.sample_temperatures) != len(config.sample_counts):
+        raise UserError("sample_temperatures and sample_counts must have the same length")
+    th, w, landing, dmeta = load_dataset(data_path, spec)
+    x_data = fileio.flatten(th, w)
+    n = len(x_data)
+    dev = pick_device(device)
+    base, base_obj, base_sha = _load_base(config.base, dev, spec, None)
+    if not hasattr(base, "temperature"):
+        raise UserError(f"the surrogate family needs a base with a base distribution (flow), not {base.family}")
+    state_path, cfg_path = run_dir / STATE_FILE, run_dir / "config.json"
+    key = {"config": dataclasses.asdict(config), "spec_fingerprint": spec.fingerprint(), "family": FAMILY,
+           "base_sha256": base_sha, "dataset": {"size": n, "fingerprint": runs.data_fingerprint(x_data, landing)}}
+    runs.check_run_dir(run_dir, state_path, resume)
+    threads = runs.set_threads()
+    run_dir.mkdir(exist_ok=True)
+
+    mean, std = x_data.mean(0), np.maximum(x_data.std(0), 1e-6)
+    offset = float(np.mean(landing))
+    lo, hi = runs.data_ranges(x_data)
+    arch = config.architecture(spec)
+    torch.manual_seed(config.seed)
+    model = Landing(build_net(arch).to(dev), mean, std, offset, dev)
+    params = list(model.net.parameters())
+    opt = torch.optim.Adam(params, lr=config.lr)
+    noise = torch.Generator(device="cpu").manual_seed(config.seed + 1)
+    rows, step, elapsed = [], 0, 0.0
+    if resume:
+        st = runs.load_state(state_path)
+        if not runs.same_run(st["key"], key, dataclasses.asdict(SurrogateConfig())):
+            raise UserError(f"--resume: {run_dir} was trained with another config, base, spec or dataset; "
+                            "rerun with those or choose another --out")
+        model.net.load_state_dict(st["net"])
+        opt.load_state_dict(st["opt"])
+        noise.set_state(st["noise"])
+        step, elapsed, rows = st["step"], st["elapsed"], [tuple(r) for r in st["rows"]]
+    else:
+        fileio.save_json(cfg_path, {"config": dataclasses.asdict(config), "architecture": arch, "family": FAMILY,
+                                    "base": {"name": config.base, "family": base.family, "sha256": base_sha},
+                                    "data": str(data_path), "dataset": key["dataset"],
+                                    "spec_fingerprint": spec.fingerprint(), "device": str(dev),
+                                    "threads": threads})
+        fileio.save_json(run_dir / "dataset_meta.json", dmeta)
+
+    # The same seed makes the same training set, so a resumed run regenerates it.
+    xs, ys = training_set(base, x_data, config, spec, TorchSim(spec, dtype=torch.float64), config.seed)
+    if len(xs) <= 2 * config.batch_size:
+        raise UserError(f"only {len(xs)} usable samples for the surrogate; raise sample_counts")
+    test = min(TEST_SAMPLES, len(xs) // 5)
+    xs, ys = xs.to(dev), ys.to(dev)
+    total = config.total_steps()
+    stop_at = total if max_steps is None else min(total, step + max_steps)
+    B = config.batch_size
+
+    def lr_at(k):  # cosine from lr to lr_final over the run
+        return config.lr_final + 0.5 * (config.lr - config.lr_final) * (1 + math.cos(math.pi * min(1.0, k / total)))
+
+    def test_mae():
+        with torch.no_grad():
+            return float(torch.cat([(model(xs[i:i + 8192]) - ys[i:i + 8192]).abs()
+                                    for i in range(0, test, 8192)]).mean())
+
+    def save():
+        nonlocal last_save
+        st = {"key": key, "net": model.net.state_dict(), "opt": opt.state_dict(), "noise": noise.get_state(),
+              "step": step, "elapsed": elapsed, "rows": rows}
+        runs.atomic_torch_save(state_path, st)
+        save_generator(run_dir / GENERATOR_FILE, model, arch, base_obj, lo, hi, spec, config, step, total)
+        runs.write_csv(run_dir / "losses.csv", rows, CSV_FIELDS)
+        last_save = time.perf_counter()
+
+    bar = progress_bar(total=total, initial=step, desc=f"train {config.name}", unit="step", quiet=not progress)
+    last_save = time.perf_counter()
+    t0 = time.perf_counter() - elapsed
+    stopped, interrupted = None, False
+    mae = float("nan")
+    try:
+        with runs.StopFlag() as stop:
+            while step < stop_at:
+                lr = lr_at(step)
+                for g in opt.param_groups:
+                    g["lr"] = lr
+                idx = torch.randint(test, len(xs), (B,), generator=noise).to(dev)
+                loss = (model(xs[idx]) - ys[idx]).abs().mean()
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                value = float(loss.detach())
+                if not runs.losses_ok([value], config.explode_threshold):
+                    stopped = (f"loss became {'NaN/inf' if not math.isfinite(value) else 'too large'} at step "
+                               f"{step + 1}; the last good checkpoint (step {runs.saved_step(state_path)}) is kept "
+                               f"in {run_dir}")
+                    break
+                opt.step()
+                step += 1
+                if step % config.test_every == 0 or step == total:
+                    mae = test_mae()
+                    bar.set_postfix(test=f"{mae * 100:.2f}cm")
+                elapsed = time.perf_counter() - t0
+                rows.append((step, round(value, 6), round(mae, 6), lr, round(elapsed, 2)))
+                bar.update(1)
+                if stop.requested:
+                    interrupted = True
+                    break
+                if time.perf_counter() - last_save > config.checkpoint_every:
+                    save()
+    except KeyboardInterrupt:
+        interrupted = True
+        stopped = stopped or f"interrupted hard; the last checkpoint (step {runs.saved_step(state_path)}) is kept"
+    finally:
+        bar.close()
+    runs.finish(run_dir, state_path, rows, CSV_FIELDS, stopped, interrupted, step, total, save,
+                lambda: plot_losses(run_dir / "losses.png", rows, config))
+    return runs.summary(run_dir, FAMILY, config, step, total, elapsed, evaluate_after, spec, device)
+
+
+def save_generator(path, model: Landing, arch, base_obj, lo, hi, spec, config, step, total):
+    obj = runs.generator_checkpoint(FAMILY, CHECKPOINT_FORMAT, spec, arch, model.net, config, step, total,
+                                    base=base_obj, mean=model.mean.cpu().tolist(), std=model.std.cpu().tolist(),
+                                    offset=model.offset, lo=np.asarray(lo).tolist(), hi=np.asarray(hi).tolist(),
+                                    temperature=config.temperature,
+                                    target_range=list(base_obj["target_range"]))
+    runs.atomic_torch_save(path, obj)
+
+
+def plot_losses(path, rows, config):
+    """The training loss and the held-out error of the surrogate [cm], per step."""
+    figure = runs.loss_figure(rows)
+    if figure is None:
+        return
+    a, s, smooth, fig, axes = figure
+    axes[0].plot(s, smooth(a[:, 1] * 100), label="|L(x) - landing| [cm], batch")
+    axes[0].set(xlabel="step", yscale="log", title=f"Landing surrogate ({config.name}, base {Path(config.base).name})")
+    axes[0].legend()
+    # a row repeats the last measurement between two of them: plot the measurements only
+    measured = np.isfinite(a[:, 2]) & ((a[:, 0] % config.test_every == 0) | (a[:, 0] == a[-1, 0]))
+    axes[1].plot(a[measured, 0], a[measured, 2] * 100, marker=".", label="held-out mean |error| [cm]")
+    axes[1].set(xlabel="step", yscale="log", title="Surrogate error on held-out samples")
+    axes[1].legend()
+    runs.save_figure(path, fig)
+
+
+# ====================================================================== the generator interface
+class SurrogateGenerator(Generator):
+    """A flow followed by the surrogate's layers (latent space and target range: the base's)."""
+
+    family = FAMILY
+
+    def __init__(self, base: Generator, landing: Landing, settings: dict, meta, path, device,
+                 spec: TaskSpec = DEFAULT_SPEC):
+        from throwing.torchsim import LimitProjection
+
+        super().__init__(meta, path, device, spec)
+        self.base, self.landing, self.settings = base, landing, settings
+        self.project = LimitProjection(spec, device=device)
+
+    def __getattr__(self, name):
+        if name == "temperature":
+            return getattr(self.__dict__["base"], "temperature")
+        raise AttributeError(name)
+
+    def __setattr__(self, name, value):
+        if name == "temperature":
+            setattr(self.base, "temperature", value)
+        else:
+            super().__setattr__(name, value)
+
+    def motion_vectors(self, z, target):
+        import torch
+
+        x = self.base.motion_vectors(z, target)
+        xt = torch.as_tensor(x, dtype=torch.float32, device=self.device)
+        tt = torch.as_tensor(np.array(np.broadcast_to(np.asarray(target, dtype=np.float64), (len(xt),))),
+                             dtype=torch.float32, device=self.device)
+        s = self.settings
+        out = layers(xt, tt, self.landing, self.project, s["newton_steps"], s["projection_slack"],
+                     s["final_slack"], s["projection_iters"])
+        return out.cpu().numpy().astype(np.float64)
+
+
+def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC) -> SurrogateGenerator:
+    """A :class:`SurrogateGenerator` from a checked checkpoint dict (see training.generators.load_generator)."""
+    if obj.get("format") != CHECKPOINT_FORMAT:
+        raise UserError(f"checkpoint {path} has format {obj.get('format')}, this code reads {CHECKPOINT_FORMAT}")
+    base_obj, arch, cfg = obj.get("base"), obj.get("architecture"), obj.get("config")
+    if not isinstance(base_obj, dict) or base_obj.get("kind") != "throwing-generator":
+        raise UserError(f"checkpoint {path}: its base generator is missing")
+    if base_obj.get("spec_fingerprint") != spec.fingerprint():
+        raise UserError(f"checkpoint {path}: its base generator was trained for another task spec")
+    if base_obj.get("family") != "flow":
+        raise UserError(f"checkpoint {path}: its base must be a flow, not {base_obj.get('family')}")
+    base = _base_module("flow").from_checkpoint(base_obj, path, device, spec)
+    if not isinstance(arch, dict) or arch.get("features") != spec.motion_dim:
+        raise UserError(f"checkpoint {path}: features {arch.get('features') if isinstance(arch, dict) else None} "
+                        f"!= the spec's motion_dim {spec.motion_dim}")
+    try:
+        net = build_net(arch)
+        net.load_state_dict(obj["state_dict"])
+        mean, std = np.asarray(obj["mean"], dtype=np.float64), np.asarray(obj["std"], dtype=np.float64)
+        if mean.shape != (spec.motion_dim,) or std.shape != (spec.motion_dim,) or not (std > 0).all():
+            raise ValueError("normalisation")
+        offset = float(obj["offset"])
+        settings = {k: cfg[k] for k in ("newton_steps", "projection_slack", "final_slack", "projection_iters")}
+        if not (0 <= int(settings["newton_steps"]) <= 100 and 1 <= int(settings["projection_iters"]) <= 1000
+                and all(0 <= float(settings[k]) < 0.5 for k in ("projection_slack", "final_slack"))
+                and math.isfinite(offset)):
+            raise ValueError("settings")
+        temperature = obj.get("temperature")
+        if temperature is not None and not (math.isfinite(float(temperature)) and float(temperature) > 0):
+            raise ValueError("temperature")
+    except Exception as e:  # noqa: BLE001
+        raise UserError(f"checkpoint {path}: weights or settings do not match its architecture {arch} "
+                        f"({e.__class__.__name__})") from None
+    _set_temperature(base, temperature)
+    landing = Landing(net.to(device).eval(), mean, std, offset, device)
+    meta = {k: v for k, v in obj.items() if k not in ("state_dict", "base")}
+    meta["latent_dim"] = int(base.latent_dim)
+    meta["base"] = {"family": base.family, "name": base_obj.get("config", {}).get("name")}
+    return SurrogateGenerator(base, landing, settings, meta, path, device, spec)
