@@ -141,7 +141,7 @@ train-flow-surrogate: install $(OUT)/data_paper.npz  ## train "flow-surrogate": 
 	  --base $(OUT)/run-flow-mle --seed $(SEED) --device $(or $(DEVICE),cpu) \
 	  $$(test -f $(OUT)/run-flow-surrogate/state.pt && echo --resume)
 	@mkdir -p training/checkpoints/flow-surrogate
-	cd $(OUT)/run-flow-surrogate && cp generator.pt config.json dataset_meta.json losses.csv losses.png \
+	cd $(OUT)/run-flow-surrogate && cp generator.pt base.pt config.json dataset_meta.json losses.csv losses.png \
 	  $(CURDIR)/training/checkpoints/flow-surrogate/
 	$(THROWING) evaluate --checkpoint flow-surrogate --n 1000 --backend analytic --out-dir training/checkpoints/flow-surrogate
 	$(THROWING) evaluate --checkpoint flow-surrogate --n 1000 --backend mujoco --out-dir training/checkpoints/flow-surrogate

@@ -109,7 +109,8 @@ def test_newton_layers_with_the_true_landing_land_on_target(data):
 def test_surrogate_run_learns_the_landing_and_keeps_table_i(sur_run, base):
     out, summary, cfg = sur_run
     assert summary["done"] and summary["steps"] == cfg.steps
-    for name in ("generator.pt", "state.pt", "config.json", "losses.csv", "losses.png", "dataset_meta.json"):
+    for name in ("generator.pt", "base.pt", "state.pt", "config.json", "losses.csv", "losses.png",
+                 "dataset_meta.json"):
         assert (out / name).exists(), name
     rows = np.genfromtxt(out / "losses.csv", delimiter=",", names=True)
     mae = rows["test_mae"][np.isfinite(rows["test_mae"])]
@@ -163,13 +164,24 @@ def test_surrogate_through_the_cli_and_its_checkpoint_errors(data, base, sur_run
     torch.save({k: v for k, v in obj.items() if k != "base"}, tmp_path / "nobase.pt")
     assert "base generator is missing" in _bad(["generate", "--checkpoint", tmp_path / "nobase.pt", "--n", 5,
                                                 "--target", 1.0, "--out", m], m)
-    torch.save(dict(obj, base=dict(obj["base"], spec_fingerprint="0" * 16)), tmp_path / "basespec.pt")
+    base = torch.load(sur_run[0] / "base.pt", weights_only=True)
+    # the base lives beside generator.pt: without it, or with another file there, nothing loads
+    lone = tmp_path / "lone"
+    lone.mkdir()
+    torch.save(obj, lone / "generator.pt")
+    assert "is missing" in _bad(["generate", "--checkpoint", lone, "--n", 5, "--target", 1.0, "--out", m], m)
+    torch.save(dict(base, spec_fingerprint="0" * 16), lone / "base.pt")
+    assert "sha256 differs" in _bad(["generate", "--checkpoint", lone, "--n", 5, "--target", 1.0, "--out", m], m)
+    torch.save(dict(obj, base=dict(obj["base"], file="../base.pt")), tmp_path / "path.pt")
+    assert "beside it" in _bad(["generate", "--checkpoint", tmp_path / "path.pt", "--n", 5, "--target", 1.0,
+                                "--out", m], m)
+    torch.save(dict(obj, base=dict(base, spec_fingerprint="0" * 16)), tmp_path / "basespec.pt")  # embedded
     assert "another task spec" in _bad(["generate", "--checkpoint", tmp_path / "basespec.pt", "--n", 5,
                                         "--target", 1.0, "--out", m], m)
     torch.save(dict(obj, base=obj), tmp_path / "nested.pt")
     assert "base must be a flow" in _bad(["generate", "--checkpoint", tmp_path / "nested.pt", "--n", 5,
                                           "--target", 1.0, "--out", m], m)
-    torch.save(dict(obj, config=dict(obj["config"], newton_steps=10 ** 6)), tmp_path / "steps.pt")
+    torch.save(dict(obj, base=base, config=dict(obj["config"], newton_steps=10 ** 6)), tmp_path / "steps.pt")
     assert "settings" in _bad(["generate", "--checkpoint", tmp_path / "steps.pt", "--n", 5, "--target", 1.0,
                                "--out", m], m)
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")

@@ -161,9 +161,10 @@ class Correction:
 def _base_module(family):
     import importlib
 
-    if family not in FAMILIES or family == FAMILY:
-        raise UserError(f"a corrector's base must be one of {', '.join(f for f in FAMILIES if f != FAMILY)}, "
-                        f"got '{family}'")
+    # a surrogate's own base lives in a file beside it, which a corrector's checkpoint does not carry
+    bases = [f for f in FAMILIES if f not in (FAMILY, "surrogate")]
+    if family not in bases:
+        raise UserError(f"a corrector's base must be one of {', '.join(bases)}, got '{family}'")
     return importlib.import_module(FAMILIES[family])
 
 

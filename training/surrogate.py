@@ -26,12 +26,13 @@ and the dataset's throws, landings from :class:`throwing.torchsim.TorchSim`; rel
 in contact at t = 0 landing in [``landing_min``, ``landing_max``] are kept (by default all).
 
 Train with ``throwing train --config flow-surrogate --data DATA.npz --out RUN_DIR [--base
-NAME|RUN_DIR]``; the RUN_DIR's generator.pt holds the base's checkpoint too.
+NAME|RUN_DIR]``; RUN_DIR gets the base's checkpoint as base.pt beside generator.pt (copy both).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 import time
 from dataclasses import dataclass
@@ -45,10 +46,13 @@ from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 from . import runs
 from .corrector import _base_module, _load_base, _set_temperature
-from .generators import GENERATOR_FILE, STATE_FILE, Generator, landing_steps, pick_device
+from .generators import GENERATOR_FILE, STATE_FILE, Generator, landing_steps, load_checkpoint_dict, pick_device
 
 FAMILY = "surrogate"
 CHECKPOINT_FORMAT = 1
+#: The base flow's checkpoint, stored beside generator.pt (and named in it with its sha256), so that
+#: neither file is large: a shipped file stays under the repository's 8 MB limit.
+BASE_FILE = "base.pt"
 #: Size of the held-out split of the surrogate's samples (its test error is logged).
 TEST_SAMPLES = 20_000
 #: Base samples generated per call while the training set is made.
@@ -253,6 +257,7 @@ def train(data_path, run_dir, config: SurrogateConfig, resume=False, device="cpu
                                     "threads": threads})
         fileio.save_json(run_dir / "dataset_meta.json", dmeta)
 
+    base_ref = save_base(run_dir, base_obj, overwrite=not resume)
     # The same seed makes the same training set, so a resumed run regenerates it.
     xs, ys = training_set(base, x_data, config, spec, TorchSim(spec, dtype=torch.float64), config.seed)
     if len(xs) <= 2 * config.batch_size:
@@ -276,7 +281,8 @@ def train(data_path, run_dir, config: SurrogateConfig, resume=False, device="cpu
         st = {"key": key, "net": model.net.state_dict(), "opt": opt.state_dict(), "noise": noise.get_state(),
               "step": step, "elapsed": elapsed, "rows": rows}
         runs.atomic_torch_save(state_path, st)
-        save_generator(run_dir / GENERATOR_FILE, model, arch, base_obj, lo, hi, spec, config, step, total)
+        save_generator(run_dir / GENERATOR_FILE, model, arch, base_ref, base.target_range, lo, hi, spec, config,
+                       step, total)
         runs.write_csv(run_dir / "losses.csv", rows, CSV_FIELDS)
         last_save = time.perf_counter()
 
@@ -324,12 +330,41 @@ def train(data_path, run_dir, config: SurrogateConfig, resume=False, device="cpu
     return runs.summary(run_dir, FAMILY, config, step, total, elapsed, evaluate_after, spec, device)
 
 
-def save_generator(path, model: Landing, arch, base_obj, lo, hi, spec, config, step, total):
+def save_base(run_dir, base_obj, overwrite: bool) -> dict:
+    """Write the base's checkpoint dict to RUN_DIR/base.pt (once per run: it is frozen; a resumed
+    run keeps its own) and return the reference that generator.pt holds: {"file", "sha256"}."""
+    path = Path(run_dir) / BASE_FILE
+    if overwrite or not path.exists():
+        runs.atomic_torch_save(path, base_obj)
+    return {"file": BASE_FILE, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+
+
+def load_base(obj: dict, path) -> dict:
+    """The base checkpoint dict a surrogate checkpoint names: base.pt beside it, checked against its
+    sha256 (an embedded base dict is read as it is). UserError when it is missing or altered."""
+    ref = obj.get("base")
+    if not isinstance(ref, dict):
+        raise UserError(f"checkpoint {path}: its base generator is missing")
+    if "file" not in ref:
+        return ref
+    if ref["file"] != BASE_FILE:  # a plain name beside the checkpoint, never a path
+        raise UserError(f"checkpoint {path}: its base must be the file {BASE_FILE} beside it")
+    base_path = Path(path).parent / BASE_FILE
+    if not base_path.is_file():
+        raise UserError(f"checkpoint {path}: its base generator {base_path} is missing")
+    if hashlib.sha256(base_path.read_bytes()).hexdigest() != ref.get("sha256"):
+        raise UserError(f"checkpoint {path}: its base generator {base_path} is not the one it was trained on "
+                        "(sha256 differs)")
+    return load_checkpoint_dict(base_path)
+
+
+def save_generator(path, model: Landing, arch, base_ref, target_range, lo, hi, spec, config, step, total):
     obj = runs.generator_checkpoint(FAMILY, CHECKPOINT_FORMAT, spec, arch, model.net, config, step, total,
-                                    base=base_obj, mean=model.mean.cpu().tolist(), std=model.std.cpu().tolist(),
+                                    base=base_ref,
+                                    mean=model.mean.cpu().tolist(), std=model.std.cpu().tolist(),
                                     offset=model.offset, lo=np.asarray(lo).tolist(), hi=np.asarray(hi).tolist(),
                                     temperature=config.temperature,
-                                    target_range=list(base_obj["target_range"]))
+                                    target_range=list(target_range))
     runs.atomic_torch_save(path, obj)
 
 
@@ -392,8 +427,8 @@ def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC) -> S
     """A :class:`SurrogateGenerator` from a checked checkpoint dict (see training.generators.load_generator)."""
     if obj.get("format") != CHECKPOINT_FORMAT:
         raise UserError(f"checkpoint {path} has format {obj.get('format')}, this code reads {CHECKPOINT_FORMAT}")
-    base_obj, arch, cfg = obj.get("base"), obj.get("architecture"), obj.get("config")
-    if not isinstance(base_obj, dict) or base_obj.get("kind") != "throwing-generator":
+    base_obj, arch, cfg = load_base(obj, path), obj.get("architecture"), obj.get("config")
+    if base_obj.get("kind") != "throwing-generator":
         raise UserError(f"checkpoint {path}: its base generator is missing")
     if base_obj.get("spec_fingerprint") != spec.fingerprint():
         raise UserError(f"checkpoint {path}: its base generator was trained for another task spec")
