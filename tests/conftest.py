@@ -19,6 +19,17 @@ def run_cli(*args, check=None, timeout=300):
     return proc
 
 
+def bad_cli(args, leftover=None):
+    """Run `throwing ARGS...` and check the bad-input contract: exit status 2, a one-line error, and
+    (with `leftover`) no output file left behind. Returns the error line."""
+    r = run_cli(*args, timeout=180)
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    assert r.stderr.strip().count("\n") == 0 and "error" in r.stderr, r.stderr
+    if leftover is not None:
+        assert not os.path.exists(leftover)
+    return r.stderr
+
+
 @pytest.fixture
 def cli():
     return run_cli

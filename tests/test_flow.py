@@ -5,9 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +14,7 @@ from throwing import analytic, fileio
 from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC
 from training import cgan, corrector, flow, generators
+from conftest import bad_cli, run_cli
 from training.dataset import DataConfig, generate as make_dataset
 
 TINY = dataclasses.replace(flow.CONFIGS["flow-quick"], name="tiny-flow", transforms=2, hidden=32, batch_size=64,
@@ -56,19 +54,7 @@ def corr_run(data, run, tmp_path_factory):
     return out, summary, cfg
 
 
-def _cli(*args):
-    env = dict(os.environ, THROWING_THREADS="1")
-    return subprocess.run([sys.executable, "-m", "throwing", *map(str, args)], capture_output=True, text=True,
-                          env=env, timeout=180)
-
-
-def _bad(args, leftover=None):
-    r = _cli(*args)
-    assert r.returncode == 2, (r.returncode, r.stderr)
-    assert r.stderr.strip().count("\n") == 0 and "error" in r.stderr, r.stderr
-    if leftover is not None:
-        assert not Path(leftover).exists()
-    return r.stderr
+_cli, _bad = run_cli, bad_cli
 
 
 # ---------------------------------------------------------------- the interface, for every family

@@ -41,7 +41,8 @@ from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 from . import runs
-from .generators import (FAMILIES, GENERATOR_FILE, STATE_FILE, Generator, load_checkpoint_dict, pick_device,
+from .generators import (FAMILIES, GENERATOR_FILE, STATE_FILE, Generator, OnBase, load_checkpoint_dict,
+                         pick_device,
                          refine, resolve_checkpoint)
 
 FAMILY = "corrected"
@@ -357,7 +358,7 @@ def plot_losses(path, rows, config):
 
 
 # ====================================================================== the generator interface
-class CorrectedGenerator(Generator):
+class CorrectedGenerator(OnBase):
     """A base generator followed by its corrector (latent space and target range: the base's)."""
 
     family = FAMILY
@@ -365,18 +366,6 @@ class CorrectedGenerator(Generator):
     def __init__(self, base: Generator, model: Correction, meta, path, device, spec: TaskSpec = DEFAULT_SPEC):
         super().__init__(meta, path, device, spec)
         self.base, self.model = base, model
-
-    def __getattr__(self, name):
-        # ``temperature`` exists exactly when the base has one (load_generator checks hasattr).
-        if name == "temperature":
-            return getattr(self.__dict__["base"], "temperature")
-        raise AttributeError(name)
-
-    def __setattr__(self, name, value):
-        if name == "temperature":
-            setattr(self.base, "temperature", value)
-        else:
-            super().__setattr__(name, value)
 
     def motion_vectors(self, z, target):
         import torch

@@ -101,6 +101,23 @@ class Generator:
         return f"<{self.family} generator {self.name} d={self.latent_dim}>"
 
 
+class OnBase(Generator):
+    """A generator that transforms the throws of a frozen base generator, ``self.base`` (the
+    corrector and surrogate families): its ``temperature`` is the base's, and exists exactly when
+    the base has one (load_generator checks it with hasattr)."""
+
+    def __getattr__(self, name):
+        if name == "temperature":
+            return getattr(self.__dict__["base"], "temperature")
+        raise AttributeError(name)
+
+    def __setattr__(self, name, value):
+        if name == "temperature":
+            setattr(self.base, "temperature", value)
+        else:
+            super().__setattr__(name, value)
+
+
 def refine(x, target, steps, spec: TaskSpec = DEFAULT_SPEC):
     """Beyond the paper: Gauss-Newton steps on the landing through the differentiable analytic
     simulator (:class:`throwing.torchsim.TorchSim`, float64). Each step moves every motion

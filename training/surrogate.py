@@ -46,7 +46,8 @@ from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 from . import runs
 from .corrector import _base_module, _load_base, _set_temperature
-from .generators import GENERATOR_FILE, STATE_FILE, Generator, landing_steps, load_checkpoint_dict, pick_device
+from .generators import (GENERATOR_FILE, STATE_FILE, Generator, OnBase, landing_steps, load_checkpoint_dict,
+                         pick_device)
 
 FAMILY = "surrogate"
 CHECKPOINT_FORMAT = 1
@@ -386,7 +387,7 @@ def plot_losses(path, rows, config):
 
 
 # ====================================================================== the generator interface
-class SurrogateGenerator(Generator):
+class SurrogateGenerator(OnBase):
     """A flow followed by the surrogate's layers (latent space and target range: the base's)."""
 
     family = FAMILY
@@ -398,17 +399,6 @@ class SurrogateGenerator(Generator):
         super().__init__(meta, path, device, spec)
         self.base, self.landing, self.settings = base, landing, settings
         self.project = LimitProjection(spec, device=device)
-
-    def __getattr__(self, name):
-        if name == "temperature":
-            return getattr(self.__dict__["base"], "temperature")
-        raise AttributeError(name)
-
-    def __setattr__(self, name, value):
-        if name == "temperature":
-            setattr(self.base, "temperature", value)
-        else:
-            super().__setattr__(name, value)
 
     def motion_vectors(self, z, target):
         import torch
