@@ -149,7 +149,7 @@ class Evaluator:
 
         self.situation, self.target, self.spec = situation, float(target), spec
         self.backend, self.robot = backend, robot
-        self.simulate = get_backend(backend, robot)
+        self.simulate = get_backend(backend, robot, situation=situation)
 
     def __call__(self, theta_init, weights):
         """Returns (objective (N,), terms, landing_x (N,), valid (N,), validity (N,))."""
@@ -160,7 +160,14 @@ class Evaluator:
         landing = np.where(finite, sim["landing_x"], np.nan)
         with np.errstate(invalid="ignore", over="ignore"):
             total, terms = objective_mod.evaluate(th, w, self.situation, self.spec,
-                                                  landing_x=landing, target=self.target)
+                                                  landing_x=landing, target=self.target, sim=sim)
+        if "arm_obstacle_contacts" in sim:
+            # The physical judge (MuJoCo with the situation's solids as geoms): a contact of the arm
+            # with a solid, or of the ball before it lands, is a violation whatever the terms say.
+            contacts = (np.asarray(sim["arm_obstacle_contacts"], dtype=float)
+                        + np.asarray(sim["ball_obstacle_contact"], dtype=float))
+            terms["contacts"] = contacts
+            total = total + contacts
         total = np.where(finite & ~np.isnan(total), total, np.inf)
         valid = np.asarray(sim["valid"], dtype=bool) & finite
         return total, terms, landing, valid, validity_term(sim, landing, self.spec)

@@ -26,8 +26,8 @@ def cell_situation(situation, tolerance=None):
     """The situation a suite cell asks for: its own landing tolerance, else the coverage window."""
     import dataclasses
 
-    if situation.landing_tolerance is not None:
-        return situation
+    if situation.landing_tolerance is not None or situation.basket is not None:
+        return situation  # its own window (a basket is one)
     return dataclasses.replace(situation, landing_tolerance=float(WINDOW if tolerance is None else tolerance))
 
 

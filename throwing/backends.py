@@ -28,9 +28,14 @@ def check_batch(n: int, trajectories: bool = False, what: str = "simulating"):
     check_memory(int(n) * per, f"{what} {n:,} motions" + (" with their trajectories" if trajectories else ""))
 
 
-def get_backend(name: str, robot: str = "ideal"):
+def get_backend(name: str, robot: str = "ideal", situation=None):
     """The simulate function of backend `name` ('analytic' or 'mujoco'); `robot` picks the
-    MuJoCo robot ('ideal' or 'servo', see :mod:`throwing.servo`; the analytic backend has none)."""
+    MuJoCo robot ('ideal' or 'servo', see :mod:`throwing.servo`; the analytic backend has none).
+
+    situation: where it has clutter (boxes, a ceiling, a basket), the MuJoCo backend simulates its
+    solids as geoms (the ball collides with them, the arm's contacts with them are counted:
+    ``arm_obstacle_contacts``, ``ball_obstacle_contact``); the analytic backend needs no scene
+    (the clutter terms measure its throws, :mod:`throwing.objective`)."""
     if robot not in ROBOTS:
         raise UserError(f"unknown robot '{robot}' (choose from {', '.join(ROBOTS)})")
     if name == "analytic":
@@ -40,7 +45,12 @@ def get_backend(name: str, robot: str = "ideal"):
     if name == "mujoco":
         from .mujoco_backend import simulate
 
-        return simulate if robot == "ideal" else functools.partial(simulate, robot=robot)
+        kw = {}
+        if robot != "ideal":
+            kw["robot"] = robot
+        if situation is not None and getattr(situation, "has_clutter", False):
+            kw["situation"] = situation
+        return functools.partial(simulate, **kw) if kw else simulate
     raise UserError(f"unknown backend '{name}' (choose from {', '.join(BACKENDS)})")
 
 

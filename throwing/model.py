@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import UserError
+from .geometry import bowl_euler, bowl_extent, bowl_half_width, bowl_segments  # noqa: F401 (the MJCF's bowl)
 from .situation import Situation
 from .spec import DEFAULT_SPEC, TaskSpec
 
@@ -101,57 +102,6 @@ def contact_condim(spec: TaskSpec = DEFAULT_SPEC) -> int:
     """MuJoCo condim of the ball's contacts: 1 frictionless, 3 sliding, 6 with rolling."""
     mu, tor, roll = spec.contact_friction
     return 1 if mu == 0 else (3 if tor == 0 and roll == 0 else 6)
-
-
-def bowl_segments(spec: TaskSpec = DEFAULT_SPEC):
-    """Box segments of the bowl in the bowl frame (local +z = opening normal n_e).
-
-    The half circle below the opening is split into ``bowl_segments`` equal arcs; each
-    box's inner face is tangent to the circle of radius ``bowl_radius`` at the arc's
-    middle, so the inner faces form a regular polygon whose normals point at its centre.
-    The circle's centre sits (bowl_radius - ball_radius) above the tip along n_e, so a
-    seated ball's centre is exactly the tip (the analytic mass point).
-    Returns a list of (pos (3,), euler_y [rad], half_size (3,)).
-    """
-    m = spec.bowl_segments
-    r_in, t = spec.bowl_radius, spec.bowl_wall
-    arc = 2 * spec.bowl_arc / m
-    half_chord = (r_in + t) * math.tan(arc / 2)  # covers the outer corners, no gaps
-    out = []
-    for i in range(m):
-        g = -spec.bowl_arc + (i + 0.5) * arc  # from -bowl_arc to +bowl_arc around -z
-        u = (math.sin(g), 0.0, -math.cos(g))
-        d = r_in + t / 2
-        pos = (d * u[0], 0.0, d * u[2] + r_in - spec.ball_radius)
-        # A rotation about +y by b maps local z to (sin b, 0, cos b) = u  ->  b = pi - g.
-        out.append((pos, math.pi - g, (half_chord, bowl_half_width(spec), t / 2)))
-    return out
-
-
-def bowl_half_width(spec: TaskSpec = DEFAULT_SPEC) -> float:
-    """Half-width of the bowl's rim across the plane (y) [m]: round when seen from above."""
-    return (spec.bowl_radius + spec.bowl_wall) * math.sin(spec.bowl_arc)
-
-
-def bowl_extent(spec: TaskSpec = DEFAULT_SPEC) -> float:
-    """Largest distance of a bowl-segment corner from the tip in the x-z plane [m]."""
-    best = 0.0
-    for (px, _, pz), b, (hx, _, hz) in bowl_segments(spec):
-        c, s = math.cos(b), math.sin(b)
-        for sx in (-hx, hx):
-            for sz in (-hz, hz):
-                # Rotation about +y by b: (x, z) -> (x c + z s, -x s + z c).
-                best = max(best, math.hypot(px + sx * c + sz * s, pz - sx * s + sz * c))
-    return best
-
-
-def bowl_euler(spec: TaskSpec = DEFAULT_SPEC) -> float:
-    """Rotation about +y of the bowl frame in link 3's frame so that local +z is n_e [rad].
-
-    In link 3's frame n_e = (cos o, 0, sin o) with o = bowl_normal_offset (the hinge axis is
-    -y, so CCW in the x-z plane is a negative rotation about +y): b = pi / 2 - o.
-    """
-    return math.pi / 2 - spec.bowl_normal_offset
 
 
 def check_robot(robot: str) -> str:

@@ -34,7 +34,7 @@ import time
 
 import numpy as np
 
-from . import analytic, kinematics
+from . import analytic, geometry, kinematics
 from .spec import DEFAULT_SPEC, TaskSpec
 
 
@@ -115,71 +115,12 @@ def initial_states(M, theta_init):
 
 def clear_radius(spec: TaskSpec = DEFAULT_SPEC) -> float:
     """Distance from the shoulder beyond which the ball cannot touch the arm [m]."""
-    from .model import bowl_extent
-
-    return spec.reach + bowl_extent(spec) + spec.ball_radius + 0.002
+    return spec.reach + geometry.bowl_extent(spec) + spec.ball_radius + 0.002
 
 
 def _land(x, z, vx, vz, g, plane):
     """Exact ballistic landing x and flight time from (x, z, vx, vz) onto z = plane. (N,)"""
     return analytic.landing(np.stack([x, z], 1), np.stack([vx, vz], 1), g, plane)
-
-
-def _seg_dist(px, pz, ax, az, bx, bz):
-    """Distance from points p to segments a-b, all arrays broadcast together [m]."""
-    dx, dz = bx - ax, bz - az
-    L2 = dx * dx + dz * dz
-    u = np.clip(((px - ax) * dx + (pz - az) * dz) / np.maximum(L2, 1e-12), 0.0, 1.0)
-    return np.hypot(px - ax - u * dx, pz - az - u * dz)
-
-
-def arm_segments(q, qd, spec: TaskSpec = DEFAULT_SPEC):
-    """The arm's collision geometry in the x-z plane as capsules.
-
-    Args: q, qd: (N, 3, S) joint angles and velocities.
-    Returns: (a (N, G, 2, S), b (N, G, 2, S), radius (G,), speed (N, G, S)): the G = 3 + M
-    capsules (links 1-3, bowl segments) from a to b, and a bound on the speed of their points.
-    """
-    from .model import bowl_euler, bowl_segments
-
-    L = spec.array("link_lengths")
-    ang = np.cumsum(q, axis=1)
-    w = np.cumsum(qd, axis=1)
-    c, s = np.cos(ang), np.sin(ang)
-    sh = np.zeros_like(q[:, 0])
-    ex = sh + L[0] * c[:, 0]
-    ez = sh + spec.shoulder_height + L[0] * s[:, 0]
-    wx, wz = ex + L[1] * c[:, 1], ez + L[1] * s[:, 1]
-    tx, tz = wx + L[2] * c[:, 2], wz + L[2] * s[:, 2]
-    psi = ang[:, 2] + spec.bowl_normal_offset
-    nx, nz = np.cos(psi), np.sin(psi)
-    bxa = ang[:, 2] - bowl_euler(spec)  # bowl frame's x axis angle
-    bx_x, bx_z = np.cos(bxa), np.sin(bxa)
-    d3 = spec.ball_radius + spec.bowl_wall + spec.link_radius
-    l3x, l3z = tx - d3 * nx, tz - d3 * nz
-    v_e = np.abs(w[:, 0]) * L[0]
-    v_w = v_e + np.abs(w[:, 1]) * L[1]
-    v_t = v_w + np.abs(w[:, 2]) * L[2]
-    A = [(sh, sh + spec.shoulder_height), (ex, ez), (wx, wz)]
-    B = [(ex, ez), (wx, wz), (l3x, l3z)]
-    V = [v_e, v_w, v_t]
-    rad = [spec.link_radius] * 3
-    from .model import bowl_extent
-
-    v_b = v_t + np.abs(w[:, 2]) * bowl_extent(spec)
-    for (px, _, pz), b, (hx, _, hz) in bowl_segments(spec):
-        # Box mid-line in the bowl frame (rotation about +y by b maps local x to (cos b, -sin b)).
-        pts = []
-        for sgn in (-1.0, 1.0):
-            lx, lz = px + sgn * hx * np.cos(b), pz - sgn * hx * np.sin(b)
-            pts.append((tx + lx * bx_x + lz * nx, tz + lx * bx_z + lz * nz))
-        A.append(pts[0])
-        B.append(pts[1])
-        V.append(v_b)
-        rad.append(hz)
-    a = np.stack([np.stack(p, axis=1) for p in A], axis=1)
-    bb = np.stack([np.stack(p, axis=1) for p in B], axis=1)
-    return a, bb, np.array(rad), np.stack(V, axis=1)
 
 
 #: Time step of the free-flight look-ahead that decides a ball is clear of the arm [s].
@@ -194,7 +135,7 @@ def may_touch(theta_init, weights, t0: float, ball, spec: TaskSpec = DEFAULT_SPE
     Args: theta_init, weights: (c, 3), (c, 3, J); t0: now [s]; ball: (c, 4) x, z, vx, vz.
     The ball's parabola and the arm's reference are sampled every LOOKAHEAD_DT; a sample
     counts as touching if the ball comes within radius + margin + the distance both can
-    move in half a sample of any capsule of :func:`arm_segments`. Evaluated in blocks of
+    move in half a sample of any capsule of :func:`throwing.geometry.arm_capsules`. Evaluated in blocks of
     samples; a ball leaves as soon as it touches or is out of reach. Returns (c,) bool.
     """
     g, r = spec.gravity, spec.ball_radius
@@ -213,9 +154,9 @@ def may_touch(theta_init, weights, t0: float, ball, spec: TaskSpec = DEFAULT_SPE
         # Samples up to the first one out of reach count (it cannot come back within it).
         live = np.cumsum(gone, axis=1) == 0
         q, qd, _ = kinematics.joint_trajectory(theta_init[alive], weights[alive], spec, t=t0 + s)
-        a, b, rad, speed = arm_segments(q, qd, spec)
+        a, b, rad, speed = geometry.arm_capsules(q, qd, spec)
         vb = np.hypot(vx, vz - g * s)
-        d = _seg_dist(bx[:, None], bz[:, None], a[:, :, 0], a[:, :, 1], b[:, :, 0], b[:, :, 1])
+        d = geometry.segment_distance(bx[:, None], bz[:, None], a[:, :, 0], a[:, :, 1], b[:, :, 0], b[:, :, 1])
         need = (r + rad)[None, :, None] + LOOKAHEAD_MARGIN + 0.5 * LOOKAHEAD_DT * (speed + vb[:, None])
         hit = ((d < need) & live[:, None]).any(axis=(1, 2))
         touch[alive[hit]] = True

@@ -1,10 +1,22 @@
-"""Situations: the constraints of a new scene (walls, floor, joint speeds, landing tolerance),
-read from TOML files of flat keys. One type, read by the objective (``search.objective``), the
-MuJoCo model (walls drawn as geoms), the renderer and the environments.
+"""Situations: the constraints of a new scene, read from TOML files. One type, read by the
+objective (:mod:`throwing.objective`), the MuJoCo model (solids become geoms), the renderer, the
+environments, the batteries and the service.
 
-Keys (all optional): name, description, joint_angle_weight (default 10), velocity_max [3]
-(rad/s, symmetric), floor_min_height (m), behind_x_min (m), front_x_max (m),
-landing_tolerance (m), targets [m] (the coverage battery's targets; search ignores it).
+Flat keys (all optional) bind the arm only, as in the paper: name, description,
+joint_angle_weight (default 10), velocity_max [3] (rad/s, symmetric), floor_min_height (m),
+behind_x_min (m), front_x_max (m), landing_tolerance (m), targets [m] (the batteries' targets;
+search ignores it). The paper's l2 "obstacle" (front_x_max) limits the arm's range; it is no solid.
+
+Clutter (solids that bind the arm *and* the ball; geometry in :mod:`throwing.geometry`):
+
+- ``[[box]]`` with ``x = [x0, x1]`` and ``z = [z0, z1]`` [m]: a solid box in the arm's plane. Neither
+  the arm (its links as capsules of ``link_radius``, and the bowl) nor the ball (a disc of
+  ``ball_radius``, in the bowl and along its flight until it lands) may touch it.
+- ``ceiling_z`` [m]: nothing of the arm or the ball goes above it.
+- ``[basket]`` with ``x = [x0, x1]`` (the walls' centre lines) and ``height`` [m]: two thin walls
+  (``basket_wall`` thick); the ball must pass above the near wall and land between the walls without
+  touching either. It replaces ``landing_tolerance``; the generator's condition is the basket's
+  centre unless a target is given.
 Unknown keys and wrong types are errors naming the key, and so are values that are nonsense
 (a negative weight or tolerance, a non-positive speed limit) or a situation impossible on its face
 for the task spec (:func:`impossibility`: walls crossing, a wall or a floor the elbow cannot
@@ -18,6 +30,7 @@ or battery, with a ``targets`` key.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import tomllib
 from dataclasses import dataclass
@@ -26,9 +39,46 @@ from pathlib import Path
 from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC
 
+#: Most boxes one situation may hold (bounds the work of every term; the envs observe 4).
+MAX_BOXES = 16
+#: Characters a situation's name may use: it becomes a part of file paths (suite runs, reports).
+NAME_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-.+")
+
 BUILTIN_DIR = Path(__file__).parent / "situations"
 #: The coverage battery's situations (beside the built-ins), loaded by the name ``battery/NAME``.
 BATTERY_DIR = BUILTIN_DIR / "battery"
+
+
+@dataclass(frozen=True)
+class Box:
+    """A solid axis-aligned box in the arm's x-z plane [m]: x0 < x1, z0 < z1."""
+
+    x0: float
+    x1: float
+    z0: float
+    z1: float
+
+    def to_dict(self) -> dict:
+        return {"x": [self.x0, self.x1], "z": [self.z0, self.z1]}
+
+    def as_tuple(self) -> tuple[float, float, float, float]:
+        return (self.x0, self.x1, self.z0, self.z1)
+
+
+@dataclass(frozen=True)
+class Basket:
+    """Two thin walls centred at x0 and x1 [m], ``height`` tall, standing on the floor."""
+
+    x0: float
+    x1: float
+    height: float
+
+    @property
+    def centre(self) -> float:
+        return (self.x0 + self.x1) / 2
+
+    def to_dict(self) -> dict:
+        return {"x": [self.x0, self.x1], "height": self.height}
 
 
 @dataclass(frozen=True)
@@ -53,9 +103,46 @@ class Situation:
     """Adds max(|landing - target| - tolerance, 0) once per motion [m]."""
     targets: tuple[float, ...] | None = None
     """The targets [m] the coverage battery tries this situation at; search ignores it."""
+    box: tuple[Box, ...] = ()
+    """Solid boxes ``[[box]]`` that neither the arm nor the ball may touch."""
+    ceiling_z: float | None = None
+    """Height [m] that nothing of the arm or the ball may go above."""
+    basket: Basket | None = None
+    """``[basket]``: the ball must land between its walls without touching them (replaces
+    ``landing_tolerance``)."""
 
     def to_dict(self) -> dict:
-        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
+        """Every field, TOML / JSON shaped (None where unset; ``box`` a list of tables): what
+        :func:`from_dict` reads back once the Nones are dropped (:meth:`to_toml_dict`)."""
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.name == "box":
+                v = [b.to_dict() for b in v]
+            elif f.name == "basket":
+                v = None if v is None else v.to_dict()
+            elif isinstance(v, tuple):
+                v = list(v)
+            out[f.name] = v
+        return out
+
+    def to_toml_dict(self) -> dict:
+        """:meth:`to_dict` without the unset keys: a TOML file's (or a service body's) contents."""
+        return {k: v for k, v in self.to_dict().items() if v is not None and v != []}
+
+    def to_toml(self) -> str:
+        """The situation as a TOML file that :func:`load` reads back to an equal Situation."""
+        return to_toml(self.to_toml_dict())
+
+    @property
+    def has_clutter(self) -> bool:
+        """Whether it has solids or a ceiling (terms on the ball's flight, MuJoCo geoms)."""
+        return bool(self.box) or self.ceiling_z is not None or self.basket is not None
+
+    @property
+    def default_target(self) -> float | None:
+        """The generator's condition when none is given: the basket's centre (else None)."""
+        return None if self.basket is None else self.basket.centre
 
     @classmethod
     def of(cls, s) -> "Situation | None":
@@ -71,8 +158,8 @@ class Situation:
                         f"got {type(s).__name__}")
 
     def has_geometry(self) -> bool:
-        """Whether it has a wall or a floor limit to draw."""
-        return bool(self.constraint_lines())
+        """Whether it has a wall, a floor limit, a solid or a ceiling to draw."""
+        return bool(self.constraint_lines()) or self.has_clutter
 
     def constraint_lines(self) -> dict:
         """The geometric limits for drawing: {behind_x_min, front_x_max, floor_min_height}."""
@@ -92,6 +179,53 @@ def _number(key, value, where):
     return v
 
 
+def _pair(key, value, where, what="a list of 2 numbers [m]"):
+    if not isinstance(value, list) or len(value) != 2:
+        raise UserError(f"{where}: key '{key}' must be {what}")
+    return tuple(_number(key, v, where) for v in value)
+
+
+def _table(key, value, allowed, where):
+    if not isinstance(value, dict):
+        raise UserError(f"{where}: '{key}' must be a table ({', '.join(allowed)}), got {type(value).__name__}")
+    for k in value:
+        if k not in allowed:
+            raise UserError(f"{where}: unknown key '{k}' in '{key}' (allowed: {', '.join(allowed)})")
+    for k in allowed:
+        if k not in value:
+            raise UserError(f"{where}: '{key}' needs the key '{k}'")
+    return value
+
+
+def _box(value, i, where, spec=DEFAULT_SPEC) -> Box:
+    key = f"box[{i}]"
+    d = _table(key, value, ("x", "z"), where)
+    (x0, x1), (z0, z1) = _pair(f"{key}.x", d["x"], where), _pair(f"{key}.z", d["z"], where)
+    if not (x1 > x0 and z1 > z0):
+        raise UserError(f"{where}: {key} has zero or negative size (x = [{x0}, {x1}], z = [{z0}, {z1}]; "
+                        "each pair must increase)")
+    if z1 <= 0:
+        raise UserError(f"{where}: {key} lies below the floor (z1 = {z1} m)")
+    if x0 <= 0 <= x1 and z0 <= spec.shoulder_height <= z1:
+        raise UserError(f"{where}: {key} contains the shoulder (0, {spec.shoulder_height}) m")
+    return Box(x0, x1, z0, z1)
+
+
+def _basket(value, where, spec=DEFAULT_SPEC) -> Basket:
+    d = _table("basket", value, ("x", "height"), where)
+    x0, x1 = _pair("basket.x", d["x"], where)
+    h = _number("basket.height", d["height"], where)
+    if h <= 0:
+        raise UserError(f"{where}: key 'basket.height' must be positive, got {h}")
+    inner = x1 - x0 - spec.basket_wall - 2 * spec.ball_radius
+    if inner <= 0:
+        raise UserError(f"{where}: the basket's walls (x = [{x0}, {x1}]) leave no room for the ball "
+                        f"(its inside must be wider than {spec.basket_wall + 2 * spec.ball_radius:.3g} m)")
+    if x0 <= spec.basket_wall / 2:
+        raise UserError(f"{where}: the basket's near wall (x0 = {x0} m) must stand in front of the shoulder")
+    return Basket(x0, x1, h)
+
+
 def impossibility(s: Situation, spec=DEFAULT_SPEC) -> str | None:
     """Why no motion can satisfy `s` on the face of it (None when it may be possible). The penalised
     points are the elbow, the wrist and the tip; the elbow is always within L1 of the shoulder
@@ -108,6 +242,10 @@ def impossibility(s: Situation, spec=DEFAULT_SPEC) -> str | None:
     if s.floor_min_height is not None and s.floor_min_height > top:
         return (f"floor_min_height ({s.floor_min_height} m) is above the highest point the elbow can reach "
                 f"({top:.2f} m)")
+    if s.ceiling_z is not None and s.ceiling_z <= spec.shoulder_height:
+        return f"ceiling_z ({s.ceiling_z} m) is not above the shoulder ({spec.shoulder_height} m)"
+    if s.ceiling_z is not None and s.floor_min_height is not None and s.floor_min_height >= s.ceiling_z:
+        return f"floor_min_height ({s.floor_min_height} m) is not below ceiling_z ({s.ceiling_z} m)"
     if s.velocity_max is not None:
         # Over the whole motion joint i turns at most velocity_max[i] * duration, so the bowl moves at
         # most sum_i velocity_max[i] * duration * (distance from joint i to the tip).
@@ -132,7 +270,19 @@ def from_dict(d: dict, where: str = "situation") -> Situation:
         if key in ("name", "description"):
             if not isinstance(value, str):
                 raise UserError(f"{where}: key '{key}' must be a string, got {type(value).__name__}")
+            if key == "name":
+                check_name(value, where)
             out[key] = value
+        elif key == "box":
+            if isinstance(value, dict):  # a single [box] table
+                value = [value]
+            if not isinstance(value, list):
+                raise UserError(f"{where}: 'box' must be a list of tables ([[box]] with x and z)")
+            if len(value) > MAX_BOXES:
+                raise UserError(f"{where}: {len(value)} boxes; a situation holds at most {MAX_BOXES}")
+            out[key] = tuple(_box(b, i, where) for i, b in enumerate(value))
+        elif key == "basket":
+            out[key] = _basket(value, where)
         elif key == "velocity_max":
             if not isinstance(value, list) or len(value) != 3:
                 raise UserError(f"{where}: key 'velocity_max' must be a list of 3 numbers")
@@ -151,6 +301,8 @@ def from_dict(d: dict, where: str = "situation") -> Situation:
             out[key] = vals
         else:
             out[key] = _number(key, value, where)
+    if "basket" in out and "landing_tolerance" in out:
+        raise UserError(f"{where}: a basket replaces landing_tolerance; give one of them")
     if out.get("landing_tolerance", 0.0) < 0:
         raise UserError(f"{where}: key 'landing_tolerance' must be >= 0")
     if out.get("joint_angle_weight", 0.0) < 0:
@@ -161,6 +313,38 @@ def from_dict(d: dict, where: str = "situation") -> Situation:
     if why is not None:
         raise UserError(f"{where} is impossible: {why}")
     return s
+
+
+def check_name(name: str, where: str = "situation") -> str:
+    """A situation name is a file-name part (suite runs, reports): 1-64 characters of letters, digits
+    and ``_-.+``, not starting with a dot (so no separator, no '..', no absolute path)."""
+    if not name or len(name) > 64 or not set(name) <= NAME_CHARS or name.startswith("."):
+        raise UserError(f"{where}: key 'name' must be 1-64 characters of letters, digits and _-.+ "
+                        f"not starting with '.', got {name!r}")
+    return name
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(float(v)) if isinstance(v, float) else str(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)  # JSON's string escapes are TOML's
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(type(v).__name__)
+
+
+def to_toml(d: dict) -> str:
+    """A situation dict (:meth:`Situation.to_toml_dict`) as TOML text: flat keys, then ``[basket]``
+    and the ``[[box]]`` tables."""
+    lines = [f"{k} = {_toml_value(v)}" for k, v in d.items() if k not in ("box", "basket")]
+    if d.get("basket"):
+        lines += ["", "[basket]"] + [f"{k} = {_toml_value(v)}" for k, v in d["basket"].items()]
+    for b in d.get("box", []):
+        lines += ["", "[[box]]"] + [f"{k} = {_toml_value(v)}" for k, v in b.items()]
+    return "\n".join(lines) + "\n"
 
 
 def builtin_names() -> list[str]:
@@ -194,5 +378,7 @@ def load(name_or_path) -> Situation:
         raise UserError(f"situation file {path} is nested too deeply to be a situation") from None
     except OSError as e:
         raise UserError(f"situation file {path} cannot be read: {e.strerror}") from None
-    d.setdefault("name", path.stem)
+    if "name" not in d:  # a file name may hold characters a name may not (a space): mapped to '_'
+        stem = "".join(c if c in NAME_CHARS else "_" for c in path.stem)[:64].lstrip(".") or "custom"
+        d["name"] = stem
     return from_dict(d, where=f"situation file {path}")

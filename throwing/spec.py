@@ -78,7 +78,10 @@ class TaskSpec:
     ball_spin: bool = True
     """Whether the MuJoCo ball may spin (a hinge about -y); rolling friction then holds it."""
     link_radius: float = 0.015
-    """Radius of the links' capsules [m] (MuJoCo model and renders)."""
+    """Radius of the links' capsules [m] (MuJoCo model, renders and the clutter terms: the arm may
+    not touch a situation's boxes, :mod:`throwing.geometry`)."""
+    basket_wall: float = 0.01
+    """Thickness of a situation's basket walls [m] (objective, MuJoCo geoms, renders)."""
     contact_solref: tuple[float, float] = (0.005, 1.0)
     """MuJoCo solref of the ball's contacts: (time constant [s], damping ratio)."""
     contact_solimp: tuple[float, float, float] = (0.95, 0.99, 0.001)

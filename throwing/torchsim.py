@@ -39,7 +39,9 @@ class TorchSim:
         """theta_init (N, 3), weights (N, 3, J) -> dict of (N,) tensors.
 
         landing_x (at the last sample where never released), released (bool), margin0 (the
-        contact margin at t = 0), min_margin, and the trajectories q, qd (N, 3, K).
+        contact margin at t = 0), min_margin, the trajectories q, qd (N, 3, K), release_index (N,)
+        (-1 where never released, as the numpy backend) and release_pos / release_vel (N, 2) (the
+        tip at the last sample where never released).
         """
         spec = self.spec
         L0, L1, L2 = spec.link_lengths
@@ -67,7 +69,9 @@ class TorchSim:
         vx, vz = (-L * wk * s).sum(1), (L * wk * c).sum(1)
         tf = (vz + torch.sqrt(torch.clamp(vz * vz + 2 * g * pz, min=1e-9))) / g
         return {"landing_x": px + vx * tf, "released": released, "margin0": m[:, 0], "psi0": psi[:, 0],
-                "min_margin": m.min(1).values, "q": q, "qd": qd}
+                "min_margin": m.min(1).values, "q": q, "qd": qd,
+                "release_index": torch.where(released, k, torch.full_like(k, -1)),
+                "release_pos": torch.stack([px, pz], 1), "release_vel": torch.stack([vx, vz], 1)}
 
     def validity_penalty(self, out, slack: float):
         """Hinge penalties (N,): Table I limits (worst sample), contact at t = 0, release."""
