@@ -9,7 +9,7 @@ target is returned, as in the engine).
 
 - :func:`random_sampling`: z ~ U[-1, 1]^d from the seed's stream, G(z, target), until solved.
 - :func:`dataset_lookup`: the stored throws ranked by :func:`rank_dataset` (satisfying the
-  situation's kinematic terms first, then nearest the target), each refined ``refine_steps``
+  situation's kinematic and clutter terms first, then nearest the target), each refined ``refine_steps``
   times towards the target and evaluated, best first. Ranking the stored throws costs no
   simulation (their landing is stored; the kinematic terms come from the planned joint
   trajectory), so only the candidates sent through the backend count. Deterministic: every seed
@@ -37,18 +37,32 @@ RANK_WINDOW = 0.1
 
 
 def kinematic_objective(theta_init, weights, situation, spec: TaskSpec = DEFAULT_SPEC):
-    """Sum of the situation's kinematic penalty terms of N motions, (N,), in chunks."""
+    """Sum of the situation's penalty terms of N stored throws, (N,), in chunks: the kinematic terms,
+    and for a situation with clutter also the clutter terms (they need each throw's release state,
+    a property of the stored throw like its landing: the analytic backend recomputes it here, and the
+    suite does not count it, as it does not count making the dataset)."""
     out = np.empty(len(theta_init))
     for i in range(0, len(theta_init), RANK_CHUNK):
-        terms = objective.kinematic_terms(theta_init[i:i + RANK_CHUNK], weights[i:i + RANK_CHUNK], situation, spec)
-        out[i:i + RANK_CHUNK] = sum(terms.values())
+        th, w = theta_init[i:i + RANK_CHUNK], weights[i:i + RANK_CHUNK]
+        if situation.has_clutter:
+            sit = situation if situation.landing_tolerance is None else _without_landing(situation)
+            out[i:i + RANK_CHUNK] = objective.evaluate(th, w, sit, spec)[0]
+        else:
+            out[i:i + RANK_CHUNK] = sum(objective.kinematic_terms(th, w, situation, spec).values())
     return np.where(np.isnan(out), np.inf, out)
 
 
+def _without_landing(situation):
+    import dataclasses
+
+    return dataclasses.replace(situation, landing_tolerance=None)
+
+
 def rank_dataset(theta_init, weights, landing_x, situation, target, spec: TaskSpec = DEFAULT_SPEC):
-    """Indices of stored throws, best first: kinematic objective 0 before the rest, then by
-    |landing - target|; among throws violating the situation, smaller penalty first.
-    Returns (order (M,), kinematic objective of those (M,))."""
+    """Indices of stored throws, best first: objective 0 (the situation's terms without the landing
+    window: kinematic, and clutter where it has any) before the rest, then by |landing - target|;
+    among throws violating the situation, smaller penalty first.
+    Returns (order (M,), that objective of those (M,))."""
     d = np.abs(landing_x - target)
     near = np.flatnonzero(d <= RANK_WINDOW)
     kin = kinematic_objective(theta_init[near], weights[near], situation, spec)

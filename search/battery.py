@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from throwing import fileio
+from throwing import fileio, geometry
 from throwing.errors import SEED_MAX, UserError, integer, positive_float, refine_steps_arg
 
 from . import engine, situations
@@ -46,7 +46,11 @@ def run(checkpoint=None, refine_steps=None, seeds=20, cells=None, progress=True,
         secs, evals, errs, solved, on_target = [], [], [], 0, 0
         # The search trusts the generator for the landing where a situation has no landing term;
         # on_target counts the solutions that also land within the cell's window (as the suite asks).
-        window = situations.cell_situation(sit).landing_tolerance
+        # A basket cell has no tolerance: its window is the basket's inside.
+        csit = situations.cell_situation(sit)
+        window = csit.landing_tolerance
+        lo, hi = ((target - window, target + window) if window is not None
+                  else geometry.basket_inside(csit.basket))
         for seed in range(seeds):
             t0 = time.perf_counter()
             res, _ = engine.search(sit, target, generator=gen, seed=seed)
@@ -56,7 +60,7 @@ def run(checkpoint=None, refine_steps=None, seeds=20, cells=None, progress=True,
                 secs.append(wall)
                 evals.append(res.evaluations)
                 errs.append(abs(res.landing_x - target) * 100)
-                on_target += int(abs(res.landing_x - target) <= window + 1e-12)
+                on_target += int(lo - 1e-12 <= res.landing_x <= hi + 1e-12)
             bar.update(1)
         q = lambda a, p: float(np.percentile(a, p)) if a else None
         rows.append({"cell": cid, "situation": sit.name, "target": target, "solved": solved,
@@ -107,8 +111,9 @@ def register(sub):
     p.add_argument("--temperature", type=positive_float, default=None,
                    help="flow only: scale of the base sample instead of the checkpoint's own")
     p.add_argument("--seeds", type=integer(1, SEED_MAX + 1), default=20, help="seeds 0..N-1 per cell (default 20)")
-    p.add_argument("--situations", default=None, metavar="DIR|battery",
-                   help="situation TOML files with a 'targets' key (default: the coverage battery)")
+    p.add_argument("--situations", default=None, metavar="DIR|battery|clutter",
+                   help="situation TOML files with a 'targets' key (default: the coverage battery; "
+                        "clutter: the clutter battery, throwing/situations/clutter)")
     p.add_argument("--targets", type=float, nargs="+", default=None, metavar="D",
                    help="targets [m] for every situation (replace the files' own)")
     p.add_argument("--cells", nargs="+", default=None, help="only these cells: situation names or cell ids NAME@D (e.g. front_040@0.85)")

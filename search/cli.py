@@ -22,24 +22,30 @@ from . import engine, situations
 def cmd_situations(args):
     rows = []
     battery = situations.battery_names()
-    for name in situations.builtin_names() + battery:
+    clutter = situations.clutter_names()
+    for name in situations.builtin_names() + battery + clutter:
         s = situations.load(name)
         keys = {k: v for k, v in s.to_dict().items() if k not in ("name", "description") and v is not None}
         rows.append({"name": name, "description": s.description, "keys": keys, "battery": name in battery,
+                     "clutter": name in clutter,
                      "path": str(situations.BUILTIN_DIR / f"{name}.toml")})
     if args.json:
         print(fileio.json_text(rows))
         return
     for r in rows:
-        print(f"{r['name']}{' [coverage battery]' if r['battery'] else ''}: {r['description']}")
+        tag = " [coverage battery]" if r["battery"] else (" [clutter battery]" if r["clutter"] else "")
+        print(f"{r['name']}{tag}: {r['description']}")
         print("    " + ", ".join(f"{k} = {v}" for k, v in r["keys"].items()))
     print("Use --situation NAME or --situation PATH.toml (keys: "
           + ", ".join(f.name for f in dataclasses.fields(situations.Situation)) + ").")
 
 
 def summary_of(res, situation, target, args_like, other):
-    """The JSON summary of one search."""
-    other_name, other_x, other_valid, other_error = other
+    """The JSON summary of one search. `other`: :func:`search.engine.other_backend_landing`'s
+    (name, landing_x, valid, error[, contacts]); with the contacts (MuJoCo's, of a situation with
+    clutter) they are in ``contacts_mujoco`` (None where not simulated)."""
+    other_name, other_x, other_valid, other_error = other[:4]
+    contacts = other[4] if len(other) > 4 else None
     err = None if not np.isfinite(res.landing_x) else abs(res.landing_x - target)
     out = {
         "solved": res.solved,
@@ -72,6 +78,7 @@ def summary_of(res, situation, target, args_like, other):
         "landing_x_other_backend": other_x,
         "valid_other_backend": other_valid,
         "other_backend_error": other_error,
+        "contacts_mujoco": contacts,
         "landing_x_" + args_like["backend"]: res.landing_x if np.isfinite(res.landing_x) else None,
     }
     if other_name is not None:
@@ -107,8 +114,14 @@ def cmd_search(args):
     if args.plot:
         fileio.check_output(args.plot, inputs=inputs + [args.out], what="--plot")
     engine.check_population(args.popsize, args.restarts, args.max_evaluations or args.max_updates * args.popsize)
+    if args.target is None:
+        if situation.default_target is None:
+            raise UserError("--target is required (only a situation with a basket has a default: its centre)")
+        args.target = situation.default_target
     if not np.isfinite(args.target):
         raise UserError(f"--target must be finite, got {args.target}")
+    if args.method == "gradient" and args.space != "latent":
+        raise UserError("--method gradient moves latent points: it needs --space latent")
     gen = None
     if args.space == "latent":
         from training.generators import load_generator
@@ -118,14 +131,31 @@ def cmd_search(args):
     elif args.checkpoint is not None:
         raise UserError("--checkpoint applies to --space latent only")
     progress = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
-    res, _ = engine.search(situation, args.target, space=args.space, backend=args.backend, seed=args.seed,
-                           max_updates=args.max_updates, popsize=args.popsize, generator=gen,
-                           max_evaluations=args.max_evaluations, restarts=args.restarts,
-                           require_valid=not args.no_require_valid, action_start=args.action_start,
-                           action_sigma0=args.action_sigma, progress=progress, robot=args.robot)
-    other = (engine.other_backend_landing(res.theta_init, res.weights, args.backend, robot=args.robot)
+    if args.method == "gradient":
+        from . import gradient
+
+        target = engine.check_target(args.target, "latent", gen)
+        ev = engine.Evaluator(situation, target, args.backend, robot=args.robot)
+        res = gradient.gradient_search(gen, ev, seed=args.seed,
+                                       max_evaluations=args.max_evaluations or args.max_updates * args.popsize,
+                                       progress=progress)
+    else:
+        res, _ = engine.search(situation, args.target, space=args.space, backend=args.backend, seed=args.seed,
+                               max_updates=args.max_updates, popsize=args.popsize, generator=gen,
+                               max_evaluations=args.max_evaluations, restarts=args.restarts,
+                               require_valid=not args.no_require_valid, action_start=args.action_start,
+                               action_sigma0=args.action_sigma, progress=progress, robot=args.robot)
+    other = (engine.other_backend_landing(res.theta_init, res.weights, args.backend, robot=args.robot,
+                                          situation=situation, with_contacts=True)
              if not args.no_verify
-             else ("mujoco" if args.backend == "analytic" else "analytic", None, None, "skipped (--no-verify)"))
+             else ("mujoco" if args.backend == "analytic" else "analytic", None, None, "skipped (--no-verify)", None))
+    if situation.has_clutter and args.backend == "mujoco" and not args.no_verify:
+        # The search ran on MuJoCo: its contacts are the judge's (the other backend has none).
+        try:
+            v = engine.mujoco_verdict(res.theta_init, res.weights, situation, args.target, robot=args.robot)
+            other = other[:4] + ({k: v[k] for k in ("arm_obstacle_contacts", "ball_obstacle_contact")},)
+        except Exception:  # noqa: BLE001 -- verification must never lose a finished search
+            pass
     summary = summary_of(res, situation, args.target, vars(args), other)
     if gen is not None:
         summary.update(generator=gen.name, family=gen.family, refine_steps=gen.refine_steps)
@@ -144,9 +174,14 @@ def cmd_search(args):
         state = "solved" if res.solved else f"NOT solved ({res.stop_reason})"
         lx = "no throw" if summary["landing_x"] is None else f"{res.landing_x:.3f} m"
         ox = "n/a" if other[1] is None else f"{other[1]:.3f} m"
+        c = summary["contacts_mujoco"]
+        touch = ("" if c is None or not situation.has_clutter else
+                 f"; {c['arm_obstacle_contacts'] + int(c['ball_obstacle_contact'])} contacts on mujoco"
+                 + (f" (arm {c['arm_obstacle_contacts']} steps, ball {'yes' if c['ball_obstacle_contact'] else 'no'})"
+                    if c["arm_obstacle_contacts"] or c["ball_obstacle_contact"] else ""))
         print(f"{situation.name} / {args.space}: {state}; objective {res.objective:.4g} after {res.updates} "
               f"updates ({res.evaluations} evaluations) in {res.seconds:.3f} s; landing {lx} on "
-              f"{args.backend}, {ox} on {other[0]} (target {args.target} m)"
+              f"{args.backend}, {ox} on {other[0]} (target {args.target} m){touch}"
               + (f" -> {args.out}" if args.out is not None else ""))
     return 0 if res.solved else 1
 
@@ -163,8 +198,14 @@ def register(sub):
                                    "motion = G(z, target)) or directly in the 33-D action space. "
                                    "Exit 0 solved, 1 budget spent (best motion written), 2 bad input.")
     p.add_argument("--situation", required=True, help="built-in name (see 'throwing situations') or TOML path")
-    p.add_argument("--target", type=finite_float, required=True, help="landing target [m]")
+    p.add_argument("--target", type=finite_float, default=None,
+                   help="landing target [m] (required, except for a situation with a basket: its centre)")
     p.add_argument("--space", default="latent", help="latent (default) or action")
+    p.add_argument("--method", default="cma", choices=("cma", "gradient"),
+                   help="cma: CMA-ES (the paper; default); gradient: gradient-guided latent search (beyond "
+                        "the paper: a population of latent points moved by Adam through the generator, the "
+                        "differentiable simulator and the situation's terms; 3 simulated motions per "
+                        "candidate step; --space latent only)")
     p.add_argument("--backend", default="analytic", help="where throws are simulated: analytic or mujoco")
     from throwing.backends import add_robot_argument
 

@@ -375,21 +375,70 @@ def search(situation: Situation, target, space="latent", backend="analytic", see
     return res, sp
 
 
-def other_backend_landing(theta_init, weights, backend, spec: TaskSpec = DEFAULT_SPEC, robot="ideal"):
+def other_backend_landing(theta_init, weights, backend, spec: TaskSpec = DEFAULT_SPEC, robot="ideal",
+                          situation=None, with_contacts=False):
     """(name, landing_x, valid, error) of the motion(s) on the other backend.
 
     landing_x / valid are floats / bools for one motion, arrays for several; None with an
     error message where that backend is unavailable (not installed, model out of date).
+    situation: where it has clutter and the other backend is MuJoCo, its solids are in the scene
+    (the ball bounces off them; :func:`throwing.backends.get_backend`). with_contacts: return a
+    5th element, MuJoCo's contacts {arm_obstacle_contacts, ball_obstacle_contact} (int / bool for
+    one motion, arrays for several; 0 / False without clutter), None where the other backend is
+    the analytic one or failed.
     """
     from throwing.backends import get_backend
 
     other = "mujoco" if backend == "analytic" else "analytic"
     try:
-        r = get_backend(other, robot)(theta_init, weights, spec)
+        r = get_backend(other, robot, situation=situation)(theta_init, weights, spec)
     except Exception as e:  # noqa: BLE001 -- verification must never lose a finished search
-        return other, None, None, f"{e.__class__.__name__}: {e}"
+        out = (other, None, None, f"{e.__class__.__name__}: {e}")
+        return out + (None,) if with_contacts else out
     x = np.asarray(r["landing_x"], dtype=float)
     v = np.asarray(r["valid"], dtype=bool)
+    contacts = None
+    if other == "mujoco":
+        contacts = {"arm_obstacle_contacts": np.asarray(r["arm_obstacle_contacts"], dtype=np.int64),
+                    "ball_obstacle_contact": np.asarray(r["ball_obstacle_contact"], dtype=bool)}
     if len(x) == 1:
-        return other, (float(x[0]) if np.isfinite(x[0]) else None), bool(v[0]), None
-    return other, x, v, None
+        if contacts is not None:
+            contacts = {"arm_obstacle_contacts": int(contacts["arm_obstacle_contacts"][0]),
+                        "ball_obstacle_contact": bool(contacts["ball_obstacle_contact"][0])}
+        out = (other, (float(x[0]) if np.isfinite(x[0]) else None), bool(v[0]), None)
+    else:
+        out = (other, x, v, None)
+    return out + (contacts,) if with_contacts else out
+
+
+def mujoco_verdict(theta_init, weights, situation: Situation, target, spec: TaskSpec = DEFAULT_SPEC,
+                   robot="ideal") -> dict:
+    """The physical judge: the motion(s) simulated in MuJoCo with the situation's solids as geoms.
+
+    Returns {landing_x, valid, arm_obstacle_contacts, ball_obstacle_contact, objective, solved}
+    (floats / bools / ints for one motion, arrays for several; landing_x None / NaN for no throw):
+    objective is the situation's on MuJoCo's throw (its landing and release state) plus the
+    contacts (:class:`Evaluator`'s ``contacts`` term: steps the arm touches a solid, plus 1 where the
+    ball touches one before it lands); solved = objective 0 and a valid throw on MuJoCo -- the
+    search's own rule, so with the situation's landing window (``landing_tolerance``, or the
+    basket) the landing must lie in it. Raises what the backend raises (MuJoCo missing, ...).
+    """
+    from throwing.backends import get_backend
+
+    th = np.ascontiguousarray(np.asarray(theta_init, dtype=np.float64).reshape(-1, spec.n_joints))
+    w = np.ascontiguousarray(np.asarray(weights, dtype=np.float64).reshape(len(th), spec.n_joints, -1))
+    sim = get_backend("mujoco", robot, situation=situation)(th, w, spec)
+    landing = np.asarray(sim["landing_x"], dtype=float)
+    with np.errstate(invalid="ignore", over="ignore"):
+        total, _ = objective_mod.evaluate(th, w, situation, spec, landing_x=landing, target=float(target), sim=sim)
+    arm = np.asarray(sim["arm_obstacle_contacts"], dtype=np.int64)
+    ball = np.asarray(sim["ball_obstacle_contact"], dtype=bool)
+    total = np.where(np.isnan(total), np.inf, total + arm + ball)
+    valid = np.asarray(sim["valid"], dtype=bool)
+    solved = (total <= 0) & valid
+    if len(th) == 1:
+        return {"landing_x": float(landing[0]) if np.isfinite(landing[0]) else None, "valid": bool(valid[0]),
+                "arm_obstacle_contacts": int(arm[0]), "ball_obstacle_contact": bool(ball[0]),
+                "objective": float(total[0]), "solved": bool(solved[0])}
+    return {"landing_x": landing, "valid": valid, "arm_obstacle_contacts": arm, "ball_obstacle_contact": ball,
+            "objective": total, "solved": solved}

@@ -1,4 +1,5 @@
-"""Figures of the search: convergence curves and snapshot sheets with the constraint lines.
+"""Figures of the search: convergence curves and snapshot sheets with the constraint lines and
+the situation's solids (boxes, basket walls, ceiling) drawn to scale.
 
 The snapshot sheet uses helper renderers in ``throwing.render`` when they provide a
 ``snapshot_sheet`` function; otherwise it draws stick figures from the analytic trajectory.
@@ -57,8 +58,44 @@ def snapshot_sheet(theta_init, weights, path, situation=None, target=None, title
     return stick_sheet(theta_init, weights, path, situation, target, title, n_frames, spec)
 
 
+#: Colours of the solids in the figures (as the MuJoCo scene's: :data:`throwing.model.SOLID_RGBA`).
+SOLID_COLOURS = {"box": (0.62, 0.45, 0.28), "basket": (0.15, 0.55, 0.3), "ceiling": (0.45, 0.5, 0.6)}
+
+
+def _draw_solids(a, situation, labels, spec: TaskSpec = DEFAULT_SPEC):
+    """The situation's boxes, basket walls and ceiling slab as patches, to scale [m]."""
+    from matplotlib.patches import Rectangle
+
+    from throwing import geometry
+
+    def rect(box, colour, alpha, label, **kw):
+        x0, x1, z0, z1 = box
+        a.add_patch(Rectangle((x0, z0), x1 - x0, z1 - z0, facecolor=colour, edgecolor="k", lw=0.6,
+                              alpha=alpha, label=label if labels else None, zorder=1.5, **kw))
+
+    for k, box in enumerate(geometry.solid_boxes(situation, spec, basket=False)):
+        rect(box, SOLID_COLOURS["box"], 0.9, "box" if k == 0 else None)
+    if situation.basket is not None:
+        for k, wall in enumerate(geometry.basket_walls(situation.basket, spec)):
+            rect(wall, SOLID_COLOURS["basket"], 0.9, f"basket {situation.basket.x0}-{situation.basket.x1} m"
+                 if k == 0 else None)
+    if situation.ceiling_z is not None:
+        rect(geometry.ceiling_box(situation.ceiling_z), SOLID_COLOURS["ceiling"], 0.45,
+             f"ceiling z = {situation.ceiling_z} m", hatch="//")
+
+
+def _top(situation, spec: TaskSpec = DEFAULT_SPEC):
+    """Highest z [m] a figure of the arm shows: above the arm's reach and the situation's ceiling."""
+    top = spec.shoulder_height + 0.85
+    if situation is not None and situation.ceiling_z is not None:
+        top = max(top, situation.ceiling_z + 0.1)
+    return top
+
+
 def _draw_limits(a, situation, target, labels):
     a.axhline(0, color="k", lw=1)
+    if situation is not None and situation.has_clutter:
+        _draw_solids(a, situation, labels)
     if situation is not None:
         lines = situation.constraint_lines()
         if "floor_min_height" in lines:
@@ -106,7 +143,7 @@ def stick_sheet(theta_init, weights, path, situation=None, target=None, title=""
         a.plot(ball[0, : k + 1], ball[1, : k + 1], "-", color="tab:red", lw=0.8)
         a.plot(ball[0, k], ball[1, k], "o", color="tab:red", ms=4)
         a.set_xlim(-0.6, xmax)
-        a.set_ylim(0.0, sh + 0.85)
+        a.set_ylim(0.0, _top(situation, spec))
         a.set_aspect("equal")
         a.set_xticks([])
         a.set_yticks([])
@@ -118,7 +155,7 @@ def stick_sheet(theta_init, weights, path, situation=None, target=None, title=""
         arm(ax, k, cmap(j / max(1, len(frames) - 1)), lw=2.2 if k == rel else 1.2)
     ax.plot(ball[0], ball[1], "--", color="tab:red", lw=1, label="ball")
     ax.set_xlim(-0.8, max(1.6, (lx if np.isfinite(lx) else 0) + 0.1))
-    ax.set_ylim(-0.05, sh + 0.85)
+    ax.set_ylim(-0.05, _top(situation, spec))
     ax.set_aspect("equal")
     ax.grid(alpha=0.3)
     ax.set_xlabel("x [m]")

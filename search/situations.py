@@ -10,8 +10,8 @@ import math
 from pathlib import Path
 
 from throwing.errors import UserError
-from throwing.situation import (BATTERY_DIR, BUILTIN_DIR, Situation, battery_names, builtin_names,  # noqa: F401
-                                from_dict, load, path_of)
+from throwing.situation import (BATTERY_DIR, BUILTIN_DIR, CLUTTER_DIR, Situation, battery_names,  # noqa: F401
+                                builtin_names, clutter_names, from_dict, load, path_of)
 
 __all__ = ["BATTERY_DIR", "BUILTIN_DIR", "Situation", "battery_names", "builtin_names", "from_dict",
            "load", "cell_id", "battery_cells", "select_cells"]
@@ -79,9 +79,19 @@ def select_cells(cells=None):
     return out
 
 
+#: Names --situations accepts beside 'battery' and a folder: the clutter battery's folder.
+NAMED_FOLDERS = {"clutter": CLUTTER_DIR}
+
+
+def named_folder(source) -> Path:
+    """The folder of a --situations value: a name of :data:`NAMED_FOLDERS` ('clutter'), else the path."""
+    return NAMED_FOLDERS.get(str(source), Path(source))
+
+
 def resolve_cells(source=None, targets=None, cells=None):
     """[(cell id, Situation, target)] from --situations (None / 'battery': the built-in and battery
-    situation files; a folder of TOML files), --targets (replaces every situation's own targets)
+    situation files; 'clutter': the clutter battery, ``throwing/situations/clutter/``; a folder of
+    TOML files), --targets (replaces every situation's own targets)
     and --cells (cell ids NAME@D or situation names)."""
     import numpy as np
 
@@ -91,9 +101,10 @@ def resolve_cells(source=None, targets=None, cells=None):
         files = [BUILTIN_DIR / f"{n}.toml" for n in builtin_names() + battery_names()]
         sits = [load(n) for n in builtin_names() + battery_names()]
     else:
-        d = Path(source)
+        d = named_folder(source)
         if not d.is_dir():
-            raise UserError(f"--situations {source}: not a folder of situation TOML files (or 'battery')")
+            raise UserError(f"--situations {source}: not a folder of situation TOML files "
+                            f"(or {' / '.join(repr(n) for n in ('battery',) + tuple(NAMED_FOLDERS))})")
         files = sorted(d.glob("*.toml"))
         if not files:
             raise UserError(f"--situations {source}: the folder holds no .toml files")

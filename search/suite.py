@@ -65,7 +65,7 @@ def default_data() -> Path:
 @dataclasses.dataclass(frozen=True)
 class Method:
     name: str
-    kind: str  # latent, random, action, dataset, dataset-cma
+    kind: str  # latent, gradient, random, action, dataset, dataset-cma
     description: str
     generator: str | None = None
     refine_steps: int = 0
@@ -88,6 +88,10 @@ def methods(generators=None) -> dict[str, Method]:
             f"{REFINE_STEPS} Gauss-Newton steps towards the target", generator=g, refine_steps=REFINE_STEPS)
     dflt = DEFAULT_NAME if DEFAULT_NAME in gens else gens[0]
     lab = generator_label(dflt)
+    out[f"gradient-{lab}"] = Method(f"gradient-{lab}", "gradient", f"gradient-guided latent search on '{lab}' "
+                                    "(beyond the paper: 16 latent points moved by Adam through the generator, the "
+                                    "differentiable simulator and the situation's terms; 3 simulated motions per "
+                                    "candidate step)", generator=dflt)
     out[f"random-{lab}"] = Method(f"random-{lab}", "random", f"latent random sampling on '{lab}' "
                                   "(z ~ U[-1, 1]^d, 64 per population, no CMA-ES)", generator=dflt)
     out["action-centre"] = Method("action-centre", "action", "action-space CMA-ES from the centre of the limits, "
@@ -202,6 +206,10 @@ def run_one(task: dict) -> dict:
         gen = _generator(m.generator, m.refine_steps)
         res = engine.run_search(engine.LatentSpace(gen, target), ev, seed=seed, max_evaluations=budget,
                                 max_updates=budget)
+    elif m.kind == "gradient":
+        from .gradient import gradient_search
+
+        res = gradient_search(_generator(m.generator, m.refine_steps), ev, seed=seed, max_evaluations=budget)
     elif m.kind == "random":
         res = random_sampling(_generator(m.generator, m.refine_steps), ev, seed=seed, budget=budget)
     elif m.kind == "action":

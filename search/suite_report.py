@@ -55,19 +55,48 @@ def nearest_distance(motions, data_x, exclude=None):
 SELF_SAMPLE = 500
 
 
-def _verify(runs, backend):
-    """Re-simulate every run's motion on the other backend (one batched call): (name, x, valid, error)."""
+def _verify(runs, backend, situations=None):
+    """Re-simulate every run's motion on the other backend (one batched call per situation with
+    clutter, one for the rest): (name, x, valid, error, contacts). situations: {cell id: Situation};
+    MuJoCo then has the cell's solids in its scene, and contacts (M,) int are its contacts per run
+    (arm steps + 1 where the ball touched a solid before landing; None where the other backend is
+    the analytic one)."""
     from throwing.fileio import unflatten
 
     from .engine import other_backend_landing
 
     if not runs:
-        return None, np.zeros(0), np.zeros(0, bool), None
+        return None, np.zeros(0), np.zeros(0, bool), None, None
     th, w = unflatten(np.array([r["motion"] for r in runs]))
-    other, x, v, err = other_backend_landing(np.ascontiguousarray(th), np.ascontiguousarray(w), backend)
-    if err is None:
-        x, v = np.atleast_1d(np.asarray(x, dtype=float)), np.atleast_1d(np.asarray(v, dtype=bool))
-    return other, x, v, err
+    th, w = np.ascontiguousarray(th), np.ascontiguousarray(w)
+    keys = [None] * len(runs)
+    if situations:
+        keys = [s if s is not None and s.has_clutter else None
+                for s in (situations.get(r["cell"]) for r in runs)]
+    x, v, contacts = np.full(len(runs), np.nan), np.zeros(len(runs), bool), np.zeros(len(runs), np.int64)
+    other = None
+    for key in dict.fromkeys(keys):
+        idx = np.array([i for i, k in enumerate(keys) if k == key])
+        other, xi, vi, err, ci = other_backend_landing(th[idx], w[idx], backend, situation=key, with_contacts=True)
+        if err is not None:
+            return other, None, None, err, None
+        x[idx] = np.atleast_1d(np.asarray(xi, dtype=float))
+        v[idx] = np.atleast_1d(np.asarray(vi, dtype=bool))
+        if ci is not None:
+            contacts[idx] = (np.atleast_1d(ci["arm_obstacle_contacts"])
+                             + np.atleast_1d(ci["ball_obstacle_contact"]).astype(np.int64))
+    return other, x, v, None, (contacts if other == "mujoco" else None)
+
+
+def _in_window(x, situation, cell) -> bool:
+    """Whether landing x [m] is in the cell's window: within its tolerance of the target, or for a
+    basket cell (no tolerance) between the basket's walls."""
+    if cell["tolerance"] is not None:
+        return abs(x - cell["target"]) <= cell["tolerance"] + 1e-12
+    from throwing.geometry import basket_inside
+
+    lo, hi = basket_inside(situation.basket)
+    return lo <= x <= hi
 
 
 def summarise(runs, cells, method_list, data, backend, budget, seeds, seed=0, verify=True) -> dict:
@@ -85,7 +114,9 @@ def summarise(runs, cells, method_list, data, backend, budget, seeds, seed=0, ve
         cell_info[cid] = {"cell": cid, "situation": sit.name, "target": target,
                           "tolerance": csit.landing_tolerance, "witnesses": share["witnesses"],
                           "near": share["near"], "feasible": share["witnesses"] > 0}
-    other, ox, ov, oerr = _verify(runs, backend) if verify else (None, None, None, "not verified")
+    sits = {cid: cell_situation(sit) for cid, sit, _ in cells}
+    other, ox, ov, oerr, ocontacts = (_verify(runs, backend, sits) if verify
+                                      else (None, None, None, "not verified", None))
     solved_idx = [i for i, r in enumerate(runs) if r["solved"]]
     dist = np.full(len(runs), np.nan)
     data_x = fileio.flatten(dth, dw)
@@ -100,10 +131,12 @@ def summarise(runs, cells, method_list, data, backend, budget, seeds, seed=0, ve
         xo = None if oerr is not None or not np.isfinite(ox[i]) else float(ox[i])
         r["landing_x_other"] = xo
         r["landing_error_other_cm"] = None if xo is None else abs(xo - c["target"]) * 100
-        # Still solved there: the kinematic terms do not depend on the backend, the landing does.
+        # Still solved there: the kinematic terms do not depend on the backend, the landing does, and
+        # on MuJoCo (the physical judge of a cell's solids) no contact with a solid is allowed.
+        r["contacts_other"] = None if oerr is not None or ocontacts is None else int(ocontacts[i])
         r["solved_other"] = (None if oerr is not None else
-                             bool(r["solved"] and ov[i] and xo is not None
-                                  and abs(xo - c["target"]) <= c["tolerance"] + 1e-12))
+                             bool(r["solved"] and ov[i] and xo is not None and _in_window(xo, sits[r["cell"]], c)
+                                  and not r["contacts_other"]))
         r["dataset_distance"] = None if not np.isfinite(dist[i]) else float(dist[i])
     rows = []
     for m in method_list:
@@ -127,7 +160,10 @@ def summarise(runs, cells, method_list, data, backend, budget, seeds, seed=0, ve
                                "and landing-refinement step (a forward simulation and a gradient pass)",
                 "ERT": "evaluations spent over all runs / solved runs (COCO)",
                 "dataset_distance": "Euclidean distance over the 33 numbers [rad] to the nearest dataset throw",
-                "witnesses": "dataset throws that solve the cell (analytic landing as stored)"}}
+                "witnesses": "dataset throws that solve the cell (analytic landing as stored)",
+                "solved_other": "a solved run whose motion, re-simulated on the other backend (MuJoCo: with the "
+                                "cell's solids as geoms), is a valid throw landing in the cell's window, with no "
+                                "contact of the arm or the ball with a solid on MuJoCo"}}
 
 
 def _row(method, cid, rs, cell):
@@ -193,7 +229,8 @@ def cell_tables(result) -> list[str]:
     out = []
     cells = result["cells"]
     for c in cells:
-        out += [f"**{c['cell']}** (tolerance {c['tolerance'] * 100:g} cm; dataset witnesses {c['witnesses']}"
+        tol = "the basket" if c['tolerance'] is None else f"tolerance {c['tolerance'] * 100:g} cm"
+        out += [f"**{c['cell']}** ({tol}; dataset witnesses {c['witnesses']}"
                 f"/{c['near']} throws near the target{'' if c['feasible'] else ', **no witness**'})", "",
                 "| method | solved | evals median / p90 | ERT | median s | landing error [cm] search / other | "
                 "solved on other | dataset distance |", "|---|---|---|---|---|---|---|---|"]

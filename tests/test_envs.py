@@ -13,9 +13,11 @@ from gymnasium.vector import AutoresetMode
 
 import throwing.envs  # noqa: F401
 from search import engine, objective
+from throwing import analytic
+from throwing import objective as core_objective
 from throwing.envs import throw as envs_throw
 from throwing.errors import UserError
-from throwing.situation import Situation, load
+from throwing.situation import Situation, from_dict, load
 from throwing.spec import DEFAULT_SPEC
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -220,6 +222,211 @@ def test_mujoco_backend_step():
     _, reward, _, _, info = env.step(a)
     th, w = env.decoder(a[None], None)
     total, *_ = engine.Evaluator(load("compare"), 1.0, backend="mujoco")(th, w)
+    assert reward == pytest.approx(-total[0])
+
+
+# ---------------------------------------------------------------------------- clutter (issue 19)
+#: Two boxes (one in the flight's way, one behind), a ceiling and a basket.
+CLUTTER = {"name": "clutter2", "box": [{"x": [0.7, 0.8], "z": [0.0, 2.0]}, {"x": [-0.6, -0.4], "z": [0.0, 0.3]}],
+           "ceiling_z": 1.4, "basket": {"x": [1.0, 1.3], "height": 0.2}}
+#: Boxes and a ceiling, no basket (no landing term: the search's evaluator gives the same total).
+BOXES = {"name": "boxes", "box": [{"x": [0.7, 0.8], "z": [0.0, 2.0]}], "ceiling_z": 1.6}
+
+
+def _box_dict(i):
+    return {"x": [0.5 + 0.3 * i, 0.6 + 0.3 * i], "z": [0.0, 0.2]}
+
+
+def test_observation_layout_is_fixed():
+    f = envs_throw.OBS_FIELDS
+    assert envs_throw.OBS_BOXES == 4 and len(f) == 14 + 5 * envs_throw.OBS_BOXES + 6 == 40
+    assert f[:2] == ("target", "joint_angle_weight") and f[13] == "landing_tolerance"  # layout 1 unchanged
+    assert f[14:19] == ("has_box_0", "box_0_x0", "box_0_x1", "box_0_z0", "box_0_z1") and f[29] == "has_box_3"
+    assert f[34:] == ("has_ceiling", "ceiling_z", "has_basket", "basket_x0", "basket_x1", "basket_height")
+    env = gym.make("throwing/Throw-v0").unwrapped
+    assert env.observation_space.shape == (40,)
+    four = {"box": [_box_dict(i) for i in range(4)]}
+    for sit in ("l1", "l2", "compare", "battery/box", CLUTTER, BOXES, four, {"ceiling_z": 2.0}):
+        obs, _ = env.reset(seed=0, options={"situation": sit})
+        assert obs.shape == (40,) and obs.dtype == np.float32 and obs in env.observation_space
+    vec = gym.make_vec("throwing/Throw-v0", num_envs=3, vectorization_mode="vector_entry_point")
+    obs, _ = vec.reset(seed=0, options={"situation": ["l1", CLUTTER, four]})
+    assert obs.shape == (3, 40) and obs in vec.observation_space
+
+
+def test_clutter_slots_hold_the_situation():
+    at = envs_throw.OBS_INDEX
+    env = gym.make("throwing/Throw-v0").unwrapped
+    obs, _ = env.reset(options={"situation": CLUTTER, "target": 1.1})
+    o = obs.astype(np.float64)
+    assert o[at["has_box_0"]] == 1 and np.allclose(o[15:19], [0.7, 0.8, 0.0, 2.0])
+    assert o[at["has_box_1"]] == 1 and np.allclose(o[20:24], [-0.6, -0.4, 0.0, 0.3])
+    assert np.all(o[24:34] == 0)  # slots 2 and 3: flag off, values 0
+    assert o[at["has_ceiling"]] == 1 and o[at["ceiling_z"]] == pytest.approx(1.4)
+    assert o[at["has_basket"]] == 1 and np.allclose(o[37:40], [1.0, 1.3, 0.2])
+    assert np.all(o[2:14:2] == 0) and o[1] == 10.0  # no flat limits; the default weight
+    t, back = envs_throw.decode_observation(obs)
+    sit = from_dict(CLUTTER)
+    assert t == pytest.approx(1.1) and len(back.box) == 2
+    assert np.allclose([b.as_tuple() for b in back.box], [b.as_tuple() for b in sit.box])
+    assert back.ceiling_z == pytest.approx(1.4)
+    assert np.allclose([back.basket.x0, back.basket.x1, back.basket.height], [1.0, 1.3, 0.2])
+    obs, _ = env.reset(options={"situation": "l1"})  # no clutter: every clutter entry 0
+    assert np.all(obs[14:] == 0)
+    assert envs_throw.decode_observation(obs)[1].has_clutter is False
+    assert np.array_equal(envs_throw.encode(1.1, CLUTTER), env.task.observe([1.1], [env.task.situation_index(CLUTTER)])[0])
+
+
+def test_clutter_beyond_the_observation_is_refused():
+    env = gym.make("throwing/Throw-v0").unwrapped
+    with pytest.raises(UserError, match="has 5 boxes; .* at most OBS_BOXES = 4") as e:
+        env.reset(options={"situation": {"box": [_box_dict(i) for i in range(5)]}})
+    assert "\n" not in str(e.value)
+    with pytest.raises(UserError, match="situation 'far': box .* outside the observation's bounds"):
+        gym.make("throwing/Throw-v0", situations=[{"name": "far", "box": [{"x": [20.0, 21.0], "z": [0.0, 1.0]}]}])
+    with pytest.raises(UserError, match="ceiling_z = 12.0 is outside"):
+        env.reset(options={"situation": {"ceiling_z": 12.0}})
+
+
+def _direct(th, w, sit, target, sim):
+    """objective.evaluate on a backend's result, no throw landing at x = 0 (the env's convention)."""
+    rel = np.asarray(sim["released"], bool) & np.isfinite(sim["landing_x"])
+    return core_objective.evaluate(th, w, sit, landing_x=np.where(rel, sim["landing_x"], 0.0), target=target,
+                                   sim=sim)
+
+
+def test_clutter_reward_is_minus_objective():
+    sit, boxes = from_dict(CLUTTER), from_dict(BOXES)
+    env = gym.make("throwing/Throw-v0", situations=[CLUTTER]).unwrapped  # drawn from the constructor's list
+    rng = np.random.default_rng(5)
+    hit = set()
+    for i in range(12):
+        obs, info = env.reset(seed=i)
+        assert info["situation"] == "clutter2" and obs[envs_throw.OBS_INDEX["has_basket"]] == 1
+        a = rng.uniform(-1, 1, 33).astype(np.float32)
+        _, reward, _, _, info = env.step(a)
+        th, w = env.decoder(a[None], None)
+        total, terms = _direct(th, w, sit, float(obs[0]), analytic.simulate(th, w))
+        assert np.isfinite(reward) and reward == pytest.approx(-total[0], rel=1e-12, abs=1e-12)
+        assert set(terms) <= set(envs_throw.TERM_NAMES) and set(info["terms"]) == set(envs_throw.TERM_NAMES)
+        for name, v in info["terms"].items():
+            assert v == pytest.approx(terms[name][0] if name in terms else 0.0, rel=1e-12, abs=1e-12), name
+        hit |= {k for k in ("box", "ball_box", "ceiling", "ball_ceiling", "basket") if info["terms"][k] > 0}
+    assert {"box", "ball_box", "ceiling", "basket"} <= hit
+    # ... and the search's evaluator gives the same total on a situation without a basket
+    ev = engine.Evaluator(boxes, 1.0)
+    for i in range(6):
+        env.reset(options={"situation": BOXES, "target": 1.0})
+        a = rng.uniform(-1, 1, 33).astype(np.float32)
+        _, reward, _, _, info = env.step(a)
+        total, terms, *_ = ev(*env.decoder(a[None], None))
+        assert reward == pytest.approx(-total[0], rel=1e-12, abs=1e-12)
+        assert all(info["terms"][k] == pytest.approx(v[0]) for k, v in terms.items())
+
+
+def test_clutter_terms_use_the_backends_release_state():
+    """The ball-flight terms come from the backend's own result (sim=), not a re-simulation."""
+    sit = from_dict(BOXES)
+    env = gym.make("throwing/Throw-v0", situations=[BOXES]).unwrapped
+
+    def slower(th, w, spec):  # a "backend" whose ball leaves the bowl at 60 % of the speed
+        sim = analytic.simulate(th, w, spec)
+        sim["release_vel"] = 0.6 * sim["release_vel"]
+        return sim
+
+    env.task.simulate = slower
+    rng = np.random.default_rng(2)
+    differs = 0
+    for _ in range(10):
+        env.reset(seed=0, options={"target": 1.0})
+        a = rng.uniform(-1, 1, 33).astype(np.float32)
+        _, reward, _, _, info = env.step(a)
+        th, w = env.decoder(a[None], None)
+        total, terms = _direct(th, w, sit, 1.0, slower(th, w, DEFAULT_SPEC))
+        plain, _ = _direct(th, w, sit, 1.0, analytic.simulate(th, w))
+        assert reward == pytest.approx(-total[0], rel=1e-12, abs=1e-12)
+        assert info["terms"]["ball_box"] == pytest.approx(terms["ball_box"][0])
+        differs += total[0] != pytest.approx(plain[0])
+    assert differs  # the perturbed release state did change some term
+
+
+def test_vector_env_with_clutter_equals_single_envs():
+    n, seed, steps = 5, 60, 2
+    kw = {"situations": ["l1", CLUTTER, BOXES]}
+    vec = gym.make_vec("throwing/Throw-v0", num_envs=n, vectorization_mode="vector_entry_point", **kw)
+    rng = np.random.default_rng(1)
+    actions = [rng.uniform(-1, 1, (n, 33)).astype(np.float32) for _ in range(steps)]
+    singles = _singles("throwing/Throw-v0", n, seed, actions, steps, **kw)
+    obs, _ = vec.reset(seed=seed)
+    names = set()
+    for s in range(steps):
+        nxt, rewards, term, _, infos = vec.step(actions[s])
+        final = infos["final_info"]
+        assert set(final["terms"]) >= set(envs_throw.TERM_NAMES)
+        names |= set(final["situation"])
+        for i in range(n):
+            o0, o, r, _, info, o1 = singles[i][s]
+            assert np.array_equal(obs[i], o0) and rewards[i] == r and np.isfinite(r)
+            assert all(final["terms"][k][i] == v for k, v in info["terms"].items())
+        obs = nxt
+    assert "clutter2" in names or "boxes" in names
+    sync = gym.make_vec("throwing/Throw-v0", num_envs=n, vectorization_mode="sync",
+                        vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP}, **kw)
+    assert data_equivalence(vec.reset(seed=seed), sync.reset(seed=seed), exact=True)
+    assert data_equivalence(vec.step(actions[0]), sync.step(actions[0]), exact=True)
+
+
+def test_mujoco_groups_clutter_situations(monkeypatch):
+    """On MuJoCo each clutter situation is simulated with its solids (get_backend(situation=)) in a
+    call of its own, the rest in one call; the results land in the right rows (a stand-in backend)."""
+    calls = []
+
+    def fake_get_backend(name, robot="ideal", situation=None):
+        def simulate(th, w, spec):
+            calls.append((None if situation is None else situation.name, len(th)))
+            sim = analytic.simulate(th, w, spec)
+            if situation is not None:  # as MuJoCo with geoms: contacts counted per motion
+                sim["arm_obstacle_contacts"] = np.arange(len(th)) % 2
+                sim["ball_obstacle_contact"] = np.zeros(len(th), bool)
+            return sim
+        return simulate
+
+    n = 6
+    kw = {"situations": ["l1", CLUTTER, BOXES]}
+    ref = gym.make_vec("throwing/Throw-v0", num_envs=n, vectorization_mode="vector_entry_point", **kw)
+    monkeypatch.setattr(envs_throw, "get_backend", fake_get_backend)
+    vec = gym.make_vec("throwing/Throw-v0", num_envs=n, vectorization_mode="vector_entry_point", **kw)
+    vec.unwrapped.task.backend = "mujoco"
+    sits = ["boxes", "l1", "clutter2", "l2", "boxes", "l1"]
+    opts = {"situation": [BOXES, "l1", CLUTTER, "l2", BOXES, "l1"], "target": 1.0}
+    ref.reset(seed=0, options=opts)
+    vec.reset(seed=0, options=opts)
+    a = np.random.default_rng(4).uniform(-1, 1, (n, 33)).astype(np.float32)
+    r0, r1 = ref.step(a)[1], vec.step(a)
+    rewards, final = r1[1], r1[4]["final_info"]
+    assert sorted(calls, key=str) == sorted([(None, 3), ("boxes", 2), ("clutter2", 1)], key=str)
+    assert list(final["situation"]) == sits
+    contacts = np.array([0.0, 0.0, 0.0, 0.0, 1.0, 0.0])  # rows 0 and 4 (boxes): 0, 1; row 2 (clutter2): 0
+    assert np.array_equal(final["terms"]["contacts"], contacts)
+    assert np.allclose(rewards, r0 - contacts, rtol=1e-12, atol=1e-12)
+
+
+def test_check_env_clutter():
+    _check(gym.make("throwing/Throw-v0", situations=[CLUTTER, "l2"]))
+
+
+def test_mujoco_clutter_step():
+    import inspect
+
+    from throwing import mujoco_backend
+
+    if "situation" not in inspect.signature(mujoco_backend.simulate).parameters:
+        pytest.skip("the MuJoCo backend does not take a situation's solids yet")
+    env = gym.make("throwing/Throw-v0", backend="mujoco").unwrapped
+    env.reset(seed=0, options={"situation": BOXES, "target": 1.0})
+    a = np.zeros(33, np.float32)
+    _, reward, _, _, info = env.step(a)
+    total, *_ = engine.Evaluator(from_dict(BOXES), 1.0, backend="mujoco")(*env.decoder(a[None], None))
     assert reward == pytest.approx(-total[0])
 
 

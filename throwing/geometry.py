@@ -384,9 +384,11 @@ def flight_apex(p0, v0, flight_time, gravity):
 
 
 def flight_box_penetration(p0, v0, flight_time, box, radius, gravity, n_samples=None):
-    """Sum of the ball's penetration relu(radius - signed distance) into `box` over its flight
-    sampled every :data:`FLIGHT_DT` (from where its x first comes within `radius` of the box to
-    where it leaves, and at that end), (N,) [m]. Exactly 0 where the flight is clear.
+    """Sum of the ball's penetration into `box` over its flight sampled every :data:`FLIGHT_DT` (from
+    where its x first comes within `radius` of the box to where it leaves, and at that end), (N,)
+    [m]. At a sample where the ball touches the box (relu(radius - signed distance) > 0) it counts
+    that depth plus the height it lacks to pass over the box (or, for a box off the floor, to pass
+    under it, whichever is less); elsewhere 0. Exactly 0 where the flight is clear.
 
     Args: p0, v0: (N, 2) release position and velocity; flight_time (N,) [s] (NaN or <= 0: no
     flight); box (x0, x1, z0, z1); n_samples: the number of samples per throw (default: enough
@@ -419,6 +421,12 @@ def flight_box_penetration(p0, v0, flight_time, box, radius, gravity, n_samples=
     px = p0[:, :1] + v0[:, :1] * t
     pz = p0[:, 1:] + v0[:, 1:] * t - 0.5 * gravity * t * t
     pen = xp.relu(radius - point_box_distance(px, pz, box))
+    # Where it touches, also how far the ball would have to rise over the box (or, for a box off
+    # the floor, sink under it), whichever is less: the signed distance alone points at the nearest
+    # face, which for a thin fence is a side face, and moving sideways does not clear a fence.
+    over = xp.relu(z1 + radius - pz)
+    escape = over if z0 <= 0 else xp.minimum(over, xp.relu(pz - (z0 - radius)))
+    pen = xp.where(pen > 0, pen + escape, 0.0 * pen)
     return xp.where(keep, pen, 0.0 * pen).sum(1)
 
 

@@ -8,8 +8,12 @@ of the task is typed twice: ``python -m throwing.model`` rewrites them, and
 
 At run time :func:`build` composes the scene with ``dm_control.mjcf``: it loads the scene
 (without its ``<include>``), attaches the robot from ``arm.xml`` (names gain the prefix
-``arm/``), adds the backend's contact sensors and, when given, a situation's constraint
-geoms (visual only: the constraints bind the arm, never the ball's flight).
+``arm/``), adds the backend's contact sensors and, when given, a situation's geoms: its flat limits
+(walls, floor limit) as translucent visual slabs (they bind the arm only, never the ball's
+flight), and its clutter -- boxes, basket walls, ceiling -- as world-fixed *collision* boxes
+(:func:`_add_solids`): the ball collides with them as with the floor, and contact sensors
+report, per step, whether the ball or the arm touches one (the arm's contacts are detected
+only, they do not push it: see :data:`ARM_SOLID_GAP`).
 
 Model (x-z plane, y is the hinge axis, see docs/reproduction.md "MuJoCo backend"):
 - three hinges with axis (0, -1, 0), so a positive angle turns +x towards +z, as the spec's
@@ -37,7 +41,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import UserError
-from .geometry import bowl_euler, bowl_extent, bowl_half_width, bowl_segments  # noqa: F401 (the MJCF's bowl)
+from .geometry import (basket_walls, bowl_euler, bowl_extent, bowl_half_width, bowl_segments,  # noqa: F401
+                       ceiling_box, point_box_distance, solid_boxes, tip_reach)
 from .situation import Situation
 from .spec import DEFAULT_SPEC, TaskSpec
 
@@ -84,6 +89,18 @@ LINK_MASS = 0.2
 #: Collision bits: the ball (1) collides with the arm (2) and the floor (1); the arm
 #: collides with nothing else (no self-collision, and it never reaches the floor).
 BALL_BITS, ARM_BITS = (1, 3), (2, 0)
+#: Half-width across the plane (y) of a situation's solids in the scene [m] (the ball and the arm
+#: move in y = 0; the bowl is a few cm wide).
+SOLID_HALF_DEPTH = 0.1
+#: Gap [m] of the contact pairs between the arm's collision geoms and the solids, whose margin is
+#: minus it: MuJoCo detects a pair's contacts within margin + gap (here: touching, distance < 0)
+#: and makes them active only within margin (a 10 m penetration: never). Every arm-solid contact is
+#: thus *inactive*: detected and counted by the contact sensors, ignored by the solver, so no solid
+#: pushes the arm -- the backend counts the steps it touches one (``arm_obstacle_contacts``) and the
+#: motion stays the commanded one.
+ARM_SOLID_GAP = 10.0
+#: Materials of the situation's solids: boxes (wood), basket walls (green), ceiling (translucent).
+SOLID_RGBA = {"obstacle": "0.62 0.45 0.28 1", "basket": "0.15 0.55 0.3 1", "ceiling": "0.45 0.5 0.6 0.35"}
 
 
 def _f(x: float) -> str:
@@ -350,6 +367,9 @@ class Model:
     sensor_bowl: int = -1  # sensordata address: contacts ball-bowl (count)
     sensor_arm: int = -1  # contacts ball-any arm geom (count)
     sensor_torque: np.ndarray = field(default=None)  # (3,) sensordata of the actuator forces [N m]
+    sensor_ball_solid: int = -1  # contacts ball-any solid of the situation (count; -1: no solids)
+    sensor_arm_solid: int = -1  # contacts any arm collision geom-any solid (count; -1: no solids)
+    solids: tuple = ()  # the solids as geoms: ((name, (x0, x1, z0, z1)), ...), ceiling last
     robot: str = "ideal"
     bowl_body: int = -1
     camera: int = -1
@@ -385,7 +405,9 @@ def build(spec: TaskSpec = DEFAULT_SPEC, situation=None, model_dir=MODELS_DIR, r
             is generated in memory from `spec` (for specs other than the default).
         situation: optional :class:`throwing.situation.Situation` (or anything
             :meth:`Situation.of` takes: a name, a TOML path, a flat dict); its walls and floor
-            limit [m] are drawn as translucent visual geoms.
+            limit [m] are drawn as translucent visual geoms, its boxes, basket and ceiling become
+            collision geoms (:func:`_add_solids`). Without clutter the compiled model is the
+            one without a situation plus visual geoms.
         robot: 'ideal' (arm.xml) or 'servo' (arm_servo.xml), see :data:`ROBOTS`.
     Returns: a :class:`Model`. Raises UserError for missing / broken / mismatched files.
     """
@@ -424,7 +446,9 @@ def build(spec: TaskSpec = DEFAULT_SPEC, situation=None, model_dir=MODELS_DIR, r
     for i in range(3):
         scene.sensor.add("actuatorfrc", name=f"torque{i + 1}",
                          actuator=arm.find("actuator", f"joint{i + 1}"))
-    _add_situation(scene, Situation.of(situation), spec)
+    situation = Situation.of(situation)
+    _add_situation(scene, situation, spec)
+    solids = _add_solids(scene, arm, situation, spec)
     xml = scene.to_xml_string()
     try:
         m = mujoco.MjModel.from_xml_string(xml, scene.get_assets())
@@ -444,6 +468,11 @@ def build(spec: TaskSpec = DEFAULT_SPEC, situation=None, model_dir=MODELS_DIR, r
     out.sensor_bowl, out.sensor_arm = int(m.sensor_adr[sb]), int(m.sensor_adr[sa])
     st = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"torque{i + 1}") for i in range(3)]
     out.sensor_torque = m.sensor_adr[st].copy()
+    if solids:
+        sb = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, "ball_solid")
+        sa = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, "arm_solid")
+        out.sensor_ball_solid, out.sensor_arm_solid = int(m.sensor_adr[sb]), int(m.sensor_adr[sa])
+        out.solids = tuple(solids)
     out.bowl_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{PREFIX}bowl")
     out.camera = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "side")
     if m.nu != 3:
@@ -458,24 +487,87 @@ def _explicit_pairs(scene, robot, spec: TaskSpec):
     floor and every arm collision geom, nothing else. Listing exactly those pairs skips
     MuJoCo's broad phase, which is a third of a step's cost in this tiny model.
     """
-    mu, tor, roll = spec.contact_friction
-    kw = dict(condim=contact_condim(spec), friction=[mu, mu, tor, roll, roll],
-              solref=list(spec.contact_solref), solimp=list(spec.contact_solimp))
+    kw = _ball_contact(spec)
     ball = scene.find("geom", "ball")
-    others = [scene.find("geom", "floor")]
-    for g in robot.find_all("geom"):
-        cls = g.dclass.dclass if g.dclass is not None else ""
-        if cls in ("collision", "bowl"):
-            others.append(g)
+    others = [scene.find("geom", "floor")] + _arm_collision_geoms(robot)
     for g in [ball] + others:
         g.contype, g.conaffinity = 0, 0
     for g in others:
         scene.contact.add("pair", geom1=ball, geom2=g, **kw)
 
 
+def _ball_contact(spec: TaskSpec) -> dict:
+    """The contact parameters of every pair of the ball (floor, arm, solids)."""
+    mu, tor, roll = spec.contact_friction
+    return dict(condim=contact_condim(spec), friction=[mu, mu, tor, roll, roll],
+                solref=list(spec.contact_solref), solimp=list(spec.contact_solimp))
+
+
+def _arm_collision_geoms(robot) -> list:
+    """The robot's collision geoms (links and bowl), in file order."""
+    out = []
+    for g in robot.find_all("geom"):
+        cls = g.dclass.dclass if g.dclass is not None else ""
+        if cls in ("collision", "bowl"):
+            out.append(g)
+    return out
+
+
+def _add_solids(scene, robot, s: Situation | None, spec: TaskSpec) -> list:
+    """A situation's boxes (``obstacle0``, ...), basket walls (``basket_near``, ``basket_far``) and
+    ceiling slab (``ceiling``, :func:`throwing.geometry.ceiling_box`) as world-fixed collision
+    boxes in a static body ``solids``, SOLID_HALF_DEPTH deep across the plane.
+
+    Contact pairs: the ball with each solid (the ball's contact parameters, as with the floor),
+    and each arm collision geom with each solid the arm can reach (:func:`arm_can_reach`; detection
+    only: :data:`ARM_SOLID_GAP`). Contact
+    sensors ``ball_solid`` (the ball touches any solid) and ``arm_solid`` (any arm geom touches any
+    solid). Returns [(name, (x0, x1, z0, z1))]; [] (and nothing added) without clutter.
+    """
+    if s is None or not s.has_clutter:
+        return []
+    named = [(f"obstacle{k}", "obstacle", b) for k, b in enumerate(solid_boxes(s, spec, basket=False))]
+    if s.basket is not None:
+        near, far = basket_walls(s.basket, spec)
+        named += [("basket_near", "basket", near), ("basket_far", "basket", far)]
+    if s.ceiling_z is not None:
+        named.append(("ceiling", "ceiling", ceiling_box(s.ceiling_z)))
+    for mat in dict.fromkeys(kind for _, kind, _ in named):
+        scene.asset.add("material", name=f"solid_{mat}", rgba=SOLID_RGBA[mat])
+    body = scene.worldbody.add("body", name="solids")
+    ball = scene.find("geom", "ball")
+    arm_geoms = _arm_collision_geoms(robot)
+    kw = _ball_contact(spec)
+    geoms = []
+    for name, kind, (x0, x1, z0, z1) in named:
+        geoms.append(body.add("geom", name=name, type="box", contype=0, conaffinity=0, group=1,
+                              material=f"solid_{kind}", pos=[(x0 + x1) / 2, 0, (z0 + z1) / 2],
+                              size=[(x1 - x0) / 2, SOLID_HALF_DEPTH, (z1 - z0) / 2]))
+    for g in geoms:
+        scene.contact.add("pair", geom1=ball, geom2=g, **kw)
+    for g, (_, _, box) in zip(geoms, named):
+        if arm_can_reach(box, spec):
+            for a in arm_geoms:
+                scene.contact.add("pair", geom1=a, geom2=g, condim=1, margin=-ARM_SOLID_GAP, gap=ARM_SOLID_GAP)
+    base = robot.find("body", "base")
+    scene.sensor.add("contact", name="ball_solid", body1=scene.find("body", "ball"), body2=body,
+                     data="found", reduce="mindist", num=1)
+    scene.sensor.add("contact", name="arm_solid", subtree1=base, body2=body, data="found",
+                     reduce="mindist", num=1)
+    return [(name, box) for name, _, box in named]
+
+
+def arm_can_reach(box, spec: TaskSpec = DEFAULT_SPEC) -> bool:
+    """Whether any collision geom of the arm can touch `box` (x0, x1, z0, z1) in some pose: the
+    box comes within the arm's reach, the tip's shapes and a link's radius (plus 1 cm) of the
+    shoulder. Solids beyond it get no arm pairs (they cost a step time, and never touch)."""
+    r = spec.reach + tip_reach(spec) + spec.link_radius + 0.01
+    return float(point_box_distance(0.0, spec.shoulder_height, box)) < r
+
+
 def _add_situation(scene, s: Situation | None, spec: TaskSpec):
     """Translucent visual slabs for a situation's walls and floor limit."""
-    if s is None or not s.has_geometry():
+    if s is None or not s.constraint_lines():
         return
     scene.asset.add("material", name="constraint", rgba="0.85 0.1 0.1 0.25")
     th, depth, top = 0.005, 0.3, spec.shoulder_height + spec.reach

@@ -23,6 +23,26 @@ Events:
   A ball still touching the arm (or not clear of it) at T + ``POST_T`` has no throw.
 - unstable: non-finite state, a MuJoCo reset (time jumps back) or a ball faster than
   ``MAX_SPEED``; such a motion gets NaN results and ``unstable = True``, the batch goes on.
+
+Clutter (``situation=`` with boxes, a ceiling or a basket; MuJoCo is then the physical judge of
+the situation's solids, which the scene holds as collision geoms, :func:`throwing.model._add_solids`):
+- the ball's flight is simulated for as long as a solid may still be in its way: a ball out of the
+  arm's reach (or clear of it by the look-ahead) is handed to the exact parabola only once that
+  parabola cannot come within ``SOLID_MARGIN`` of any solid or the ceiling slab
+  (:func:`throwing.geometry.flight_may_touch`, a necessary condition for a touch). Until then it
+  flies in MuJoCo, bounces off what it hits, up to T + ``CLUTTER_POST_T``; when its centre first
+  comes below z = ball_radius (it touches the floor) its ``landing_x`` is where it crosses that
+  plane on the parabola from the step before. A ball still touching the arm, or in the bowl,
+  at T + POST_T has no throw, as without clutter; one that comes to rest on a solid (the ball's
+  rolling friction holds it on a box's top, even on its edge) or has not reached the floor by
+  T + CLUTTER_POST_T has none either (``landing_x`` NaN).
+- ``ball_obstacle_contact``: the ball touched a solid or the ceiling (contact sensor) in the bowl or
+  before it first touched the floor; contacts after that (bouncing inside a basket) do not count.
+- ``arm_obstacle_contacts``: the number of steps of the motion (t <= T) at which any collision geom
+  of the arm touches a solid. These contacts are detected only (inactive, ``model.ARM_SOLID_GAP``):
+  they never push the arm. A throw stays in the batch until T unless the arm's reference keeps
+  ``ARM_SOLID_MARGIN`` (plus what it moves in half a sample) clear of every solid after its ball is
+  done (:func:`arm_near_until`), so no contact of the arm goes uncounted.
 """
 
 from __future__ import annotations
@@ -58,26 +78,57 @@ POST_T = 0.4
 #: A ball faster than this is a numerical blow-up [m/s].
 MAX_SPEED = 50.0
 
+#: With a situation's solids: how long after T a ball that has left the arm may still be
+#: simulated, a solid being in its way [s].
+CLUTTER_POST_T = 2.5
+#: A ball that touched the arm (or the bowl) within this time before T + POST_T is still the
+#: arm's at T + POST_T: no throw (with solids; without, any ball not clear by then has none) [s].
+HELD_T = 0.1
+#: A ball touching a solid that moves less than this over a chunk of steps is at rest on it [m]
+#: (falling from rest, it would move 3 mm in the shortest chunk).
+REST_MOVE = 1e-4
+#: Clearance beyond contact [m] that the ball's parabola must keep from every solid before the
+#: backend hands its flight to the exact parabola.
+SOLID_MARGIN = 0.002
+#: Clearance [m] of the arm's reference from the solids (beyond contact and what it moves in half
+#: a sample) after which the backend stops watching the arm's contacts (the ideal arm tracks its
+#: reference to < 1e-3 rad, < 1 mm at the tip; the servo arm's error is bounded by the larger one).
+ARM_SOLID_MARGIN = 0.01
+SERVO_ARM_SOLID_MARGIN = 0.05
+
 EXTRA_FIELDS = ("unstable", "track_rms", "track_max", "landing_x_z0", "arm_contact_after_release",
                 "clear_time", "clear_state", "torque_peak", "torque_demand_peak", "saturated_steps",
-                "saturated")
+                "saturated", "arm_obstacle_contacts", "ball_obstacle_contact")
 
 
-@functools.lru_cache(maxsize=8)
-def _cached_model(spec: TaskSpec, model_dir, robot="ideal"):
+@functools.lru_cache(maxsize=16)
+def _cached_model(spec: TaskSpec, model_dir, robot="ideal", situation=None):
     from . import model
 
-    return model.build(spec, model_dir=model_dir, robot=robot)
+    return model.build(spec, situation=situation, model_dir=model_dir, robot=robot)
 
 
-def get_model(spec: TaskSpec = DEFAULT_SPEC, robot: str = "ideal"):
-    """The compiled scene for `spec` and `robot` (models/*.xml for the default spec in a source
-    checkout, else generated in memory: :func:`throwing.model.model_dir_for`)."""
+def clutter_of(situation):
+    """The part of `situation` the backend's scene depends on: a Situation with only its boxes,
+    ceiling and basket (so situations with the same solids share one compiled model), or None
+    where it has no clutter (or is None)."""
+    from .situation import Situation
+
+    s = Situation.of(situation)
+    if s is None or not s.has_clutter:
+        return None
+    return Situation(box=s.box, ceiling_z=s.ceiling_z, basket=s.basket)
+
+
+def get_model(spec: TaskSpec = DEFAULT_SPEC, robot: str = "ideal", situation=None):
+    """The compiled scene for `spec`, `robot` and the solids of `situation` (models/*.xml for the
+    default spec in a source checkout, else generated in memory: :func:`throwing.model.model_dir_for`).
+    Cached per (spec, robot, solids): a search builds its model once."""
     from . import model
 
     model.check_robot(robot)
     d = model.model_dir_for(spec)
-    return _cached_model(spec, None if d is None else str(d), robot)
+    return _cached_model(spec, None if d is None else str(d), robot, clutter_of(situation))
 
 
 def _reference(theta_init, weights, spec, n0, n1, h):
@@ -165,9 +216,41 @@ def may_touch(theta_init, weights, t0: float, ball, spec: TaskSpec = DEFAULT_SPE
     return touch
 
 
+def flight_may_hit(ball, solids, spec: TaskSpec = DEFAULT_SPEC):
+    """Whether free balls (..., 4) = x, z, vx, vz may come within SOLID_MARGIN of any of `solids`
+    [(x0, x1, z0, z1)] on their parabolas down to z = ball_radius (:func:`throwing.geometry.flight_may_touch`,
+    a necessary condition, so False means clear). Returns (...) bool."""
+    shape = ball.shape[:-1]
+    b = ball.reshape(-1, 4)
+    p0, v0 = b[:, :2], b[:, 2:]
+    _, tf = analytic.landing(p0, v0, spec.gravity, spec.ball_radius)
+    hit = np.zeros(len(b), dtype=bool)
+    for box in solids:
+        hit |= geometry.flight_may_touch(p0, v0, tf, box, spec.ball_radius + SOLID_MARGIN, spec.gravity)
+    return hit.reshape(shape)
+
+
+def arm_near_until(theta_init, weights, solids, spec: TaskSpec = DEFAULT_SPEC, margin: float = ARM_SOLID_MARGIN):
+    """The last sample time [s] at which the arm's reference may come within `margin` (plus what
+    its capsules move in half a sample) of any of `solids`, (N,); -1 where it never does.
+
+    The capsules are :func:`throwing.geometry.arm_capsules` (the MJCF's collision geoms) at the
+    spec's sample times t = 0 .. T."""
+    t = spec.times
+    q, qd, _ = kinematics.joint_trajectory(theta_init, weights, spec, t=t)
+    a, b, rad, speed = geometry.arm_capsules(q, qd, spec)
+    need = rad[None, :, None] + margin + 0.5 * spec.dt * speed
+    near = np.zeros((len(theta_init), len(t)), dtype=bool)
+    for box in solids:
+        d = geometry.segment_box_distance(a[:, :, 0], a[:, :, 1], b[:, :, 0], b[:, :, 1], box)
+        near |= (d < need).any(axis=1)
+    last = len(t) - 1 - np.argmax(near[:, ::-1], axis=1)
+    return np.where(near.any(axis=1), t[np.minimum(last + 1, len(t) - 1)], -1.0)
+
+
 def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: bool = False,
              threads: int | None = None, progress: bool = False, robot: str = "ideal",
-             variation=None):
+             variation=None, situation=None):
     """Simulate N motions in MuJoCo.
 
     Args:
@@ -181,6 +264,10 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
             arm, :mod:`throwing.servo`).
         variation: a :class:`throwing.servo.Variation` (every row its own ball, friction,
             start offset and sensor noise; the draws are returned as ``trial_*`` fields) or None.
+        situation: a :class:`throwing.situation.Situation` (or what :meth:`Situation.of` takes) or
+            None. With clutter (boxes, ceiling, basket) its solids are collision geoms of the
+            scene and the ball's flight is simulated as long as one may be in its way (see the
+            module docstring); without clutter it changes nothing.
     Returns:
         dict with the fields of :data:`throwing.analytic.RESULT_FIELDS` (same shapes and
         units; release_index = first sample index k with t_k >= release_time) plus
@@ -189,7 +276,12 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
         mj_warnings (MuJoCo warning counts, summed), mj_steps (steps simulated, total),
         torque_peak / torque_demand_peak (N, 3) [N m] (largest |actuator force| applied /
         asked for by the control law before the torque limit), saturated_steps (N, 3) (steps
-        at the limit), saturated (N, bool).
+        at the limit), saturated (N, bool), arm_obstacle_contacts (N, int: steps of the motion,
+        t <= T, with a contact of the arm with a solid of the situation), ball_obstacle_contact
+        (N, bool: the ball touched a solid or the ceiling in the bowl or before it first touched
+        the floor); both 0 / False without clutter. With clutter and `trajectories`, also
+        ball_path (N, 2, K') the simulated ball centre at t = k dt up to where its flight was
+        handed to the parabola (NaN after; K' covers T + CLUTTER_POST_T).
     """
     import mujoco
     from mujoco import rollout
@@ -199,12 +291,26 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
     n = len(theta_init)
     from . import servo
 
-    M = get_model(spec, robot)
+    M = get_model(spec, robot, situation)
     m = M.model
     h = m.opt.timestep
     g = spec.gravity
     n_max = int(round((spec.duration + POST_T) / h))
     stride = int(round(spec.dt / h))
+    clutter = bool(M.solids)
+    arm_steps = np.zeros(n, dtype=np.int64)
+    ball_hit = np.zeros(n, dtype=bool)
+    if clutter:
+        solids = [box for _, box in M.solids]
+        n_post, n_T = n_max, int(round(spec.duration / h))
+        n_max = int(round((spec.duration + CLUTTER_POST_T) / h))
+        n_held = int(round(HELD_T / h))
+        flying = np.ones(n, dtype=bool)  # the ball's part of the motion goes on
+        arm_end = np.full(n, -1, dtype=np.int64)  # last step whose arm contacts may matter
+        margin = SERVO_ARM_SOLID_MARGIN if robot == "servo" else ARM_SOLID_MARGIN
+        if trajectories:
+            K_path = n_max // stride + 1
+            traj_path = np.full((n, 2, K_path), np.nan)
     threads = (os.cpu_count() or 1) if threads is None else max(1, threads)
     r_clear = clear_radius(spec)
     ia, ib = 1 + M.arm_qpos, 1 + M.ball_qpos
@@ -269,9 +375,16 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
             if trajectories:
                 traj_q[rows, :, 0] = theta_init[rows]
                 traj_ball[rows, :, 0] = state[:, ib]
+            if clutter:
+                until = arm_near_until(theta_init[rows], weights[rows], solids, spec, margin)
+                arm_end[rows] = np.where(until >= 0, np.minimum(np.ceil(until / h - 1e-9), n_T), -1)
+                if trajectories:
+                    traj_path[rows, :, 0] = state[:, ib]
             step = 0  # `state` is at time step * h
             while len(rows) and step < n_max:
                 ms = min(CHUNK, n_max - step)
+                if clutter and step < n_post:  # a chunk ends at T + POST_T (the held balls drop out)
+                    ms = min(ms, n_post - step)
                 qref = _reference(theta_init[rows], weights[rows], spec, step, step + ms, h)
                 if robot == "servo":
                     ctrl = ff_ctrl[[ff_row[int(r)] for r in rows], step:step + ms]
@@ -291,7 +404,10 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
                 # Stability: MuJoCo resets the data (time back to 0) on a bad qacc.
                 bad = ~np.isfinite(st).all(axis=(1, 2))
                 bad |= np.abs(st[:, :, 0] - idx * h).max(axis=1) > h / 2
-                bad |= (np.hypot(st[:, :, vb[0]], st[:, :, vb[1]]) > MAX_SPEED).any(axis=1)
+                fast = np.hypot(st[:, :, vb[0]], st[:, :, vb[1]]) > MAX_SPEED
+                if clutter:  # after its flight, a ball the arm knocks about is no blow-up
+                    fast &= flying[rows][:, None]
+                bad |= fast.any(axis=1)
                 bowl = sd[:, :, M.sensor_bowl] > 0
                 arm = sd[:, :, M.sensor_arm] > 0
                 if step == 0:
@@ -305,12 +421,53 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
                 fin = out_of_reach.any(axis=1)
                 first = np.where(fin, np.argmax(out_of_reach, axis=1), ms - 1)
                 had_bowl = (last_bowl[rows] >= 0) | bowl.any(axis=1)
-                cand = np.where(~fin & ~bad & had_bowl & ~arm[:, -1])[0]
-                if len(cand):
-                    clear = ~may_touch(theta_init[rows[cand]], weights[rows[cand]],
-                                       idx[-1] * h, ball4(st[cand, -1]), spec)
-                    fin[cand[clear]] = True
-                upto = np.where(fin, first, ms)  # samples [0, upto) belong to the motion
+                if not clutter:
+                    cand = np.where(~fin & ~bad & had_bowl & ~arm[:, -1])[0]
+                    if len(cand):
+                        clear = ~may_touch(theta_init[rows[cand]], weights[rows[cand]],
+                                           idx[-1] * h, ball4(st[cand, -1]), spec)
+                        fin[cand[clear]] = True
+                    upto = np.where(fin, first, ms)  # samples [0, upto) belong to the motion
+                    done_j = first + 1  # index into [state, st...] of the state the flight starts from
+                else:
+                    live_r = flying[rows]
+                    b_solid = sd[:, :, M.sensor_ball_solid] > 0
+                    clear_s = ~b_solid & ~flight_may_hit(ball4(st), solids, spec)
+                    landed = (st[:, :, ib[1]] < spec.ball_radius) & ~bowl & ~arm
+                    ev = (out_of_reach & clear_s) | landed
+                    fin = ev.any(axis=1)
+                    first = np.where(fin, np.argmax(ev, axis=1), ms - 1)
+                    on_floor = fin & landed[np.arange(len(rows)), first]
+                    # A landed ball's flight starts from the step before it touched the floor.
+                    done_j = np.where(on_floor, first, first + 1)
+                    cand = np.where(~fin & ~bad & had_bowl & ~arm[:, -1] & clear_s[:, -1] & live_r)[0]
+                    if len(cand):
+                        clear = ~may_touch(theta_init[rows[cand]], weights[rows[cand]],
+                                           idx[-1] * h, ball4(st[cand, -1]), spec)
+                        fin[cand[clear]] = True
+                    fin &= live_r
+                    drop = np.zeros(len(rows), dtype=bool)
+                    if step + ms == n_post:  # still the arm's (or never in the bowl): no throw
+                        held = np.maximum(np.where(bowl.any(axis=1), idx[ms - 1 - np.argmax(bowl[:, ::-1], axis=1)],
+                                                   last_bowl[rows]),
+                                          np.where(arm.any(axis=1), idx[ms - 1 - np.argmax(arm[:, ::-1], axis=1)],
+                                                   last_arm[rows]))
+                        drop = live_r & ~fin & ((held >= n_post - n_held) | ~had_bowl)
+                    # A ball come to rest on a solid (the ball's rolling friction holds it on a box's
+                    # top, even on its edge) stays there: its part ends without a landing.
+                    pos = st[:, :, ib]
+                    still = (np.abs(pos - pos[:, -1:]).max(axis=(1, 2)) < REST_MOVE) & b_solid[:, -1]
+                    drop |= live_r & ~fin & still & ~bowl.any(axis=1) & ~arm.any(axis=1)
+                    upto = np.where(live_r, np.where(fin, first, ms), 0)
+                    jj = np.arange(ms)[None, :]
+                    # A step's sensors report the state it starts from (sd[j]: the state before
+                    # st[j]): the ball's states up to the last one of its part are sd[0 .. upto].
+                    ball_hit[rows] |= (b_solid & (jj <= upto[:, None]) & live_r[:, None]).any(axis=1)
+                    arm_steps[rows] += ((sd[:, :, M.sensor_arm_solid] > 0) & (idx - 1 <= n_T)[None, :]).sum(axis=1)
+                    if trajectories:  # the simulated ball, up to the state its parabola starts from
+                        for j in np.where(idx % stride == 0)[0]:
+                            ok = live_r & (j <= upto)
+                            traj_path[rows[ok], :, idx[j] // stride] = st[ok, j][:, ib]
                 jj = np.arange(ms)[None, :]
                 within = jj < upto[:, None]
                 bowl &= within
@@ -336,7 +493,10 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
                 n_err[rows] += within.sum(axis=1)
                 # Release state: the first step after the last bowl contact, if in this chunk.
                 rel_j = last_bowl[rows] + 1 - (step + 1)
-                r_ = np.where((rel_j >= 0) & (rel_j < ms))[0]
+                r_ok = (rel_j >= 0) & (rel_j < ms)
+                if clutter:
+                    r_ok &= live_r
+                r_ = np.where(r_ok)[0]
                 if len(r_):
                     rel_state[rows[r_]] = ball4(st[r_, rel_j[r_]])
                 if trajectories:
@@ -348,10 +508,14 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
                             traj_ball[rows[live], :, k] = st[live, j][:, ib]
                 f_ = np.where(fin & ~bad)[0]
                 if len(f_):
-                    done_step[rows[f_]] = idx[first[f_]]
-                    done_state[rows[f_]] = ball4(st[f_, first[f_]])
+                    ext = np.concatenate([state[f_, None], st[f_]], axis=1)  # states at step + 0 .. ms
+                    done_step[rows[f_]] = step + done_j[f_]
+                    done_state[rows[f_]] = ball4(ext[np.arange(len(f_)), done_j[f_]])
                 unstable[rows[bad]] = True
                 keep = ~(fin | bad)
+                if clutter:  # rows stay while their ball flies or their arm may still touch a solid
+                    flying[rows] = live_r & ~fin & ~drop
+                    keep = ~bad & (flying[rows] | (idx[-1] < arm_end[rows]))
                 if bar is not None:
                     bar.update(int((~keep).sum()))
                 state = np.ascontiguousarray(st[keep, -1])
@@ -397,6 +561,8 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
         "saturated_steps": sat_steps,
         "saturated": (sat_steps > 0).any(axis=1),
     }
+    out["arm_obstacle_contacts"] = arm_steps
+    out["ball_obstacle_contact"] = ball_hit
     if draws is not None:
         out.update({"trial_" + k: v for k, v in draws.as_dict().items()})
     out["valid"] = analytic.is_valid(out["landing_x"], out["contact_at_start"], within, spec) & ~unstable
@@ -405,6 +571,8 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
     if trajectories:
         out.update(_finish_trajectories(theta_init, weights, spec, out, traj_q, traj_ball,
                                         done_step, done_state, h, stride))
+        if clutter:
+            out["ball_path"] = traj_path
     return out
 
 

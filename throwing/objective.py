@@ -18,7 +18,7 @@ ceiling or a basket adds one hinge term for each, each exactly 0 when that const
   outside the basket's inside.
 
 The flight starts from the release state of whichever backend ran the throw (``sim``) and follows
-the exact parabola to z = 0.
+the exact parabola until the ball touches the floor (its centre at z = ball_radius).
 
 The objective is pure task code (kinematics and a situation), so it lives in the core: the
 search (``search.objective`` re-exports this module), the dataset, the coverage battery and the
@@ -165,7 +165,8 @@ def _ball_terms(tip, release_index, p0, v0, landing_x, situation, spec, screen=T
     zero2 = 0.0 * tip[:, :, 0]
     p0 = xp.where(released[:, None], p0, zero2)
     v0 = xp.where(released[:, None], v0, zero2)
-    vz, z0 = v0[:, 1], xp.maximum(p0[:, 1], 0.0)
+    # The flight ends where the ball touches the floor (its centre at z = ball_radius), as MuJoCo's.
+    vz, z0 = v0[:, 1], xp.maximum(p0[:, 1] - r, 0.0)
     tf = (vz + xp.sqrt(vz * vz + 2.0 * g * z0 + geometry._TINY)) / g
     tf = xp.where(released, tf, 0.0 * tf)
     out = {}
@@ -195,7 +196,7 @@ def _ball_terms(tip, release_index, p0, v0, landing_x, situation, spec, screen=T
             released, xp.relu(apex + r - c), 0.0 * apex)
     if situation.basket is not None:
         lo, hi = geometry.basket_inside(situation.basket, spec)
-        x = xp.where(landing_x == landing_x, landing_x, 0.0 * landing_x)  # no throw: lands at x = 0
+        x = xp.where(landing_x == landing_x, landing_x, 0.0)  # no throw: lands at x = 0 (0 * NaN is NaN)
         out["basket"] = into(geometry.basket_walls(situation.basket, spec)) + xp.relu(lo - x) + xp.relu(x - hi)
     return out
 

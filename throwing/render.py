@@ -40,8 +40,13 @@ GL_HINT = ("install OSMesa (apt-get install libosmesa6) and run with MUJOCO_GL=o
 
 
 # ------------------------------------------------------------------------ trajectories
-def throw_of(theta_init, weights, backend: str, spec: TaskSpec = DEFAULT_SPEC, robot: str = "ideal") -> dict:
+def throw_of(theta_init, weights, backend: str, spec: TaskSpec = DEFAULT_SPEC, robot: str = "ideal",
+             situation=None) -> dict:
     """One motion's trajectory for rendering (arrays for a single throw).
+
+    situation: MuJoCo simulates the throw among its solids (boxes, basket, ceiling: the ball
+    bounces off them; :func:`throwing.mujoco_backend.simulate`); the analytic ball flies its
+    parabola whatever stands in its way.
 
     Returns dict: backend, times (K,), q (3, K), ball (2, K) centre of the ball [m],
     landing_x (float or NaN), release_time, ball_at(t) -> (2,) for any t >= 0 (extends past
@@ -59,7 +64,7 @@ def throw_of(theta_init, weights, backend: str, spec: TaskSpec = DEFAULT_SPEC, r
     elif backend == "mujoco":
         from . import mujoco_backend
 
-        res = mujoco_backend.simulate(th, w, spec, trajectories=True, robot=robot)
+        res = mujoco_backend.simulate(th, w, spec, trajectories=True, robot=robot, situation=situation)
         if res["unstable"][0]:
             raise UserError("this motion drives the MuJoCo model unstable; nothing to render")
         t0 = res["clear_time"][0]
@@ -68,6 +73,9 @@ def throw_of(theta_init, weights, backend: str, spec: TaskSpec = DEFAULT_SPEC, r
     else:
         raise UserError(f"unknown backend '{backend}' (analytic, mujoco or both)")
     times, q, ball = res["times"], res["q"][0], res["ball"][0]
+    # Among solids MuJoCo's ball flies (and bounces) in the simulation until its parabola is clear,
+    # possibly past T: its simulated path up to then.
+    path = res["ball_path"][0] if "ball_path" in res else None
     released = bool(res["released"][0])
     x_land = float(res["landing_x"][0]) if released else float("nan")
     if released:
@@ -81,8 +89,12 @@ def throw_of(theta_init, weights, backend: str, spec: TaskSpec = DEFAULT_SPEC, r
             s = min(t - t0, tf)
             p = np.array([p0[0] + v0[0] * s, p0[1] + v0[1] * s - 0.5 * g * s * s])
         else:
-            k = min(int(round(t / spec.dt)), len(times) - 1)
-            p = ball[:, k].copy()
+            k = int(round(t / spec.dt))
+            if path is not None and k < path.shape[1] and np.isfinite(path[0, k]):
+                p = path[:, k].copy()
+            else:
+                k = min(k, len(times) - 1)
+                p = ball[:, k].copy()
         p[1] = max(p[1], r)  # the analytic mass point lands at z = 0: draw it on the floor
         return p
 
@@ -285,7 +297,8 @@ def render(path_in, out, index: int | None = None, backend: str = "both", near: 
 
     Args: out: FILE.png (snapshot sheet), FILE.mp4 or FILE.gif (real-time video);
     backend: 'analytic', 'mujoco' or 'both' (side by side); situation: optional walls /
-    floor limit (see :class:`throwing.situation.Situation`). Returns a summary dict.
+    floor limit, boxes, basket and ceiling (see :class:`throwing.situation.Situation`), drawn in
+    the scene; MuJoCo's ball collides with the solids. Returns a summary dict.
     """
 
     out = Path(out)
@@ -297,7 +310,7 @@ def render(path_in, out, index: int | None = None, backend: str = "both", near: 
     fileio.check_output(out, inputs=[path_in])
     th, w, index, target = pick_motion(path_in, index, near, spec)
     backends = ["analytic", "mujoco"] if backend == "both" else [backend]
-    throws = [throw_of(th, w, b, spec, robot) for b in backends]
+    throws = [throw_of(th, w, b, spec, robot, situation) for b in backends]
     with Scene(spec, situation, width, height) as sc:
         if ext == ".png":
             panes = [_label(sc.sheet(t, target), [_caption(t, target)]) for t in throws]
@@ -391,9 +404,11 @@ def _write_video(out, frames):
 
 # ------------------------------------------------------------------------ CLI
 def _situation_of(args):
-    """The situation to draw: --situation, else the one a search stored in the file, then any
-    --behind-x-min / --front-x-max / --floor-min-height flags over it (None: nothing to draw)."""
+    """The situation to draw: --situation, else the one a search stored in the file (its walls, floor
+    limit and solids), then any --behind-x-min / --front-x-max / --floor-min-height flags over it
+    (None: nothing to draw)."""
     keys = ("behind_x_min", "front_x_max", "floor_min_height")
+    stored_keys = keys + ("box", "ceiling_z", "basket")
     if args.situation:
         sit = load_situation(args.situation)
     else:
@@ -402,7 +417,8 @@ def _situation_of(args):
         where = f"{args.motions}: the stored situation"
         if stored is not None and not isinstance(stored, dict):
             raise UserError(f"{where} must be a table of keys, got {type(stored).__name__}")
-        sit = from_dict({k: stored[k] for k in keys if stored.get(k) is not None}, where=where) if stored else Situation()
+        sit = (from_dict({k: stored[k] for k in stored_keys if stored.get(k) not in (None, [])}, where=where)
+               if stored else Situation())
     flags = {k: getattr(args, k) for k in keys if getattr(args, k) is not None}
     if flags:  # through from_dict: the same checks as a file (walls crossing, ...)
         d = {k: v for k, v in sit.to_dict().items() if v is not None}
@@ -435,8 +451,9 @@ def add_motion_arguments(p):
 def add_situation_arguments(p):
     """--situation and the wall / floor flags read by :func:`_situation_of` (render and view)."""
     p.add_argument("--situation", metavar="NAME|PATH",
-                   help="draw this situation's walls and floor limit (default: the one stored by "
-                        "'throwing search' in the file, if any)")
+                   help="draw this situation's walls, floor limit, boxes, basket and ceiling (MuJoCo's "
+                        "ball bounces off the solids; default: the one stored by 'throwing search' in the "
+                        "file, if any)")
     p.add_argument("--behind-x-min", type=finite_float, help="draw a wall at this x [m]")
     p.add_argument("--front-x-max", type=finite_float, help="draw a wall at this x [m]")
     p.add_argument("--floor-min-height", type=finite_float, help="draw a floor limit at this height [m]")

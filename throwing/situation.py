@@ -22,7 +22,8 @@ Unknown keys and wrong types are errors naming the key, and so are values that a
 for the task spec (:func:`impossibility`: walls crossing, a wall or a floor the elbow cannot
 clear, speed limits that freeze the arm); such a situation is refused before any search.
 Built-in situations live in ``throwing/situations/*.toml``; the coverage battery's extra ones in
-``throwing/situations/battery/*.toml`` (loaded as ``battery/NAME``). The battery's cells
+``throwing/situations/battery/*.toml`` (loaded as ``battery/NAME``); the clutter battery's in
+``throwing/situations/clutter/*.toml`` (loaded as ``clutter/NAME``). The battery's cells
 (``search.situations.battery_cells``) are (situation, target) for every situation file, built-in
 or battery, with a ``targets`` key.
 """
@@ -47,6 +48,8 @@ NAME_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123
 BUILTIN_DIR = Path(__file__).parent / "situations"
 #: The coverage battery's situations (beside the built-ins), loaded by the name ``battery/NAME``.
 BATTERY_DIR = BUILTIN_DIR / "battery"
+#: The clutter battery's situations (solids, ceilings, baskets), loaded by the name ``clutter/NAME``.
+CLUTTER_DIR = BUILTIN_DIR / "clutter"
 
 
 @dataclass(frozen=True)
@@ -356,10 +359,16 @@ def battery_names() -> list[str]:
     return sorted(f"{BATTERY_DIR.name}/{p.stem}" for p in BATTERY_DIR.glob("*.toml"))
 
 
+def clutter_names() -> list[str]:
+    """The clutter battery's situations as load names, ``clutter/NAME``, sorted."""
+    return sorted(f"{CLUTTER_DIR.name}/{p.stem}" for p in CLUTTER_DIR.glob("*.toml"))
+
+
 def path_of(name_or_path) -> Path:
-    """The TOML file of a built-in name (e.g. 'l1' or 'battery/front_040'), else the path itself."""
+    """The TOML file of a built-in name (e.g. 'l1', 'battery/front_040' or 'clutter/NAME'), else the
+    path itself."""
     s = str(name_or_path)
-    return BUILTIN_DIR / f"{s}.toml" if s in builtin_names() + battery_names() else Path(s)
+    return BUILTIN_DIR / f"{s}.toml" if s in builtin_names() + battery_names() + clutter_names() else Path(s)
 
 
 def load(name_or_path) -> Situation:
@@ -368,7 +377,7 @@ def load(name_or_path) -> Situation:
     path = path_of(s)
     if not path.exists():
         raise UserError(f"situation '{s}' is neither a built-in ({', '.join(builtin_names())}, "
-                        f"battery/NAME) nor a file")
+                        f"battery/NAME, clutter/NAME) nor a file")
     try:
         with open(path, "rb") as f:
             d = tomllib.load(f)

@@ -2,8 +2,8 @@
 
 The replay is :func:`throwing.render.replay`, the same states over time the videos of
 ``throwing render`` draw, played in real time (``--speed`` scales it) in the MJCF scene with the
-situation's walls. Without a display it says so in one line (exit status 2) and points to
-``throwing render``.
+situation's walls and solids (MuJoCo's ball bounces off them). Without a display it says so in
+one line (exit status 2) and points to ``throwing render``.
 
 ``throwing view MOTION.npz [--index I | --near X] [--situation NAME|PATH] [--loop] [--speed 0.5]``
 """
@@ -65,7 +65,7 @@ def view(motions, index=None, near=None, situation=None, backend="mujoco", loop=
     if not has_display():
         raise _no_viewer(motions, "no display to open the viewer on (DISPLAY / WAYLAND_DISPLAY unset)")
     th, w, index, target = render.pick_motion(motions, index, near, spec)
-    throw = render.throw_of(th, w, backend, spec)
+    throw = render.throw_of(th, w, backend, spec, situation=situation)
     states = render.replay(throw)
     M = model.build(spec, situation=situation, model_dir=model.model_dir_for(spec))
     import mujoco

@@ -452,6 +452,14 @@ class CGANGenerator(Generator):
             tt = torch.as_tensor(target, dtype=torch.float32, device=self.device)
             return self.torch_module(zt, tt).cpu().numpy().astype(np.float64)
 
+    def torch_motions(self, z, target):
+        return self.torch_module(z.to(torch_dtype(self)), target.to(torch_dtype(self)))
+
+
+def torch_dtype(gen):
+    """The floating dtype of a generator's torch weights (float32 for every shipped one)."""
+    return next(gen.torch_module.parameters()).dtype
+
 
 def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC) -> CGANGenerator:
     """A :class:`CGANGenerator` from a checked checkpoint dict (see training.generators.load_generator)."""

@@ -376,6 +376,11 @@ class CorrectedGenerator(OnBase):
             tt = torch.as_tensor(np.asarray(target), dtype=torch.float32, device=self.device)
             return self.model.correct(xt, tt).cpu().numpy().astype(np.float64)
 
+    def torch_motions(self, z, target):
+        import torch
+
+        return self.model.correct(self.base.torch_motions(z, target), target.to(torch.float32))
+
 
 def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC) -> CorrectedGenerator:
     """A :class:`CorrectedGenerator` from a checked checkpoint dict (see training.generators.load_generator)."""

@@ -438,8 +438,9 @@ def register(sub):
                    help=f"reference (held-out) dataset (default {DEFAULT_DATA}, from 'make data-heldout')")
     p.add_argument("--n", type=positive_int, default=N_SAMPLES, help=f"generated motions per cell (default {N_SAMPLES})")
     p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
-    p.add_argument("--situations", default=None, metavar="DIR|battery",
-                   help="situation TOML files with a 'targets' key (default: the coverage battery)")
+    p.add_argument("--situations", default=None, metavar="DIR|battery|clutter",
+                   help="situation TOML files with a 'targets' key (default: the coverage battery; "
+                        "clutter: the clutter battery, throwing/situations/clutter)")
     p.add_argument("--targets", type=float, nargs="+", default=None, metavar="D",
                    help="targets [m] for every situation (replace the files' own)")
     p.add_argument("--cells", nargs="+", default=None, metavar="CELL",

@@ -410,6 +410,12 @@ class FlowGenerator(Generator):
                 s = self.model.sample_standardised(e, tt)
             return self.model.to_motion(s).cpu().numpy().astype(np.float64)
 
+    def torch_motions(self, z, target):
+        import torch
+
+        e = base_from_uniform(z.to(torch.float32), self.temperature)
+        return self.model.to_motion(self.model.sample_standardised(e, target.to(torch.float32)))
+
 
 def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC) -> FlowGenerator:
     """A :class:`FlowGenerator` from a checked checkpoint dict (see training.generators.load_generator)."""

@@ -97,6 +97,14 @@ class Generator:
     def refine(self, x, target, steps):
         return refine(x, target, steps, self.spec)
 
+    def torch_motions(self, z, target):
+        """Differentiable motions: z (N, d) torch in [-1, 1], target (N,) torch [m] -> x (N, 33) torch,
+        with gradients d x / d z (gradient-guided latent search, :mod:`search.gradient`). Layers that
+        are not differentiable (exact projections) pass the gradient straight through; the landing
+        refinement (``refine_steps``) is not applied. UserError where a family has none."""
+        raise UserError(f"the {self.family} generator '{self.name}' has no differentiable path "
+                        "(gradient search needs a cwgan-gp, flow, corrected or surrogate generator)")
+
     def __repr__(self):
         return f"<{self.family} generator {self.name} d={self.latent_dim}>"
 

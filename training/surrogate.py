@@ -412,6 +412,18 @@ class SurrogateGenerator(OnBase):
                      s["final_slack"], s["projection_iters"])
         return out.cpu().numpy().astype(np.float64)
 
+    def torch_motions(self, z, target):
+        """The flow's differentiable sample, moved by the layers with the gradient passed straight
+        through them (they are near-identity corrections; the projections have no gradient)."""
+        import torch
+
+        x = self.base.torch_motions(z, target)
+        s = self.settings
+        with torch.no_grad():
+            out = layers(x.detach(), target.to(x.dtype), self.landing, self.project, s["newton_steps"],
+                         s["projection_slack"], s["final_slack"], s["projection_iters"])
+        return x + (out - x).detach()
+
 
 def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC) -> SurrogateGenerator:
     """A :class:`SurrogateGenerator` from a checked checkpoint dict (see training.generators.load_generator)."""

@@ -13,7 +13,7 @@ Observation, reward and info: :mod:`throwing.envs.throw`. Without importing this
 
 from gymnasium.envs.registration import register, registry
 
-from .throw import OBS_FIELDS, TERM_NAMES, ThrowEnv, ThrowVectorEnv, decode_observation, encode  # noqa: F401
+from .throw import OBS_BOXES, OBS_FIELDS, TERM_NAMES, ThrowEnv, ThrowVectorEnv, decode_observation, encode  # noqa: F401
 
 ENV_IDS = ("throwing/Throw-v0", "throwing/ThrowLatent-v0")
 
@@ -22,4 +22,4 @@ for _id, _module, _cls in ((ENV_IDS[0], "throw", "Throw"), (ENV_IDS[1], "latent"
         register(id=_id, entry_point=f"throwing.envs.{_module}:{_cls}Env",
                  vector_entry_point=f"throwing.envs.{_module}:{_cls}VectorEnv", nondeterministic=False)
 
-__all__ = ["ENV_IDS", "OBS_FIELDS", "TERM_NAMES", "ThrowEnv", "ThrowVectorEnv", "decode_observation", "encode"]
+__all__ = ["ENV_IDS", "OBS_BOXES", "OBS_FIELDS", "TERM_NAMES", "ThrowEnv", "ThrowVectorEnv", "decode_observation", "encode"]

@@ -7,20 +7,55 @@ Action: ``Box(-1, 1, (33,), float32)``, mapped affinely onto the motion: the 3 i
 angles onto the joint limits (Table I) and the 30 primitive weights onto the spec's weight range
 (-1 -> lower limit, +1 -> upper limit, 0 -> centre; actions outside the box are clipped).
 
-Observation: ``Box((14,), float32)``, the target and the situation's limits in the order of
-:data:`OBS_FIELDS`. A limit the situation does not have is encoded as ``has_<limit> = 0`` with
-its value slots 0; a present one as ``has_<limit> = 1`` and its value(s) in SI units (m, rad/s).
-:func:`decode_observation` inverts it.
+Observation: ``Box((40,), float32)``, the target and the situation in the order of
+:data:`OBS_FIELDS` (one flat vector, whatever the situation):
 
-Reward: minus the paper's objective of the situation for the motion (:func:`throwing.objective.
-evaluate`, the same function as ``search.objective``), so 0 when every term is 0. The target
-enters it only through the situation's ``landing_tolerance`` term, as in the paper's action-space
-search. ``info``: ``objective``, ``terms`` (each term), ``released``, ``landing_x`` [m] (0 when
-there is no throw: the objective's own convention), ``release_time`` [s] (inf when there is no
-throw), ``valid`` (a valid throw: released, landing in the target range, contact at t = 0, inside
-Table I), ``validity`` (how far from valid, 0 iff valid: what the search adds to rank candidates),
-``solved`` (objective 0 and valid, the search's rule), ``target``, ``situation`` (its name).
-No info value is NaN, so seeded steps compare equal.
+====== =========================================================================================
+index  entries
+====== =========================================================================================
+0      ``target`` [m]
+1      ``joint_angle_weight``
+2-5    ``has_velocity_max``, ``velocity_max_0..2`` [rad/s]
+6-13   (``has_<limit>``, ``<limit>``) for ``floor_min_height``, ``behind_x_min``,
+       ``front_x_max``, ``landing_tolerance`` [m]
+14-33  :data:`OBS_BOXES` = 4 box slots, slot i at 14 + 5 i: ``has_box_i``, ``box_i_x0``,
+       ``box_i_x1``, ``box_i_z0``, ``box_i_z1`` [m] (the situation's ``[[box]]`` in its order)
+34-35  ``has_ceiling``, ``ceiling_z`` [m]
+36-39  ``has_basket``, ``basket_x0``, ``basket_x1``, ``basket_height`` [m]
+====== =========================================================================================
+
+Something the situation does not have (a limit, a box slot beyond its boxes, the ceiling, the
+basket) is encoded as ``has_<...> = 0`` with its value slots 0; a present one as ``has_<...> = 1``
+and its value(s) in SI units (m, rad/s). The bounds of the Box are :data:`VALUE_BOUNDS`; a
+situation outside them, or with more than :data:`OBS_BOXES` boxes (a situation may hold up to
+``throwing.situation.MAX_BOXES``), is refused with a one-line ``UserError``: the observation
+always describes the whole situation, so :func:`decode_observation` inverts it exactly (up to
+float32 rounding) and the reward is a function of the observation and the action.
+
+Observation layouts of ``Throw-v0`` (the id is kept: entries are only ever appended, so the
+indices of an older layout still hold):
+
+- layout 1: 14 entries (indices 0-13), the paper's flat keys;
+- layout 2 (:data:`OBS_LAYOUT`, issue 19): 40 entries, the clutter slots 14-39 appended.
+
+Reward: minus the objective of the situation for the motion (:func:`throwing.objective.
+evaluate`, the same function as ``search.objective``), so 0 when every term is 0: the paper's
+terms plus, for a situation with clutter, the terms ``box``, ``ceiling``, ``ball_box``,
+``ball_ceiling`` and ``basket``, whose ball-flight parts start from the release state of the
+backend that threw (``sim=`` its result). Where the MuJoCo backend simulates a clutter
+situation's solids as geoms and reports contacts, they add the ``contacts`` term, as in the
+search's evaluator. The target enters it only through the situation's ``landing_tolerance``
+term, as in the paper's action-space search. ``info``: ``objective``, ``terms`` (each of
+:data:`TERM_NAMES`, 0 where the situation has no such term), ``released``, ``landing_x`` [m] (0
+when there is no throw: the objective's own convention), ``release_time`` [s] (inf when there is
+no throw), ``valid`` (a valid throw: released, landing in the target range, contact at t = 0,
+inside Table I), ``validity`` (how far from valid, 0 iff valid: what the search adds to rank
+candidates), ``solved`` (objective 0 and valid, the search's rule), ``target``, ``situation``
+(its name). No info value is NaN, so seeded steps compare equal.
+
+Situations with clutter enter like any other: in the constructor's ``situations`` (a reset
+draws uniformly from them) or as ``reset(options={"situation": ...})`` (a name, a TOML path, a
+dict or a :class:`~throwing.situation.Situation`); nothing here generates random clutter.
 
 :class:`ThrowVectorEnv` runs N such environments with one batched backend call per step;
 sub-environment i, seeded with ``seed + i``, gives exactly what ``Throw-v0`` seeded with
@@ -38,53 +73,90 @@ from gymnasium.vector.utils import batch_space
 from .. import objective
 from ..backends import BACKENDS, get_backend
 from ..errors import UserError
-from ..situation import Situation, builtin_names
+from ..situation import Basket, Box, Situation, builtin_names
 from ..spec import DEFAULT_SPEC, TaskSpec
 
+#: Box slots in the observation (a situation with more boxes is refused, see the module docstring).
+OBS_BOXES = 4
+#: The observation layout (the module docstring's history); entries are only ever appended.
+OBS_LAYOUT = 2
+_BOX_COORDS = ("x0", "x1", "z0", "z1")
 #: The observation's entries, in order.
-OBS_FIELDS = ("target", "joint_angle_weight",
-              "has_velocity_max", "velocity_max_0", "velocity_max_1", "velocity_max_2",
-              "has_floor_min_height", "floor_min_height", "has_behind_x_min", "behind_x_min",
-              "has_front_x_max", "front_x_max", "has_landing_tolerance", "landing_tolerance")
+OBS_FIELDS = (("target", "joint_angle_weight",
+               "has_velocity_max", "velocity_max_0", "velocity_max_1", "velocity_max_2",
+               "has_floor_min_height", "floor_min_height", "has_behind_x_min", "behind_x_min",
+               "has_front_x_max", "front_x_max", "has_landing_tolerance", "landing_tolerance")
+              + tuple(f for i in range(OBS_BOXES) for f in (f"has_box_{i}", *(f"box_{i}_{c}" for c in _BOX_COORDS)))
+              + ("has_ceiling", "ceiling_z", "has_basket", "basket_x0", "basket_x1", "basket_height"))
+#: Index of each entry of :data:`OBS_FIELDS`.
+OBS_INDEX = {name: i for i, name in enumerate(OBS_FIELDS)}
 #: The optional scalar limits, each a (has_, value) pair in the observation.
 _SCALAR_LIMITS = ("floor_min_height", "behind_x_min", "front_x_max", "landing_tolerance")
-#: Every objective term, reported in ``info["terms"]`` (0 where the situation has no such term).
-TERM_NAMES = ("joint_angle", "velocity", "floor", "behind", "front", "landing")
+#: Every objective term, reported in ``info["terms"]`` (0 where the situation has no such term):
+#: the paper's, the clutter terms (:data:`throwing.objective.CLUTTER_TERMS`) and ``contacts``
+#: (MuJoCo's count of contacts with a clutter situation's solids, where the backend reports it).
+TERM_NAMES = (("joint_angle", "velocity", "floor", "behind", "front", "landing") + objective.CLUTTER_TERMS
+              + ("contacts",))
 #: Bounds of the observation's value entries (a situation outside them is refused): generous
-#: boxes around the arm's workspace [m], speeds [rad/s] and the joint-angle weight.
+#: boxes around the arm's workspace [m], speeds [rad/s] and the joint-angle weight. ``box``
+#: bounds each box's x0, x1, z0, z1; ``basket`` its x0, x1 and height (the near wall stands in
+#: front of the shoulder); a ceiling lies above the shoulder.
 VALUE_BOUNDS = {"joint_angle_weight": (0.0, 1e3), "velocity_max": (0.0, 100.0), "floor_min_height": (-10.0, 10.0),
-                "behind_x_min": (-10.0, 10.0), "front_x_max": (-10.0, 10.0), "landing_tolerance": (0.0, 10.0)}
+                "behind_x_min": (-10.0, 10.0), "front_x_max": (-10.0, 10.0), "landing_tolerance": (0.0, 10.0),
+                "box": (-10.0, 10.0), "ceiling_z": (0.0, 10.0), "basket": (0.0, 10.0)}
 #: The situations a reset draws from by default.
 DEFAULT_SITUATIONS = tuple(builtin_names())
 
 
 def encode(target, situation) -> np.ndarray:
-    """The observation (14,) float32 of one context: target [m] and a Situation."""
-    return np.concatenate([[float(target)], _situation_row(Situation.of(situation))]).astype(np.float32)
+    """The observation (40,) float32 of one context: target [m] and a Situation."""
+    s = check_bounds(Situation.of(situation))
+    return np.concatenate([[float(target)], _situation_row(s)]).astype(np.float32)
 
 
 def _situation_row(s: Situation) -> np.ndarray:
+    """Entries 1.. of the observation of `s` (checked by :func:`check_bounds`)."""
     row = [s.joint_angle_weight]
     row += [1.0, *s.velocity_max] if s.velocity_max is not None else [0.0, 0.0, 0.0, 0.0]
     for k in _SCALAR_LIMITS:
         v = getattr(s, k)
         row += [0.0, 0.0] if v is None else [1.0, v]
+    for i in range(OBS_BOXES):
+        row += [1.0, *s.box[i].as_tuple()] if i < len(s.box) else [0.0] * 5
+    row += [0.0, 0.0] if s.ceiling_z is None else [1.0, s.ceiling_z]
+    b = s.basket
+    row += [0.0] * 4 if b is None else [1.0, b.x0, b.x1, b.height]
     return np.asarray(row, dtype=np.float64)
 
 
 def decode_observation(obs) -> tuple[float, Situation]:
-    """(target [m], Situation) of one observation (14,); the inverse of :func:`encode`
-    (up to float32 rounding)."""
+    """(target [m], Situation) of one observation (40,); the inverse of :func:`encode`
+    (up to float32 rounding; the name and description are not observed)."""
     o = np.asarray(obs, dtype=np.float64).reshape(-1)
     if o.shape != (len(OBS_FIELDS),):
         raise UserError(f"an observation has {len(OBS_FIELDS)} entries, got {o.shape}")
-    kw = {"joint_angle_weight": float(o[1])}
-    if o[2] > 0.5:
-        kw["velocity_max"] = tuple(float(v) for v in o[3:6])
-    for j, k in enumerate(_SCALAR_LIMITS):
-        if o[6 + 2 * j] > 0.5:
-            kw[k] = float(o[7 + 2 * j])
+    at = OBS_INDEX
+    kw = {"joint_angle_weight": float(o[at["joint_angle_weight"]])}
+    if o[at["has_velocity_max"]] > 0.5:
+        kw["velocity_max"] = tuple(float(o[at[f"velocity_max_{j}"]]) for j in range(3))
+    for k in _SCALAR_LIMITS:
+        if o[at[f"has_{k}"]] > 0.5:
+            kw[k] = float(o[at[k]])
+    kw["box"] = tuple(Box(*(float(o[at[f"box_{i}_{c}"]]) for c in _BOX_COORDS))
+                      for i in range(OBS_BOXES) if o[at[f"has_box_{i}"]] > 0.5)
+    if o[at["has_ceiling"]] > 0.5:
+        kw["ceiling_z"] = float(o[at["ceiling_z"]])
+    if o[at["has_basket"]] > 0.5:
+        kw["basket"] = Basket(*(float(o[at[f"basket_{c}"]]) for c in ("x0", "x1", "height")))
     return float(o[0]), Situation(**kw)
+
+
+def _bound_key(name: str) -> str:
+    """The :data:`VALUE_BOUNDS` key of a value entry of :data:`OBS_FIELDS`."""
+    for prefix in ("velocity_max", "box", "basket"):
+        if name.startswith(prefix + "_"):
+            return prefix
+    return name
 
 
 def observation_space(target_range) -> spaces.Box:
@@ -92,22 +164,41 @@ def observation_space(target_range) -> spaces.Box:
     in :data:`VALUE_BOUNDS`."""
     low, high = [], []
     for name in OBS_FIELDS:
-        key = name.rstrip("_012") if name.startswith("velocity_max") else name
         lo, hi = (target_range if name == "target" else (0.0, 1.0) if name.startswith("has_")
-                  else VALUE_BOUNDS[key])
+                  else VALUE_BOUNDS[_bound_key(name)])
         low.append(lo)
         high.append(hi)
     return spaces.Box(np.array(low, np.float32), np.array(high, np.float32), dtype=np.float32)
 
 
+def _values(s: Situation, key: str) -> tuple:
+    v = getattr(s, key)
+    if v is None:
+        return ()
+    if key == "box":
+        return tuple(x for b in v for x in b.as_tuple())
+    if key == "basket":
+        return (v.x0, v.x1, v.height)
+    return v if isinstance(v, tuple) else (v,)
+
+
 def check_bounds(s: Situation) -> Situation:
-    """`s` if its limits lie inside :data:`VALUE_BOUNDS`; UserError naming the key otherwise."""
+    """`s` if the observation can describe it: at most :data:`OBS_BOXES` boxes and its values
+    inside :data:`VALUE_BOUNDS`; a one-line UserError naming the limit or the key otherwise."""
+    if len(s.box) > OBS_BOXES:
+        raise UserError(f"situation '{s.name}' has {len(s.box)} boxes; Throw-v0's observation holds at most "
+                        f"OBS_BOXES = {OBS_BOXES}")
     for key, (lo, hi) in VALUE_BOUNDS.items():
-        v = getattr(s, key)
-        vals = () if v is None else (v if isinstance(v, tuple) else (v,))
-        if any(not lo <= x <= hi for x in vals):
+        if any(not lo <= x <= hi for x in _values(s, key)):
+            v = getattr(s, key)
+            v = [b.as_tuple() for b in v] if key == "box" else v
             raise UserError(f"situation '{s.name}': {key} = {v} is outside the observation's bounds [{lo}, {hi}]")
     return s
+
+
+def _take(sim: dict, rows, n: int) -> dict:
+    """The rows of a backend's result of n motions (per-motion arrays; totals as they are)."""
+    return {k: v[rows] if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == n else v for k, v in sim.items()}
 
 
 class Task:
@@ -119,6 +210,7 @@ class Task:
             raise UserError(f"unknown backend '{backend}' (choose from {', '.join(BACKENDS)})")
         self.spec, self.backend = spec, backend
         self.simulate = get_backend(backend)
+        self._simulators: dict[int, object] = {}  # table index -> MuJoCo simulate with its solids
         names = DEFAULT_SITUATIONS if situations is None else situations
         if isinstance(names, (str, Situation)):
             names = [names]
@@ -130,7 +222,7 @@ class Task:
             raise UserError("situations must name at least one situation")
         self.n_draw = len(self.table)
         self.target_range = self.check_range(target_range, spec.target_range)
-        self._rows = []  # observation rows (13,) per table entry
+        self._rows = []  # observation rows (39,) per table entry
 
     @staticmethod
     def check_range(r, default):
@@ -165,39 +257,73 @@ class Task:
         return lo + (hi - lo) * u[:, 0], k
 
     def observe(self, targets, ks) -> np.ndarray:
-        """Observations (N, 14) float32."""
+        """Observations (N, 40) float32."""
         while len(self._rows) < len(self.table):
             self._rows.append(_situation_row(self.table[len(self._rows)]))
         rows = np.asarray(self._rows)[np.asarray(ks, dtype=np.int64)]
         return np.concatenate([np.asarray(targets, np.float64).reshape(-1, 1), rows], axis=1).astype(np.float32)
 
-    def evaluate(self, theta_init, weights, targets, ks) -> tuple[np.ndarray, dict]:
-        """Rewards (N,) and info arrays (each (N,); ``terms``: a dict of (N,)) of N motions,
-        simulated in one backend call; the objective once per distinct situation."""
-        n = len(theta_init)
-        sim = self.simulate(theta_init, weights, self.spec)
-        released = np.asarray(sim["released"], dtype=bool) & np.isfinite(sim["landing_x"])
-        landing = np.where(released, sim["landing_x"], np.nan)
-        total = np.empty(n)
-        terms = {k: np.zeros(n) for k in TERM_NAMES}
-        ks = np.asarray(ks, dtype=np.int64)
-        targets = np.asarray(targets, dtype=np.float64)
+    def _groups(self, ks):
+        """(simulate, rows) pairs covering the N motions: one batched call for all of them, except
+        that on MuJoCo each clutter situation is simulated with its solids as geoms
+        (``get_backend(..., situation=)``, as the search does), so in a call of its own."""
+        if self.backend == "analytic" or not any(self.table[k].has_clutter for k in set(ks.tolist())):
+            return [(self.simulate, np.arange(len(ks)))]
+        out, plain = [], np.zeros(len(ks), dtype=bool)
         for k in np.unique(ks):
             rows = np.flatnonzero(ks == k)
-            with np.errstate(invalid="ignore", over="ignore"):
-                tot, tm = objective.evaluate(theta_init[rows], weights[rows], self.table[k], self.spec,
-                                             landing_x=landing[rows], target=targets[rows])
-            total[rows] = tot
-            for name, v in tm.items():
-                terms[name][rows] = v
-        validity = objective.validity_term(sim, landing, self.spec)
-        valid = np.asarray(sim["valid"], dtype=bool)
+            if not self.table[k].has_clutter:
+                plain[rows] = True
+                continue
+            if k not in self._simulators:
+                self._simulators[k] = get_backend(self.backend, situation=self.table[k])
+            out.append((self._simulators[k], rows))
+        if plain.any():
+            out.insert(0, (self.simulate, np.flatnonzero(plain)))
+        return out
+
+    def evaluate(self, theta_init, weights, targets, ks) -> tuple[np.ndarray, dict]:
+        """Rewards (N,) and info arrays (each (N,); ``terms``: a dict of (N,)) of N motions,
+        simulated in one backend call (see :meth:`_groups`); the objective once per distinct
+        situation, its clutter terms from that backend's release states."""
+        n = len(theta_init)
+        ks = np.asarray(ks, dtype=np.int64)
+        targets = np.asarray(targets, dtype=np.float64)
+        total = np.empty(n)
+        terms = {k: np.zeros(n) for k in TERM_NAMES}
+        released, valid = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+        landing, release_time, validity = np.full(n, np.nan), np.full(n, np.inf), np.empty(n)
+        for simulate, rows in self._groups(ks):
+            th, w = theta_init[rows], weights[rows]
+            sim = simulate(th, w, self.spec)
+            rel = np.asarray(sim["released"], dtype=bool) & np.isfinite(sim["landing_x"])
+            land = np.where(rel, sim["landing_x"], np.nan)
+            for k in np.unique(ks[rows]):
+                sub = np.flatnonzero(ks[rows] == k)
+                part = sim if len(sub) == len(rows) else _take(sim, sub, len(rows))
+                # No throw lands at x = 0 (the objective's convention; passed as 0, not NaN, so that
+                # the basket term is finite for it, as the landing term is either way).
+                with np.errstate(invalid="ignore", over="ignore"):
+                    tot, tm = objective.evaluate(th[sub], w[sub], self.table[k], self.spec,
+                                                 landing_x=np.where(rel[sub], land[sub], 0.0),
+                                                 target=targets[rows[sub]], sim=part)
+                if "arm_obstacle_contacts" in part:  # MuJoCo's physical judge, as search.engine.Evaluator
+                    tm["contacts"] = (np.asarray(part["arm_obstacle_contacts"], dtype=float)
+                                      + np.asarray(part["ball_obstacle_contact"], dtype=float))
+                    tot = tot + tm["contacts"]
+                total[rows[sub]] = tot
+                for name, v in tm.items():
+                    terms[name][rows[sub]] = v
+            released[rows], landing[rows] = rel, land
+            release_time[rows] = np.where(rel, np.asarray(sim["release_time"], dtype=np.float64), np.inf)
+            valid[rows] = np.asarray(sim["valid"], dtype=bool)
+            validity[rows] = objective.validity_term(sim, land, self.spec)
         info = {
             "objective": total,
             "terms": terms,
             "released": released,
             "landing_x": np.where(released, landing, 0.0),
-            "release_time": np.where(released, np.asarray(sim["release_time"], dtype=np.float64), np.inf),
+            "release_time": release_time,
             "valid": valid,
             "validity": validity,
             "solved": (total <= 0) & valid,

@@ -1,0 +1,280 @@
+"""The clutter battery (``throwing/situations/clutter/``): witness counts and certificates.
+
+The clutter battery is a second set of cells beside the coverage battery: situations with solids
+(``[[box]]``), ceilings and baskets, some combined with the paper's flat limits. Its cells are read
+with ``--situations clutter`` (:func:`search.situations.resolve_cells`) by ``throwing coverage``,
+``throwing search-battery`` and ``throwing suite``, and a single one loads as ``clutter/NAME``.
+
+- :func:`witness_counts`: per cell, the stored throws that solve it (*witnesses*: a valid throw
+  on the analytic backend with objective exactly 0 for the cell's situation, its landing window
+  included: :func:`search.situations.cell_situation`) and their share: witnesses over the stored
+  throws landing within :data:`search.situations.WINDOW` of the target, or, for a basket cell,
+  over all stored throws.
+- Certificates (:data:`CERTIFICATES`, JSON): for every cell without a witness, a throw (33 numbers)
+  that solves it, found by a search (:func:`certify`); :func:`check_certificate` re-simulates one and
+  recomputes the objective (it trusts no stored flag).
+
+``python -m search.clutter [--data out/data_paper.npz] [--json]`` prints the witness table;
+``python -m search.clutter certify CELL ...`` searches certificates for cells (a few thousand
+evaluations each) and adds them to the certificate file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from throwing import analytic, fileio, geometry
+from throwing.situation import CLUTTER_DIR
+from throwing.spec import DEFAULT_SPEC, TaskSpec
+
+from . import situations
+
+#: The certificate file: a throw that solves each cell the stored throws do not witness.
+CERTIFICATES = CLUTTER_DIR / "certificates.json"
+#: Motions per objective evaluation (bounds the (chunk, 3, K) trajectory arrays).
+CHUNK = 4096
+#: A cell's kind is the part of its situation's name before the first '_'.
+KINDS = {
+    "fence": "a box on the floor between the arm and the target: the ball must clear it",
+    "gap": "a table below and a shelf above, the ball flies through the gap between them",
+    "ceiling": "a low ceiling over the whole scene",
+    "shelf": "a board above the arm",
+    "workspace": "a box inside the arm's workspace",
+    "basket": "two walls: the ball must land between them",
+    "combo": "solids with the paper's flat limits (wall behind, arm range, floor, joint speeds)",
+}
+
+
+def kind_of(situation) -> str:
+    """The kind of a clutter cell: its situation name's prefix (see :data:`KINDS`)."""
+    k = situation.name.split("_", 1)[0]
+    return k if k in KINDS else "other"
+
+
+def clutter_cells(targets=None, cells=None):
+    """[(cell id, Situation, target)] of the clutter battery (:func:`search.situations.resolve_cells`)."""
+    return situations.resolve_cells("clutter", targets, cells)
+
+
+def _solves(theta_init, weights, situation, target, spec: TaskSpec = DEFAULT_SPEC):
+    """(N,) bool: valid on the analytic backend and objective 0 for the cell situation (window included)."""
+    from . import objective
+
+    csit = situations.cell_situation(situation)
+    ok = np.zeros(len(theta_init), dtype=bool)
+    for i in range(0, len(theta_init), CHUNK):
+        th = np.ascontiguousarray(theta_init[i:i + CHUNK], dtype=np.float64)
+        w = np.ascontiguousarray(weights[i:i + CHUNK], dtype=np.float64)
+        sim = analytic.simulate(th, w, spec, threads=1)
+        with np.errstate(invalid="ignore", over="ignore"):
+            total, _ = objective.evaluate(th, w, csit, spec, landing_x=sim["landing_x"], target=target, sim=sim)
+        ok[i:i + CHUNK] = (total == 0) & np.asarray(sim["valid"], dtype=bool)
+    return ok
+
+
+def candidates(landing_x, situation, target, spec: TaskSpec = DEFAULT_SPEC):
+    """Indices of the stored throws whose landing can satisfy the cell's landing window (the
+    others cannot solve it: prefilter on the stored landing, which is the analytic one)."""
+    csit = situations.cell_situation(situation)
+    if csit.basket is not None:
+        lo, hi = geometry.basket_inside(csit.basket, spec)
+        return np.flatnonzero((landing_x >= lo - 1e-9) & (landing_x <= hi + 1e-9))
+    return np.flatnonzero(np.abs(landing_x - target) <= csit.landing_tolerance + 1e-9)
+
+
+def witness_counts(cells, data, spec: TaskSpec = DEFAULT_SPEC) -> list[dict]:
+    """Per cell (cell id, Situation, target): {cell, kind, near, witnesses, share, of}.
+
+    data: (theta_init (N, 3), weights (N, 3, J), landing_x (N,)) of the stored throws. near: the
+    stored throws landing within WINDOW of the target; share = witnesses / near, or for a basket
+    cell witnesses / N (``of`` says which)."""
+    th, w, x = data[:3]
+    rows = []
+    for cid, sit, target in cells:
+        near = int((np.abs(x - target) <= situations.WINDOW + 1e-12).sum())
+        idx = candidates(x, sit, target, spec)
+        k = int(_solves(th[idx], w[idx], sit, target, spec).sum()) if len(idx) else 0
+        basket = sit.basket is not None
+        den = len(x) if basket else near
+        rows.append({"cell": cid, "kind": kind_of(sit), "target": float(target), "near": near, "witnesses": k,
+                     "share": k / den if den else None, "of": "all stored throws" if basket else "near"})
+    return rows
+
+
+def format_table(rows) -> str:
+    lines = ["| cell | kind | stored near throws | witnesses | share |", "|---|---|---:|---:|---:|"]
+    for r in rows:
+        share = "-" if r["share"] is None else f"{100 * r['share']:.3g} %" + (" (of all)" if r["of"] != "near" else "")
+        lines.append(f"| `{r['cell']}` | {r['kind']} | {r['near']:,} | {r['witnesses']:,} | {share} |")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------- certificates
+def load_certificates(path=CERTIFICATES) -> dict:
+    """{cell id: certificate} of the certificate file (theta_init [3], weights [3][J], landing_x, method...)."""
+    d = json.loads(Path(path).read_text())
+    return {c["cell"]: c for c in d["certificates"]}
+
+
+def check_certificate(cert, situation, target, spec: TaskSpec = DEFAULT_SPEC) -> dict:
+    """Re-simulate a certificate on the analytic backend and recompute its objective for the cell
+    situation (window included): {solved, objective, terms, landing_x, valid}."""
+    from . import objective
+
+    th = np.asarray(cert["theta_init"], dtype=np.float64).reshape(1, spec.n_joints)
+    w = np.asarray(cert["weights"], dtype=np.float64).reshape(1, spec.n_joints, spec.n_primitives)
+    sim = analytic.simulate(th, w, spec, threads=1)
+    total, terms = objective.evaluate(th, w, situations.cell_situation(situation), spec,
+                                      landing_x=sim["landing_x"], target=target, sim=sim)
+    valid = bool(sim["valid"][0])
+    return {"solved": bool(total[0] == 0 and valid), "objective": float(total[0]),
+            "terms": {k: float(v[0]) for k, v in terms.items()}, "landing_x": float(sim["landing_x"][0]),
+            "valid": valid}
+
+
+def objective_of(theta_init, weights, situation, target, spec: TaskSpec = DEFAULT_SPEC):
+    """(N,) objective of the cell situation (window included) plus the engine's validity term."""
+    from . import objective
+
+    csit = situations.cell_situation(situation)
+    out = np.empty(len(theta_init))
+    for i in range(0, len(theta_init), CHUNK):
+        th = np.ascontiguousarray(theta_init[i:i + CHUNK], dtype=np.float64)
+        w = np.ascontiguousarray(weights[i:i + CHUNK], dtype=np.float64)
+        sim = analytic.simulate(th, w, spec, threads=1)
+        with np.errstate(invalid="ignore", over="ignore"):
+            total, _ = objective.evaluate(th, w, csit, spec, landing_x=sim["landing_x"], target=target, sim=sim)
+        out[i:i + CHUNK] = total + objective.validity_term(sim, sim["landing_x"], spec)
+    return np.where(np.isnan(out), np.inf, out)
+
+
+#: Stored throws landing within this distance of the target [m] are ranked as certificate starts.
+START_WINDOW = 0.1
+
+
+def nearest_starts(data, situation, target, n, spec: TaskSpec = DEFAULT_SPEC):
+    """The n stored throws landing inside the cell's window (:func:`candidates`; where fewer do,
+    within :data:`START_WINDOW` of the target) with the smallest objective for the cell (clutter
+    terms, window and validity included), best first: (theta_init, weights, objective)."""
+    th, w, x = data[:3]
+    idx = candidates(x, situation, target, spec)
+    if len(idx) < n:
+        idx = np.flatnonzero(np.abs(x - target) <= START_WINDOW)
+    f = objective_of(th[idx], w[idx], situation, target, spec)
+    order = np.argsort(f, kind="stable")[:n]
+    return th[idx[order]], w[idx[order]], f[order]
+
+
+def certify(situation, target, data, starts=8, budget=4000, sigma0=0.05, seed=0, start=None,
+            spec: TaskSpec = DEFAULT_SPEC) -> dict | None:
+    """Action-space CMA-ES (range-scaled, popsize 64, `budget` evaluations per start) on the cell
+    situation, started at each of the `starts` stored throws nearest to solving it
+    (:func:`nearest_starts`), or at the motion `start` (theta_init (1, 3), weights (1, 3, J)), until
+    one run solves it. Returns the certificate dict or None."""
+    from . import engine
+
+    csit = situations.cell_situation(situation)
+    ev = engine.Evaluator(csit, target, "analytic", spec)
+    if start is None:
+        th0, w0, f0 = nearest_starts(data, csit, target, starts, spec)
+        where = "the stored throws nearest to solving the cell (objective {first:.3g} ... {this:.3g})"
+    else:
+        th0, w0 = (np.asarray(a, dtype=np.float64) for a in start)
+        f0 = objective_of(th0, w0, csit, target, spec)
+        where = "the given motion (objective {this:.3g})"
+    spent = 0
+    for k in range(len(th0)):
+        sp = engine.ActionSpace(spec, sigma0=sigma0, start="centre")
+        sp.x0 = sp.encode(th0[k:k + 1], w0[k:k + 1])[0]
+        res = engine.run_search(sp, ev, seed=seed + k, max_evaluations=budget, max_updates=budget)
+        spent += res.evaluations
+        if res.solved:
+            return {"theta_init": res.theta_init[0].tolist(), "weights": res.weights[0].tolist(),
+                    "landing_x": float(res.landing_x), "target": float(target),
+                    "method": f"action-space CMA-ES (range-scaled, sigma {sigma0}, popsize 64, at most {budget} "
+                              f"evaluations a start, seed {seed + k}) from "
+                              + where.format(first=f0[0], this=f0[k]) + f"; start {k + 1} solved it",
+                    "evaluations": int(spent), "starts": k + 1}
+        print(f"  start {k + 1}: objective {f0[k]:.4g} -> {res.objective:.4g} ({res.stop_reason}, "
+              f"{res.evaluations} evaluations)", file=sys.stderr, flush=True)
+    return None
+
+
+def certify_chain(situation, target, data, via=(), sigma_via=0.02, **kw) -> dict | None:
+    """:func:`certify` by continuation: first at the target ``via[0]`` from the stored throws, then
+    at each next target of `via` and finally at `target`, each started from the previous solution
+    (sigma `sigma_via`). Evaluations add up over the chain."""
+    if not via:
+        return certify(situation, target, data, **kw)
+    steps, spent, cert = [], 0, None
+    for k, t in enumerate(list(via) + [target]):
+        args = dict(kw)
+        if cert is not None:
+            args.update(start=(np.asarray([cert["theta_init"]]), np.asarray([cert["weights"]])), sigma0=sigma_via)
+        cert = certify(situation, t, data, **args)
+        if cert is None:
+            return None
+        spent += cert["evaluations"]
+        steps.append(f"target {t:.2f} m: {cert['method']} ({cert['evaluations']} evaluations)")
+    cert.update(method="continuation over the targets " + ", ".join(f"{t:.2f}" for t in list(via) + [target])
+                + " m: " + "; ".join(steps), evaluations=spent)
+    return cert
+
+
+def save_certificates(certs: dict, path=CERTIFICATES):
+    body = {"about": "Throws that solve the clutter cells without a stored witness (out/data_paper.npz): "
+                     "theta_init [rad], weights [rad] (3 x 10), the analytic landing [m] and how each was "
+                     "found. tests/test_clutter_battery.py re-simulates them.",
+            "certificates": [certs[k] | {"cell": k} for k in sorted(certs)]}
+    fileio.save_json(path, body)
+
+
+# ---------------------------------------------------------------------------- command line
+def main(argv=None) -> int:
+    from training.dataset import load_dataset
+
+    p = argparse.ArgumentParser(prog="python -m search.clutter", description=__doc__.split("\n\n")[0])
+    p.add_argument("action", nargs="?", choices=("table", "certify"), default="table")
+    p.add_argument("cells", nargs="*", help="certify: the cells (default: every cell without a witness)")
+    p.add_argument("--data", default="out/data_paper.npz", help="the stored throws (default out/data_paper.npz)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--budget", type=int, default=4000, help="certify: evaluations per start (default 4000)")
+    p.add_argument("--starts", type=int, default=8, help="certify: stored throws to start from (default 8)")
+    p.add_argument("--sigma", type=float, default=0.05, help="certify: CMA-ES step size, of each range (default 0.05)")
+    p.add_argument("--via", type=float, nargs="+", default=(), metavar="D",
+                   help="certify: solve at these targets first, each started from the last solution")
+    args = p.parse_args(argv)
+    th, w, x, _ = load_dataset(args.data)
+    cells = clutter_cells()
+    t0 = time.perf_counter()
+    if args.action == "table":
+        rows = witness_counts(cells, (th, w, x))
+        print(fileio.json_text(rows) if args.json else format_table(rows))
+        print(f"{len(rows)} cells, {sum(r['witnesses'] == 0 for r in rows)} without a witness, "
+              f"{time.perf_counter() - t0:.0f} s", file=sys.stderr)
+        return 0
+    chosen = clutter_cells(cells=args.cells) if args.cells else cells  # an unknown cell: an error
+    if not args.cells:
+        zero = {r["cell"] for r in witness_counts(chosen, (th, w, x)) if r["witnesses"] == 0}
+        chosen = [c for c in chosen if c[0] in zero]
+    certs = load_certificates() if CERTIFICATES.exists() else {}
+    for cid, sit, target in chosen:
+        t1 = time.perf_counter()
+        cert = certify_chain(sit, target, (th, w, x), via=args.via, starts=args.starts, budget=args.budget,
+                             sigma0=args.sigma)
+        print(f"{cid}: {'found, ' + str(cert['evaluations']) + ' evaluations' if cert else 'NOT FOUND'} "
+              f"({time.perf_counter() - t1:.0f} s)", flush=True)
+        if cert is not None:
+            certs[cid] = cert
+    save_certificates(certs)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
