@@ -386,9 +386,10 @@ def flight_apex(p0, v0, flight_time, gravity):
 def flight_box_penetration(p0, v0, flight_time, box, radius, gravity, n_samples=None):
     """Sum of the ball's penetration into `box` over its flight sampled every :data:`FLIGHT_DT` (from
     where its x first comes within `radius` of the box to where it leaves, and at that end), (N,)
-    [m]. At a sample where the ball touches the box (relu(radius - signed distance) > 0) it counts
-    that depth plus the height it lacks to pass over the box (or, for a box off the floor, to pass
-    under it, whichever is less); elsewhere 0. Exactly 0 where the flight is clear.
+    [m]. At a sample where the ball touches the box by a depth p = relu(radius - signed distance) > 0
+    it counts p plus min(p / radius, 1) times the height it lacks to pass over the box (or, for a box
+    off the floor, to pass under it, whichever is less); elsewhere 0. Exactly 0 where the flight is
+    clear, and continuous.
 
     Args: p0, v0: (N, 2) release position and velocity; flight_time (N,) [s] (NaN or <= 0: no
     flight); box (x0, x1, z0, z1); n_samples: the number of samples per throw (default: enough
@@ -426,7 +427,8 @@ def flight_box_penetration(p0, v0, flight_time, box, radius, gravity, n_samples=
     # face, which for a thin fence is a side face, and moving sideways does not clear a fence.
     over = xp.relu(z1 + radius - pz)
     escape = over if z0 <= 0 else xp.minimum(over, xp.relu(pz - (z0 - radius)))
-    pen = xp.where(pen > 0, pen + escape, 0.0 * pen)
+    # (weighted by the depth up to a radius, so that the term stays continuous where contact begins)
+    pen = pen + escape * xp.minimum(pen / radius, 1.0)
     return xp.where(keep, pen, 0.0 * pen).sum(1)
 
 
