@@ -14,7 +14,7 @@ export MUJOCO_GL ?= osmesa
 
 STAMP := $(VENV)/.installed
 
-.PHONY: install sysdeps test demo robot-experiments data data-paper data-heldout coverage primitives train train-diverse train-flow train-flow-corrected train-flow-surrogate evaluate search suite suite-mujoco compare render bench report reproduce sweep model clean help
+.PHONY: install sysdeps test demo robot-experiments data data-paper data-heldout coverage primitives train train-diverse train-flow train-flow-corrected train-flow-surrogate evaluate search suite suite-mujoco suite-clutter suite-clutter-mujoco clutter-table compare render bench report reproduce sweep model clean help
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | column -t -s "$$(printf '\t')"
@@ -35,8 +35,11 @@ sysdeps:  ## install libosmesa6 (off-screen rendering) where missing
 
 install: $(STAMP) sysdeps  ## create .venv and install the project, torch and libosmesa6
 
+# Test processes (pytest-xdist; each test file stays on one process). TEST_WORKERS=0 runs serially.
+TEST_WORKERS ?= 2
+
 test: install  ## run the test suite
-	$(PY) -m pytest
+	$(PY) -m pytest $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
 
 data: install  ## the default training dataset (60,000 levelled motions) -> out/data.npz
 	@mkdir -p $(OUT)
@@ -173,6 +176,24 @@ suite-mujoco: install $(OUT)/data.npz  ## the same with MuJoCo in the loop, 3 se
 	$(THROWING) suite --seeds $(SUITE_MUJOCO_SEEDS) --backend mujoco --data $(SUITE_DATA) --out-dir $(OUT)/suite-mujoco \
 	  --report reports/SUITE_mujoco.md $(SUITE_ARGS)
 
+# The clutter battery (throwing/situations/clutter): the methods that the suite compares there.
+CLUTTER_METHODS ?= latent-{default} latent-{default}-refine3 gradient-{default} random-{default} action-centre \
+  action-ipop dataset-refine3 dataset-cma
+CLUTTER_MUJOCO_METHODS ?= latent-{default} gradient-{default} action-centre dataset-cma
+
+suite-clutter: install $(OUT)/data_paper.npz  ## the search methods on the clutter battery, 20 seeds, analytic (resumable) -> reports/SUITE_clutter.md
+	$(THROWING) suite --situations clutter --seeds $(SUITE_SEEDS) --backend analytic --data $(OUT)/data_paper.npz \
+	  --generators $(DEFAULT_GENERATOR) --methods $(CLUTTER_METHODS) --out-dir $(OUT)/suite-clutter \
+	  --report reports/SUITE_clutter.md --figures figures/suite-clutter-analytic $(SUITE_ARGS)
+
+suite-clutter-mujoco: install $(OUT)/data_paper.npz  ## the same with MuJoCo (solids as geoms) in the loop, 3 seeds (resumable) -> reports/SUITE_clutter_mujoco.md
+	$(THROWING) suite --situations clutter --seeds $(SUITE_MUJOCO_SEEDS) --backend mujoco --data $(OUT)/data_paper.npz \
+	  --generators $(DEFAULT_GENERATOR) --methods $(CLUTTER_MUJOCO_METHODS) --out-dir $(OUT)/suite-clutter-mujoco \
+	  --report reports/SUITE_clutter_mujoco.md --figures figures/suite-clutter-mujoco $(SUITE_ARGS)
+
+clutter-table: install $(OUT)/data_paper.npz  ## witness counts of the clutter battery's cells on the stored throws (docs/clutter.md)
+	$(PY) -m search.clutter table --data $(OUT)/data_paper.npz
+
 # The shipped generators present (training.generators.shipped_names), for the batteries of `report`.
 SHIPPED_NAMES = $$($(PY) -c "from training.generators import shipped_names; print(' '.join(shipped_names()))")
 DEFAULT_GENERATOR = $(shell $(PY) -c "from training.generators import DEFAULT_NAME; print(DEFAULT_NAME)" 2>/dev/null)
@@ -194,6 +215,11 @@ report: install $(OUT)/data.npz $(OUT)/data_heldout.npz  ## quick reproduction r
 	for g in $(SHIPPED_NAMES); do \
 	  $(THROWING) search-battery --checkpoint $$g --seeds 20 --quiet --out $(R)/search_battery/$$g.json || { rc=$$?; [ $$rc -eq 1 ] || exit $$rc; }; \
 	done
+	@# the clutter battery's suites where they were run (make suite-clutter / suite-clutter-mujoco: about an hour)
+	@for d in suite-clutter suite-clutter-mujoco; do \
+	  if [ -f $(OUT)/$$d/suite.json ]; then mkdir -p $(R)/$$d && cp $(OUT)/$$d/suite.json $(R)/$$d/; fi; done
+	$(PY) -m search.clutter render --out-dir $(R)/clutter-figures \
+	  $$(test -d $(OUT)/suite-clutter/runs && echo --runs $(OUT)/suite-clutter/runs --methods gradient-$(DEFAULT_GENERATOR))
 	$(THROWING) report --inputs $(R) --out reports/REPORT.md --data $(OUT)/data.npz \
 	  $$(test -f $(OUT)/data_paper.npz && echo --data-paper $(OUT)/data_paper.npz)
 

@@ -131,20 +131,12 @@ def cmd_search(args):
     elif args.checkpoint is not None:
         raise UserError("--checkpoint applies to --space latent only")
     progress = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
-    if args.method == "gradient":
-        from . import gradient
-
-        target = engine.check_target(args.target, "latent", gen)
-        ev = engine.Evaluator(situation, target, args.backend, robot=args.robot)
-        res = gradient.gradient_search(gen, ev, seed=args.seed,
-                                       max_evaluations=args.max_evaluations or args.max_updates * args.popsize,
-                                       progress=progress)
-    else:
-        res, _ = engine.search(situation, args.target, space=args.space, backend=args.backend, seed=args.seed,
-                               max_updates=args.max_updates, popsize=args.popsize, generator=gen,
-                               max_evaluations=args.max_evaluations, restarts=args.restarts,
-                               require_valid=not args.no_require_valid, action_start=args.action_start,
-                               action_sigma0=args.action_sigma, progress=progress, robot=args.robot)
+    res, _ = engine.search(situation, args.target, space=args.space, backend=args.backend, seed=args.seed,
+                           max_updates=args.max_updates, popsize=args.popsize, generator=gen,
+                           max_evaluations=args.max_evaluations, restarts=args.restarts,
+                           require_valid=not args.no_require_valid, action_start=args.action_start,
+                           action_sigma0=args.action_sigma, progress=progress, robot=args.robot,
+                           method=args.method)
     other = (engine.other_backend_landing(res.theta_init, res.weights, args.backend, robot=args.robot,
                                           situation=situation, with_contacts=True)
              if not args.no_verify

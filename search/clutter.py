@@ -236,11 +236,51 @@ def save_certificates(certs: dict, path=CERTIFICATES):
 
 
 # ---------------------------------------------------------------------------- command line
+def render_figures(out_dir, runs_dir=None, methods=None, backend="both") -> list[str]:
+    """Pictures of throws in clutter, each drawn on both backends (MuJoCo with the solids as geoms):
+    the certificate of every cell without a witness, and (with `runs_dir`, a suite's ``runs/``
+    folder) the first solved seed of each of `methods` on those cells. Returns the PNG paths."""
+    import tempfile
+
+    from throwing import render
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    certs = load_certificates()
+    cells = {cid: (sit, t) for cid, sit, t in clutter_cells()}
+    shots = [(cid, "certificate", np.asarray(c["theta_init"] + sum(c["weights"], []), dtype=np.float64))
+             for cid, c in sorted(certs.items()) if cid in cells]
+    for m in methods or ():
+        for cid in sorted(certs):
+            for f in sorted((Path(runs_dir) / m / cid).glob("*.json"), key=lambda p: int(p.stem))[:100]:
+                r = json.loads(f.read_text())
+                if r.get("solved"):
+                    shots.append((cid, f"{m} seed {r['seed']}", np.asarray(r["motion"], dtype=np.float64)))
+                    break
+    paths = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for cid, what, x in shots:
+            sit, target = cells[cid]
+            th, w = fileio.unflatten(x[None])
+            npz = Path(tmp) / "m.npz"
+            fileio.save_npz(npz, meta={"situation": sit.to_dict(), "target": target},
+                            theta_init=np.ascontiguousarray(th), weights=np.ascontiguousarray(w),
+                            target=np.array([target]))
+            name = f"{cid.replace('@', '_at_')}_{what.split()[0]}.png"
+            render.render(npz, out_dir / name, backend=backend, situation=situations.cell_situation(sit))
+            paths.append(str(out_dir / name))
+            print(f"{cid} ({what}) -> {out_dir / name}", flush=True)
+    return paths
+
+
 def main(argv=None) -> int:
     from training.dataset import load_dataset
 
     p = argparse.ArgumentParser(prog="python -m search.clutter", description=__doc__.split("\n\n")[0])
-    p.add_argument("action", nargs="?", choices=("table", "certify"), default="table")
+    p.add_argument("action", nargs="?", choices=("table", "certify", "render"), default="table")
+    p.add_argument("--out-dir", default="reports/figures/clutter", help="render: the PNG folder")
+    p.add_argument("--runs", default=None, help="render: a suite's runs/ folder (also draw its found throws)")
+    p.add_argument("--methods", nargs="*", default=(), help="render: the suite methods whose throws to draw")
     p.add_argument("cells", nargs="*", help="certify: the cells (default: every cell without a witness)")
     p.add_argument("--data", default="out/data_paper.npz", help="the stored throws (default out/data_paper.npz)")
     p.add_argument("--json", action="store_true", help="print JSON")
@@ -250,6 +290,9 @@ def main(argv=None) -> int:
     p.add_argument("--via", type=float, nargs="+", default=(), metavar="D",
                    help="certify: solve at these targets first, each started from the last solution")
     args = p.parse_args(argv)
+    if args.action == "render":
+        render_figures(args.out_dir, args.runs, args.methods)
+        return 0
     th, w, x, _ = load_dataset(args.data)
     cells = clutter_cells()
     t0 = time.perf_counter()

@@ -353,9 +353,15 @@ def check_target(target, space_name, generator=None, spec: TaskSpec = DEFAULT_SP
 def search(situation: Situation, target, space="latent", backend="analytic", seed=0,
            max_updates=MAX_UPDATES, popsize=POPSIZE, generator=None, checkpoint=None,
            max_evaluations=None, restarts=0, require_valid=True, action_sigma0=None,
-           action_start="centre", progress=None, spec: TaskSpec = DEFAULT_SPEC, robot="ideal"):
+           action_start="centre", progress=None, spec: TaskSpec = DEFAULT_SPEC, robot="ideal", method="cma"):
     """One search; returns (SearchResult, space object). Loads the generator if needed.
-    robot: the MuJoCo robot ('ideal' or 'servo') where backend is 'mujoco'."""
+    robot: the MuJoCo robot ('ideal' or 'servo') where backend is 'mujoco'. method: 'cma' (CMA-ES, the
+    paper) or 'gradient' (gradient-guided latent search, :mod:`search.gradient`; latent space only, its
+    budget max_evaluations or max_updates x popsize)."""
+    if method not in ("cma", "gradient"):
+        raise UserError(f"unknown method '{method}' (choose cma or gradient)")
+    if method == "gradient" and space != "latent":
+        raise UserError("method 'gradient' moves latent points: it needs space 'latent'")
     if space == "latent":
         if generator is None:
             from training.generators import load_generator
@@ -369,6 +375,11 @@ def search(situation: Situation, target, space="latent", backend="analytic", see
     else:
         raise UserError(f"unknown search space '{space}' (choose latent or action)")
     ev = Evaluator(situation, target, backend, spec, robot)
+    if method == "gradient":
+        from .gradient import gradient_search
+
+        budget = int(max_evaluations) if max_evaluations is not None else int(max_updates) * int(popsize)
+        return gradient_search(sp.generator, ev, seed=seed, max_evaluations=budget, progress=progress, spec=spec), sp
     res = run_search(sp, ev, seed=seed, max_updates=max_updates, popsize=popsize,
                      max_evaluations=max_evaluations, restarts=restarts, require_valid=require_valid,
                      progress=progress)

@@ -109,13 +109,17 @@ def gradient_search(generator, evaluator: Evaluator, seed: int = 0, max_evaluati
     hist = {k: [] for k in ("best", "best_fitness", "median", "best_so_far", "evaluations")}
     best = {"fit": np.inf}
 
-    def judge(y, dx=None):
+    def judge(y, x=None):
+        """The backend's verdict on the candidates at y: their motions x (N, 33) where the descent has
+        them already (the torch forward's value: the generator's output plus the residual), else
+        generated."""
         z = np.tanh(y)
-        th, w = generator.generate(z, np.full(len(z), target))
-        if dx is not None:
-            from throwing.fileio import flatten, unflatten
+        if x is None:
+            th, w = generator.generate(z, np.full(len(z), target))
+        else:
+            from throwing.fileio import unflatten
 
-            th, w = (np.ascontiguousarray(a) for a in unflatten(flatten(th, w) + dx, spec))
+            th, w = (np.ascontiguousarray(a) for a in unflatten(np.asarray(x, dtype=np.float64), spec))
         f, terms, landing, valid, vterm = evaluator(th, w)
         return z, th, w, f, terms, landing, valid, _fitness(f, vterm)
 
@@ -168,7 +172,7 @@ def gradient_search(generator, evaluator: Evaluator, seed: int = 0, max_evaluati
             val = sim.validity_penalty(out, VALIDITY_SLACK) + torch.relu(lo - landing_t) + torch.relu(landing_t - hi)
             loss = sum(v * (LANDING_WEIGHT if k == "landing" else 1.0) for k, v in tm.items()) + VALIDITY_WEIGHT * val
         yn = y.detach().numpy().astype(np.float64)
-        z, th, w, f, terms, landing, valid, fit = judge(yn, delta.detach().numpy())
+        z, th, w, f, terms, landing, valid, fit = judge(yn, x.detach().numpy())
         evaluations += step_cost * popsize
         steps += 1
         if fit.min() < best["fit"]:

@@ -35,6 +35,7 @@ import numpy as np
 
 from throwing import fileio
 from throwing.errors import UserError, seed_arg
+from throwing.spec import DEFAULT_SPEC
 
 from . import engine, situations
 from .situations import cell_situation, resolve_cells  # noqa: F401 (resolve_cells: re-exported)
@@ -176,6 +177,28 @@ def dataset_candidates(path, situation, target, n):
     th, w, x = _dataset(path)
     order = rank_dataset(th, w, x, situation, target)[0][:n]
     return fileio.flatten(th[order], w[order])
+
+
+def _ranked_candidates(out_dir, data, situation, target, n):
+    """:func:`dataset_candidates`, kept in OUT_DIR/ranking/ for the next invocation (ranking a cell
+    with solids evaluates every stored throw: tens of seconds). Keyed by the dataset file (path, size,
+    modification time), the cell's situation and target and n; a damaged or foreign file is redone."""
+    st = Path(data).stat()
+    key = json.dumps({"data": str(Path(data).resolve()), "size": st.st_size, "mtime": st.st_mtime_ns,
+                      "situation": situation.to_dict(), "target": float(target), "n": int(n), "format": RUN_FORMAT},
+                     sort_keys=True)
+    path = Path(out_dir) / "ranking" / f"{hashlib.sha256(key.encode()).hexdigest()[:24]}.npz"
+    if path.is_file():
+        try:
+            got = fileio.load_npz(path, "ranking cache")
+            if got["meta"].get("key") == key and got["candidates"].shape[1:] == (DEFAULT_SPEC.motion_dim,):
+                return np.asarray(got["candidates"], dtype=np.float64)
+        except (UserError, KeyError, AttributeError, ValueError):
+            pass
+    out = dataset_candidates(data, situation, target, n)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fileio.save_npz(path, meta={"key": key}, candidates=out)
+    return out
 
 
 def run_one(task: dict) -> dict:
@@ -364,7 +387,7 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
     ranking = progress_bar(total=len([c for c in cells if c[0] in need]), desc="ranking the dataset per cell",
                            unit="cell", quiet=not progress or not need)
     for cid, sit, target in [c for c in cells if c[0] in need]:
-        cands[cid] = dataset_candidates(data, cell_situation(sit), target, need[cid])
+        cands[cid] = _ranked_candidates(out_dir, data, cell_situation(sit), target, need[cid])
         ranking.update(1)
     ranking.close()
     for t in todo:

@@ -182,6 +182,23 @@ def _row(method, cid, rs, cell):
             "dataset_distance_median": _q([r["dataset_distance"] for r in solved], 50)}
 
 
+def _ert(rows):
+    """ERT pooled over cell rows: every evaluation they spent / every run they solved (None: none)."""
+    solved = sum(r["solved"] for r in rows)
+    return sum(r["evaluations_spent"] for r in rows) / solved if solved else None
+
+
+def ert_split_table(result) -> list[str]:
+    """ERT per method over the witnessed cells, the cells no stored throw solves, and all cells."""
+    lines = ["| method | solved, all cells | ERT all cells | solved, witnessed | ERT witnessed | "
+             "solved, no witness | ERT no witness |", "|---|---|---|---|---|---|---|"]
+    for name, t in result["totals"].items():
+        lines.append(f"| `{name}` | {t['solved_all']}/{t['runs_all']} | {_f(t['ert_all'])} | "
+                     f"{t['witnessed_solved']}/{t['witnessed_runs']} | {_f(t['ert_witnessed'])} | "
+                     f"{t['no_witness_solved']}/{t['no_witness_runs']} | {_f(t['ert_no_witness'])} |")
+    return lines
+
+
 def _totals(m, rows, runs, cell_info):
     feas = [r for r in rows if r["feasible"]]
     rs = [r for r in runs if r["method"] == m.name and cell_info[r["cell"]]["feasible"]]
@@ -190,7 +207,11 @@ def _totals(m, rows, runs, cell_info):
             "witnessed_cells_all_solved": sum(r["solved"] == r["runs"] for r in feas),
             "witnessed_runs": len(rs), "witnessed_solved": len(solved),
             "no_witness_solved": sum(r["solved"] for r in rows if not r["feasible"]),
+            "no_witness_runs": sum(r["runs"] for r in rows if not r["feasible"]),
             "ert_witnessed": (sum(r["evaluations"] for r in rs) / len(solved)) if solved else None,
+            "ert_no_witness": _ert([r for r in rows if not r["feasible"]]),
+            "ert_all": _ert(rows),
+            "runs_all": sum(r["runs"] for r in rows), "solved_all": sum(r["solved"] for r in rows),
             "evaluations_median": _q([r["evaluations"] for r in solved], 50),
             "seconds_median": _q([r["seconds"] for r in rs], 50),
             "landing_error_cm_median": _q([r["landing_error_cm"] for r in solved], 50),
@@ -388,6 +409,8 @@ def write_markdown(result, runs, cells, report, figures=None):
           "## Methods", "", "| method | what it does |", "|---|---|"]
     md += [f"| `{k}` | {v} |" for k, v in result["methods"].items()]
     md += ["", "## All cells", "", *totals_table(result), "",
+           "ERT pooled over the witnessed cells, over the cells that no stored throw solves, and over all "
+           "cells (every evaluation spent / every run solved):", "", *ert_split_table(result), "",
            "![Runtime distribution](" + str(fig_rel / "ecdf.png") + ")", "",
            "*The share of runs on witnessed cells solved within x simulated motions (COCO's runtime distribution).*",
            "", "![Solved share by cell](" + str(fig_rel / "heatmap.png") + ")", ""]

@@ -190,7 +190,7 @@ def test_analytic_clutter_terms_agree_with_mujoco_contacts(throws):
           f"{alike.sum()} throws whose landings agree within 2 cm without the fence")
     assert 0.3 < (~clear_mujoco).mean() < 0.95  # the fence is in the way of some throws, not all
     assert agree[alike].mean() >= 0.95
-    assert agree.mean() >= 0.93  # measured 93.5-97.5 % over 200-throw samples, 95.7 % over 2,000
+    assert agree.mean() >= 0.95  # the bar; measured 96.5 % (the flight ends where the ball touches the floor)
 
 
 # ------------------------------------------------------------------ verification

@@ -250,3 +250,21 @@ def test_paper_preset_feeds_the_report(cli, tmp_path, dataset):
     text = (tmp_path / "R.md").read_text()
     assert "| latent vs action space on `compare` (1 seeds, 512 simulated motions each) | 5/5 vs 0/5 solved" in text
     assert "`latent-flow`: " in text and "**compare@1.00**" in text
+
+
+def test_the_ranking_is_kept_for_the_next_invocation(tmp_path, dataset, monkeypatch):
+    from search import suite
+    from throwing import situation as S
+
+    sit = suite.cell_situation(S.from_dict({"name": "fence", "box": [{"x": [0.85, 0.9], "z": [0, 0.75]}]}))
+    first = suite._ranked_candidates(tmp_path, dataset, sit, 1.0, 5)
+    assert first.shape == (5, 33) and len(list((tmp_path / "ranking").glob("*.npz"))) == 1
+
+    def boom(*a, **k):
+        raise AssertionError("ranked again")
+
+    monkeypatch.setattr(suite, "dataset_candidates", boom)
+    np.testing.assert_array_equal(suite._ranked_candidates(tmp_path, dataset, sit, 1.0, 5), first)
+    (next((tmp_path / "ranking").glob("*.npz"))).write_bytes(b"garbage")  # a damaged cache is redone
+    monkeypatch.undo()
+    np.testing.assert_array_equal(suite._ranked_candidates(tmp_path, dataset, sit, 1.0, 5), first)

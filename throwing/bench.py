@@ -54,6 +54,34 @@ def bench_analytic(n=100_000, n_naive=300):
             "baseline_name": "per-motion Python loop", "goal": 200_000, "n": n}
 
 
+#: The clutter row's 4-box situation: a fence, a table, a shelf and a box in the arm's workspace.
+CLUTTER_BOXES = ({"x": [0.85, 0.90], "z": [0.0, 0.75]}, {"x": [0.55, 0.95], "z": [0.0, 0.35]},
+                 {"x": [0.55, 0.95], "z": [1.45, 2.0]}, {"x": [0.30, 0.45], "z": [0.20, 0.40]})
+
+
+def bench_clutter(quick=False):
+    """The search's evaluation (analytic simulate + the objective) of valid throws for a situation with
+    4 boxes beside the same for the paper's l1 (flat keys only): the flight check must not dominate
+    (goal: at least half the plain rate)."""
+    from . import objective, situation
+
+    n = 5_000 if quick else 20_000
+    th, w = _candidates(n * 70, DEFAULT_SPEC.weight_range, seed=1)
+    v = analytic.simulate(th, w)["valid"]
+    th, w = th[v][:n], w[v][:n]
+    plain = situation.load("l1")
+    boxes = situation.from_dict({**{k: v for k, v in plain.to_toml_dict().items() if k != "name"},
+                                 "name": "four_boxes", "box": list(CLUTTER_BOXES)})
+
+    def evaluate(sit):
+        sim = analytic.simulate(th, w)
+        objective.evaluate(th, w, sit, landing_x=sim["landing_x"], target=1.0, sim=sim)
+
+    return {"name": "evaluate, 4 boxes vs l1", "unit": "motions/s", "rate": _rate(lambda: evaluate(boxes), len(th)),
+            "baseline": _rate(lambda: evaluate(plain), len(th)), "baseline_name": "the same for l1 (no solids)",
+            "goal_ratio": 0.5, "n": len(th)}
+
+
 def bench_screen(n_chunks=None, workers=None):
     """Dataset screening with the generator's own worker pool, and valid motions/s per recipe."""
     import multiprocessing as mp
@@ -143,7 +171,7 @@ EXTRA = {
 
 
 def run(quick=False):
-    rows = [bench_analytic(n=20_000 if quick else 100_000, n_naive=100 if quick else 300)]
+    rows = [bench_analytic(n=20_000 if quick else 100_000, n_naive=100 if quick else 300), bench_clutter(quick)]
     rows += bench_screen(n_chunks=2 if quick else None)
     for name, target in EXTRA.items():
         mod, fn = target.split(":")
@@ -159,6 +187,8 @@ def run(quick=False):
             r["ratio"] = r["rate"] / r["baseline"]
         if r.get("goal"):
             r["meets_goal"] = bool(r["rate"] >= r["goal"])
+        if r.get("goal_ratio"):
+            r["meets_goal"] = bool(r["ratio"] >= r["goal_ratio"])
     return {"machine": {"cpus": os.cpu_count()}, "quick": quick, "rows": rows}
 
 
@@ -172,8 +202,8 @@ def format_table(result) -> str:
         if "error" in r:
             lines.append(f"{r['name']:<34} skipped: {r['error']}")
             continue
-        goal = f"{r['goal']:,.0f}" if r.get("goal") else "-"
-        mark = "" if r.get("goal") is None else (" ok" if r["meets_goal"] else " MISSED")
+        goal = f"{r['goal']:,.0f}" if r.get("goal") else (f"{r['goal_ratio']:g}x" if r.get("goal_ratio") else "-")
+        mark = "" if "meets_goal" not in r else (" ok" if r["meets_goal"] else " MISSED")
         lines.append(f"{r['name']:<34} {_num(r['rate']):>14} {_num(r['baseline']):>12} "
                      f"{r.get('ratio', float('nan')):>7.1f}x {goal:>10}{mark}  {r['unit']} / {r['baseline_name']}")
     return "\n".join(lines)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import signal
 import sys
 
@@ -168,21 +169,32 @@ def main(argv=None):
     import threading
 
     main_thread = threading.current_thread() is threading.main_thread()
-    old = signal.signal(signal.SIGTERM, _sigterm) if main_thread else None
+    # SIGTERM and SIGHUP (a closed terminal) clean up like Ctrl-C: progress saved, no partial file
+    hangups = [sig for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)) if sig is not None]
+    old = {sig: signal.signal(sig, _sigterm) for sig in hangups} if main_thread else {}
     try:
         import numpy as np
 
         with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
-            return args.func(args) or 0
+            rc = args.func(args) or 0
+        sys.stdout.flush()  # a closed pipe shows here, inside the handler below, not at exit
+        return rc
     except UserError as e:
         print(f"throwing {args.command}: error: {e}", file=sys.stderr)
         return e.exit_code
     except KeyboardInterrupt:
         print(f"throwing {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # stdout closed by its reader (`throwing suite --list | head -1`): stop quietly, as Unix tools do
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except OSError:
+            pass
+        return 141
     finally:
-        if main_thread:
-            signal.signal(signal.SIGTERM, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 if __name__ == "__main__":

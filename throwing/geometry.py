@@ -383,6 +383,23 @@ def flight_apex(p0, v0, flight_time, gravity):
     return p0[:, 1] + v0[:, 1] * t - 0.5 * gravity * t * t
 
 
+def _below(p0, v0, ta, tb, h, gravity, xp):
+    """[ta, tb] trimmed to where the parabola z(t) = z0 + vz t - g t^2 / 2 is at or below h, where
+    that part is one interval (else [ta, tb] as it is): the samples above h touch nothing, so the
+    trimmed window only places the samples where the ball can touch."""
+    z0, vz = p0[:, 1], v0[:, 1]
+    disc = vz * vz - 2.0 * gravity * (h - z0)  # z(t) = h has real roots where >= 0
+    root = xp.sqrt(xp.maximum(disc, 0.0) + _TINY)
+    t_up, t_down = (vz - root) / gravity, (vz + root) / gravity
+    never_above = disc <= 0  # the apex is at or below h: every t qualifies
+    # after the ascending root only: [max(ta, t_down), tb]; before the descending one: [ta, min(tb, t_up)]
+    late = ta >= t_up
+    early = tb <= t_down
+    ta2 = xp.where(never_above | ~late, ta, xp.maximum(ta, t_down))
+    tb2 = xp.where(never_above | late | ~early, tb, xp.minimum(tb, t_up))
+    return ta2, tb2
+
+
 def flight_box_penetration(p0, v0, flight_time, box, radius, gravity, n_samples=None):
     """Sum of the ball's penetration into `box` over its flight sampled every :data:`FLIGHT_DT` (from
     where its x first comes within `radius` of the box to where it leaves, and at that end), (N,)
@@ -402,6 +419,7 @@ def flight_box_penetration(p0, v0, flight_time, box, radius, gravity, n_samples=
     tf = xp.maximum(tf, 0.0)
     ta, tb = _slab(p0[:, 0], v0[:, 0], x0 - radius, x1 + radius, xp)
     ta, tb = xp.maximum(ta, 0.0), xp.minimum(tb, tf)
+    ta, tb = _below(p0, v0, ta, tb, z1 + radius, gravity, xp)
     has = ta < tb
     span = xp.where(has, tb - ta, 0.0)
     if n_samples is None:

@@ -101,8 +101,9 @@ def clutter_term_names(situation: Situation) -> tuple[str, ...]:
     return tuple(n for n in CLUTTER_TERMS if n in names)
 
 
-def _arm_terms(q, situation, spec, screen=True):
-    """(box (N,), ceiling (N,)) of the arm at the samples of q (N, 3, K)."""
+def _arm_terms(q, situation, spec, screen=True, pts=None):
+    """(box (N,), ceiling (N,)) of the arm at the samples of q (N, 3, K) (pts: its joint points, if
+    already computed)."""
     boxes = geometry.solid_boxes(situation, spec)
     n, _, k = q.shape
     out = {}
@@ -117,7 +118,7 @@ def _arm_terms(q, situation, spec, screen=True):
     # numpy: only the (motion, sample) pairs whose bounding box comes near a solid or the ceiling
     # are measured exactly (the rest are clear: every capsule lies within `pad` of the shoulder,
     # the joints and the tip).
-    pts = kinematics.points(q, spec)  # (N, 3, 2, K)
+    pts = kinematics.points(q, spec) if pts is None else pts  # (N, 3, 2, K)
     pad = geometry.tip_reach(spec) + 1e-6
     xs = np.concatenate([np.zeros((n, 1, k)), pts[:, :, 0]], axis=1)
     zs = np.concatenate([np.full((n, 1, k), spec.shoulder_height), pts[:, :, 1]], axis=1)
@@ -171,11 +172,21 @@ def _ball_terms(tip, release_index, p0, v0, landing_x, situation, spec, screen=T
     tf = xp.where(released, tf, 0.0 * tf)
     out = {}
 
+    def carried(box):
+        if xp is geometry._NumpyOps and screen:  # only the samples near the box
+            x0, x1, z0, z1 = box
+            i, j = np.nonzero(carry & (tip[:, 0] > x0 - r) & (tip[:, 0] < x1 + r)
+                              & (tip[:, 1] > z0 - r) & (tip[:, 1] < z1 + r))
+            out = np.zeros(n)
+            np.add.at(out, i, np.maximum(r - geometry.point_box_distance(tip[i, 0, j], tip[i, 1, j], box), 0.0))
+            return out
+        pen = xp.relu(r - geometry.point_box_distance(tip[:, 0], tip[:, 1], box))
+        return xp.where(carry, pen, 0.0 * pen).sum(1)
+
     def into(boxes):
         total = 0.0 * tf
         for box in boxes:
-            pen = xp.relu(r - geometry.point_box_distance(tip[:, 0], tip[:, 1], box))
-            total = total + xp.where(carry, pen, 0.0 * pen).sum(1)
+            total = total + carried(box)
             if xp is geometry._NumpyOps and screen:
                 rows = np.flatnonzero(geometry.flight_may_touch(p0, v0, tf, box, r, g))
                 part = np.zeros(n)
@@ -202,18 +213,18 @@ def _ball_terms(tip, release_index, p0, v0, landing_x, situation, spec, screen=T
 
 
 def clutter_terms(q, tip, sim, landing_x, situation: Situation, spec: TaskSpec = DEFAULT_SPEC,
-                  screen: bool = True) -> dict:
+                  screen: bool = True, pts=None) -> dict:
     """The clutter terms (each (N,), see the module docstring) of N motions.
 
     Args: q (N, 3, K) joint angles and tip (N, 2, K) the tip (the seated ball's centre) at the
     sample times t = 0 .. T - dt; sim: the backend's result (release_index, release_pos,
     release_vel); landing_x (N,) [m]. numpy or torch (for torch, sim's arrays are tensors).
     screen: numpy only, skip the exact measures where a bounding test shows the shapes apart
-    (the same values, faster).
+    (the same values, faster); pts: the joint points (N, 3, 2, K) where already computed.
     """
     if not situation.has_clutter:
         return {}
-    out = _arm_terms(q, situation, spec, screen)
+    out = _arm_terms(q, situation, spec, screen, pts)
     out.update(_ball_terms(tip, sim["release_index"], sim["release_pos"], sim["release_vel"], landing_x,
                            situation, spec, screen))
     return {k: out[k] for k in CLUTTER_TERMS if k in out}
@@ -253,7 +264,8 @@ def evaluate(theta_init, weights, situation: Situation, spec: TaskSpec = DEFAULT
                 landing_x = sim["landing_x"]
         if landing_x is None:
             landing_x = sim["landing_x"]
-        terms.update(clutter_terms(q, pts[:, 2], sim, np.asarray(landing_x, dtype=np.float64), situation, spec))
+        terms.update(clutter_terms(q, pts[:, 2], sim, np.asarray(landing_x, dtype=np.float64), situation, spec,
+                                   pts=pts))
     if situation.landing_tolerance is not None:
         if landing_x is None or target is None:
             raise ValueError("this situation's landing term needs landing_x and target")

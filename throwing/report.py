@@ -131,6 +131,38 @@ def _paper_suite_section(doc, srch, inputs):
     doc.figure(figs / "ecdf.png", "search_ecdf.png", "Share of runs solved within x simulated motions, per method.")
 
 
+#: The clutter battery's suites (`make suite-clutter`, `make suite-clutter-mujoco`), read from these
+#: folders of the inputs where they were run.
+CLUTTER_SUITES = (("suite-clutter", "SUITE_clutter.md", "make suite-clutter"),
+                  ("suite-clutter-mujoco", "SUITE_clutter_mujoco.md", "make suite-clutter-mujoco"))
+
+
+def clutter_section(doc, inputs):
+    """The clutter battery beside the coverage battery: each backend's ERT split (witnessed cells,
+    cells no stored throw solves, all) and pictures of throws found there on both backends."""
+    from search import suite_report
+
+    doc("The clutter battery (`--situations clutter`: fences, table-and-shelf gaps, ceilings, shelves, boxes "
+        "in the workspace, baskets and combinations with l1 / l2; cells, witnesses and certificates in "
+        "[docs/clutter.md](../docs/clutter.md)) beside the coverage battery: solids that bind the arm and the "
+        "ball, judged on MuJoCo by its contacts.", "")
+    ran = False
+    for folder, md, cmd in CLUTTER_SUITES:
+        res = _try_json(Path(inputs) / folder / "suite.json")
+        if not res:
+            continue
+        ran = True
+        doc(f"**{res['backend']}** (`{cmd}`, [{md}]({md}); {res['seeds']} seeds, {res['budget']:,} simulated "
+            f"motions per run, {len(res['cells'])} cells of which {sum(not c['feasible'] for c in res['cells'])} "
+            "without a witness):", "", *suite_report.ert_split_table(res), "")
+    if not ran:
+        doc("*not run (`make suite-clutter`, `make suite-clutter-mujoco`).*", "")
+    figs = sorted((Path(inputs) / "clutter-figures").glob("*.png"))
+    for f in figs:
+        doc.figure(f, f"clutter_{f.name}", f"{f.stem.replace('_at_', '@').replace('_', ' ')}: analytic (left) and "
+                   "MuJoCo with the solids as geoms (right) (`python -m search.clutter render`).")
+
+
 def _try_json(path):
     """The JSON at path, or None where it is missing or unreadable."""
     try:
@@ -577,6 +609,9 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
         doc(f"*not run (`{BATTERY_CMD}`).*", "")
     if bad_batteries:
         doc(f"*(unreadable, left out: {', '.join(f'search_battery/{n}' for n in bad_batteries)})*", "")
+
+    doc("## Search in clutter (the clutter battery)", "")
+    _guarded(doc, "clutter battery", clutter_section, inputs)
 
     doc("## Generator comparison", "")
     if gens:

@@ -114,6 +114,17 @@ class Situation:
     """``[basket]``: the ball must land between its walls without touching them (replaces
     ``landing_tolerance``)."""
 
+    def __post_init__(self):
+        # Box / Basket objects, or their dict shapes (to_dict's): Situation(**s.to_dict()) == s.
+        box = tuple(b if isinstance(b, Box) else Box(*b["x"], *b["z"]) if isinstance(b, dict) else Box(*b)
+                    for b in (self.box or ()))
+        object.__setattr__(self, "box", box)
+        if isinstance(self.basket, dict):
+            object.__setattr__(self, "basket", Basket(*self.basket["x"], self.basket["height"]))
+        for key in ("velocity_max", "targets"):
+            if isinstance(getattr(self, key), list):
+                object.__setattr__(self, key, tuple(getattr(self, key)))
+
     def to_dict(self) -> dict:
         """Every field, TOML / JSON shaped (None where unset; ``box`` a list of tables): what
         :func:`from_dict` reads back once the Nones are dropped (:meth:`to_toml_dict`)."""
