@@ -266,11 +266,21 @@ def _run_path(out_dir, task):
 
 
 def _done(path, task):
-    try:
-        r = json.loads(Path(path).read_text())
-    except (OSError, ValueError):
+    """The finished run at `path` for `task`, or None (missing, not a regular file, damaged, another
+    task's, or of a shape this version does not write: it is run again)."""
+    if not Path(path).is_file():
         return None
-    return r if r.get("format") == RUN_FORMAT and r.get("key") == task["key"] else None
+    try:
+        r = fileio.load_json(path, "suite run file")
+    except UserError:
+        return None
+    ok = (isinstance(r, dict) and r.get("format") == RUN_FORMAT and r.get("key") == task["key"]
+          and isinstance(r.get("solved"), bool) and isinstance(r.get("evaluations"), int)
+          and 0 <= r["evaluations"] <= task["budget"] and isinstance(r.get("motion"), list)
+          and len(r["motion"]) == DEFAULT_SPEC.motion_dim
+          and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in r["motion"])
+          and isinstance(r.get("seconds"), (int, float)))
+    return r if ok else None
 
 
 def _pool_map(tasks, workers):
@@ -435,6 +445,14 @@ def cmd_suite(args):
     if args.report:
         fileio.check_writable(args.report)
     data = Path(args.data) if args.data else default_data()
+    fileio.check_output_dir(args.out_dir, inputs=[data, args.report], what="--out-dir")
+    with fileio.output_lock(args.out_dir):  # two suites on one OUT_DIR would both redo everything
+        return _suite_and_report(args, cells, method_list, data)
+
+
+def _suite_and_report(args, cells, method_list, data):
+    from . import suite_report
+
     t0 = time.perf_counter()
     runs = run_suite(cells, method_list, seeds=args.seeds, backend=args.backend, budget=args.budget,
                      out_dir=args.out_dir, data=data, executor=args.executor, workers=args.workers, seed=args.seed,

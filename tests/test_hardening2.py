@@ -48,3 +48,93 @@ def test_a_file_name_with_odd_characters_gives_a_safe_name(tmp_path):
     f = tmp_path / "my room (v2).toml"
     f.write_text("ceiling_z = 1.5\n")
     assert S.load(f).name == "my_room__v2_"
+
+
+def _bad(*args):
+    from conftest import bad_cli
+
+    return bad_cli(list(args))
+
+
+def test_lock_file_symlink_and_fifo_are_refused(tmp_path):
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious\n")
+    out = tmp_path / "d.npz"
+    os.symlink(victim, tmp_path / "d.npz.lock")
+    assert "symlink" in _bad("data", "--size", 50, "--quiet", "--out", out)
+    assert victim.read_text() == "precious\n" and not out.exists()
+    os.unlink(tmp_path / "d.npz.lock")
+    os.mkfifo(tmp_path / "d.npz.lock")
+    assert "not a regular file" in _bad("data", "--size", 50, "--quiet", "--out", out)
+    assert (tmp_path / "d.npz.lock").exists() and not out.exists()
+
+
+def test_train_refuses_a_folder_that_holds_a_generator(tmp_path):
+    import shutil
+
+    from training.generators import SHIPPED
+
+    ck = tmp_path / "ck"
+    shutil.copytree(SHIPPED["default"], ck)
+    before = (ck / "generator.pt").read_bytes()
+    data = tmp_path / "d.npz"
+    subprocess.run([sys.executable, "-m", "throwing", "data", "--size", "300", "--quiet", "--out", str(data)],
+                   check=True, capture_output=True)
+    assert "already holds a generator" in _bad("train", "--data", data, "--out", ck, "--config", "quick",
+                                               "--max-steps", 1)
+    assert (ck / "generator.pt").read_bytes() == before
+    assert "input" in _bad("train", "--data", data, "--out", ck, "--config", "flow-surrogate", "--base", ck,
+                           "--max-steps", 1)
+
+
+def test_a_second_suite_on_one_out_dir_is_refused(tmp_path):
+    from throwing import fileio
+
+    out = tmp_path / "suite"
+    with fileio.output_lock(out):
+        err = _bad("suite", "--cells", "l1@1.00", "--methods", "action-centre", "--seeds", 1, "--budget", 64,
+                   "--out-dir", out, "--no-verify", "--quiet")
+    assert "another run" in err
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory):
+    path = tmp_path_factory.mktemp("h2") / "d.npz"
+    subprocess.run([sys.executable, "-m", "throwing", "data", "--size", "300", "--quiet", "--out", str(path)],
+                   check=True, capture_output=True)
+    return path
+
+
+def _tiny_suite(out, data):
+    return subprocess.run([sys.executable, "-m", "throwing", "suite", "--cells", "l1@1.00", "--methods",
+                           "action-centre", "--seeds", "1", "--budget", "64", "--out-dir", str(out), "--data",
+                           str(data), "--no-verify", "--quiet", "--json", "--workers", "1"],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_suite_run_files_that_are_fifos_or_tampered_are_run_again(tmp_path, tiny_data):
+    import json
+
+    out = tmp_path / "s"
+    run = out / "runs" / "action-centre" / "l1@1.00" / "0.json"
+    run.parent.mkdir(parents=True)
+    os.mkfifo(run)
+    r = _tiny_suite(out, tiny_data)  # hung before: it opened the FIFO to read it
+    assert r.returncode == 2 and "not a regular file" in r.stderr and r.stderr.strip().count("\n") == 0
+    os.unlink(run)
+    r = _tiny_suite(out, tiny_data)
+    assert r.returncode == 0, r.stderr
+    good = json.loads(run.read_text()) if run.is_file() else None
+    assert good is not None and good["evaluations"] == 64
+    run.write_text(json.dumps({**good, "solved": "yes", "evaluations": -5}))
+    r = _tiny_suite(out, tiny_data)
+    assert r.returncode == 0, r.stderr
+    again = json.loads(run.read_text())
+    assert again["evaluations"] == 64 and isinstance(again["solved"], bool)
+
+
+def test_report_input_that_is_a_fifo_is_refused(tmp_path):
+    inputs = tmp_path / "in"
+    inputs.mkdir()
+    os.mkfifo(inputs / "bench.json")
+    assert "not a regular file" in _bad("report", "--inputs", inputs, "--out", tmp_path / "R.md")

@@ -17,6 +17,7 @@ turns into an interrupt) the temporary file is removed.
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import json
 import math
@@ -211,9 +212,14 @@ def output_lock(path):
     lock = Path(str(os.path.realpath(path)) + ".lock")
     while True:
         try:
-            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+            # never through a symlink (its target would get our PID) nor into a FIFO (it would hang)
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK, 0o644)
         except OSError as e:
-            raise UserError(f"cannot create the lock file {lock}: {e.strerror}") from None
+            why = "it is a symlink" if e.errno == errno.ELOOP else e.strerror
+            raise UserError(f"cannot use the lock file {lock}: {why}") from None
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            os.close(fd)
+            raise UserError(f"the lock file {lock} exists and is not a regular file; remove it")
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
@@ -273,6 +279,31 @@ def save_npz(path, meta: dict | None = None, **arrays):
             np.savez(f, **arrays)
 
     return atomic_write(path, write)
+
+
+#: Largest JSON file the project reads (run files, reports' inputs, certificates) [bytes].
+MAX_JSON_BYTES = 256 * 1024 * 1024
+
+
+def load_json(path, what="JSON file"):
+    """The parsed JSON at `path`; UserError (one line) where it is not a regular file (a FIFO would
+    hang the reader, a folder fails), is larger than :data:`MAX_JSON_BYTES`, or is not JSON."""
+    path = Path(path)
+    try:
+        st = os.stat(path)
+    except OSError as e:
+        raise UserError(f"{what} {path} cannot be read: {e.strerror}") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise UserError(f"{what} {path} is not a regular file")
+    if st.st_size > MAX_JSON_BYTES:
+        raise UserError(f"{what} {path} is {human_bytes(st.st_size)}, more than a {what} can be")
+    try:
+        with open(path, "rb") as f:
+            return json.loads(f.read())
+    except (ValueError, UnicodeDecodeError, RecursionError) as e:
+        raise UserError(f"{what} {path} is not valid JSON ({type(e).__name__})") from None
+    except OSError as e:
+        raise UserError(f"{what} {path} cannot be read: {e.strerror}") from None
 
 
 def save_json(path, obj):

@@ -120,10 +120,10 @@ def _arm_terms(q, situation, spec, screen=True, pts=None):
     # the joints and the tip).
     pts = kinematics.points(q, spec) if pts is None else pts  # (N, 3, 2, K)
     pad = geometry.tip_reach(spec) + 1e-6
-    xs = np.concatenate([np.zeros((n, 1, k)), pts[:, :, 0]], axis=1)
-    zs = np.concatenate([np.full((n, 1, k), spec.shoulder_height), pts[:, :, 1]], axis=1)
-    lo_x, hi_x = xs.min(1) - pad, xs.max(1) + pad
-    lo_z, hi_z = zs.min(1) - pad, zs.max(1) + pad
+    xs, zs = pts[:, :, 0], pts[:, :, 1]  # elbow, wrist, tip; the shoulder is (0, shoulder_height)
+    lo_x, hi_x = np.minimum(xs.min(1), 0.0) - pad, np.maximum(xs.max(1), 0.0) + pad
+    lo_z = np.minimum(zs.min(1), spec.shoulder_height) - pad
+    hi_z = np.maximum(zs.max(1), spec.shoulder_height) + pad
     for name, hits in (("box", [(lo_x <= x1) & (hi_x >= x0) & (lo_z <= z1) & (hi_z >= z0)
                                 for x0, x1, z0, z1 in boxes] if boxes else None),
                        ("ceiling", None if situation.ceiling_z is None else [hi_z >= situation.ceiling_z])):

@@ -11,6 +11,7 @@ A missing input leaves its section marked "not run" instead of failing the repor
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -28,11 +29,11 @@ PAPER = {
 
 
 def _load_json(path):
+    """The JSON input at path (None where it is missing); a FIFO, a folder or bad JSON is a UserError."""
     path = Path(path)
-    if not path.exists():
+    if not os.path.lexists(path):
         return None
-    with open(path) as f:
-        return json.load(f)
+    return fileio.load_json(path, "report input")
 
 
 def _pct(x, digits=1):
@@ -167,7 +168,7 @@ def _try_json(path):
     """The JSON at path, or None where it is missing or unreadable."""
     try:
         return _load_json(path)
-    except (OSError, ValueError):
+    except (OSError, ValueError):  # UserError is a ValueError
         return None
 
 

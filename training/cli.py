@@ -55,16 +55,25 @@ def cmd_train(args):
             raise UserError(f"--base applies to the corrector and surrogate families, not to config '{name}' "
                             f"({family})")
         config = dataclasses.replace(config, base=args.base)
-    run_dir = fileio.check_output_dir(args.out, inputs=[args.data], what="--out")
+    inputs = [args.data]
+    if args.base is not None:  # the base's folder is an input too: --base X --out X would replace it
+        from training.generators import resolve_checkpoint
+
+        inputs.append(resolve_checkpoint(args.base).parent)
+    run_dir = fileio.check_output_dir(args.out, inputs=inputs, what="--out")
+    if (run_dir / "generator.pt").exists() and not args.resume:
+        raise UserError(f"--out {args.out} already holds a generator (generator.pt); choose a new folder, "
+                        "or pass --resume to continue its run")
     fresh = not run_dir.exists()
-    try:
-        summary = mod.train(args.data, run_dir, config, resume=args.resume, device=args.device,
-                            progress=not args.quiet, max_steps=args.max_steps)
-    except BaseException:
-        # A run that stopped before its first checkpoint leaves nothing to resume: no half-made RUN_DIR.
-        if fresh and run_dir.is_dir() and not (run_dir / STATE_FILE).exists():
-            shutil.rmtree(run_dir, ignore_errors=True)
-        raise
+    with fileio.output_lock(run_dir):  # two runs on one RUN_DIR would mix their files
+        try:
+            summary = mod.train(args.data, run_dir, config, resume=args.resume, device=args.device,
+                                progress=not args.quiet, max_steps=args.max_steps)
+        except BaseException:
+            # A run that stopped before its first checkpoint leaves nothing to resume: no half-made RUN_DIR.
+            if fresh and run_dir.is_dir() and not (run_dir / STATE_FILE).exists():
+                shutil.rmtree(run_dir, ignore_errors=True)
+            raise
     if args.json:
         print(fileio.json_text(summary))
     else:
