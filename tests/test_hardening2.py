@@ -138,3 +138,17 @@ def test_report_input_that_is_a_fifo_is_refused(tmp_path):
     inputs.mkdir()
     os.mkfifo(inputs / "bench.json")
     assert "not a regular file" in _bad("report", "--inputs", inputs, "--out", tmp_path / "R.md")
+
+
+@pytest.mark.parametrize("var, value", [("THROWING_THREADS", "abc"), ("THROWING_THREADS", ""),
+                                        ("THROWING_THREADS", "1.5"), ("THROWING_THREADS", "-1"),
+                                        ("THROWING_THREADS", "100000"), ("THROWING_MEMORY_LIMIT", "1e400"),
+                                        ("THROWING_MEMORY_LIMIT", "inf"), ("THROWING_MEMORY_LIMIT", "-1"),
+                                        ("MUJOCO_GL", "garbage")])
+def test_bad_environment_variables_are_one_line_errors(monkeypatch, capsys, var, value):
+    from throwing import cli
+
+    monkeypatch.setenv(var, value)
+    assert cli.main(["config"]) == 2
+    err = capsys.readouterr().err
+    assert var in err and err.strip().count("\n") == 0

@@ -173,6 +173,9 @@ def main(argv=None):
     hangups = [sig for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)) if sig is not None]
     old = {sig: signal.signal(sig, _sigterm) for sig in hangups} if main_thread else {}
     try:
+        from .environment import check_all
+
+        check_all()  # a bad THROWING_* or MUJOCO_GL: one line, before any work
         import numpy as np
 
         with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):

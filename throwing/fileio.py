@@ -51,12 +51,11 @@ def human_bytes(n: float) -> str:
 
 def available_memory() -> int:
     """Bytes of memory a command may use: THROWING_MEMORY_LIMIT if set, else MemAvailable."""
-    env = os.environ.get("THROWING_MEMORY_LIMIT")
-    if env:
-        try:
-            return int(float(env))
-        except ValueError:
-            raise UserError(f"THROWING_MEMORY_LIMIT must be a number of bytes, got '{env}'") from None
+    from .environment import memory_limit
+
+    limit = memory_limit()
+    if limit is not None:
+        return limit
     try:
         with open("/proc/meminfo") as f:
             for line in f:

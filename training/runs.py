@@ -47,7 +47,9 @@ def set_threads():
 
     # One thread by default: these small networks gain little from a second thread, and on a
     # shared 2-core machine oversubscribed torch threads slow a run down by 10x (measured).
-    n = int(os.environ.get("THROWING_THREADS", "0")) or 1
+    from throwing.environment import threads
+
+    n = threads()
     torch.set_num_threads(n)
     return n
 

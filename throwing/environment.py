@@ -1,0 +1,69 @@
+"""The environment variables the project reads, parsed in one place with bounded types, as flags are.
+
+- ``THROWING_THREADS``: torch intra-op threads of training and generation, an integer in
+  [1, :data:`MAX_THREADS`] (default 1: these small networks gain little from a second thread, and
+  oversubscribed threads slow a shared machine down).
+- ``THROWING_MEMORY_LIMIT``: bytes a command may use (the size checks before allocating), a finite
+  number in [1, :data:`MAX_MEMORY`] (default: the memory available).
+- ``MUJOCO_GL``: MuJoCo's OpenGL back end for rendering, one of :data:`GL_BACKENDS` (the project sets
+  ``osmesa`` where it is unset and there is no display).
+
+:func:`check_all` runs at the start of every command (``throwing.cli.main``), so a bad value is one
+line and exit 2 before any work, never a traceback or a crash half-way.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+from .errors import UserError
+
+MAX_THREADS = 256
+MAX_MEMORY = float(1 << 60)
+GL_BACKENDS = ("osmesa", "egl", "glfw")
+
+
+def threads() -> int:
+    """THROWING_THREADS as an integer in [1, MAX_THREADS] (1 where unset)."""
+    raw = os.environ.get("THROWING_THREADS")
+    if raw is None:
+        return 1
+    try:
+        n = int(raw.strip())
+    except ValueError:
+        raise UserError(f"THROWING_THREADS must be an integer from 1 to {MAX_THREADS}, got {raw!r}") from None
+    if not 1 <= n <= MAX_THREADS:
+        raise UserError(f"THROWING_THREADS must be an integer from 1 to {MAX_THREADS}, got {raw!r}")
+    return n
+
+
+def memory_limit() -> int | None:
+    """THROWING_MEMORY_LIMIT in bytes (None where unset)."""
+    raw = os.environ.get("THROWING_MEMORY_LIMIT")
+    if raw is None or raw == "":
+        return None
+    try:
+        v = float(raw)
+    except (ValueError, OverflowError):
+        v = math.nan
+    if not (math.isfinite(v) and 1 <= v <= MAX_MEMORY):
+        raise UserError(f"THROWING_MEMORY_LIMIT must be a number of bytes from 1 to 2^60, got {raw!r}")
+    return int(v)
+
+
+def mujoco_gl() -> str | None:
+    """MUJOCO_GL where set, checked against GL_BACKENDS."""
+    raw = os.environ.get("MUJOCO_GL")
+    if raw is None:
+        return None
+    if raw.lower() not in GL_BACKENDS:
+        raise UserError(f"MUJOCO_GL must be one of {', '.join(GL_BACKENDS)}, got {raw!r}")
+    return raw.lower()
+
+
+def check_all():
+    """Parse every variable above; UserError (one line naming it) at the first bad one."""
+    threads()
+    memory_limit()
+    mujoco_gl()
