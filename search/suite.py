@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from throwing import fileio
-from throwing.errors import UserError, seed_arg
+from throwing.errors import UserError, integer, seed_arg
 from throwing.spec import DEFAULT_SPEC
 
 from . import engine, situations
@@ -47,6 +47,9 @@ REFINE_STEPS = 3
 #: Initial step size of the action-space CMA-ES started at the best dataset throw, in units of each
 #: coordinate's range (a quarter of engine.ACTION_SIGMA0: the start is already a throw, keep near it).
 DATASET_SIGMA0 = 0.05
+#: Most seeds per method and cell, and most worker processes, `throwing suite` takes.
+MAX_SEEDS = 10_000
+MAX_WORKERS = 256
 #: Version of the run files; a different one is not resumed from.
 RUN_FORMAT = 1
 #: The paper's comparison as a preset: its three situations at 1.0 m and the methods it compared.
@@ -493,7 +496,8 @@ def register(sub):
     p.add_argument("--generators", nargs="+", default=None, metavar="CHECKPOINT",
                    help="generators of the latent methods: shipped names or RUN_DIRs (default: every shipped one)")
     p.add_argument("--list", action="store_true", help="list the methods and exit")
-    p.add_argument("--seeds", type=int, default=20, help="runs per method and cell (default 20)")
+    p.add_argument("--seeds", type=integer(1, MAX_SEEDS), default=20,
+                   help=f"runs per method and cell, 1 to {MAX_SEEDS:,} (default 20)")
     p.add_argument("--seed", type=seed_arg, default=0, help="first seed (runs use seed .. seed + seeds - 1)")
     p.add_argument("--backend", choices=("analytic", "mujoco"), default="analytic",
                    help="simulator of the search's objective and of 'solved' (default analytic)")
@@ -507,7 +511,8 @@ def register(sub):
     p.add_argument("--figures", default=None, help="figure folder, relative to the report (default figures/suite-BACKEND)")
     p.add_argument("--executor", choices=("local", "ray"), default="local",
                    help="local process pool, or Ray tasks on RAY_ADDRESS (a local instance when unset)")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: the core count)")
+    p.add_argument("--workers", type=integer(1, MAX_WORKERS), default=None,
+                   help=f"processes, 1 to {MAX_WORKERS} (default: the core count)")
     p.add_argument("--no-verify", action="store_true", help="skip the re-simulation on the other backend")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

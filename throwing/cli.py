@@ -99,6 +99,11 @@ def _simulate_trials(args, th, w):
 
     if args.backend != "mujoco":
         raise UserError("--trials needs --backend mujoco (the analytic backend has no variation)")
+    if args.trials < 1:
+        raise UserError(f"--trials must be at least 1, got {args.trials}")
+    from .backends import check_batch
+
+    check_batch(len(th) * args.trials, what="simulating the trials of")
     r = trials(th, w, args.trials, seed=args.seed, robot=args.robot, spec=DEFAULT_SPEC)
     meta = {"backend": args.backend, "robot": args.robot, "trials": args.trials, "seed": args.seed,
             "spec": DEFAULT_SPEC.to_dict(), "source": str(args.motions)}

@@ -153,6 +153,10 @@ def cmd_compare(args):
                                       names=("compare.json", "compare.png", "compare.npz"))
     if args.n is not None and args.n <= 0:
         raise UserError("--n must be positive")
+    if args.n is not None:
+        from .backends import check_batch
+
+        check_batch(args.n if args.data else 70 * args.n, trajectories=False, what="comparing")
     target = None
     if args.data:
         th, w, data = fileio.load_motions(args.data)

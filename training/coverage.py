@@ -392,6 +392,9 @@ def cmd_coverage(args):
 
     if args.n <= 0:
         raise UserError(f"--n must be positive, got {args.n}")
+    from throwing.backends import check_batch
+
+    check_batch(args.n, trajectories=True, what="generating and judging")  # per cell, before any work
     out_dir = None if args.out_dir is None else Path(args.out_dir)
     if out_dir is not None:
         fileio.check_output_dir(out_dir, inputs=[args.data], what="--out-dir", names=("coverage.json", "coverage.png"))
