@@ -152,3 +152,21 @@ def test_bad_environment_variables_are_one_line_errors(monkeypatch, capsys, var,
     assert cli.main(["config"]) == 2
     err = capsys.readouterr().err
     assert var in err and err.strip().count("\n") == 0
+
+
+def test_a_zero_row_dataset_is_refused_by_every_reader(tmp_path, tiny_data):
+    import numpy as np
+
+    from throwing import fileio
+
+    d = fileio.load_npz(tiny_data, "dataset")
+    empty = tmp_path / "empty.npz"
+    fileio.save_npz(empty, meta=d["meta"], theta_init=d["theta_init"][:0], weights=d["weights"][:0],
+                    landing_x=d["landing_x"][:0], **{k: np.asarray(v)[:0] for k, v in d.items()
+                                                      if k not in ("meta", "theta_init", "weights", "landing_x")
+                                                      and np.ndim(v) and len(v) == len(d["theta_init"])})
+    for args in (["train", "--data", empty, "--out", tmp_path / "run", "--max-steps", 1],
+                 ["robot", "--data", empty, "--out-dir", tmp_path / "rb"],
+                 ["suite", "--cells", "l1@1.00", "--methods", "dataset-cma", "--seeds", 1, "--data", empty,
+                  "--out-dir", tmp_path / "s", "--no-verify", "--quiet"]):
+        assert "holds no throws" in _bad(*args), args

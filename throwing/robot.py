@@ -225,6 +225,8 @@ def cmd_robot(args):
     if out_dir.exists() and not out_dir.is_dir():
         raise UserError(f"--out-dir {out_dir} is not a directory")
     th, w, _ = fileio.load_motions(args.data)
+    if len(th) == 0:
+        raise UserError(f"motions file {args.data} holds no throws")
     n = min(args.n, len(th))
     sel = np.sort(np.random.default_rng(args.seed).choice(len(th), n, replace=False))
     m = measure(th[sel], w[sel], DEFAULT_SPEC, progress=not args.json)

@@ -457,6 +457,8 @@ def load_dataset(path, spec: TaskSpec = DEFAULT_SPEC):
                         f"({meta.get('spec_fingerprint')} != {spec.fingerprint()})")
     where = f"dataset file {path}"
     th, w = fileio.check_motions(d["theta_init"], d["weights"], spec, where=where)
+    if len(th) == 0:  # every user of a dataset needs throws: training, lookup, witnesses, distances
+        raise UserError(f"{where} holds no throws")
     try:
         x = fileio.array(d, "landing_x", where, (len(th),))
     except UserError as e:
