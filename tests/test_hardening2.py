@@ -170,3 +170,24 @@ def test_a_zero_row_dataset_is_refused_by_every_reader(tmp_path, tiny_data):
                  ["suite", "--cells", "l1@1.00", "--methods", "dataset-cma", "--seeds", 1, "--data", empty,
                   "--out-dir", tmp_path / "s", "--no-verify", "--quiet"]):
         assert "holds no throws" in _bad(*args), args
+
+
+@pytest.mark.parametrize("change, words", [
+    (lambda o: o.pop("target_range"), "target_range"),
+    (lambda o: o.__setitem__("target_range", [0.8]), "target_range"),
+    (lambda o: o.__setitem__("target_range", [float("nan"), 1.4]), "target_range"),
+    (lambda o: o.__setitem__("architecture", "big"), "architecture"),
+    (lambda o: next(iter(o["state_dict"].values())).fill_(float("nan")), "NaN"),
+])
+def test_checkpoints_with_odd_fields_are_refused(tmp_path, change, words):
+    import torch
+
+    from training.generators import SHIPPED, load_generator
+
+    obj = torch.load(SHIPPED["default"] / "generator.pt", map_location="cpu", weights_only=True)
+    change(obj)
+    (tmp_path / "ck").mkdir()
+    torch.save(obj, tmp_path / "ck" / "generator.pt")
+    with pytest.raises(UserError, match=words) as e:
+        load_generator(tmp_path / "ck")
+    assert "\n" not in str(e.value)

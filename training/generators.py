@@ -202,7 +202,46 @@ def load_checkpoint_dict(path, kind="throwing-generator") -> dict:
         raise UserError(f"checkpoint {path} is corrupt or not a generator checkpoint ({e.__class__.__name__})") from None
     if not isinstance(obj, dict) or obj.get("kind") != kind:
         raise UserError(f"checkpoint {path} is not a throwing generator checkpoint")
+    check_checkpoint_fields(obj, path)
     return obj
+
+
+def check_checkpoint_fields(obj: dict, path, depth: int = 0):
+    """The fields every checkpoint (and its base) must hold in shape: ``target_range`` two finite
+    increasing numbers [m] inside (0, 10); ``architecture`` and ``config`` tables where present; every
+    floating tensor finite (a NaN weight would make NaN motions). UserError naming the field."""
+    import math
+
+    import torch
+
+    if depth > 4:
+        raise UserError(f"checkpoint {path} is nested too deeply")
+    tr = obj.get("target_range")
+    ok = (isinstance(tr, (list, tuple)) and len(tr) == 2
+          and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in tr)
+          and 0 < tr[0] < tr[1] < 10)
+    if not ok:
+        raise UserError(f"checkpoint {path}: 'target_range' must be two finite increasing distances [m], "
+                        f"got {tr!r}"[:200])
+    for key in ("architecture", "config"):
+        if key in obj and obj[key] is not None and not isinstance(obj[key], dict):
+            raise UserError(f"checkpoint {path}: '{key}' must be a table, got {type(obj[key]).__name__}")
+
+    def walk(v, where):
+        if isinstance(v, torch.Tensor):
+            if v.is_floating_point() and not torch.isfinite(v).all():
+                raise UserError(f"checkpoint {path}: '{where}' holds NaN or infinite values")
+        elif isinstance(v, dict):
+            for k, x in v.items():
+                if k == "base" and isinstance(x, dict) and x.get("kind") == "throwing-generator":
+                    check_checkpoint_fields(x, path, depth + 1)
+                else:
+                    walk(x, f"{where}.{k}" if where else str(k))
+        elif isinstance(v, (list, tuple)):
+            for i, x in enumerate(v[:100000]):
+                walk(x, f"{where}[{i}]")
+
+    walk(obj, "")
 
 
 def load_generator(checkpoint=None, device="cpu", spec: TaskSpec = DEFAULT_SPEC, refine_steps: int = 0,
