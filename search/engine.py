@@ -360,6 +360,15 @@ def search(situation: Situation, target, space="latent", backend="analytic", see
     budget max_evaluations or max_updates x popsize)."""
     if method not in ("cma", "gradient"):
         raise UserError(f"unknown method '{method}' (choose cma or gradient)")
+    situation = Situation.of(situation)
+    if situation is None:
+        raise UserError("situation is required (a name, a TOML path, a dict or a Situation)")
+    for name, v in (("max_updates", max_updates), ("popsize", popsize)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+            raise UserError(f"{name} must be an integer, got {v!r}")
+    if max_evaluations is not None and (isinstance(max_evaluations, bool)
+                                        or not isinstance(max_evaluations, (int, np.integer))):
+        raise UserError(f"max_evaluations must be an integer, got {max_evaluations!r}")
     if method == "gradient" and space != "latent":
         raise UserError("method 'gradient' moves latent points: it needs space 'latent'")
     if space == "latent":

@@ -191,3 +191,30 @@ def test_checkpoints_with_odd_fields_are_refused(tmp_path, change, words):
     with pytest.raises(UserError, match=words) as e:
         load_generator(tmp_path / "ck")
     assert "\n" not in str(e.value)
+
+
+def test_the_python_api_checks_its_arguments():
+    import numpy as np
+
+    from search import engine
+    from throwing import analytic
+    from training.generators import load_generator
+
+    for a, b, words in [(np.zeros(3), np.zeros((1, 3, 10)), "shape"), (None, None, "real numbers"),
+                        (np.zeros((2, 3)), np.zeros((1, 3, 10)), "2 and 1"),
+                        (np.zeros((1, 3)) + 0j, np.zeros((1, 3, 10)), "real numbers")]:
+        with pytest.raises(UserError, match=words):
+            analytic.simulate(a, b)
+    with pytest.raises(UserError, match="situation"):
+        engine.search(3, 1.0, space="action")
+    for bad in (float("inf"), float("nan")):
+        with pytest.raises(UserError, match="max_updates"):
+            engine.search("l1", 1.0, space="action", max_updates=bad)
+    g = load_generator("default")
+    with pytest.raises(UserError, match="finite"):
+        g.generate(np.full((1, g.latent_dim), np.nan), 1.0)
+    for t in (float("nan"), 100.0):
+        with pytest.raises(UserError, match="target"):
+            g.generate(np.zeros((1, g.latent_dim)), t)
+    with pytest.raises(UserError, match="refine_steps"):
+        load_generator("default", refine_steps=10**9)

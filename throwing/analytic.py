@@ -202,6 +202,28 @@ def is_valid(landing_x, contact_at_start, within_limits, spec: TaskSpec = DEFAUL
     return in_range & contact_at_start & within_limits
 
 
+def check_inputs(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC):
+    """theta_init (N, 3) and weights (N, 3, J) as contiguous float64 arrays; UserError (a ValueError)
+    naming the argument where either is not real numbers of those shapes."""
+    from .errors import UserError
+
+    out = []
+    for name, v, shape in (("theta_init", theta_init, (spec.n_joints,)),
+                           ("weights", weights, (spec.n_joints, spec.n_primitives))):
+        if v is None or np.iscomplexobj(v):
+            raise UserError(f"{name} must be an array of real numbers, got {type(v).__name__}")
+        try:
+            a = np.ascontiguousarray(v, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise UserError(f"{name} must be an array of real numbers") from None
+        if a.ndim != 1 + len(shape) or a.shape[1:] != shape:
+            raise UserError(f"{name} must have shape (N, {', '.join(map(str, shape))}), got {a.shape}")
+        out.append(a)
+    if len(out[0]) != len(out[1]):
+        raise UserError(f"theta_init and weights hold {len(out[0])} and {len(out[1])} motions")
+    return out
+
+
 def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: bool = False,
              threads: int | None = None):
     """Simulate N motions with the paper's contact rule.
@@ -216,8 +238,7 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
         landing_x (N) [m], flight_time (N) [s], contact_at_start, within_limits,
         valid (N, bool). NaN where there is no throw.
     """
-    theta_init = np.ascontiguousarray(theta_init, dtype=np.float64)
-    weights = np.ascontiguousarray(weights, dtype=np.float64)
+    theta_init, weights = check_inputs(theta_init, weights, spec)
     n = len(theta_init)
     threads = (os.cpu_count() or 1) if threads is None else threads
     basis = primitives.basis(spec)

@@ -82,10 +82,18 @@ class Generator:
 
         Returns theta_init (N, 3) and weights (N, 3, J), float64 numpy; deterministic.
         """
-        z = np.array(z, dtype=np.float64)  # a writable copy (torch warns on read-only arrays)
+        try:
+            z = np.array(z, dtype=np.float64)  # a writable copy (torch warns on read-only arrays)
+            target = np.array(np.broadcast_to(np.asarray(target, dtype=np.float64), (len(z),)))
+        except (TypeError, ValueError):
+            raise UserError("z must be an (N, d) array of numbers and target a number or (N,) numbers") from None
         if z.ndim != 2 or z.shape[1] != self.latent_dim:
             raise UserError(f"z must have shape (N, {self.latent_dim}), got {z.shape}")
-        target = np.array(np.broadcast_to(np.asarray(target, dtype=np.float64), (len(z),)))
+        if not np.isfinite(z).all():
+            raise UserError("z must be finite")
+        if not (np.isfinite(target).all() and ((target > 0) & (target < 10)).all()):
+            raise UserError(f"target must be finite distances in (0, 10) m (trained on {self.target_range}), "
+                            f"got {target.min() if len(target) else ''}..{target.max() if len(target) else ''}")
         parts = [self.motion_vectors(z[i:i + batch_size], target[i:i + batch_size])
                  for i in range(0, len(z), batch_size)]
         x = np.concatenate(parts).astype(np.float64) if parts else np.zeros((0, self.spec.motion_dim))
@@ -257,8 +265,11 @@ def load_generator(checkpoint=None, device="cpu", spec: TaskSpec = DEFAULT_SPEC,
     """
     import importlib
 
-    if int(refine_steps) < 0:
-        raise UserError(f"--refine-steps must be >= 0, got {refine_steps}")
+    from throwing.errors import MAX_REFINE_STEPS
+
+    if isinstance(refine_steps, bool) or not isinstance(refine_steps, (int, np.integer)) or not (
+            0 <= int(refine_steps) <= MAX_REFINE_STEPS):
+        raise UserError(f"refine_steps must be an integer from 0 to {MAX_REFINE_STEPS}, got {refine_steps!r}")
     path = resolve_checkpoint(checkpoint)
     obj = load_checkpoint_dict(path)
     family = obj.get("family", "cwgan-gp")
