@@ -218,3 +218,19 @@ def test_the_python_api_checks_its_arguments():
             g.generate(np.zeros((1, g.latent_dim)), t)
     with pytest.raises(UserError, match="refine_steps"):
         load_generator("default", refine_steps=10**9)
+
+
+def test_the_env_checks_actions_and_sizes():
+    import gymnasium as gym
+    import numpy as np
+
+    import throwing.envs  # noqa: F401
+
+    env = gym.make("throwing/Throw-v0")
+    env.reset(seed=0)
+    for a, words in [(np.zeros((2, 33)), "shape"), (np.full(33, np.nan), "finite"), (np.zeros(33) + 0j, "real")]:
+        with pytest.raises(UserError, match=words):
+            env.step(a)
+    with pytest.raises(UserError, match="num_envs"):
+        gym.make_vec("throwing/Throw-v0", num_envs=10**12, vectorization_mode="vector_entry_point")
+    env.close()

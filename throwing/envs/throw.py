@@ -201,6 +201,27 @@ def _take(sim: dict, rows, n: int) -> dict:
     return {k: v[rows] if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == n else v for k, v in sim.items()}
 
 
+#: Most environments one vector environment holds (each step simulates all of them at once).
+MAX_ENVS = 1_000_000
+
+
+def _check_actions(actions, n, dim, what):
+    """`actions` as an (n, dim) float64 array; UserError naming the argument where it has another
+    shape, is complex or is not finite."""
+    if actions is None or np.iscomplexobj(actions):
+        raise UserError(f"{what} must be real numbers, got {type(actions).__name__}")
+    try:
+        a = np.asarray(actions, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise UserError(f"{what} must be real numbers") from None
+    want = (dim,) if n == 1 and a.ndim == 1 else (n, dim)
+    if a.shape != want:
+        raise UserError(f"{what} must have shape {(dim,) if n == 1 else (n, dim)}, got {a.shape}")
+    if not np.isfinite(a).all():
+        raise UserError(f"{what} must be finite")
+    return a.reshape(n, dim)
+
+
 class Task:
     """The batched core both the single and the vector environments use: contexts, observations,
     the action -> motion map and the evaluation of N throws in one backend call."""
@@ -442,7 +463,7 @@ class ThrowEnv(gym.Env):
         if self._context is None:
             raise UserError("call reset() before step()")
         t, k = self._context
-        th, w = self.decoder(np.asarray(action)[None], np.array([t]))
+        th, w = self.decoder(_check_actions(action, 1, self.action_space.shape[0], "action"), np.array([t]))
         reward, info = self.task.evaluate(th, w, [t], [k])
         self._last = (th[0], w[0], t, k)
         return self.task.observe([t], [k])[0], float(reward[0]), True, False, _scalar_info(info)
@@ -483,8 +504,8 @@ class ThrowVectorEnv(VectorEnv):
     single_env_class = ThrowEnv
 
     def __init__(self, num_envs: int = 1, autoreset_mode=AutoresetMode.SAME_STEP, **kwargs):
-        if int(num_envs) < 1:
-            raise UserError(f"num_envs must be at least 1, got {num_envs}")
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or not 1 <= num_envs <= MAX_ENVS:
+            raise UserError(f"num_envs must be an integer from 1 to {MAX_ENVS:,}, got {num_envs!r}")
         if kwargs.get("render_mode") is not None:
             raise UserError("the vector environment does not render (use the single environment)")
         mode = AutoresetMode(autoreset_mode) if not isinstance(autoreset_mode, AutoresetMode) else autoreset_mode
@@ -542,7 +563,7 @@ class ThrowVectorEnv(VectorEnv):
             names = np.array([self.task.table[i].name for i in self._ks], dtype=object)
             return (self.task.observe(self._targets, self._ks), np.zeros(n), np.zeros(n, bool), np.zeros(n, bool),
                     _vector_info({"situation": names}))
-        th, w = self.decoder(np.asarray(actions).reshape(n, -1), self._targets)
+        th, w = self.decoder(_check_actions(actions, n, self.single_action_space.shape[0], "actions"), self._targets)
         rewards, info = self.task.evaluate(th, w, self._targets, self._ks)
         obs = self.task.observe(self._targets, self._ks)
         term, trunc = np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
