@@ -219,7 +219,7 @@ report: install $(OUT)/data.npz $(OUT)/data_heldout.npz  ## quick reproduction r
 	@for d in suite-clutter suite-clutter-mujoco; do \
 	  if [ -f $(OUT)/$$d/suite.json ]; then mkdir -p $(R)/$$d && cp $(OUT)/$$d/suite.json $(R)/$$d/; fi; done
 	$(PY) -m search.clutter render --out-dir $(R)/clutter-figures \
-	  $$(test -d $(OUT)/suite-clutter/runs && echo --runs $(OUT)/suite-clutter/runs --methods gradient-$(DEFAULT_GENERATOR))
+	  $$(test -d $(OUT)/suite-clutter/runs && echo --runs $(OUT)/suite-clutter/runs --methods latent-$(DEFAULT_GENERATOR))
 	$(THROWING) report --inputs $(R) --out reports/REPORT.md --data $(OUT)/data.npz \
 	  $$(test -f $(OUT)/data_paper.npz && echo --data-paper $(OUT)/data_paper.npz)
 
