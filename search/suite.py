@@ -448,8 +448,15 @@ def cmd_suite(args):
     if args.report:
         fileio.check_writable(args.report)
     data = Path(args.data) if args.data else default_data()
-    fileio.check_output_dir(args.out_dir, inputs=[data, args.report], what="--out-dir")
-    with fileio.output_lock(args.out_dir):  # two suites on one OUT_DIR would both redo everything
+    out_dir = Path(args.out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise UserError(f"--out-dir {out_dir} exists and is not a directory")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)  # as before: OUT_DIR and its parents are made
+    except OSError as e:
+        raise UserError(f"--out-dir {out_dir} cannot be made: {e.strerror}") from None
+    fileio.check_output_dir(out_dir, inputs=[data, args.report], what="--out-dir")
+    with fileio.output_lock(out_dir):  # two suites on one OUT_DIR would both redo everything
         return _suite_and_report(args, cells, method_list, data)
 
 
