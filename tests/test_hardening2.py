@@ -234,3 +234,11 @@ def test_the_env_checks_actions_and_sizes():
     with pytest.raises(UserError, match="num_envs"):
         gym.make_vec("throwing/Throw-v0", num_envs=10**12, vectorization_mode="vector_entry_point")
     env.close()
+
+
+def test_an_output_named_like_a_folder_is_refused(tmp_path):
+    from throwing import fileio
+
+    with pytest.raises(UserError, match="names a folder"):
+        fileio.check_output(str(tmp_path / "newdir") + "/")
+    assert not (tmp_path / "newdir").exists()

@@ -119,6 +119,8 @@ def check_output(path, inputs=(), what="output", extra_suffixes=()) -> Path:
     """The one output-path check, before any work; returns the path to write (a symlink resolved
     to its target). `inputs`: the command's input paths (None entries are skipped);
     `extra_suffixes`: files the command also writes beside the output (e.g. '.partial.npz')."""
+    if isinstance(path, str) and path.endswith(("/", os.sep)):  # Path() would drop the slash
+        raise UserError(f"{what} {path!r} names a folder; give a file name")
     path = _plain_path(path, what)
     real = Path(os.path.realpath(path))
     for inp in inputs:
