@@ -112,6 +112,8 @@ def cmd_search(args):
     if args.out is not None:
         fileio.check_output(args.out, inputs=inputs, what="--out")
     if args.plot:
+        if not str(args.plot).lower().endswith(".png"):
+            raise UserError(f"--plot {args.plot} must end in .png (the convergence curve is a PNG)")
         fileio.check_output(args.plot, inputs=inputs + [args.out], what="--plot")
     engine.check_population(args.popsize, args.restarts, args.max_evaluations or args.max_updates * args.popsize)
     if args.target is None:

@@ -242,3 +242,8 @@ def test_an_output_named_like_a_folder_is_refused(tmp_path):
     with pytest.raises(UserError, match="names a folder"):
         fileio.check_output(str(tmp_path / "newdir") + "/")
     assert not (tmp_path / "newdir").exists()
+
+
+def test_search_plot_must_be_a_png(tmp_path):
+    assert ".png" in _bad("search", "--situation", "l1", "--target", 1.0, "--quiet", "--plot", tmp_path / "p.jpg")
+    assert not (tmp_path / "p.jpg").exists()
