@@ -46,10 +46,13 @@ def test_check_env_throw():
     after = env.render()
     assert before.shape == after.shape == (64, 96, 3) and before.dtype == np.uint8
     assert not np.array_equal(before, after)  # the sheet of the throw differs from the rest pose
+    env.close()  # renderers are closed explicitly (an OpenGL context left to the exit cannot be)
 
 
 def test_check_env_latent():
-    _check(gym.make("throwing/ThrowLatent-v0", render_mode="rgb_array", **SMALL))
+    env = gym.make("throwing/ThrowLatent-v0", render_mode="rgb_array", **SMALL)
+    _check(env)
+    env.close()
 
 
 def test_module_prefix_make():
