@@ -62,20 +62,19 @@ def clutter_cells(targets=None, cells=None):
     return situations.resolve_cells("clutter", targets, cells)
 
 
-def _solves(theta_init, weights, situation, target, spec: TaskSpec = DEFAULT_SPEC):
-    """(N,) bool: valid on the analytic backend and objective 0 for the cell situation (window included)."""
+def _cell_chunks(theta_init, weights, situation, target, spec: TaskSpec = DEFAULT_SPEC):
+    """Yield (rows, objective, sim) per chunk of CHUNK motions: the analytic backend's result and the
+    cell situation's objective (window included)."""
     from . import objective
 
     csit = situations.cell_situation(situation)
-    ok = np.zeros(len(theta_init), dtype=bool)
     for i in range(0, len(theta_init), CHUNK):
         th = np.ascontiguousarray(theta_init[i:i + CHUNK], dtype=np.float64)
         w = np.ascontiguousarray(weights[i:i + CHUNK], dtype=np.float64)
         sim = analytic.simulate(th, w, spec, threads=1)
         with np.errstate(invalid="ignore", over="ignore"):
             total, _ = objective.evaluate(th, w, csit, spec, landing_x=sim["landing_x"], target=target, sim=sim)
-        ok[i:i + CHUNK] = (total == 0) & np.asarray(sim["valid"], dtype=bool)
-    return ok
+        yield slice(i, i + CHUNK), total, sim
 
 
 def candidates(landing_x, situation, target, spec: TaskSpec = DEFAULT_SPEC):
@@ -94,12 +93,13 @@ def witness_counts(cells, data, spec: TaskSpec = DEFAULT_SPEC) -> list[dict]:
     data: (theta_init (N, 3), weights (N, 3, J), landing_x (N,)) of the stored throws. near: the
     stored throws landing within WINDOW of the target; share = witnesses / near, or for a basket
     cell witnesses / N (``of`` says which)."""
+    from training.coverage import dataset_share  # the one definition of a witness (the suite's too)
+
     th, w, x = data[:3]
     rows = []
     for cid, sit, target in cells:
-        near = int((np.abs(x - target) <= situations.WINDOW + 1e-12).sum())
-        idx = candidates(x, sit, target, spec)
-        k = int(_solves(th[idx], w[idx], sit, target, spec).sum()) if len(idx) else 0
+        share = dataset_share(th, w, x, situations.cell_situation(sit), target, spec)
+        near, k = share["near"], share["witnesses"]
         basket = sit.basket is not None
         den = len(x) if basket else near
         rows.append({"cell": cid, "kind": kind_of(sit), "target": float(target), "near": near, "witnesses": k,
@@ -142,15 +142,9 @@ def objective_of(theta_init, weights, situation, target, spec: TaskSpec = DEFAUL
     """(N,) objective of the cell situation (window included) plus the engine's validity term."""
     from . import objective
 
-    csit = situations.cell_situation(situation)
     out = np.empty(len(theta_init))
-    for i in range(0, len(theta_init), CHUNK):
-        th = np.ascontiguousarray(theta_init[i:i + CHUNK], dtype=np.float64)
-        w = np.ascontiguousarray(weights[i:i + CHUNK], dtype=np.float64)
-        sim = analytic.simulate(th, w, spec, threads=1)
-        with np.errstate(invalid="ignore", over="ignore"):
-            total, _ = objective.evaluate(th, w, csit, spec, landing_x=sim["landing_x"], target=target, sim=sim)
-        out[i:i + CHUNK] = total + objective.validity_term(sim, sim["landing_x"], spec)
+    for rows, total, sim in _cell_chunks(theta_init, weights, situation, target, spec):
+        out[rows] = total + objective.validity_term(sim, sim["landing_x"], spec)
     return np.where(np.isnan(out), np.inf, out)
 
 
@@ -253,8 +247,8 @@ def render_figures(out_dir, runs_dir=None, methods=None, backend="both") -> list
     for m in methods or ():
         for cid in sorted(certs):
             for f in sorted((Path(runs_dir) / m / cid).glob("*.json"), key=lambda p: int(p.stem))[:100]:
-                r = json.loads(f.read_text())
-                if r.get("solved"):
+                r = fileio.load_json(f, "suite run file")
+                if r.get("solved") is True:
                     shots.append((cid, f"{m} seed {r['seed']}", np.asarray(r["motion"], dtype=np.float64)))
                     break
     paths = []

@@ -161,11 +161,8 @@ class Evaluator:
         with np.errstate(invalid="ignore", over="ignore"):
             total, terms = objective_mod.evaluate(th, w, self.situation, self.spec,
                                                   landing_x=landing, target=self.target, sim=sim)
-        if "arm_obstacle_contacts" in sim:
-            # The physical judge (MuJoCo with the situation's solids as geoms): a contact of the arm
-            # with a solid, or of the ball before it lands, is a violation whatever the terms say.
-            contacts = (np.asarray(sim["arm_obstacle_contacts"], dtype=float)
-                        + np.asarray(sim["ball_obstacle_contact"], dtype=float))
+        contacts = objective_mod.contact_term(sim)  # MuJoCo with the situation's solids as geoms
+        if contacts is not None:
             terms["contacts"] = contacts
             total = total + contacts
         total = np.where(finite & ~np.isnan(total), total, np.inf)
@@ -363,12 +360,10 @@ def search(situation: Situation, target, space="latent", backend="analytic", see
     situation = Situation.of(situation)
     if situation is None:
         raise UserError("situation is required (a name, a TOML path, a dict or a Situation)")
-    for name, v in (("max_updates", max_updates), ("popsize", popsize)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
-            raise UserError(f"{name} must be an integer, got {v!r}")
-    if max_evaluations is not None and (isinstance(max_evaluations, bool)
-                                        or not isinstance(max_evaluations, (int, np.integer))):
-        raise UserError(f"max_evaluations must be an integer, got {max_evaluations!r}")
+    check_integer(max_updates, "max_updates")
+    check_integer(popsize, "popsize")
+    if max_evaluations is not None:
+        check_integer(max_evaluations, "max_evaluations")
     if method == "gradient" and space != "latent":
         raise UserError("method 'gradient' moves latent points: it needs space 'latent'")
     if space == "latent":
@@ -453,7 +448,7 @@ def mujoco_verdict(theta_init, weights, situation: Situation, target, spec: Task
         total, _ = objective_mod.evaluate(th, w, situation, spec, landing_x=landing, target=float(target), sim=sim)
     arm = np.asarray(sim["arm_obstacle_contacts"], dtype=np.int64)
     ball = np.asarray(sim["ball_obstacle_contact"], dtype=bool)
-    total = np.where(np.isnan(total), np.inf, total + arm + ball)
+    total = np.where(np.isnan(total), np.inf, total + objective_mod.contact_term(sim))
     valid = np.asarray(sim["valid"], dtype=bool)
     solved = (total <= 0) & valid
     if len(th) == 1:

@@ -205,17 +205,12 @@ def is_valid(landing_x, contact_at_start, within_limits, spec: TaskSpec = DEFAUL
 def check_inputs(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC):
     """theta_init (N, 3) and weights (N, 3, J) as contiguous float64 arrays; UserError (a ValueError)
     naming the argument where either is not real numbers of those shapes."""
-    from .errors import UserError
+    from .errors import UserError, check_real_array
 
     out = []
     for name, v, shape in (("theta_init", theta_init, (spec.n_joints,)),
                            ("weights", weights, (spec.n_joints, spec.n_primitives))):
-        if v is None or np.iscomplexobj(v):
-            raise UserError(f"{name} must be an array of real numbers, got {type(v).__name__}")
-        try:
-            a = np.ascontiguousarray(v, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise UserError(f"{name} must be an array of real numbers") from None
+        a = check_real_array(v, name)
         if a.ndim != 1 + len(shape) or a.shape[1:] != shape:
             raise UserError(f"{name} must have shape (N, {', '.join(map(str, shape))}), got {a.shape}")
         out.append(a)

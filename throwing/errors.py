@@ -81,6 +81,19 @@ def check_integer(value, what="value", lo=None, hi=None) -> int:
     return v
 
 
+def check_real_array(value, what="value"):
+    """`value` as a float64 numpy array; UserError naming `what` where it is None, complex or not
+    numbers (the Python API's shared check; shapes are the caller's)."""
+    import numpy as np
+
+    if value is None or np.iscomplexobj(value):
+        raise UserError(f"{what} must be real numbers, got {type(value).__name__}")
+    try:
+        return np.ascontiguousarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise UserError(f"{what} must be real numbers") from None
+
+
 def check_seed(seed, what="seed") -> int:
     """A seed every consumer takes: an integer in [0, SEED_MAX]."""
     return check_integer(seed, what, 0, SEED_MAX)

@@ -25,7 +25,7 @@ from .spec import DEFAULT_SPEC, TaskSpec
 __all__ = ["FLIGHT_DT", "CEILING_THICKNESS", "SCENE_X", "bowl_segments", "bowl_half_width", "bowl_extent",
            "bowl_euler", "tip_reach", "arm_capsules", "joint_points", "point_box_distance", "segment_box_distance", "segment_distance",
            "solid_boxes", "basket_walls", "basket_inside", "ceiling_box", "arm_box_penetration",
-           "arm_ceiling_excess", "flight_box_penetration", "flight_apex", "ops_for"]
+           "arm_ceiling_excess", "arm_can_reach", "flight_box_penetration", "flight_apex", "ops_for"]
 
 #: Time step of the ball's flight samples for the box terms [s] (the issue asks for 1 ms or finer).
 FLIGHT_DT = 0.001
@@ -55,10 +55,6 @@ class _NumpyOps:
     @staticmethod
     def relu(x):
         return np.maximum(x, 0.0)
-
-    @staticmethod
-    def full_like(x, v):
-        return np.full_like(x, v, dtype=np.float64)
 
 
 class _TorchOps:
@@ -112,12 +108,6 @@ class _TorchOps:
     @staticmethod
     def relu(x):
         return x.clamp(min=0.0)
-
-    @staticmethod
-    def full_like(x, v):
-        import torch
-
-        return torch.full_like(x, v)
 
 
 def ops_for(*arrays):
@@ -448,6 +438,13 @@ def flight_box_penetration(p0, v0, flight_time, box, radius, gravity, n_samples=
     # (weighted by the depth up to a radius, so that the term stays continuous where contact begins)
     pen = pen + escape * xp.minimum(pen / radius, 1.0)
     return xp.where(keep, pen, 0.0 * pen).sum(1)
+
+
+def arm_can_reach(box, spec: TaskSpec = DEFAULT_SPEC) -> bool:
+    """Whether any collision shape of the arm can touch `box` (x0, x1, z0, z1) in some pose: the box
+    comes within the arm's reach, the tip's shapes and a link's radius (plus 1 cm) of the shoulder."""
+    r = spec.reach + tip_reach(spec) + spec.link_radius + 0.01
+    return float(point_box_distance(0.0, spec.shoulder_height, box)) < r
 
 
 def flight_may_touch(p0, v0, flight_time, box, radius, gravity):

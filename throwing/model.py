@@ -41,8 +41,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import UserError
-from .geometry import (basket_walls, bowl_euler, bowl_extent, bowl_half_width, bowl_segments,  # noqa: F401
-                       ceiling_box, point_box_distance, solid_boxes, tip_reach)
+from .geometry import (arm_can_reach, basket_walls, bowl_euler, bowl_extent, bowl_half_width,  # noqa: F401
+                       bowl_segments, ceiling_box, solid_boxes)
 from .situation import Situation
 from .spec import DEFAULT_SPEC, TaskSpec
 
@@ -519,7 +519,7 @@ def _add_solids(scene, robot, s: Situation | None, spec: TaskSpec) -> list:
     boxes in a static body ``solids``, SOLID_HALF_DEPTH deep across the plane.
 
     Contact pairs: the ball with each solid (the ball's contact parameters, as with the floor),
-    and each arm collision geom with each solid the arm can reach (:func:`arm_can_reach`; detection
+    and each arm collision geom with each solid the arm can reach (:func:`throwing.geometry.arm_can_reach`: the others never touch, and pairs cost step time; detection
     only: :data:`ARM_SOLID_GAP`). Contact
     sensors ``ball_solid`` (the ball touches any solid) and ``arm_solid`` (any arm geom touches any
     solid). Returns [(name, (x0, x1, z0, z1))]; [] (and nothing added) without clutter.
@@ -555,14 +555,6 @@ def _add_solids(scene, robot, s: Situation | None, spec: TaskSpec) -> list:
     scene.sensor.add("contact", name="arm_solid", subtree1=base, body2=body, data="found",
                      reduce="mindist", num=1)
     return [(name, box) for name, _, box in named]
-
-
-def arm_can_reach(box, spec: TaskSpec = DEFAULT_SPEC) -> bool:
-    """Whether any collision geom of the arm can touch `box` (x0, x1, z0, z1) in some pose: the
-    box comes within the arm's reach, the tip's shapes and a link's radius (plus 1 cm) of the
-    shoulder. Solids beyond it get no arm pairs (they cost a step time, and never touch)."""
-    r = spec.reach + tip_reach(spec) + spec.link_radius + 0.01
-    return float(point_box_distance(0.0, spec.shoulder_height, box)) < r
 
 
 def _add_situation(scene, s: Situation | None, spec: TaskSpec):

@@ -85,6 +85,16 @@ def kinematic_terms(theta_init, weights, situation: Situation, spec: TaskSpec = 
 CLUTTER_TERMS = ("box", "ceiling", "ball_box", "ball_ceiling", "basket")
 
 
+def contact_term(sim):
+    """MuJoCo's verdict on a clutter situation's solids as a term, (N,) or None where the backend
+    reports no contacts (the analytic one): the steps at which the arm touches a solid, plus 1 where
+    the ball touches one before it lands. A contact is a violation whatever the other terms say."""
+    if "arm_obstacle_contacts" not in sim:
+        return None
+    return (np.asarray(sim["arm_obstacle_contacts"], dtype=float)
+            + np.asarray(sim["ball_obstacle_contact"], dtype=float))
+
+
 def clutter_term_names(situation: Situation) -> tuple[str, ...]:
     """The clutter terms a situation has (empty for the paper's flat keys)."""
     names = []

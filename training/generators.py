@@ -265,11 +265,9 @@ def load_generator(checkpoint=None, device="cpu", spec: TaskSpec = DEFAULT_SPEC,
     """
     import importlib
 
-    from throwing.errors import MAX_REFINE_STEPS
+    from throwing.errors import MAX_REFINE_STEPS, check_integer
 
-    if isinstance(refine_steps, bool) or not isinstance(refine_steps, (int, np.integer)) or not (
-            0 <= int(refine_steps) <= MAX_REFINE_STEPS):
-        raise UserError(f"refine_steps must be an integer from 0 to {MAX_REFINE_STEPS}, got {refine_steps!r}")
+    refine_steps = check_integer(refine_steps, "refine_steps", 0, MAX_REFINE_STEPS)
     path = resolve_checkpoint(checkpoint)
     obj = load_checkpoint_dict(path)
     family = obj.get("family", "cwgan-gp")

@@ -72,7 +72,7 @@ from gymnasium.vector.utils import batch_space
 
 from .. import objective
 from ..backends import BACKENDS, get_backend
-from ..errors import UserError
+from ..errors import UserError, check_real_array
 from ..situation import Basket, Box, Situation, builtin_names
 from ..spec import DEFAULT_SPEC, TaskSpec
 
@@ -208,12 +208,7 @@ MAX_ENVS = 1_000_000
 def _check_actions(actions, n, dim, what):
     """`actions` as an (n, dim) float64 array; UserError naming the argument where it has another
     shape, is complex or is not finite."""
-    if actions is None or np.iscomplexobj(actions):
-        raise UserError(f"{what} must be real numbers, got {type(actions).__name__}")
-    try:
-        a = np.asarray(actions, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise UserError(f"{what} must be real numbers") from None
+    a = check_real_array(actions, what)
     want = (dim,) if n == 1 and a.ndim == 1 else (n, dim)
     if a.shape != want:
         raise UserError(f"{what} must have shape {(dim,) if n == 1 else (n, dim)}, got {a.shape}")
@@ -322,16 +317,13 @@ class Task:
             for k in np.unique(ks[rows]):
                 sub = np.flatnonzero(ks[rows] == k)
                 part = sim if len(sub) == len(rows) else _take(sim, sub, len(rows))
-                # No throw lands at x = 0 (the objective's convention; passed as 0, not NaN, so that
-                # the basket term is finite for it, as the landing term is either way).
                 with np.errstate(invalid="ignore", over="ignore"):
-                    tot, tm = objective.evaluate(th[sub], w[sub], self.table[k], self.spec,
-                                                 landing_x=np.where(rel[sub], land[sub], 0.0),
+                    tot, tm = objective.evaluate(th[sub], w[sub], self.table[k], self.spec, landing_x=land[sub],
                                                  target=targets[rows[sub]], sim=part)
-                if "arm_obstacle_contacts" in part:  # MuJoCo's physical judge, as search.engine.Evaluator
-                    tm["contacts"] = (np.asarray(part["arm_obstacle_contacts"], dtype=float)
-                                      + np.asarray(part["ball_obstacle_contact"], dtype=float))
-                    tot = tot + tm["contacts"]
+                contacts = objective.contact_term(part)  # MuJoCo's physical judge, as search.engine.Evaluator
+                if contacts is not None:
+                    tm["contacts"] = contacts
+                    tot = tot + contacts
                 total[rows[sub]] = tot
                 for name, v in tm.items():
                     terms[name][rows[sub]] = v
