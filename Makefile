@@ -23,7 +23,7 @@ $(STAMP): pyproject.toml
 	@test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e ".[test,cluster]"
+	$(PY) -m pip install -q -e ".[test,cluster,tensorboard,serve]"
 	@touch $@
 
 sysdeps:  ## install libosmesa6 (off-screen rendering) where missing

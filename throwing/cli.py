@@ -27,6 +27,7 @@ COMMAND_MODULES = (
     "training.cli",
     "training.evaluation",
     "training.coverage",
+    "training.ablation",
     "search.cli",
     "search.battery",
     "search.suite",

@@ -105,6 +105,32 @@ class TrainConfig:
     throws of the same batch at once (their motions and conditions concatenated), which makes
     a generator that drops modes easier to tell from the data; the gradient penalty is taken on
     the packed input. The batch size must be a multiple of it."""
+    g_norm: str = "none"
+    """Ablation (issue 20): normalisation of G's hidden layers, ``none`` or ``batch`` (batch norm
+    before each activation, as in the DCGAN-style generators of the paper's time)."""
+    cond_every_layer: bool = False
+    """Ablation: concatenate the condition features to the input of every hidden layer of G and of
+    the concat critic, not only to the first."""
+    critic: str = "concat"
+    """Ablation: ``concat`` (the condition is an input of the critic's MLP) or ``projection``
+    (Miyato & Koyama 2018: D(u, c) = w . phi(u) + (V e(c)) . phi(u), with e(c) the condition
+    features; the continuous analogue of the class-embedding projection)."""
+    critic_norm: str = "none"
+    """Ablation: normalisation of the critic's hidden layers: ``none``, ``spectral`` (spectral
+    normalisation of every linear layer) or ``layer`` (layer norm, which WGAN-GP allows)."""
+    cond_encoding: str = "range"
+    """Ablation: the condition features e(p_g): ``range`` (the target range mapped to [-1, 1]),
+    ``raw`` (metres), ``standardised`` (the training landings' mean and std) or ``fourier``
+    (``range`` plus sin / cos of pi 2^k times it, k < fourier_features)."""
+    fourier_features: int = 4
+    """Frequencies of the ``fourier`` encoding (features 1 + 2 * this)."""
+    output: str = "tanh"
+    """Ablation: G's output: ``tanh`` into the data's min/max box (the motion is normalised to
+    [-1, 1] per dimension), or ``linear`` in standardised units (the motion is normalised by the
+    data's mean and std, and G may leave the box)."""
+    lr_critic: float | None = None
+    """Ablation: the critic's learning rate when it differs from G's (the two-time-scale rule of
+    Heusel et al. 2017); None = ``lr``."""
     dataset_size_hint: int | None = None
     """The dataset size this config was designed for (informational; paper: 282,500)."""
     seed: int = 0
@@ -118,11 +144,38 @@ class TrainConfig:
         return max(1, int(self.epochs * n_data / self.batch_size / self.n_critic))
 
     def architecture(self, spec: TaskSpec = DEFAULT_SPEC) -> dict:
+        """The checkpoint's architecture dict; the ablation keys appear only where they differ from
+        the paper-era defaults (so every older checkpoint still reads as what it is)."""
         arch = {"latent_dim": self.latent_dim, "hidden": self.hidden, "depth": self.depth,
-                "motion_dim": spec.motion_dim, "activation": "leaky_relu(0.2)", "output": "tanh"}
+                "motion_dim": spec.motion_dim, "activation": "leaky_relu(0.2)", "output": self.output}
         if self.pack > 1:
             arch["pack"] = self.pack
+        for key, default in ARCH_DEFAULTS.items():
+            value = getattr(self, key)
+            if value != default:
+                arch[key] = value
+        if self.cond_encoding == "fourier":
+            arch["fourier_features"] = self.fourier_features
         return arch
+
+    def check(self):
+        """One-line UserError for an option value this code does not know (before any work)."""
+        for key, allowed in CHOICES.items():
+            if getattr(self, key) not in allowed:
+                raise UserError(f"config {self.name}: {key} must be one of {', '.join(map(str, allowed))}, "
+                                f"got {getattr(self, key)!r}")
+        if self.critic == "projection" and self.pack > 1:
+            raise UserError(f"config {self.name}: the projection critic does not pack throws (pack 1)")
+        if not 1 <= self.fourier_features <= 16:
+            raise UserError(f"config {self.name}: fourier_features must be in 1..16")
+
+
+#: The ablation keys of the architecture and their paper-era values.
+ARCH_DEFAULTS = {"g_norm": "none", "cond_every_layer": False, "critic": "concat", "critic_norm": "none",
+                 "cond_encoding": "range"}
+CHOICES = {"g_norm": ("none", "batch"), "cond_every_layer": (False, True), "critic": ("concat", "projection"),
+           "critic_norm": ("none", "spectral", "layer"),
+           "cond_encoding": ("range", "raw", "standardised", "fourier"), "output": ("tanh", "linear")}
 
 
 CONFIGS = {
@@ -145,6 +198,30 @@ CONFIGS = {
     "quick-paper": TrainConfig(name="quick-paper", epochs=60, batch_size=256, lr=2e-4, beta1=0.0,
                                beta2=0.9, gp_lambda=10.0),
 }
+
+#: The ablation of issue 20 (docs/reproduction.md, "Ablation: the paper's losses alone"): every
+#: variant is ``quick-paper`` (the quick budget, the paper's losses only: no consistency and no
+#: validity term) with one choice the paper leaves open changed. ``abl-w2`` is trained on a
+#: dataset of the paper's weight range [-2, 2) (``throwing data --recipe paper``).
+ABLATION = {
+    "abl-base": {},
+    "abl-4x512": {"hidden": 512, "depth": 4},
+    "abl-bn-g": {"g_norm": "batch"},
+    "abl-cond-every": {"cond_every_layer": True},
+    "abl-projection": {"critic": "projection"},
+    "abl-spectral": {"critic_norm": "spectral"},
+    "abl-layernorm": {"critic_norm": "layer"},
+    "abl-cond-raw": {"cond_encoding": "raw"},
+    "abl-cond-std": {"cond_encoding": "standardised"},
+    "abl-fourier": {"cond_encoding": "fourier"},
+    "abl-linear-out": {"output": "linear"},
+    "abl-table2-opt": {"lr": 1e-5, "beta1": 0.0, "beta2": 0.5},
+    "abl-ttur": {"lr": 1e-4, "lr_critic": 4e-4},
+    "abl-ncritic1": {"n_critic": 1, "epochs": 12},
+    "abl-w2": {},
+}
+CONFIGS.update({name: dataclasses.replace(CONFIGS["quick-paper"], name=name, **changes)
+                for name, changes in ABLATION.items()})
 DEFAULT_CONFIG = "quick"
 
 
@@ -165,13 +242,76 @@ def _mlp(n_in, n_out, hidden, depth):
     return nn.Sequential(*layers)
 
 
-def build_networks(arch: dict, lo, hi, target_range):
-    """Generator and Critic modules for an architecture dict (see TrainConfig.architecture)."""
+def _cond_mlp(n_in, n_cond, n_out, hidden, depth, norm="none", every=False):
+    """An MLP f(x, c) for the ablation: the condition c (N, n_cond) joins the input of the first
+    hidden layer, or of every hidden layer (``every``); ``norm`` is none | batch | layer | spectral;
+    ``n_out`` None ends at the last hidden layer (the projection critic's phi)."""
     torch = _torch()
     nn = torch.nn
 
+    def linear(a, b):
+        lin = nn.Linear(a, b)
+        return nn.utils.parametrizations.spectral_norm(lin) if norm == "spectral" else lin
+
+    class CondMLP(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.every = every
+            self.hidden = nn.ModuleList()
+            width = n_in + n_cond
+            for _ in range(depth):
+                block = [linear(width, hidden)]
+                if norm == "batch":
+                    block.append(nn.BatchNorm1d(hidden))
+                elif norm == "layer":
+                    block.append(nn.LayerNorm(hidden))
+                block.append(nn.LeakyReLU(0.2))
+                self.hidden.append(nn.Sequential(*block))
+                width = hidden + (n_cond if every else 0)
+            self.out = linear(width, n_out) if n_out is not None else None
+
+        def forward(self, x, c):
+            h = torch.cat([x, c], 1)
+            for i, block in enumerate(self.hidden):
+                if i and self.every:
+                    h = torch.cat([h, c], 1)
+                h = block(h)
+            if self.out is None:
+                return h
+            return self.out(torch.cat([h, c], 1) if self.every else h)
+
+    return CondMLP()
+
+
+def condition_dim(arch: dict) -> int:
+    """Width of the condition features e(p_g) of an architecture."""
+    return 1 + 2 * int(arch.get("fourier_features", 0)) if arch.get("cond_encoding") == "fourier" else 1
+
+
+def _plain(arch: dict, which: str) -> bool:
+    """Whether G (or the critic) is the paper-era network (one Sequential MLP, the keys of every
+    checkpoint shipped before the ablation)."""
+    if arch.get("cond_every_layer", False) or condition_dim(arch) != 1:
+        return False
+    if which == "G":
+        return arch.get("g_norm", "none") == "none"
+    return arch.get("critic_norm", "none") == "none" and arch.get("critic", "concat") == "concat"
+
+
+def build_networks(arch: dict, lo, hi, target_range):
+    """Generator and Critic modules for an architecture dict (see TrainConfig.architecture).
+
+    lo, hi: the per-dimension map of the normalised motion u = -1 / +1 to radians (the data's box
+    for the tanh output; mean -/+ std for the linear one)."""
+    torch = _torch()
+    nn = torch.nn
+    encoding = arch.get("cond_encoding", "range")
+    n_cond = condition_dim(arch)
+    every = bool(arch.get("cond_every_layer", False))
+    n_fourier = int(arch.get("fourier_features", 0))
+
     class Generator(nn.Module):
-        """G(z, p_g) -> x (N, 33) in radians; ``normalised`` gives u in [-1, 1] instead.
+        """G(z, p_g) -> x (N, 33) in radians; ``normalised`` gives u (in [-1, 1] for tanh) instead.
 
         z: (N, d) in [-1, 1]; target: (N,) or (N, 1) flying distance [m].
         """
@@ -179,17 +319,34 @@ def build_networks(arch: dict, lo, hi, target_range):
         def __init__(self):
             super().__init__()
             self.latent_dim = arch["latent_dim"]
-            self.net = _mlp(arch["latent_dim"] + 1, arch["motion_dim"], arch["hidden"], arch["depth"])
+            self.linear_output = arch.get("output", "tanh") == "linear"
+            if _plain(arch, "G"):
+                self.net = _mlp(arch["latent_dim"] + 1, arch["motion_dim"], arch["hidden"], arch["depth"])
+            else:
+                self.net = _cond_mlp(arch["latent_dim"], n_cond, arch["motion_dim"], arch["hidden"],
+                                     arch["depth"], arch.get("g_norm", "none"), every)
             self.register_buffer("lo", torch.as_tensor(np.asarray(lo), dtype=torch.float32))
             self.register_buffer("hi", torch.as_tensor(np.asarray(hi), dtype=torch.float32))
             self.register_buffer("target_range", torch.as_tensor(np.asarray(target_range), dtype=torch.float32))
 
         def condition(self, target):
+            """e(p_g) (N, n_cond): the condition features of G and of the critic."""
+            target = target.reshape(-1, 1).to(self.lo.dtype)
+            if encoding == "raw":
+                return target
+            if encoding == "standardised":
+                return (target - arch["cond_mean"]) / arch["cond_std"]
             t_lo, t_hi = self.target_range[0], self.target_range[1]
-            return (2 * (target.reshape(-1, 1) - t_lo) / (t_hi - t_lo) - 1).to(self.lo.dtype)
+            c = 2 * (target - t_lo) / (t_hi - t_lo) - 1
+            if encoding == "fourier":
+                freq = math.pi * 2.0 ** torch.arange(n_fourier, dtype=c.dtype, device=c.device)
+                return torch.cat([c, torch.sin(c * freq), torch.cos(c * freq)], 1)
+            return c
 
         def normalised(self, z, target):
-            return torch.tanh(self.net(torch.cat([z, self.condition(target)], dim=1)))
+            c = self.condition(target)
+            h = self.net(torch.cat([z, c], dim=1)) if isinstance(self.net, nn.Sequential) else self.net(z, c)
+            return h if self.linear_output else torch.tanh(h)
 
         def denormalise(self, u):
             return self.lo + (u + 1) * 0.5 * (self.hi - self.lo)
@@ -198,17 +355,33 @@ def build_networks(arch: dict, lo, hi, target_range):
             return self.denormalise(self.normalised(z, target))
 
     class Critic(nn.Module):
-        """D(u, p_g) -> (N / pack,), u the normalised motion (N, 33); no batch normalisation.
+        """D(u, e(p_g)) -> (N / pack,), u the normalised motion (N, 33); no batch normalisation.
         With pack > 1 each group of ``pack`` consecutive throws is judged as one input."""
 
         def __init__(self):
             super().__init__()
             self.pack = int(arch.get("pack", 1))
-            self.net = _mlp(self.pack * (arch["motion_dim"] + 1), 1, arch["hidden"], arch["depth"])
+            self.projection = arch.get("critic", "concat") == "projection"
+            norm = arch.get("critic_norm", "none")
+            if _plain(arch, "D"):
+                self.net = _mlp(self.pack * (arch["motion_dim"] + 1), 1, arch["hidden"], arch["depth"])
+            elif self.projection:  # phi(u) without the condition; the condition enters by projection
+                self.net = _cond_mlp(arch["motion_dim"], 0, None, arch["hidden"], arch["depth"], norm, False)
+                self.head = nn.Linear(arch["hidden"], 1)
+                self.embed = nn.Linear(n_cond, arch["hidden"], bias=False)
+            else:
+                self.net = _cond_mlp(self.pack * arch["motion_dim"], self.pack * n_cond, 1, arch["hidden"],
+                                     arch["depth"], norm, every)
 
         def forward(self, u, c):
-            x = torch.cat([u, c], dim=1)
-            return self.net(x.reshape(-1, self.pack * x.shape[1])).squeeze(1)
+            if self.projection:
+                phi = self.net(u, u[:, :0])
+                return (self.head(phi) + (self.embed(c) * phi).sum(1, keepdim=True)).squeeze(1)
+            if isinstance(self.net, nn.Sequential):
+                x = torch.cat([u, c], dim=1)
+                return self.net(x.reshape(-1, self.pack * x.shape[1])).squeeze(1)
+            k = self.pack
+            return self.net(u.reshape(-1, k * u.shape[1]), c.reshape(-1, k * c.shape[1])).squeeze(1)
 
     return Generator(), Critic()
 
@@ -246,11 +419,12 @@ CSV_FIELDS = ("step", "epoch", "loss_d", "loss_g", "wasserstein", "gp", "consist
 
 
 def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", spec: TaskSpec = DEFAULT_SPEC,
-          progress=True, max_steps=None, evaluate_after=True):
+          progress=True, max_steps=None, evaluate_after=True, logdir=None):
     """Train a cWGAN-GP on a dataset file; writes RUN_DIR (see module docstring). Returns a summary.
 
     max_steps: stop (with a checkpoint) after this many generator steps in this call
-    (for tests and time-sliced runs; the run is resumable).
+    (for tests and time-sliced runs; the run is resumable). logdir: the TensorBoard folder
+    (default RUN_DIR/tb; see :class:`training.runs.TrainLog`).
     """
     from throwing.torchsim import TorchSim
     from training.dataset import load_dataset
@@ -262,6 +436,7 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
     n = len(x)
     if n < config.batch_size:
         raise UserError(f"dataset {data_path} has {n} motions, fewer than the batch size {config.batch_size}")
+    config.check()
     if config.pack < 1 or config.batch_size % config.pack:
         raise UserError(f"config {config.name}: batch size {config.batch_size} is not a multiple of pack {config.pack}")
     state_path, cfg_path = run_dir / STATE_FILE, run_dir / "config.json"
@@ -273,13 +448,19 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
     run_dir.mkdir(exist_ok=True)
 
     lo, hi = runs.data_ranges(x)
+    # The map of u = -1 / +1 to radians: the data's box (tanh output) or mean -/+ std (linear output).
+    norm_lo, norm_hi = (lo, hi) if config.output == "tanh" else (x.mean(0) - x.std(0).clip(1e-6),
+                                                                 x.mean(0) + x.std(0).clip(1e-6))
     t_range = spec.target_range
     arch = config.architecture(spec)
+    if config.cond_encoding == "standardised":
+        arch.update(cond_mean=float(landing.mean()), cond_std=float(max(landing.std(), 1e-6)))
     torch.manual_seed(config.seed)
-    G, D = build_networks(arch, lo, hi, t_range)
+    G, D = build_networks(arch, norm_lo, norm_hi, t_range)
     G, D = G.to(dev), D.to(dev)
     opt_g = torch.optim.Adam(G.parameters(), lr=config.lr, betas=(config.beta1, config.beta2))
-    opt_d = torch.optim.Adam(D.parameters(), lr=config.lr, betas=(config.beta1, config.beta2))
+    opt_d = torch.optim.Adam(D.parameters(), lr=config.lr if config.lr_critic is None else config.lr_critic,
+                             betas=(config.beta1, config.beta2))
     noise = torch.Generator(device=dev).manual_seed(config.seed + 1)
     sim = TorchSim(spec, device=dev)
     rows, step, elapsed = [], 0, 0.0
@@ -299,10 +480,21 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
                                     "threads": threads})
         fileio.save_json(run_dir / "dataset_meta.json", dmeta)
 
-    u_all = torch.as_tensor(2 * (x - lo) / (hi - lo) - 1, dtype=torch.float32, device=dev)
-    c_all = torch.as_tensor(2 * (landing - t_range[0]) / (t_range[1] - t_range[0]) - 1,
-                            dtype=torch.float32, device=dev)[:, None]
+    u_all = torch.as_tensor(2 * (x - norm_lo) / (norm_hi - norm_lo) - 1, dtype=torch.float32, device=dev)
     land_all = torch.as_tensor(landing, dtype=torch.float32, device=dev)
+    with torch.no_grad():
+        c_all = G.condition(land_all)  # the condition features e(p_g) of every throw (N, n_cond)
+    log = runs.TrainLog(run_dir, CSV_FIELDS, resume_step=step, logdir=logdir)
+    heldout = runs.HeldOut(spec)
+    z_heldout = torch.as_tensor(np.random.default_rng([config.seed, 2]).uniform(-1, 1, (len(heldout.targets),
+                                config.latent_dim)), dtype=torch.float32, device=dev)
+
+    def heldout_motions(targets):
+        G.eval()
+        with torch.no_grad():
+            xm = G(z_heldout, torch.as_tensor(targets, dtype=torch.float32, device=dev)).cpu().numpy()
+        G.train()
+        return xm[:, :spec.n_joints], xm[:, spec.n_joints:].reshape(len(xm), spec.n_joints, -1)
     nb = n // config.batch_size  # full batches per epoch (the remainder is dropped)
     total = config.total_steps(n)
     stop_at = total if max_steps is None else min(total, step + max_steps)
@@ -325,7 +517,8 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
               "opt_d": opt_d.state_dict(), "noise": noise.get_state(), "step": step, "elapsed": elapsed,
               "rows": rows}
         runs.atomic_torch_save(state_path, st)
-        _save_generator(run_dir / GENERATOR_FILE, G, arch, lo, hi, t_range, spec, config, step, total)
+        _save_generator(run_dir / GENERATOR_FILE, G, arch, lo, hi, t_range, spec, config, step, total,
+                        norm=(norm_lo, norm_hi) if config.output != "tanh" else None)
         runs.write_csv(run_dir / "losses.csv", rows, CSV_FIELDS)
         last_save = time.perf_counter()
 
@@ -390,6 +583,9 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
                 rows.append((step, round(step * config.n_critic / nb, 4), *[round(v, 6) for v in values],
                              round(elapsed, 2)))
                 bar.update(1)
+                log.row(rows[-1])
+                if log.enabled and heldout.due(step, stop_at):
+                    log.heldout(step, heldout.measure(heldout_motions))
                 if step % 20 == 0:
                     bar.set_postfix(D=f"{values[0]:.3f}", G=f"{values[1]:.3f}", W=f"{values[2]:.3f}",
                                     cons=f"{values[4] * 100:.1f}cm")
@@ -403,15 +599,19 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
         stopped = stopped or f"interrupted hard; the last checkpoint (step {runs.saved_step(state_path)}) is kept"
     finally:
         bar.close()
+        log.close()
     runs.finish(run_dir, state_path, rows, CSV_FIELDS, stopped, interrupted, step, total, save,
                 lambda: plot_losses(run_dir / "losses.png", rows, config))
     return runs.summary(run_dir, FAMILY, config, step, total, elapsed, evaluate_after, spec, device)
 
 
-def _save_generator(path, G, arch, lo, hi, target_range, spec, config, step, total):
+def _save_generator(path, G, arch, lo, hi, target_range, spec, config, step, total, norm=None):
+    """lo, hi: the data's box (what every user of a generator reads); norm: (lo, hi) of G's own
+    normalisation where it differs from the box (the linear output)."""
+    extra = {} if norm is None else {"norm_lo": np.asarray(norm[0]).tolist(), "norm_hi": np.asarray(norm[1]).tolist()}
     obj = runs.generator_checkpoint(FAMILY, CHECKPOINT_FORMAT, spec, arch, G, config, step, total,
                                     lo=np.asarray(lo).tolist(), hi=np.asarray(hi).tolist(),
-                                    target_range=list(target_range))
+                                    target_range=list(target_range), **extra)
     runs.atomic_torch_save(path, obj)
 
 
@@ -428,7 +628,9 @@ def plot_losses(path, rows, config):
     axes[1].plot(s, smooth(a[:, 4]), label="critic's Wasserstein estimate")
     if a[:, 6].any():
         axes[1].plot(s, smooth(a[:, 6]), label="consistency |x_land - p_g| [m]")
-    axes[1].set(xlabel="generator step", yscale="log", title="Wasserstein estimate / consistency")
+    positive = (smooth(a[:, 4]) > 0).all()  # the estimate can go negative early (log scale only when not)
+    axes[1].set(xlabel="generator step", yscale="log" if positive else "linear",
+                title="Wasserstein estimate / consistency")
     axes[1].legend()
     runs.save_figure(path, fig)
 
@@ -469,7 +671,8 @@ def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC) -> C
     if not isinstance(arch, dict) or arch.get("motion_dim") != spec.motion_dim:
         raise UserError(f"checkpoint {path}: motion_dim {arch.get('motion_dim')} != the spec's {spec.motion_dim}")
     try:
-        G, _ = build_networks(arch, obj["lo"], obj["hi"], obj["target_range"])
+        G, _ = build_networks(arch, obj.get("norm_lo", obj["lo"]), obj.get("norm_hi", obj["hi"]),
+                              obj["target_range"])
         G.load_state_dict(obj["state_dict"])
     except Exception as e:  # noqa: BLE001
         raise UserError(f"checkpoint {path}: weights do not match its architecture {arch} "

@@ -64,11 +64,14 @@ def cmd_train(args):
     if (run_dir / "generator.pt").exists() and not args.resume:
         raise UserError(f"--out {args.out} already holds a generator (generator.pt); choose a new folder, "
                         "or pass --resume to continue its run")
+    logdir = None
+    if args.logdir is not None:
+        logdir = fileio.check_output_dir(args.logdir, inputs=inputs, what="--logdir")
     fresh = not run_dir.exists()
     with fileio.output_lock(run_dir):  # two runs on one RUN_DIR would mix their files
         try:
             summary = mod.train(args.data, run_dir, config, resume=args.resume, device=args.device,
-                                progress=not args.quiet, max_steps=args.max_steps)
+                                progress=not args.quiet, max_steps=args.max_steps, logdir=logdir)
         except BaseException:
             # A run that stopped before its first checkpoint leaves nothing to resume: no half-made RUN_DIR.
             if fresh and run_dir.is_dir() and not (run_dir / STATE_FILE).exists():
@@ -107,6 +110,8 @@ def register(sub):
     p.add_argument("--epochs", type=number(0, MAX_EPOCHS, lo_open=True), default=None,
                    help="override the config's epochs (> 0)")
     p.add_argument("--max-steps", type=positive_int, default=None, help="stop (resumably) after this many steps")
+    p.add_argument("--logdir", default=None,
+                   help="TensorBoard event files (default RUN_DIR/tb; needs the optional package tensorboard)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(func=cmd_train)

@@ -189,7 +189,7 @@ def _set_temperature(gen, temperature):
 
 # ====================================================================== training
 def train(data_path, run_dir, config: CorrectorConfig, resume=False, device="cpu", spec: TaskSpec = DEFAULT_SPEC,
-          progress=True, max_steps=None, evaluate_after=True):
+          progress=True, max_steps=None, evaluate_after=True, logdir=None):
     """Train a corrector for ``config.base`` on a dataset file; writes RUN_DIR (see training.runs).
 
     max_steps: stop (with a checkpoint) after this many steps in this call (the run is resumable).
@@ -264,6 +264,7 @@ def train(data_path, run_dir, config: CorrectorConfig, resume=False, device="cpu
         runs.write_csv(run_dir / "losses.csv", rows, CSV_FIELDS)
         last_save = time.perf_counter()
 
+    log = runs.TrainLog(run_dir, CSV_FIELDS, resume_step=step, logdir=logdir)
     bar = progress_bar(total=total, initial=step, desc=f"train {config.name}", unit="step", quiet=not progress)
     last_save = time.perf_counter()
     t0 = time.perf_counter() - elapsed
@@ -314,6 +315,7 @@ def train(data_path, run_dir, config: CorrectorConfig, resume=False, device="cpu
                 elapsed = time.perf_counter() - t0
                 rows.append((step, round(step * B / n, 4), *[round(v, 6) for v in values], lr, round(elapsed, 2)))
                 bar.update(1)
+                log.row(rows[-1])
                 if step % 20 == 0:
                     bar.set_postfix(cons=f"{values[1] * 100:.2f}cm", val=f"{values[2]:.3f}", data=f"{values[4]:.4f}")
                 if stop.requested:
@@ -326,6 +328,7 @@ def train(data_path, run_dir, config: CorrectorConfig, resume=False, device="cpu
         stopped = stopped or f"interrupted hard; the last checkpoint (step {runs.saved_step(state_path)}) is kept"
     finally:
         bar.close()
+        log.close()
     runs.finish(run_dir, state_path, rows, CSV_FIELDS, stopped, interrupted, step, total, save,
                 lambda: plot_losses(run_dir / "losses.png", rows, config))
     return runs.summary(run_dir, FAMILY, config, step, total, elapsed, evaluate_after, spec, device)

@@ -202,7 +202,7 @@ class FlowModule:
 
 # ====================================================================== 3. training
 def train(data_path, run_dir, config: FlowConfig, resume=False, device="cpu", spec: TaskSpec = DEFAULT_SPEC,
-          progress=True, max_steps=None, evaluate_after=True):
+          progress=True, max_steps=None, evaluate_after=True, logdir=None):
     """Train a conditional flow on a dataset file; writes RUN_DIR (see training.runs). Returns a summary.
 
     max_steps: stop (with a checkpoint) after this many steps in this call (the run is resumable).
@@ -285,6 +285,17 @@ def train(data_path, run_dir, config: FlowConfig, resume=False, device="cpu", sp
         last_save = time.perf_counter()
 
     use_samples = config.consistency_weight > 0 or config.validity_weight > 0
+    log = runs.TrainLog(run_dir, CSV_FIELDS, resume_step=step, logdir=logdir)
+    heldout = runs.HeldOut(spec)
+    e_heldout = torch.as_tensor(np.random.default_rng([config.seed, 2]).standard_normal(
+        (len(heldout.targets), spec.motion_dim)), dtype=torch.float32, device=dev)
+
+    def heldout_motions(targets):
+        with torch.no_grad():
+            t = torch.as_tensor(targets, dtype=torch.float32, device=dev)
+            xm = model.to_motion(model.sample_standardised(e_heldout, t)).cpu().numpy()
+        return xm[:, :nj], xm[:, nj:].reshape(len(xm), nj, -1)
+
     bar = progress_bar(total=total, initial=step, desc=f"train {config.name}", unit="step", quiet=not progress,
                smoothing=0.05, dynamic_ncols=True)
     last_save = time.perf_counter()
@@ -337,6 +348,9 @@ def train(data_path, run_dir, config: FlowConfig, resume=False, device="cpu", sp
                 elapsed = time.perf_counter() - t0
                 rows.append((step, round(step / nb, 4), *[round(v, 6) for v in values], lr, round(elapsed, 2)))
                 bar.update(1)
+                log.row(rows[-1])
+                if log.enabled and heldout.due(step, stop_at):
+                    log.heldout(step, heldout.measure(heldout_motions))
                 if step % 20 == 0:
                     bar.set_postfix(nll=f"{values[1]:.2f}", cons=f"{values[2] * 100:.2f}cm", val=f"{values[3]:.3f}")
                 if stop.requested:
@@ -349,6 +363,7 @@ def train(data_path, run_dir, config: FlowConfig, resume=False, device="cpu", sp
         stopped = stopped or f"interrupted hard; the last checkpoint (step {runs.saved_step(state_path)}) is kept"
     finally:
         bar.close()
+        log.close()
     runs.finish(run_dir, state_path, rows, CSV_FIELDS, stopped, interrupted, step, total, save,
                 lambda: plot_losses(run_dir / "losses.png", rows, config))
     return runs.summary(run_dir, FAMILY, config, step, total, elapsed, evaluate_after, spec, device)

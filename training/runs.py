@@ -210,3 +210,98 @@ def write_csv(path, rows, fields):
             wr.writerows(rows)
 
     fileio.atomic_write(path, write)
+
+
+# ---------------------------------------------------------------- TensorBoard logs
+#: Generator steps between two TensorBoard points of the losses (every step is in losses.csv).
+TB_EVERY = 10
+#: Steps between two measurements of the held-out landing error (and always at the end).
+HELDOUT_EVERY = 500
+#: Throws of that measurement (fixed targets and noise, so the curve is comparable over steps).
+HELDOUT_N = 512
+
+
+def tensorboard_available() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("tensorboard") is not None
+
+
+class TrainLog:
+    """TensorBoard event files of a run (``RUN_DIR/tb`` unless ``logdir``): every loss column of
+    losses.csv every :data:`TB_EVERY` steps under ``loss/``, and the held-out landing error under
+    ``heldout/``. A resumed run purges the points after its checkpoint, so a curve never doubles
+    back. Without the optional ``tensorboard`` package it writes nothing (``enabled`` False) unless
+    a logdir was asked for, which is then a UserError."""
+
+    def __init__(self, run_dir, fields, resume_step=0, logdir=None):
+        self.fields = fields
+        self.writer = None
+        self.logdir = None
+        if not tensorboard_available():
+            if logdir is not None:
+                raise UserError("--logdir needs the optional package tensorboard "
+                                "(pip install 'throwing-cgan[tensorboard]')")
+            return
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.logdir = str(logdir if logdir is not None else os.path.join(str(run_dir), "tb"))
+        # Points after the checkpoint (a run killed between two checkpoints) are purged on resume.
+        self.writer = SummaryWriter(self.logdir, purge_step=resume_step + 1 if resume_step else None, flush_secs=30)
+
+    @property
+    def enabled(self) -> bool:
+        return self.writer is not None
+
+    def row(self, row):
+        """One row of losses.csv (step first); written every TB_EVERY steps."""
+        if self.writer is None or row[0] % TB_EVERY:
+            return
+        for name, value in zip(self.fields[1:], row[1:]):
+            if name not in ("epoch", "seconds", "lr"):
+                self.writer.add_scalar(f"loss/{name}", float(value), row[0])
+
+    def heldout(self, step, metrics: dict):
+        if self.writer is not None:
+            for name, value in metrics.items():
+                self.writer.add_scalar(f"heldout/{name}", float(value), step)
+
+    def close(self):
+        if self.writer is not None:
+            self.writer.close()
+
+
+class HeldOut:
+    """The landing error of a fixed set of generated throws (targets spread over the target range,
+    fixed noise): ``measure(motions)`` with ``motions(targets (n,)) -> (theta_init, weights)``
+    returns {mean_error_pct, valid_pct} on the analytic backend (never released = landing at 0)."""
+
+    def __init__(self, spec, n=HELDOUT_N):
+        self.spec = spec
+        lo, hi = spec.target_range
+        self.targets = np.linspace(lo, hi, n)
+
+    def measure(self, motions) -> dict:
+        from throwing.analytic import simulate
+
+        th, w = motions(self.targets)
+        res = simulate(np.asarray(th, np.float64), np.asarray(w, np.float64), self.spec)
+        x = np.where(np.asarray(res["released"]) & np.isfinite(res["landing_x"]), res["landing_x"], 0.0)
+        return {"mean_error_pct": float(np.mean(np.abs(x - self.targets) / self.targets) * 100),
+                "valid_pct": float(np.mean(res["valid"]) * 100)}
+
+    def due(self, step, stop_at) -> bool:
+        return step % HELDOUT_EVERY == 0 or step == stop_at
+
+
+def read_scalars(logdir) -> dict:
+    """{tag: (steps (k,), values (k,))} of every scalar in a TensorBoard log folder."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(logdir), size_guidance={"scalars": 0})
+    acc.Reload()
+    out = {}
+    for tag in acc.Tags().get("scalars", []):
+        ev = acc.Scalars(tag)
+        out[tag] = (np.array([e.step for e in ev]), np.array([e.value for e in ev]))
+    return out

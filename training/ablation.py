@@ -1,0 +1,167 @@
+"""`throwing ablation`: the paper's cWGAN-GP losses alone, one open choice changed per variant.
+
+Each variant is a named config of :data:`training.cgan.ABLATION` (``throwing train --config
+abl-...`` trains one by hand). For each, this command trains it into ``OUT_DIR/NAME`` (resuming
+a run that was interrupted, skipping one that is finished), then measures it:
+
+- ``throwing evaluate --n 1000`` (analytic): mean error, valid, error of the valid throws, drop;
+- ``throwing coverage --n N`` against held-out throws: smallest ratio, cells covered, recall.
+
+Every result is written to ``OUT_DIR/ablation.json`` as soon as it is measured (atomically), and
+the ranked table to ``OUT_DIR/ABLATION.md``. ``make ablation`` runs the whole ablation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+from throwing import fileio
+from throwing.errors import UserError, positive_int, seed_arg
+
+from . import cgan
+from .generators import GENERATOR_FILE, STATE_FILE
+
+#: Variants trained on the paper's weight range [-2, 2) (the --wide-data dataset).
+WIDE = ("abl-w2",)
+RESULTS = "ablation.json"
+TABLE = "ABLATION.md"
+
+
+def _finished(run_dir: Path) -> bool:
+    import torch
+
+    path = run_dir / GENERATOR_FILE
+    if not path.exists():
+        return False
+    obj = torch.load(path, map_location="cpu", weights_only=True)
+    return obj.get("step") == obj.get("total_steps")
+
+
+def measure(run_dir: Path, heldout, n_eval=1000, n_coverage=4000, seed=0) -> dict:
+    """The ablation's numbers for one finished run (evaluation.json is written into the run)."""
+    from .coverage import coverage, label
+    from .evaluation import evaluate
+    from .generators import load_generator
+
+    ev = evaluate(run_dir / GENERATOR_FILE, n=n_eval, seed=seed, out_dir=run_dir)
+    gen = load_generator(run_dir / GENERATOR_FILE)
+    cov = coverage([gen], heldout, n=n_coverage, seed=seed)
+    summ = cov["generators"][label(gen)]
+    return {"mean_error_pct": ev["mean_error_pct"], "valid_pct": 100 * ev["valid_fraction"],
+            "valid_error_pct": ev["mean_error_pct_valid"], "drop_pct": 100 * ev["drop_fraction"],
+            "landing_std_cm_fixed_target": ev["diversity"]["landing_std_cm"],
+            "min_ratio": summ["summary"]["min_ratio"], "median_ratio": summ["summary"]["median_ratio"],
+            "cells_covered": summ["summary"]["cells_covered"], "cells_with_data": summ["summary"]["cells_with_data"],
+            "recall": summ["prdc_mean"]["recall"], "precision": summ["prdc_mean"]["precision"]}
+
+
+def run(variants, data, heldout, out_dir, wide_data=None, seed=0, max_steps=None, n_eval=1000,
+        n_coverage=4000, progress=True, device="cpu") -> dict:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(exist_ok=True)
+    results_path = out_dir / RESULTS
+    results = fileio.load_json(results_path) if results_path.exists() else {}
+    for name in variants:
+        run_dir = out_dir / name
+        config = dataclasses.replace(cgan.CONFIGS[name], seed=seed)
+        source = wide_data if name in WIDE else data
+        t0 = time.perf_counter()
+        if not _finished(run_dir):
+            summary = cgan.train(source, run_dir, config, resume=(run_dir / STATE_FILE).exists(), device=device,
+                                 progress=progress, max_steps=max_steps, evaluate_after=False)
+            if not summary["done"]:
+                print(f"{name}: {summary['steps']}/{summary['total_steps']} steps (resumable), not measured")
+                continue
+        row = {"config": name, "changes": cgan.ABLATION[name], "data": str(source),
+               "steps": config.total_steps(_data_size(run_dir)), **measure(run_dir, heldout, n_eval, n_coverage, seed),
+               "train_seconds": _train_seconds(run_dir),
+               "measure_seconds": round(time.perf_counter() - t0, 1)}
+        results[name] = row
+        fileio.save_json(results_path, results)
+        fileio.atomic_write(out_dir / TABLE, lambda tmp: Path(tmp).write_text(table(results)))
+        print(f"{name}: error {row['mean_error_pct']:.1f} %, valid {row['valid_pct']:.1f} %, "
+              f"min ratio {_fmt(row['min_ratio'])}, recall {_fmt(row['recall'])}", flush=True)
+    return results
+
+
+def _data_size(run_dir: Path) -> int:
+    return int(fileio.load_json(run_dir / "config.json")["dataset"]["size"])
+
+
+def _train_seconds(run_dir: Path) -> float:
+    import csv
+
+    with open(run_dir / "losses.csv") as f:
+        rows = list(csv.DictReader(f))
+    return float(rows[-1]["seconds"]) if rows else 0.0
+
+
+def _fmt(v, digits=3):
+    return "-" if v is None else f"{v:.{digits}g}"
+
+
+def table(results: dict) -> str:
+    """The ranked Markdown table (by mean error, lowest first)."""
+    head = ("| rank | config | change from quick-paper | mean error | valid | error of valid | drop | "
+            "landing std, one target | min ratio | cells >= 0.5 | recall | train s |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|\n")
+    rows = sorted(results.values(), key=lambda r: r["mean_error_pct"])
+    lines = []
+    for i, r in enumerate(rows, 1):
+        change = ", ".join(f"{k}={v}" for k, v in r["changes"].items()) or "none"
+        if r["config"] in WIDE:
+            change = "data: weights from [-2, 2)"
+        lines.append(f"| {i} | {r['config']} | {change} | {r['mean_error_pct']:.1f} % | {r['valid_pct']:.1f} % | "
+                     f"{_fmt(r['valid_error_pct'])} % | {r['drop_pct']:.1f} % | "
+                     f"{r['landing_std_cm_fixed_target']:.1f} cm | {_fmt(r['min_ratio'])} | "
+                     f"{r['cells_covered']}/{r['cells_with_data']} | {_fmt(r['recall'])} | {r['train_seconds']:.0f} |")
+    return head + "\n".join(lines) + "\n"
+
+
+def cmd_ablation(args):
+    names = args.variants or [n for n in cgan.ABLATION if n not in WIDE or args.wide_data]
+    unknown = [n for n in names if n not in cgan.ABLATION]
+    if unknown:
+        raise UserError(f"unknown variant {unknown[0]} (choose from {', '.join(cgan.ABLATION)})")
+    if any(n in WIDE for n in names) and args.wide_data is None:
+        raise UserError(f"variant {', '.join(n for n in names if n in WIDE)} needs --wide-data "
+                        "(a dataset from 'throwing data --recipe paper')")
+    inputs = [args.data, args.heldout, args.wide_data]
+    for path in inputs:
+        if path is not None and not Path(path).is_file():
+            raise UserError(f"dataset {path} does not exist")
+    fileio.check_output_dir(args.out_dir, inputs=inputs, what="--out-dir", names=(RESULTS, TABLE))
+    from .coverage import load_reference
+    from .runs import set_threads
+
+    load_reference(args.heldout)
+    set_threads()
+    with fileio.output_lock(Path(args.out_dir)):
+        results = run(names, args.data, args.heldout, args.out_dir, wide_data=args.wide_data, seed=args.seed,
+                      max_steps=args.max_steps, n_eval=args.n, n_coverage=args.coverage_n,
+                      progress=not (args.quiet or args.json), device=args.device)
+    if args.json:
+        print(fileio.json_text(results))
+    else:
+        print(table(results))
+
+
+def register(sub):
+    p = sub.add_parser("ablation", help="the paper's cWGAN-GP losses alone, one open choice changed per variant",
+                       description=__doc__.split("\n\n")[1].replace("\n", " "))
+    p.add_argument("--data", required=True, help="training dataset (the quick budget's: out/data.npz)")
+    p.add_argument("--heldout", required=True, help="held-out reference throws for the coverage battery")
+    p.add_argument("--wide-data", default=None, help="dataset of the paper's weight range for abl-w2")
+    p.add_argument("--out-dir", required=True, help="one run folder per variant, ablation.json, ABLATION.md")
+    p.add_argument("--variants", nargs="+", default=None, metavar="NAME",
+                   help=f"which (default all): {', '.join(cgan.ABLATION)}")
+    p.add_argument("--seed", type=seed_arg, default=0, help="seed of training and measurement (default 0)")
+    p.add_argument("--max-steps", type=positive_int, default=None, help="stop each run (resumably) after this many steps")
+    p.add_argument("--n", type=positive_int, default=1000, help="evaluated throws per variant (default 1000)")
+    p.add_argument("--coverage-n", type=positive_int, default=4000, help="generated throws per coverage cell (default 4000)")
+    p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--json", action="store_true", help="print the results as JSON")
+    p.set_defaults(func=cmd_ablation)
