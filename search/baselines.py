@@ -26,7 +26,7 @@ from throwing import fileio
 from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
-from . import objective
+from throwing import objective
 from .engine import Evaluator, SearchResult
 
 #: Stored throws whose kinematic terms are computed per chunk (memory of (chunk, 3, K) arrays).

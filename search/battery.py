@@ -1,6 +1,6 @@
 """`throwing search-battery`: the latent search, as a user runs it, on every cell of the battery.
 
-For each (situation, target) cell of :func:`search.situations.battery_cells` and each seed it
+For each (situation, target) cell of :func:`throwing.cells.battery_cells` and each seed it
 runs exactly what ``throwing search --situation FILE --target D --seed S`` runs with no other
 flag (the default generator, the default refinement, budget and popsize), and reports per cell
 the solved share, the median and p90 wall seconds and evaluations to a solution, and the median
@@ -17,14 +17,16 @@ import numpy as np
 from throwing import fileio, geometry
 from throwing.errors import SEED_MAX, UserError, integer, positive_float, refine_steps_arg
 
-from . import engine, situations
+from throwing import cells as situations
+
+from . import engine
 
 
 def run(checkpoint=None, refine_steps=None, seeds=20, cells=None, progress=True, temperature=None,
         situations_dir=None, targets=None) -> dict:
     """Search every battery cell (or those named in `cells`) for `seeds` seeds; `situations_dir` (a
     folder of situation TOML files) and `targets` replace the battery's cells as in ``throwing suite``
-    (:func:`search.situations.resolve_cells`).
+    (:func:`throwing.cells.resolve_cells`).
 
     Returns {"generator", "refine_steps", "seeds", "cells": [{cell, situation, target, solved,
     runs, seconds_median, seconds_p90, evaluations_median, landing_error_median_cm}], "all_solved"}.

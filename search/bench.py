@@ -1,4 +1,4 @@
-"""`throwing bench` rows of the search stage (registered in throwing.bench.EXTRA).
+"""`throwing bench` rows of the search stage (registered in app.bench.EXTRA).
 
 Time-like metrics are reported as rates: rate = 1 / (median seconds to solve), in
 "searches/s"; the baseline is the paper's time (1 / 295 s latent, 1 / 796 s action space),
@@ -11,7 +11,9 @@ import numpy as np
 
 from throwing.errors import UserError
 
-from . import engine, situations
+from throwing import situation as situations
+
+from . import engine
 
 
 def bench_search(quick=False, checkpoint=None):

@@ -2,13 +2,13 @@
 
 The clutter battery is a second set of cells beside the coverage battery: situations with solids
 (``[[box]]``), ceilings and baskets, some combined with the paper's flat limits. Its cells are read
-with ``--situations clutter`` (:func:`search.situations.resolve_cells`) by ``throwing coverage``,
+with ``--situations clutter`` (:func:`throwing.cells.resolve_cells`) by ``throwing coverage``,
 ``throwing search-battery`` and ``throwing suite``, and a single one loads as ``clutter/NAME``.
 
 - :func:`witness_counts`: per cell, the stored throws that solve it (*witnesses*: a valid throw
   on the analytic backend with objective exactly 0 for the cell's situation, its landing window
-  included: :func:`search.situations.cell_situation`) and their share: witnesses over the stored
-  throws landing within :data:`search.situations.WINDOW` of the target, or, for a basket cell,
+  included: :func:`throwing.cells.cell_situation`) and their share: witnesses over the stored
+  throws landing within :data:`throwing.cells.WINDOW` of the target, or, for a basket cell,
   over all stored throws.
 - Certificates (:data:`CERTIFICATES`, JSON): for every cell without a witness, a throw (33 numbers)
   that solves it, found by a search (:func:`certify`); :func:`check_certificate` re-simulates one and
@@ -33,7 +33,7 @@ from throwing import analytic, fileio, geometry
 from throwing.situation import CLUTTER_DIR
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
-from . import situations
+from throwing import cells as situations
 
 #: The certificate file: a throw that solves each cell the stored throws do not witness.
 CERTIFICATES = CLUTTER_DIR / "certificates.json"
@@ -58,14 +58,14 @@ def kind_of(situation) -> str:
 
 
 def clutter_cells(targets=None, cells=None):
-    """[(cell id, Situation, target)] of the clutter battery (:func:`search.situations.resolve_cells`)."""
+    """[(cell id, Situation, target)] of the clutter battery (:func:`throwing.cells.resolve_cells`)."""
     return situations.resolve_cells("clutter", targets, cells)
 
 
 def _cell_chunks(theta_init, weights, situation, target, spec: TaskSpec = DEFAULT_SPEC):
     """Yield (rows, objective, sim) per chunk of CHUNK motions: the analytic backend's result and the
     cell situation's objective (window included)."""
-    from . import objective
+    from throwing import objective
 
     csit = situations.cell_situation(situation)
     for i in range(0, len(theta_init), CHUNK):
@@ -125,7 +125,7 @@ def load_certificates(path=CERTIFICATES) -> dict:
 def check_certificate(cert, situation, target, spec: TaskSpec = DEFAULT_SPEC) -> dict:
     """Re-simulate a certificate on the analytic backend and recompute its objective for the cell
     situation (window included): {solved, objective, terms, landing_x, valid}."""
-    from . import objective
+    from throwing import objective
 
     th = np.asarray(cert["theta_init"], dtype=np.float64).reshape(1, spec.n_joints)
     w = np.asarray(cert["weights"], dtype=np.float64).reshape(1, spec.n_joints, spec.n_primitives)
@@ -140,7 +140,7 @@ def check_certificate(cert, situation, target, spec: TaskSpec = DEFAULT_SPEC) ->
 
 def objective_of(theta_init, weights, situation, target, spec: TaskSpec = DEFAULT_SPEC):
     """(N,) objective of the cell situation (window included) plus the engine's validity term."""
-    from . import objective
+    from throwing import objective
 
     out = np.empty(len(theta_init))
     for rows, total, sim in _cell_chunks(theta_init, weights, situation, target, spec):

@@ -25,12 +25,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from throwing.contract import FieldError
 from throwing.errors import MAX_RESTARTS, UserError, check_integer, check_seed
 from throwing.objective import validity_term
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
-from . import objective as objective_mod
-from .situations import Situation
+from throwing import objective as objective_mod
+from throwing.situation import Situation
 
 LATENT_SIGMA0 = 0.4
 """Initial step size in y (the paper's 0.4)."""
@@ -117,11 +118,11 @@ class ActionSpace:
             self.centre, self.scale = np.zeros(spec.motion_dim), np.ones(spec.motion_dim)
             sigma0 = LATENT_SIGMA0 if sigma0 is None else sigma0
         else:
-            raise UserError(f"unknown action-space start '{start}' (choose centre or zero)")
+            raise FieldError("action_start", f"must be centre or zero, got '{start}'")
         self.start = start
         self.evaluation_cost = 1
         if not (np.isfinite(sigma0) and sigma0 > 0):
-            raise UserError(f"--action-sigma must be positive, got {sigma0}")
+            raise FieldError("action_sigma", f"must be positive, got {sigma0}")
         self.dim = spec.motion_dim
         self.x0 = np.zeros(self.dim)
         self.sigma0 = float(sigma0)
@@ -222,7 +223,7 @@ def run_search(space, evaluator: Evaluator, **kw) -> SearchResult:
 
 
 def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, popsize=POPSIZE,
-                max_evaluations=None, restarts=0, require_valid=True, progress=None) -> SearchResult:
+                max_evaluations=None, restarts=0, require_valid=True, progress=None, deadline=None) -> SearchResult:
     """CMA-ES (pycma, plain ask/tell) over `space` until solved or out of budget.
 
     max_evaluations: the budget in simulated motions (default max_updates * popsize); a
@@ -231,24 +232,32 @@ def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, po
     also stops after max_updates updates when restarts == 0.
     restarts: IPOP restarts allowed (popsize doubles each time) when pycma stops early.
     progress: callable(str) for one line per update (None: silent).
+    deadline: a time.perf_counter() value after which no further update is started (the best
+    motion so far is returned, stop_reason "time limit"; the planning service's per-request limit).
     Among the solved candidates of the solving update the one landing closest to the
     target is returned (all have objective 0); ``landing_x_first_solved`` is the first.
     """
     import cma
 
     if popsize < 2:
-        raise UserError(f"--popsize must be at least 2, got {popsize}")
+        raise FieldError("popsize", f"must be at least 2, got {popsize}")
     if max_updates < 1:
-        raise UserError(f"--max-updates must be at least 1, got {max_updates}")
+        raise FieldError("max_updates", f"must be at least 1, got {max_updates}")
     if max_evaluations is not None and max_evaluations < 1:
-        raise UserError(f"--max-evaluations must be at least 1, got {max_evaluations}")
+        raise FieldError("budget", f"must be at least 1, got {max_evaluations}")
     budget = int(max_evaluations) if max_evaluations is not None else int(max_updates) * int(popsize)
     cost = int(getattr(space, "evaluation_cost", 1))
     if cost * int(popsize) > budget:
-        raise UserError(f"the budget of {budget} evaluations is less than one population "
-                        f"({popsize} candidates x {cost} simulated motions each)")
-    seed = check_seed(seed, "--seed")
-    check_integer(restarts, "--restarts", 0, MAX_RESTARTS)
+        raise FieldError("budget", f"of {budget} evaluations is less than one population "
+                                   f"({popsize} candidates x {cost} simulated motions each)")
+    try:
+        seed = check_seed(seed, "it")
+    except UserError as e:
+        raise FieldError("seed", str(e).removeprefix("it ")) from None
+    try:
+        check_integer(restarts, "it", 0, MAX_RESTARTS)
+    except UserError as e:
+        raise FieldError("restarts", str(e).removeprefix("it ")) from None
     check_population(popsize, restarts, budget)
     hist = {k: [] for k in ("best", "best_fitness", "median", "sigma", "best_so_far", "evaluations", "popsize", "restart")}
     best = {"f": np.inf, "fit": np.inf}
@@ -266,11 +275,18 @@ def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, po
 
     while True:
         # Seeds of restarts are derived from the seed (pycma needs a positive seed).
-        opts = {"popsize": pop, "seed": seed * 1000 + restart + 1, "verbose": -9,
+        # pycma draws from numpy's global RNG, seeded by its "seed" option; this search's own
+        # RandomState with that seed gives the same stream without the global state, so that
+        # searches in parallel threads (the planning service) stay reproducible.
+        rng = np.random.RandomState(seed * 1000 + restart + 1)
+        opts = {"popsize": pop, "randn": rng.randn, "verbose": -9,
                 "verb_log": 0, "verb_disp": 0, "maxiter": np.inf}
         es = cma.CMAEvolutionStrategy(space.x0, space.sigma0, opts)
         while True:
             if evaluations + cost * pop > budget or (restarts == 0 and updates >= max_updates):
+                break
+            if deadline is not None and updates and time.perf_counter() > deadline:
+                stop_reason = "time limit"
                 break
             X = np.asarray(es.ask())
             th, w, extra = space.decode(X)
@@ -313,13 +329,14 @@ def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, po
             if es.stop():
                 stop_reason = "cma: " + ", ".join(sorted(es.stop()))
                 break
-        if solved_at or restart >= restarts or evaluations + cost * 2 * pop > budget:
+        if solved_at or restart >= restarts or evaluations + cost * 2 * pop > budget or stop_reason == "time limit":
             break
         restart += 1
         pop *= 2
     if solved_at is None and stop_reason == "solved":
         stop_reason = "budget"
-    if solved_at is None and (evaluations + cost * pop > budget or (restarts == 0 and updates >= max_updates)):
+    if solved_at is None and stop_reason != "time limit" and (
+            evaluations + cost * pop > budget or (restarts == 0 and updates >= max_updates)):
         stop_reason = "budget"
     seconds = time.perf_counter() - t0
     if "th" not in best:  # every candidate was inf: return the last population's first one
@@ -339,33 +356,36 @@ def check_target(target, space_name, generator=None, spec: TaskSpec = DEFAULT_SP
     """The target must be finite and inside the generator's range (latent) or the task's (action)."""
     t = float(target)
     if not np.isfinite(t):
-        raise UserError(f"--target must be finite, got {target}")
+        raise FieldError("target", f"must be finite, got {target}")
     lo, hi = generator.target_range if (space_name == "latent" and generator is not None) else spec.target_range
     what = "the range the generator was trained on" if space_name == "latent" else "the task's target range"
     if not lo - 1e-12 <= t <= hi + 1e-12:
-        raise UserError(f"--target {t} m is outside {what} [{lo}, {hi}] m")
+        raise FieldError("target", f"{t} m is outside {what} [{lo}, {hi}] m")
     return t
 
 
 def search(situation: Situation, target, space="latent", backend="analytic", seed=0,
            max_updates=MAX_UPDATES, popsize=POPSIZE, generator=None, checkpoint=None,
            max_evaluations=None, restarts=0, require_valid=True, action_sigma0=None,
-           action_start="centre", progress=None, spec: TaskSpec = DEFAULT_SPEC, robot="ideal", method="cma"):
+           action_start="centre", progress=None, spec: TaskSpec = DEFAULT_SPEC, robot="ideal", method="cma",
+           deadline=None):
     """One search; returns (SearchResult, space object). Loads the generator if needed.
     robot: the MuJoCo robot ('ideal' or 'servo') where backend is 'mujoco'. method: 'cma' (CMA-ES, the
     paper) or 'gradient' (gradient-guided latent search, :mod:`search.gradient`; latent space only, its
     budget max_evaluations or max_updates x popsize)."""
     if method not in ("cma", "gradient"):
-        raise UserError(f"unknown method '{method}' (choose cma or gradient)")
+        raise FieldError("method", f"must be cma or gradient, got '{method}'")
     situation = Situation.of(situation)
     if situation is None:
         raise UserError("situation is required (a name, a TOML path, a dict or a Situation)")
-    check_integer(max_updates, "max_updates")
-    check_integer(popsize, "popsize")
-    if max_evaluations is not None:
-        check_integer(max_evaluations, "max_evaluations")
+    for name, value in (("max_updates", max_updates), ("popsize", popsize), ("budget", max_evaluations)):
+        if value is not None:
+            try:
+                check_integer(value, "it")
+            except UserError as e:
+                raise FieldError(name, str(e).removeprefix("it ")) from None
     if method == "gradient" and space != "latent":
-        raise UserError("method 'gradient' moves latent points: it needs space 'latent'")
+        raise FieldError("method", "gradient moves latent points: it needs space latent")
     if space == "latent":
         if generator is None:
             from training.generators import load_generator
@@ -377,7 +397,7 @@ def search(situation: Situation, target, space="latent", backend="analytic", see
         target = check_target(target, space, None, spec)
         sp = ActionSpace(spec, sigma0=action_sigma0, start=action_start)
     else:
-        raise UserError(f"unknown search space '{space}' (choose latent or action)")
+        raise FieldError("space", f"must be latent or action, got '{space}'")
     ev = Evaluator(situation, target, backend, spec, robot)
     if method == "gradient":
         from .gradient import gradient_search
@@ -386,7 +406,7 @@ def search(situation: Situation, target, space="latent", backend="analytic", see
         return gradient_search(sp.generator, ev, seed=seed, max_evaluations=budget, progress=progress, spec=spec), sp
     res = run_search(sp, ev, seed=seed, max_updates=max_updates, popsize=popsize,
                      max_evaluations=max_evaluations, restarts=restarts, require_valid=require_valid,
-                     progress=progress)
+                     progress=progress, deadline=deadline)
     return res, sp
 
 

@@ -30,7 +30,9 @@ from throwing import fileio
 from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC
 
-from . import engine, situations
+from throwing import situation as situations
+
+from . import engine
 
 #: The paper's Tables III and IV: (No., target, simulation, actual robot mean, std) [m].
 PAPER_III = [(1, 1.0, 1.073, 1.087, 0.005), (2, 1.0, 0.988, 1.018, 0.006), (3, 1.0, 1.006, 1.073, 0.007),

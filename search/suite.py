@@ -1,7 +1,7 @@
 """`throwing suite`: every search method on every cell, counted in simulated motions (`make suite`).
 
 A *cell* is a (situation, target D [m]) pair: by default every cell of the coverage battery
-(:func:`search.situations.battery_cells`). A run *solves* a cell when its returned motion has
+(:func:`throwing.cells.battery_cells`). A run *solves* a cell when its returned motion has
 objective 0 for the cell's situation, is a valid throw on the search backend, and lands within the
 cell's tolerance of D: the situation's ``landing_tolerance``, or :data:`training.coverage.WINDOW`
 (3 cm) where it has none -- the suite adds that landing term to every cell, so that every method
@@ -37,8 +37,11 @@ from throwing import fileio
 from throwing.errors import UserError, integer, seed_arg
 from throwing.spec import DEFAULT_SPEC
 
-from . import engine, situations
-from .situations import cell_situation, resolve_cells  # noqa: F401 (resolve_cells: re-exported)
+from throwing import cells as situations
+from throwing import situation as situation_mod
+
+from . import engine
+from throwing.cells import cell_situation, resolve_cells  # noqa: F401 (resolve_cells: re-exported)
 
 #: The default evaluation budget per run (simulated motions): the paper's 100 updates x 64.
 BUDGET = engine.MAX_UPDATES * engine.POPSIZE
@@ -146,7 +149,7 @@ def resolve_methods(names, generators=None) -> list[Method]:
 # ---------------------------------------------------------------------------- cells
 def preset_cells(name):
     p = PRESETS[name]
-    return [(situations.cell_id(situations.load(s), t), situations.load(s), float(t)) for s, t in p["cells"]]
+    return [(situations.cell_id(situation_mod.load(s), t), situation_mod.load(s), float(t)) for s, t in p["cells"]]
 
 
 # ---------------------------------------------------------------------------- one run (worker side)
@@ -217,7 +220,7 @@ def run_one(task: dict) -> dict:
     from .baselines import dataset_lookup, random_sampling
 
     m = Method(**task["method"])
-    sit = situations.from_dict(task["situation"])
+    sit = situation_mod.from_dict(task["situation"])
     target, seed, budget, backend = float(task["target"]), int(task["seed"]), int(task["budget"]), task["backend"]
     ev = engine.Evaluator(sit, target, backend)
     # Loading a generator or the MuJoCo model happens once per worker (cached): not timed.

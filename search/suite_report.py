@@ -104,7 +104,7 @@ def summarise(runs, cells, method_list, data, backend, budget, seeds, seed=0, ve
     from training.coverage import dataset_share
     from training.dataset import load_dataset
 
-    from .situations import cell_situation
+    from throwing.cells import cell_situation
 
     dth, dw, dx, _ = load_dataset(data)
     cell_info = {}

@@ -220,7 +220,7 @@ def test_verdict_and_other_backend_landing(throws):
 
 
 def test_search_cli_reports_mujoco_contacts(tmp_path, capsys):
-    from throwing.cli import main
+    from app.cli import main
 
     toml = tmp_path / "tall.toml"
     toml.write_text(TALL.to_toml())

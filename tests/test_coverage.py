@@ -10,10 +10,10 @@ import math
 import numpy as np
 import pytest
 
-from search import objective, situations
-from search.situations import Situation
+from throwing import objective, situations
+from throwing.situation import Situation
 from search.standin import StandInGenerator
-from throwing import cli
+from app import cli
 from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC
 from training import coverage as cov

@@ -12,7 +12,8 @@ from gymnasium.utils.env_checker import check_env, data_equivalence
 from gymnasium.vector import AutoresetMode
 
 import throwing.envs  # noqa: F401
-from search import engine, objective
+from search import engine
+from throwing import objective
 from throwing import analytic
 from throwing import objective as core_objective
 from throwing.envs import throw as envs_throw

@@ -242,7 +242,7 @@ def test_sigterm_during_final_write_leaves_no_temporary_file(tmp_path):
             "def slow(f, **a):\n"
             "    real(f, **a); os.kill(os.getpid(), signal.SIGTERM)\n"
             "np.savez = slow\n"
-            "from throwing import cli\n"
+            "from app import cli\n"
             f"sys.exit(cli.main(['simulate', {str(src)!r}, '--out', {str(tmp_path / 'r.npz')!r}]))\n")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 130, proc.stderr
@@ -466,7 +466,7 @@ def test_largest_seed_works_for_search(tmp_path):
 def test_train_leaves_no_half_made_run_dir(tmp_path, monkeypatch, capsys):
     from pathlib import Path
 
-    from throwing import cli
+    from app import cli
     from training import flow
 
     data = _dataset_file(tmp_path / "d.npz")

@@ -19,7 +19,7 @@ def test_sighup_cleans_up_like_sigterm(tmp_path):
             "def slow(f, **a):\n"
             "    real(f, **a); os.kill(os.getpid(), signal.SIGHUP)\n"
             "np.savez = slow\n"
-            "from throwing import cli\n"
+            "from app import cli\n"
             f"sys.exit(cli.main(['data', '--size', '200', '--quiet', '--out', {str(tmp_path / 'd.npz')!r}]))\n")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180)
     assert proc.returncode == 130, proc.stderr
@@ -146,7 +146,7 @@ def test_report_input_that_is_a_fifo_is_refused(tmp_path):
                                         ("THROWING_MEMORY_LIMIT", "inf"), ("THROWING_MEMORY_LIMIT", "-1"),
                                         ("MUJOCO_GL", "garbage")])
 def test_bad_environment_variables_are_one_line_errors(monkeypatch, capsys, var, value):
-    from throwing import cli
+    from app import cli
 
     monkeypatch.setenv(var, value)
     assert cli.main(["config"]) == 2

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from throwing import analytic, kinematics, model, mujoco_backend as mb
-from throwing.cli import main
+from app.cli import main
 from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC as S
 

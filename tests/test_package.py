@@ -115,3 +115,28 @@ def test_installed_wheel_simulates_on_mujoco(wheel, tmp_path, valid_motions):
     res = fileio.load_npz(work / "result.npz")
     here = mujoco_backend.simulate(valid_motions[0][:3], valid_motions[1][:3])
     assert np.array_equal(res["landing_x"], here["landing_x"], equal_nan=True)
+
+
+LAYERS = {"throwing": 0, "training": 1, "search": 2, "app": 3}
+
+
+def test_layers_import_strictly_downward():
+    """throwing <- training <- search <- app: no module imports a package above its own (read from
+    the source; an executable's ``__main__.py`` is an entry point, not a module of its layer)."""
+    import ast
+
+    root = Path(__file__).resolve().parents[1]
+    climbing = []
+    for pkg, rank in LAYERS.items():
+        for f in sorted((root / pkg).rglob("*.py")):
+            if f.name == "__main__.py":
+                continue
+            for node in ast.walk(ast.parse(f.read_text())):
+                names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                         [node.module] if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module
+                         else [])
+                for name in names:
+                    top = name.split(".")[0]
+                    if LAYERS.get(top, -1) > rank:
+                        climbing.append(f"{f.relative_to(root)}:{node.lineno} imports {name}")
+    assert not climbing, "\n".join(climbing)

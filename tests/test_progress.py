@@ -8,7 +8,7 @@ import pytest
 
 from conftest import run_cli
 from throwing import progress
-from throwing.cli import build_parser
+from app.cli import build_parser
 
 ROOT = Path(__file__).resolve().parent.parent
 

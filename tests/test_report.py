@@ -2,7 +2,7 @@
 
 import json
 
-from throwing import report
+from app import report
 
 DEFS = {"dataset share": "share of the reference throws landing within 0.03 m of the target whose situation "
                          "objective is exactly 0; witnesses: their count",

@@ -10,10 +10,12 @@ import math
 import numpy as np
 import pytest
 
-from search import engine, objective, situations
-from search.situations import Situation
+from search import engine
+from throwing import objective, situation as situations
+from throwing.situation import Situation
 from search.standin import StandInGenerator
-from throwing import analytic, cli
+from app import cli
+from throwing import analytic
 from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC
 

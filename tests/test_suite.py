@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from search import baselines, engine, situations, suite
+from search import baselines, engine, suite
+from throwing import situation as situations
 from throwing import fileio
 
 CELLS = ["plain@0.82", "l2@0.90"]
@@ -93,7 +94,7 @@ def test_tiny_suite_ray_same_results(cli, tmp_path, dataset, reference):
 
 def test_local_executor_without_ray(tmp_path, dataset):
     """The local path never imports Ray; --executor ray without it is a one-line error."""
-    code = ("import sys; sys.modules['ray'] = None; from throwing.cli import main; "
+    code = ("import sys; sys.modules['ray'] = None; from app.cli import main; "
             "sys.exit(main(sys.argv[1:]))")
     base = [sys.executable, "-c", code, "suite", "--cells", "plain@0.82", "--methods", "action-centre", "--seeds", "1",
             "--budget", "128", "--data", str(dataset), "--quiet", "--no-verify", "--workers", "1"]

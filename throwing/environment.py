@@ -8,7 +8,7 @@
 - ``MUJOCO_GL``: MuJoCo's OpenGL back end for rendering, one of :data:`GL_BACKENDS` (the project sets
   ``osmesa`` where it is unset and there is no display).
 
-:func:`check_all` runs at the start of every command (``throwing.cli.main``), so a bad value is one
+:func:`check_all` runs at the start of every command (``app.cli.main``), so a bad value is one
 line and exit 2 before any work, never a traceback or a crash half-way.
 """
 

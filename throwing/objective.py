@@ -21,7 +21,7 @@ The flight starts from the release state of whichever backend ran the throw (``s
 the exact parabola until the ball touches the floor (its centre at z = ball_radius).
 
 The objective is pure task code (kinematics and a situation), so it lives in the core: the
-search (``search.objective`` re-exports this module), the dataset, the coverage battery and the
+search (``throwing.objective`` re-exports this module), the dataset, the coverage battery and the
 Gymnasium environments (:mod:`throwing.envs`) all evaluate this one definition.
 """
 

@@ -24,7 +24,7 @@ clear, speed limits that freeze the arm); such a situation is refused before any
 Built-in situations live in ``throwing/situations/*.toml``; the coverage battery's extra ones in
 ``throwing/situations/battery/*.toml`` (loaded as ``battery/NAME``); the clutter battery's in
 ``throwing/situations/clutter/*.toml`` (loaded as ``clutter/NAME``). The battery's cells
-(``search.situations.battery_cells``) are (situation, target) for every situation file, built-in
+(``throwing.cells.battery_cells``) are (situation, target) for every situation file, built-in
 or battery, with a ``targets`` key.
 """
 

@@ -1,7 +1,7 @@
 """The coverage battery: does a generator produce the throws the data holds, situation by situation?
 
 A *cell* is a situation s and a target D [m]: every target of every situation file with a
-``targets`` key (:func:`search.situations.battery_cells`). Per cell:
+``targets`` key (:func:`throwing.cells.battery_cells`). Per cell:
 
 - **dataset share**: among the reference dataset's throws landing within :data:`WINDOW` of D,
   the share whose objective for s (kinematic terms, plus the landing term with target D when s
@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from search.situations import WINDOW, cell_id, select_cells  # noqa: F401 (WINDOW: re-exported)
+from throwing.cells import WINDOW, cell_id, select_cells  # noqa: F401 (WINDOW: re-exported)
 from throwing import analytic, fileio
 from throwing.errors import UserError, positive_float, positive_int, refine_steps_arg, seed_arg
 from throwing.spec import DEFAULT_SPEC, TaskSpec
@@ -59,7 +59,7 @@ PRDC_METRICS = ("precision", "recall", "density", "coverage")
 def satisfies(theta_init, weights, situation, landing_x, target, spec: TaskSpec = DEFAULT_SPEC):
     """True where the situation's objective is exactly 0, (N,) bool; evaluated in chunks of
     :data:`EVAL_CHUNK` motions. landing_x (N,) [m] feeds the landing term (if the situation has one)."""
-    from search import objective
+    from throwing import objective
 
     ok = np.zeros(len(theta_init), dtype=bool)
     for i in range(0, len(theta_init), EVAL_CHUNK):
@@ -399,7 +399,7 @@ def cmd_coverage(args):
     if out_dir is not None:
         fileio.check_output_dir(out_dir, inputs=[args.data], what="--out-dir", names=("coverage.json", "coverage.png"))
     set_threads()
-    from search.situations import resolve_cells
+    from throwing.cells import resolve_cells
 
     # bad names or files -> exit 2 before any work
     cells = [(s, t, None) for _, s, t in resolve_cells(args.situations, args.targets, args.cells)]

@@ -298,7 +298,7 @@ def diversity(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, weight_range=N
 def situation_shares(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, names=("l1", "l2"), n=20_000, seed=0):
     """Share of motions whose kinematic objective is zero for each built-in situation
     (estimated on a random subset of at most n motions)."""
-    from search import objective
+    from throwing import objective
     from throwing import situation as situations
 
     if len(theta_init) > n:

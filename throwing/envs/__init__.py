@@ -2,7 +2,7 @@
 
 - ``throwing/Throw-v0`` (:class:`~throwing.envs.throw.ThrowEnv`): one throw per episode, the
   action is the motion's 33 numbers scaled to [-1, 1];
-- ``throwing/ThrowLatent-v0`` (:class:`~throwing.envs.latent.ThrowLatentEnv`): the action is the
+- ``throwing/ThrowLatent-v0`` (:class:`~search.latent_env.ThrowLatentEnv`): the action is the
   latent z of a trained generator (the paper's search space).
 
 Both have a vector version that simulates all sub-environments in one batched backend call:
@@ -17,9 +17,11 @@ from .throw import OBS_BOXES, OBS_FIELDS, TERM_NAMES, ThrowEnv, ThrowVectorEnv, 
 
 ENV_IDS = ("throwing/Throw-v0", "throwing/ThrowLatent-v0")
 
-for _id, _module, _cls in ((ENV_IDS[0], "throw", "Throw"), (ENV_IDS[1], "latent", "ThrowLatent")):
+# ThrowLatent-v0 runs a trained generator, so it lives above the core (search.latent_env); Gymnasium
+# imports its module only when the environment is made.
+for _id, _module, _cls in ((ENV_IDS[0], "throwing.envs.throw", "Throw"), (ENV_IDS[1], "search.latent_env", "ThrowLatent")):
     if _id not in registry:
-        register(id=_id, entry_point=f"throwing.envs.{_module}:{_cls}Env",
-                 vector_entry_point=f"throwing.envs.{_module}:{_cls}VectorEnv", nondeterministic=False)
+        register(id=_id, entry_point=f"{_module}:{_cls}Env", vector_entry_point=f"{_module}:{_cls}VectorEnv",
+                 nondeterministic=False)
 
 __all__ = ["ENV_IDS", "OBS_BOXES", "OBS_FIELDS", "TERM_NAMES", "ThrowEnv", "ThrowVectorEnv", "decode_observation", "encode"]

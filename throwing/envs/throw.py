@@ -39,7 +39,7 @@ indices of an older layout still hold):
 - layout 2 (:data:`OBS_LAYOUT`, issue 19): 40 entries, the clutter slots 14-39 appended.
 
 Reward: minus the objective of the situation for the motion (:func:`throwing.objective.
-evaluate`, the same function as ``search.objective``), so 0 when every term is 0: the paper's
+evaluate`, the same function as ``throwing.objective``), so 0 when every term is 0: the paper's
 terms plus, for a situation with clutter, the terms ``box``, ``ceiling``, ``ball_box``,
 ``ball_ceiling`` and ``basket``, whose ball-flight parts start from the release state of the
 backend that threw (``sim=`` its result). Where the MuJoCo backend simulates a clutter

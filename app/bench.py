@@ -12,8 +12,8 @@ import time
 
 import numpy as np
 
-from . import analytic, kinematics
-from .spec import DEFAULT_SPEC, TaskSpec
+from throwing import analytic, kinematics
+from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 
 def naive_simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC):
@@ -63,7 +63,7 @@ def bench_clutter(quick=False):
     """The search's evaluation (analytic simulate + the objective) of valid throws for a situation with
     4 boxes beside the same for the paper's l1 (flat keys only): the flight check must not dominate
     (goal: at least half the plain rate)."""
-    from . import objective, situation
+    from throwing import objective, situation
 
     n = 5_000 if quick else 20_000
     th, w = _candidates(n * 70, DEFAULT_SPEC.weight_range, seed=1)
@@ -114,7 +114,7 @@ def bench_screen(n_chunks=None, workers=None):
 
 def bench_mujoco(quick=False):
     """MuJoCo throws/s through mujoco.rollout beside a per-step Python loop."""
-    from . import mujoco_backend
+    from throwing import mujoco_backend
 
     r = mujoco_backend.bench(n=200 if quick else 2000, n_loop=5 if quick else 20)
     return {"name": "MuJoCo simulate", "unit": "throws/s", "rate": r["throws_per_s"],
@@ -128,7 +128,7 @@ def bench_vector_env(quick=False, n_envs=None):
     import gymnasium as gym
     from gymnasium.vector import AutoresetMode
 
-    from . import envs  # noqa: F401 - registers the environments
+    from throwing import envs  # noqa: F401 - registers the environments
 
     n = n_envs or (64 if quick else 1024)
     rates = {}
@@ -147,7 +147,7 @@ def bench_servo(quick=False):
     robot's on the same motions, in the same run."""
     import time
 
-    from . import mujoco_backend
+    from throwing import mujoco_backend
 
     n = 100 if quick else 1000
     th, w = mujoco_backend.sample_valid(n, 0)
@@ -163,9 +163,9 @@ def bench_servo(quick=False):
 
 #: Extra benchmark rows from later stages: name -> "module:function" returning a row or rows.
 EXTRA = {
-    "mujoco": "throwing.bench:bench_mujoco",
-    "envs": "throwing.bench:bench_vector_env",
-    "servo": "throwing.bench:bench_servo",
+    "mujoco": "app.bench:bench_mujoco",
+    "envs": "app.bench:bench_vector_env",
+    "servo": "app.bench:bench_servo",
     "search": "search.bench:bench_search",
 }
 
@@ -210,7 +210,7 @@ def format_table(result) -> str:
 
 
 def cmd_bench(args):
-    from . import fileio
+    from throwing import fileio
 
     if args.out:
         fileio.check_output(args.out, what="--out")

@@ -1,7 +1,8 @@
-"""The coverage battery's cells: (situation, target) pairs over the situation files.
+"""The cells of the batteries: (situation, target) pairs over the situation files.
 
-The situation type and its TOML loader live in :mod:`throwing.situation` (a situation is a
-property of the scene); they are re-exported here for the search's callers.
+The situation type and its TOML loader live in :mod:`throwing.situation`; this module only
+pairs situations with targets (the coverage battery, the clutter battery and the search suite
+all read their cells from here).
 """
 
 from __future__ import annotations
@@ -10,11 +11,9 @@ import math
 from pathlib import Path
 
 from throwing.errors import UserError
-from throwing.situation import (BATTERY_DIR, BUILTIN_DIR, CLUTTER_DIR, Situation, battery_names,  # noqa: F401
-                                builtin_names, clutter_names, from_dict, load, path_of)
+from throwing.situation import BATTERY_DIR, BUILTIN_DIR, CLUTTER_DIR, Situation, battery_names, builtin_names, load
 
-__all__ = ["BATTERY_DIR", "BUILTIN_DIR", "Situation", "battery_names", "builtin_names", "from_dict",
-           "load", "cell_id", "battery_cells", "select_cells"]
+__all__ = ["WINDOW", "cell_situation", "cell_id", "battery_cells", "select_cells", "named_folder", "resolve_cells"]
 
 
 #: A throw counts for a target D when it lands within this distance of D [m] (a cell without a
@@ -60,7 +59,7 @@ def _matches(text, situation, target) -> bool:
 
 def select_cells(cells=None):
     """The battery's cells (None), or those named in `cells`: cell ids ('l2@0.90', see
-    :func:`search.situations.cell_id`) or situation names (every target of it), or
+    :func:`throwing.cells.cell_id`) or situation names (every target of it), or
     (situation, target[, path]) tuples. Returns [(situation, target, path)]."""
     if cells is None:
         return battery_cells()

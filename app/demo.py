@@ -16,8 +16,8 @@ import sys
 import time
 from pathlib import Path
 
-from . import fileio
-from .errors import UserError, finite_float, positive_int, seed_arg
+from throwing import fileio
+from throwing.errors import UserError, finite_float, positive_int, seed_arg
 
 
 #: The paper's two situations, searched with the default generator and the search's defaults.
@@ -116,7 +116,7 @@ def register(sub):
     p.add_argument("--n-compare", type=positive_int, default=200, help="throws in the backend comparison (default 200)")
     p.add_argument("--no-video", action="store_true", help="snapshot sheets only")
     p.add_argument("--dry-run", action="store_true", help="print the commands without running them")
-    from .backends import add_robot_argument
+    from throwing.backends import add_robot_argument
 
     add_robot_argument(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import fileio
-from .errors import UserError, finite_float, integer, seed_arg
+from throwing import fileio
+from throwing.errors import UserError, finite_float, integer, seed_arg
 
 PAPER = {
     "dataset_size": 282_500,
@@ -635,7 +635,7 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
 
     doc("## Speed (`throwing bench`)", "")
     if bench:
-        from .bench import format_table
+        from app.bench import format_table
 
         doc("```", *format_table(bench).splitlines(), "```", "")
     else:
@@ -658,7 +658,7 @@ def diversity_sheet(out, target=1.1, n=6, seed=0, checkpoint=None, allow_extrapo
 
     from training.generators import check_targets, load_generator
 
-    from . import render
+    from throwing import render
 
     out = fileio.check_output(out, inputs=[checkpoint], what="--out")
     if out.suffix.lower() != ".png":

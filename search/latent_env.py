@@ -18,9 +18,9 @@ import functools
 import numpy as np
 from gymnasium import spaces
 
-from ..errors import UserError
-from ..spec import DEFAULT_SPEC, TaskSpec
-from .throw import ThrowEnv, ThrowVectorEnv
+from throwing.errors import UserError
+from throwing.spec import DEFAULT_SPEC, TaskSpec
+from throwing.envs.throw import ThrowEnv, ThrowVectorEnv
 
 
 @functools.lru_cache(maxsize=8)
@@ -56,7 +56,7 @@ class LatentDecoder:
     def __call__(self, actions, targets):
         from search.engine import _torch_threads
 
-        from .. import fileio
+        from throwing import fileio
 
         d = self.action_space.shape[0]
         z = np.clip(np.asarray(actions, dtype=np.float64).reshape(-1, d), -1.0, 1.0)

@@ -15,15 +15,15 @@ import sys
 
 import numpy as np
 
-from .backends import add_robot_argument
-from .errors import UserError, seed_arg
-from .spec import DEFAULT_SPEC
+from throwing.backends import add_robot_argument
+from throwing.errors import UserError, seed_arg
+from throwing.spec import DEFAULT_SPEC
 
 #: Modules contributing subcommands (each defines ``register(subparsers)``).
 COMMAND_MODULES = (
-    "throwing.cli",
+    "app.cli",
     "training.dataset",
-    "throwing.bench",
+    "app.bench",
     "training.cli",
     "training.evaluation",
     "training.coverage",
@@ -35,8 +35,9 @@ COMMAND_MODULES = (
     "throwing.render",
     "throwing.view",
     "throwing.robot",
-    "throwing.demo",
-    "throwing.report",
+    "app.demo",
+    "app.report",
+    "app.service",
 )
 
 
@@ -62,7 +63,7 @@ def cmd_config(args):
     d["n_samples"] = DEFAULT_SPEC.n_samples
     d["fingerprint"] = DEFAULT_SPEC.fingerprint()
     if args.json:
-        from .fileio import json_text
+        from throwing.fileio import json_text
 
         print(json_text(d))
     else:
@@ -72,8 +73,8 @@ def cmd_config(args):
 
 
 def cmd_simulate(args):
-    from . import fileio
-    from .backends import check_batch, get_backend
+    from throwing import fileio
+    from throwing.backends import check_batch, get_backend
 
     simulate = get_backend(args.backend, args.robot)
     fileio.check_output(args.out, inputs=[args.motions])
@@ -95,14 +96,14 @@ def cmd_simulate(args):
 
 
 def _simulate_trials(args, th, w):
-    from . import fileio
-    from .robot import trials
+    from throwing import fileio
+    from throwing.robot import trials
 
     if args.backend != "mujoco":
         raise UserError("--trials needs --backend mujoco (the analytic backend has no variation)")
     if args.trials < 1:
         raise UserError(f"--trials must be at least 1, got {args.trials}")
-    from .backends import check_batch
+    from throwing.backends import check_batch
 
     check_batch(len(th) * args.trials, what="simulating the trials of")
     r = trials(th, w, args.trials, seed=args.seed, robot=args.robot, spec=DEFAULT_SPEC)
@@ -179,7 +180,7 @@ def main(argv=None):
     hangups = [sig for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)) if sig is not None]
     old = {sig: signal.signal(sig, _sigterm) for sig in hangups} if main_thread else {}
     try:
-        from .environment import check_all
+        from throwing.environment import check_all
 
         check_all()  # a bad THROWING_* or MUJOCO_GL: one line, before any work
         import numpy as np
@@ -189,7 +190,10 @@ def main(argv=None):
         sys.stdout.flush()  # a closed pipe shows here, inside the handler below, not at exit
         return rc
     except UserError as e:
-        print(f"throwing {args.command}: error: {e}", file=sys.stderr)
+        from throwing.contract import FieldError
+
+        message = e.for_cli() if isinstance(e, FieldError) else str(e)
+        print(f"throwing {args.command}: error: {message}", file=sys.stderr)
         return e.exit_code
     except KeyboardInterrupt:
         print(f"throwing {args.command}: interrupted", file=sys.stderr)

@@ -1,0 +1,477 @@
+"""`throwing serve`: the planning service (an HTTP JSON API on FastAPI) and the studio.
+
+The generator is loaded once; ``POST /plan`` answers a situation and a target with a motion,
+its objective terms and the arm's and the ball's trajectories for drawing, in tens of
+milliseconds. Endpoints (the OpenAPI page is ``/docs``, its JSON ``/openapi.json``):
+
+- ``POST /plan``: :class:`PlanRequest` (the fields of ``throwing search``, one declaration:
+  :class:`search.requests.SearchRequest`) -> the found motion, solved, objective and terms,
+  landing, evaluations, seconds, trajectories; with ``verify`` the MuJoCo verdict.
+- ``POST /simulate``: :class:`SimulateRequest` -> landing, validity, trajectories (and the
+  objective of a situation, if one is given).
+- ``GET /situations``: the built-ins and both batteries, as bodies ``/plan`` takes.
+- ``GET /spec``: the task specification (the studio draws the arm from it).
+- ``GET /health``: the generator, the workers, the queue.
+- ``GET /``: the studio (static files of ``app/studio``, no build step, no network).
+
+Promises (docs/reliability.md, "Planning service"; tests/test_service.py):
+
+- searches run off the event loop on ``workers`` threads; at most ``queue`` more wait; a full
+  queue answers 503 with ``Retry-After``; each request has a budget cap and a time limit;
+- bad bodies answer 422 naming the field (``loc``); the server stays up;
+- the server reads no path a client names: situations by body or by built-in name,
+  generators by shipped name;
+- it binds to 127.0.0.1 unless told otherwise.
+"""
+
+
+import asyncio
+import dataclasses
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from search.requests import SearchRequest
+from throwing.contract import FieldError, Request, param
+from throwing.errors import UserError
+
+STUDIO_DIR = Path(__file__).with_name("studio")
+#: Largest budget (simulated motions) of one /plan; the time limit bounds it too.
+MAX_PLAN_EVALUATIONS = 200_000
+#: Largest population of one /plan, and most restarts.
+MAX_PLAN_POPSIZE = 4096
+MAX_PLAN_RESTARTS = 4
+#: Default seconds a /plan may search before it answers with its best motion so far.
+TIME_LIMIT = 10.0
+#: Frames per second of the trajectories in an answer.
+FPS = 60
+
+
+@dataclass(frozen=True)
+class PlanRequest(SearchRequest):
+    """``POST /plan``: a search, with the service's limits. ``situation`` is a dict of the TOML keys
+    (boxes as a list under ``box``) or the name of a built-in; never a path. ``checkpoint`` is a
+    shipped name."""
+
+    verify: bool = param(False, "also judge the motion on MuJoCo, the situation's solids as geoms "
+                                "(landing, contacts, solved)", "bool")
+    trajectories: bool = param(True, "include the arm's and the ball's trajectories for drawing", "bool",
+                               cli=False)
+
+    def check(self):
+        super().check()
+        if isinstance(self.situation, str):
+            from throwing.situation import battery_names, builtin_names, clutter_names
+
+            if self.situation not in builtin_names() + battery_names() + clutter_names():
+                self.fail("situation", f"'{self.situation[:60]}' is not a built-in situation (see GET /situations); "
+                                       "send the situation's keys as an object")
+        elif not isinstance(self.situation, dict):
+            self.fail("situation", "must be an object of situation keys or a built-in name")
+        if self.checkpoint is not None:
+            from training.generators import shipped_names
+
+            if self.checkpoint not in shipped_names():
+                self.fail("checkpoint", f"'{self.checkpoint[:60]}' is not a shipped generator "
+                                        f"({', '.join(shipped_names())})")
+        if self.popsize > MAX_PLAN_POPSIZE:
+            self.fail("popsize", f"must be <= {MAX_PLAN_POPSIZE} here, got {self.popsize}")
+        if self.restarts > MAX_PLAN_RESTARTS:
+            self.fail("restarts", f"must be <= {MAX_PLAN_RESTARTS} here, got {self.restarts}")
+        budget = self.budget if self.budget is not None else self.max_updates * self.popsize
+        if budget > MAX_PLAN_EVALUATIONS:
+            self.fail("budget" if self.budget is not None else "max_updates",
+                      f"gives {budget:,} evaluations, more than this service's {MAX_PLAN_EVALUATIONS:,}")
+
+
+@dataclass(frozen=True)
+class SimulateRequest(Request):
+    """``POST /simulate``: one motion on one backend."""
+
+    theta_init: object = param(None, "initial joint angles [rad], 3 numbers", "any")
+    weights: object = param(None, "primitive weights [rad], 3 lists of n_primitives numbers", "any")
+    backend: str = param("analytic", "where the throw is simulated", "choice", choices=("analytic", "mujoco"))
+    robot: str = param("ideal", "MuJoCo robot: ideal or servo", "choice", choices=("ideal", "servo"))
+    situation: object = param(None, "optional: a situation (object or built-in name) whose objective to report; "
+                                    "on MuJoCo its solids are in the scene", "any", optional=True)
+    target: float | None = param(None, "optional: the target of the situation's objective [m]", "float",
+                                 optional=True)
+    trajectories: bool = param(True, "include the trajectories for drawing", "bool")
+
+    def check(self):
+        from throwing.errors import check_real_array
+        from throwing.spec import DEFAULT_SPEC
+
+        for name, shape in (("theta_init", (DEFAULT_SPEC.n_joints,)),
+                            ("weights", (DEFAULT_SPEC.n_joints, DEFAULT_SPEC.n_primitives))):
+            try:
+                a = check_real_array(getattr(self, name), "it")
+            except UserError as e:
+                self.fail(name, str(e).removeprefix("it "))
+            if a.shape != shape:
+                self.fail(name, f"must have shape {list(shape)}, got {list(a.shape)}")
+            if not np.isfinite(a).all():
+                self.fail(name, "must be finite numbers")
+        if self.situation is not None:
+            PlanRequest(situation=self.situation, target=1.0).check()  # the same rule for names and bodies
+
+
+def _situation_of(value):
+    """A Situation of a checked request's ``situation`` (a name or a dict); FieldError naming it."""
+    from throwing.situation import Situation, load
+
+    try:
+        return load(value) if isinstance(value, str) else Situation.of(dict(value))
+    except UserError as e:
+        raise FieldError("situation", str(e)) from None
+
+
+# ---------------------------------------------------------------- the planner (no HTTP in here)
+class Overloaded(Exception):
+    """The queue is full."""
+
+
+class Planner:
+    """The loaded generator(s), a bounded pool of search threads, and the answers' shapes."""
+
+    def __init__(self, checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT):
+        from training.generators import load_generator
+
+        self.workers, self.queue, self.time_limit = int(workers), int(queue), float(time_limit)
+        self.pool = ThreadPoolExecutor(self.workers, thread_name_prefix="plan")
+        self.pending = 0
+        self._lock = threading.Lock()
+        self._generators = {}
+        self.default = load_generator(checkpoint, device="cpu")
+        self._generators[(checkpoint, self.default.refine_steps, None)] = self.default
+        self.checkpoint = checkpoint
+        self.served = 0
+        # One small plan first: torch's and the simulators' lazy set-up is paid here, not by a client.
+        self.plan(PlanRequest(situation="l1", target=1.0, popsize=8, max_updates=1, trajectories=True).validated())
+        self.served = 0
+
+    def generator(self, req: PlanRequest):
+        from training.generators import load_generator
+
+        key = (req.checkpoint if req.checkpoint is not None else self.checkpoint, req.refine_steps, req.temperature)
+        with self._lock:
+            if key not in self._generators:
+                if len(self._generators) >= 8:  # a bounded cache: the oldest other one goes
+                    self._generators.pop(next(k for k in self._generators if self._generators[k] is not self.default))
+                self._generators[key] = load_generator(key[0], device="cpu", refine_steps=req.refine_steps,
+                                                       temperature=req.temperature)
+            return self._generators[key]
+
+    async def submit(self, fn):
+        """Run fn() on the pool; Overloaded when workers + queue requests are already in."""
+        if self.pending >= self.workers + self.queue:
+            raise Overloaded
+        self.pending += 1
+        try:
+            return await asyncio.get_running_loop().run_in_executor(self.pool, fn)
+        finally:
+            self.pending -= 1
+
+    def plan(self, req: PlanRequest) -> dict:
+        from search import engine, requests
+
+        situation = _situation_of(req.situation)
+        target = requests.resolve_target(req, situation)
+        gen = self.generator(req) if req.space == "latent" else None
+        deadline = time.perf_counter() + self.time_limit
+        res, summary = requests.run(dataclasses.replace(req, verify=False), situation, target, generator=gen,
+                                    deadline=deadline)
+        out = {"theta_init": res.theta_init[0].tolist(), "weights": res.weights[0].tolist(),
+               "situation": situation.to_toml_dict(), **{k: summary[k] for k in (
+                   "solved", "objective", "terms", "landing_x", "landing_error", "valid", "evaluations", "updates",
+                   "seconds", "stop_reason", "target", "space", "method", "backend", "seed")}}
+        out["generator"] = summary.get("generator")
+        out["mujoco"] = None
+        if req.verify:
+            v = engine.mujoco_verdict(res.theta_init, res.weights, situation, target, robot=req.robot)
+            out["mujoco"] = {k: (None if isinstance(v[k], float) and not np.isfinite(v[k]) else v[k]) for k in v}
+        if req.trajectories:
+            out["trajectory"] = trajectory(res.theta_init[0], res.weights[0], req.backend, situation, req.robot)
+            if req.verify and req.backend != "mujoco":
+                out["trajectory_mujoco"] = trajectory(res.theta_init[0], res.weights[0], "mujoco", situation,
+                                                      req.robot)
+        self.served += 1
+        return out
+
+    def simulate(self, req: SimulateRequest) -> dict:
+        from throwing import objective
+        from throwing.backends import get_backend
+
+        th = np.asarray(req.theta_init, dtype=np.float64)[None]
+        w = np.asarray(req.weights, dtype=np.float64)[None]
+        situation = None if req.situation is None else _situation_of(req.situation)
+        sim = get_backend(req.backend, req.robot, situation=situation)(th, w)
+        x = float(sim["landing_x"][0])
+        out = {"backend": req.backend, "landing_x": x if np.isfinite(x) else None,
+               "released": bool(sim["released"][0]), "valid": bool(sim["valid"][0]),
+               "within_limits": bool(sim["within_limits"][0]), "contact_at_start": bool(sim["contact_at_start"][0])}
+        if situation is not None:
+            target = req.target if req.target is not None else situation.default_target
+            if target is None:
+                req.fail("target", "is required with a situation (except one with a basket)")
+            total, terms = objective.evaluate(th, w, situation, landing_x=sim["landing_x"], target=float(target),
+                                              sim=sim if req.backend == "mujoco" else None)
+            out["objective"] = float(total[0]) if np.isfinite(total[0]) else None
+            out["terms"] = {k: float(v[0]) for k, v in terms.items()}
+        if req.trajectories:
+            out["trajectory"] = trajectory(th[0], w[0], req.backend, situation, req.robot)
+        return out
+
+
+def trajectory(theta_init, weights, backend="analytic", situation=None, robot="ideal", fps=FPS) -> dict:
+    """The throw at `fps` frames/s for drawing: times, the joints' points [shoulder, elbow, wrist,
+    tip] (K, 4, 2), the last link's absolute angle (K,) (the bowl's orientation), the ball's centre
+    (K, 2); and landing_x, release_time, t_land [s]. Numbers rounded to 0.1 mm / 0.1 ms."""
+    from throwing import kinematics, render
+    from throwing.spec import DEFAULT_SPEC as spec
+
+    throw = render.throw_of(np.asarray(theta_init, float), np.asarray(weights, float), backend, spec, robot,
+                            situation=situation if backend == "mujoco" else None)
+    frames = render.replay(throw, fps=fps)
+    q = frames["q"]  # (K, 3)
+    pts = kinematics.points(q, spec)  # (K, 3, 2)
+    shoulder = np.broadcast_to(np.array([0.0, spec.shoulder_height]), (len(q), 1, 2))
+    joints = np.concatenate([shoulder, pts], axis=1)
+    lx = throw["landing_x"]
+    return {"backend": backend, "fps": fps, "times": np.round(frames["times"], 4).tolist(),
+            "joints": np.round(joints, 4).tolist(), "tip_angle": np.round(np.cumsum(q, 1)[:, 2], 4).tolist(),
+            "ball": np.round(frames["ball"], 4).tolist(), "landing_x": None if not np.isfinite(lx) else float(lx),
+            "release_time": float(throw["release_time"]) if np.isfinite(throw["release_time"]) else None,
+            "t_land": float(throw["t_land"])}
+
+
+def motion_npz(req: SimulateRequest) -> bytes:
+    """The bytes of a MOTION.npz of one motion (the format of ``throwing search --out``)."""
+    import io
+
+    from throwing import fileio
+    from throwing.spec import DEFAULT_SPEC
+
+    buf = io.BytesIO()
+    meta = {"source": "throwing serve", "spec": DEFAULT_SPEC.to_dict(), "target": req.target,
+            "situation": None if req.situation is None else _situation_of(req.situation).to_dict()}
+    arrays = {"theta_init": np.asarray(req.theta_init, float)[None], "weights": np.asarray(req.weights, float)[None]}
+    if req.target is not None:
+        arrays["target"] = np.array([float(req.target)])
+    np.savez(buf, meta=np.array(fileio.json_text(meta, indent=None)), **arrays)
+    return buf.getvalue()
+
+
+def situation_from_toml(text: str):
+    import tomllib
+
+    from throwing.situation import from_dict
+
+    try:
+        d = tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, RecursionError) as e:
+        raise FieldError("toml", f"is not valid TOML ({str(e)[:120]})") from None
+    d.setdefault("name", "custom")
+    try:
+        return from_dict(d, where="situation")
+    except UserError as e:
+        raise FieldError("toml", str(e)) from None
+
+
+def situations_list() -> list[dict]:
+    from throwing.situation import battery_names, builtin_names, clutter_names, load
+
+    out = []
+    for group, names in (("builtin", builtin_names()), ("battery", battery_names()), ("clutter", clutter_names())):
+        for name in names:
+            s = load(name)
+            out.append({"name": name, "group": group, "description": s.description,
+                        "situation": s.to_toml_dict(), "default_target": s.default_target})
+    return out
+
+
+def spec_for_drawing() -> dict:
+    from throwing import geometry
+    from throwing.spec import DEFAULT_SPEC as spec
+
+    out = spec.to_dict()
+    out["bowl_half_width"] = geometry.bowl_half_width(spec)
+    out["tip_reach"] = geometry.tip_reach(spec)
+    return out
+
+
+# ---------------------------------------------------------------- HTTP
+def _pydantic_model(cls, name):
+    """A pydantic model of request class `cls` for FastAPI: types and docs only (the bounds are
+    checked once, by ``cls.validated``, and answered as 422 naming the field)."""
+    from typing import Any, Literal, Optional, Union
+
+    from pydantic import ConfigDict, Field, create_model
+
+    types = {"int": int, "float": float, "bool": bool, "str": str}
+    fields = {}
+    for fname, (p, default) in cls.params().items():
+        if p.kind == "choice":
+            t = Literal[p.choices]
+        elif p.kind == "any":
+            t = Union[dict, str, list, None] if fname in ("situation",) else Any
+        else:
+            t = types[p.kind]
+        if p.optional or default is None:
+            t = Optional[t]
+        extra = {}
+        if p.lo is not None or p.hi is not None:
+            extra["json_schema_extra"] = {k: v for k, v in (("minimum" if not p.lo_open else "exclusiveMinimum", p.lo),
+                                                            ("maximum", p.hi)) if v is not None}
+        fields[fname] = (t, Field(default, description=p.doc, **extra))
+    return create_model(name, __config__=ConfigDict(extra="forbid", title=name), __doc__=cls.__doc__, **fields)
+
+
+def create_app(checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT, planner=None):
+    """The FastAPI application (the generator is loaded here, once)."""
+    from fastapi import FastAPI, Request as HTTPRequest
+    from fastapi.responses import FileResponse, JSONResponse
+    from fastapi.staticfiles import StaticFiles
+
+    planner = planner or Planner(checkpoint, workers, queue, time_limit)
+    PlanBody = _pydantic_model(PlanRequest, "PlanRequest")
+    SimulateBody = _pydantic_model(SimulateRequest, "SimulateRequest")
+    app = FastAPI(title="throwing-cgan planning service", version="1",
+                  description=__doc__.split("\n\n")[1].replace("\n", " "))
+    app.state.planner = planner
+
+    def unprocessable(e: FieldError):
+        return JSONResponse(status_code=422, content={"detail": [
+            {"loc": ["body", e.field], "msg": e.problem, "type": "value_error"}]})
+
+    async def answer(fn):
+        try:
+            return await planner.submit(fn)
+        except Overloaded:
+            return JSONResponse(status_code=503, headers={"Retry-After": "1"},
+                                content={"detail": f"busy: {planner.workers} searches running and "
+                                                   f"{planner.queue} waiting; retry shortly"})
+        except FieldError as e:
+            return unprocessable(e)
+        except UserError as e:  # a bad situation or motion found during the work: still the client's
+            return JSONResponse(status_code=422, content={"detail": [{"loc": ["body"], "msg": str(e),
+                                                                      "type": "value_error"}]})
+
+    @app.post("/plan", summary="search a motion for a situation and a target")
+    async def plan(body: PlanBody):  # type: ignore[valid-type]
+        try:
+            req = PlanRequest(**body.model_dump()).validated()
+            _situation_of(req.situation)  # a bad situation answers 422 before it queues
+        except FieldError as e:
+            return unprocessable(e)
+        return await answer(lambda: planner.plan(req))
+
+    @app.post("/simulate", summary="simulate one motion")
+    async def simulate(body: SimulateBody):  # type: ignore[valid-type]
+        try:
+            req = SimulateRequest(**body.model_dump()).validated()
+        except FieldError as e:
+            return unprocessable(e)
+        return await answer(lambda: planner.simulate(req))
+
+    @app.post("/export/motion", summary="a motion as MOTION.npz (what 'throwing render --motion' replays)")
+    async def export_motion(body: SimulateBody):  # type: ignore[valid-type]
+        from fastapi.responses import Response
+
+        try:
+            req = SimulateRequest(**body.model_dump()).validated()
+        except FieldError as e:
+            return unprocessable(e)
+        return Response(motion_npz(req), media_type="application/octet-stream",
+                        headers={"Content-Disposition": 'attachment; filename="motion.npz"'})
+
+    @app.post("/export/situation", summary="a situation as a TOML file")
+    async def export_situation(body: dict):
+        from fastapi.responses import PlainTextResponse
+
+        try:
+            s = _situation_of(PlanRequest(situation=body.get("situation"), target=1.0).validated().situation)
+        except FieldError as e:
+            return unprocessable(e)
+        return PlainTextResponse(s.to_toml(), headers={"Content-Disposition": f'attachment; filename="{s.name}.toml"'})
+
+    @app.post("/import/situation", summary="a situation TOML file's text -> its keys (checked)")
+    async def import_situation(body: dict):
+        text = body.get("toml")
+        if not isinstance(text, str) or len(text) > 65536:
+            return unprocessable(FieldError("toml", "must be the text of a TOML file, at most 64 KiB"))
+        try:
+            return {"situation": situation_from_toml(text).to_toml_dict()}
+        except FieldError as e:
+            return unprocessable(e)
+
+    @app.get("/situations", summary="the built-in situations and the batteries")
+    async def situations():
+        return situations_list()
+
+    @app.get("/spec", summary="the task specification")
+    async def spec():
+        return spec_for_drawing()
+
+    @app.get("/health", summary="the service's state")
+    async def health():
+        g = planner.default
+        return {"status": "ok", "generator": g.name, "family": g.family, "workers": planner.workers,
+                "queue": planner.queue, "pending": planner.pending, "served": planner.served,
+                "time_limit_s": planner.time_limit}
+
+    @app.exception_handler(Exception)
+    async def internal(request: HTTPRequest, exc: Exception):  # the server stays up; one line back
+        return JSONResponse(status_code=500, content={"detail": f"{exc.__class__.__name__}: {str(exc)[:200]}"})
+
+    @app.get("/", include_in_schema=False)
+    async def studio():
+        return FileResponse(STUDIO_DIR / "index.html")
+
+    app.mount("/studio", StaticFiles(directory=STUDIO_DIR), name="studio")
+    return app
+
+
+def cmd_serve(args):
+    try:
+        import fastapi  # noqa: F401
+        import uvicorn
+    except ImportError:
+        raise UserError("throwing serve needs the optional packages fastapi and uvicorn "
+                        "(pip install 'throwing-cgan[serve]')") from None
+    from throwing.errors import check_integer
+
+    check_integer(args.port, "--port", 0, 65535)
+    from training.generators import shipped_names
+
+    if args.checkpoint is not None and args.checkpoint not in shipped_names():
+        raise UserError(f"--checkpoint {args.checkpoint} is not a shipped generator ({', '.join(shipped_names())})")
+    import torch
+
+    torch.set_num_threads(1)  # searches run in parallel threads; torch's own would only compete
+    app = create_app(args.checkpoint, args.workers, args.queue, args.time_limit)
+    print(f"throwing serve: generator {app.state.planner.default.name}; studio at http://{args.host}:{args.port}/ "
+          f"(API docs /docs); Ctrl-C stops", flush=True)
+    uvicorn.run(app, host=args.host, port=args.port, log_level="warning")
+
+
+def register(sub):
+    from throwing.errors import integer, positive_float
+
+    p = sub.add_parser("serve", help="the planning service (HTTP JSON API) and the studio in the browser",
+                       description="Serve POST /plan, POST /simulate, GET /situations, /spec, /health and the "
+                                   "studio at / (draw a room, press Plan, watch the throw). Binds to "
+                                   "127.0.0.1 unless --host says otherwise.")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
+    p.add_argument("--port", type=integer(0, 65535), default=8000, help="port (default 8000)")
+    p.add_argument("--checkpoint", default=None, help="a shipped generator (default: the default generator)")
+    p.add_argument("--workers", type=integer(1, 64), default=2, help="searches run at once (default 2)")
+    p.add_argument("--queue", type=integer(0, 10_000), default=16,
+                   help="searches that may wait; beyond them the service answers 503 (default 16)")
+    p.add_argument("--time-limit", type=positive_float, default=TIME_LIMIT,
+                   help=f"seconds one /plan may search (default {TIME_LIMIT:g})")
+    p.set_defaults(func=cmd_serve)

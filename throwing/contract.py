@@ -1,0 +1,167 @@
+"""Typed requests: each operation is declared once, as a frozen dataclass with a doc and bounds per field.
+
+A request class (:class:`Request` subclass) lists its fields with :func:`param`. From that one
+declaration come
+
+- the validation (:meth:`Request.validated`: types, bounds, choices, then the class's own
+  cross-field :meth:`Request.check`), which raises :class:`FieldError` naming the *field*;
+- the command line's flags (:func:`add_arguments`), whose argparse types run the same checks;
+- the planning service's JSON models (``app.service``), whose OpenAPI page shows the same docs.
+
+Errors name fields, not flags: the command line maps a field to its flag (``popsize`` ->
+``--popsize``), the service to its JSON path (``body.popsize``). This is FastAPI's way (one
+typed model per operation) and CleanRL's (one dataclass of arguments), without a third party
+in the core: ``throwing`` imports nothing above numpy here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from .errors import UserError, check_integer, check_number
+
+
+class FieldError(UserError):
+    """A request field with a bad value. ``field``: its name; ``problem``: what is wrong ("must be
+    positive, got 0"); ``flag``: the command line's name of it, where the field has one."""
+
+    def __init__(self, field_name: str, problem: str, flag: str | None = None):
+        self.field, self.problem, self.flag = field_name, problem, flag
+        super().__init__(f"{field_name} {problem}")
+
+    def for_cli(self) -> str:
+        """The message with the field's flag: ``--popsize must be >= 2, got 1``."""
+        return f"{self.flag or '--' + self.field.replace('_', '-')} {self.problem}"
+
+
+@dataclass(frozen=True)
+class Param:
+    """The declaration of one field (its dataclass metadata)."""
+
+    doc: str
+    kind: str
+    """``int``, ``float``, ``bool``, ``str``, ``choice`` or ``any`` (checked by the class)."""
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    choices: tuple = ()
+    optional: bool = False
+    """None is allowed (and means the documented default behaviour)."""
+    flag: str | None = None
+    """The command line's flag when it is not ``--`` plus the name with dashes."""
+    cli: bool = True
+    """Whether the command line has this field (the service may have more)."""
+    metavar: str | None = None
+
+
+def param(default, doc, kind, **kw):
+    """A request field: ``popsize: int = param(64, "candidates per update", "int", lo=2)``."""
+    return field(default=default, metadata={"param": Param(doc=doc, kind=kind, **kw)})
+
+
+def _problem(exc: UserError) -> str:
+    return str(exc).removeprefix("it ")
+
+
+def check_value(name: str, p: Param, value):
+    """`value` checked and converted by the declaration `p`; FieldError naming `name` otherwise."""
+    if value is None:
+        if p.optional:
+            return None
+        raise FieldError(name, "is required", p.flag)
+    try:
+        if p.kind == "int":
+            return check_integer(value, "it", p.lo, p.hi)
+        if p.kind == "float":
+            return check_number(value, "it", p.lo, p.hi, p.lo_open)
+    except UserError as e:
+        raise FieldError(name, _problem(e), p.flag) from None
+    if p.kind == "bool":
+        if not isinstance(value, bool):
+            raise FieldError(name, f"must be true or false, got {value!r}", p.flag)
+        return value
+    if p.kind in ("str", "choice"):
+        if not isinstance(value, str):
+            raise FieldError(name, f"must be a string, got {type(value).__name__}", p.flag)
+        if p.kind == "choice" and value not in p.choices:
+            raise FieldError(name, f"must be one of {', '.join(p.choices)}, got '{value}'", p.flag)
+        return value
+    return value
+
+
+class Request:
+    """Base of the typed requests (frozen dataclasses whose fields are :func:`param`)."""
+
+    @classmethod
+    def params(cls) -> dict:
+        """{field name: (Param, default)} in declaration order."""
+        return {f.name: (f.metadata["param"], f.default) for f in dataclasses.fields(cls) if "param" in f.metadata}
+
+    def validated(self):
+        """A copy with every field checked and converted, then :meth:`check`; FieldError otherwise."""
+        values = {name: check_value(name, p, getattr(self, name)) for name, (p, _) in self.params().items()}
+        out = dataclasses.replace(self, **values)
+        out.check()
+        return out
+
+    def check(self):
+        """Cross-field rules of the operation (raise FieldError); none by default."""
+
+    def fail(self, name: str, problem: str):
+        """Raise the FieldError of field `name`."""
+        raise FieldError(name, problem, self.params()[name][0].flag)
+
+    @classmethod
+    def from_args(cls, args, **overrides):
+        """The request of an argparse namespace made by :func:`add_arguments` (plus `overrides`)."""
+        values = {name: getattr(args, name) for name, (p, _) in cls.params().items() if p.cli}
+        values.update(overrides)
+        return cls(**values)
+
+    def to_dict(self) -> dict:
+        return {name: getattr(self, name) for name in self.params()}
+
+
+def flag_of(name: str, p: Param) -> str:
+    return p.flag or "--" + name.replace("_", "-")
+
+
+def add_arguments(parser, cls, skip=(), help_overrides=None, required=()):
+    """One flag per command-line field of request class `cls`, typed and documented by its
+    declaration (the argparse type runs :func:`check_value`, so a bad value is a one-line usage
+    error naming the flag)."""
+    from .errors import _arg_type
+
+    help_overrides = help_overrides or {}
+    for name, (p, default) in cls.params().items():
+        if not p.cli or name in skip:
+            continue
+        flag = flag_of(name, p)
+        doc = help_overrides.get(name, p.doc)
+        if p.kind == "bool":
+            if default is True:  # a true default is switched off by --no-NAME
+                parser.add_argument(flag if flag.startswith("--no-") else "--no-" + flag[2:], dest=name,
+                                    action="store_false", help=doc)
+            else:
+                parser.add_argument(flag, dest=name, action="store_true", help=doc)
+            continue
+        shown = "" if default is None else f" (default {default})"
+        kw = {"dest": name, "default": default, "help": doc + shown, "required": name in required}
+        if p.metavar:
+            kw["metavar"] = p.metavar
+        if p.kind in ("int", "float"):
+            convert = int if p.kind == "int" else float
+            kind = "an integer" if p.kind == "int" else "a number"
+            kw["type"] = _arg_type(p.kind, convert, kind,
+                                   lambda v, _n=name, _p=p: _cli_check(_n, _p, v))
+        elif p.kind == "choice":
+            kw["choices"] = p.choices
+        parser.add_argument(flag, **kw)
+
+
+def _cli_check(name, p, value):
+    try:
+        return check_value(name, p, value)
+    except FieldError as e:
+        raise UserError("it " + e.problem) from None
