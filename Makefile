@@ -14,7 +14,7 @@ export MUJOCO_GL ?= osmesa
 
 STAMP := $(VENV)/.installed
 
-.PHONY: install sysdeps test demo robot-experiments data data-paper data-heldout coverage primitives train train-diverse train-flow train-flow-corrected train-flow-surrogate evaluate search suite suite-mujoco suite-clutter suite-clutter-mujoco clutter-table compare render bench report reproduce sweep model clean help
+.PHONY: install sysdeps test load serve ablation data-wide demo robot-experiments data data-paper data-heldout coverage primitives train train-diverse train-flow train-flow-corrected train-flow-surrogate evaluate search suite suite-mujoco suite-clutter suite-clutter-mujoco clutter-table compare render bench report reproduce sweep model clean help
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | column -t -s "$$(printf '\t')"
@@ -26,11 +26,15 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e ".[test,cluster,tensorboard,serve]"
 	@touch $@
 
-sysdeps:  ## install libosmesa6 (off-screen rendering) where missing
-	@if ! ldconfig -p 2>/dev/null | grep -q libOSMesa; then \
-	  echo "installing libosmesa6 (off-screen OpenGL)"; \
-	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
-	  $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq libosmesa6 >/dev/null; \
+sysdeps:  ## install libosmesa6 (off-screen rendering) and headless Chromium (the studio's browser test) where missing
+	@SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); PKGS=""; \
+	ldconfig -p 2>/dev/null | grep -q libOSMesa || PKGS="$$PKGS libosmesa6"; \
+	command -v chromium >/dev/null 2>&1 || PKGS="$$PKGS chromium"; \
+	command -v chromedriver >/dev/null 2>&1 || PKGS="$$PKGS chromium-driver"; \
+	if [ -n "$$PKGS" ]; then \
+	  echo "installing$$PKGS"; \
+	  ($$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq $$PKGS >/dev/null) || \
+	  echo "could not install$$PKGS: tests that need them are skipped"; \
 	fi
 
 install: $(STAMP) sysdeps  ## create .venv and install the project, torch and libosmesa6
@@ -88,6 +92,21 @@ model: install  ## regenerate models/*.xml from the task spec (and check they ag
 bench: install  ## throughput of every stage beside its baseline -> out/bench.json
 	@mkdir -p $(OUT)
 	$(THROWING) bench --out $(OUT)/bench.json
+
+load: install  ## 8 clients x 200 plans against a local planning service: latency, errors, memory -> out/load.json
+	@mkdir -p $(OUT)
+	$(THROWING) load --clients 8 --plans 200 --out $(OUT)/load.json
+
+serve: install  ## the planning service and the studio at http://127.0.0.1:8000/
+	$(THROWING) serve
+
+# The paper's cWGAN-GP, one open choice changed per variant (quick budget; about 1.5 h on 2 cores).
+ablation: install $(OUT)/data.npz $(OUT)/data_heldout.npz  ## the cWGAN-GP ablation -> out/ablation/ABLATION.md
+	$(THROWING) ablation --data $(OUT)/data.npz --heldout $(OUT)/data_heldout.npz \
+	  $(if $(wildcard $(OUT)/data_w2.npz),--wide-data $(OUT)/data_w2.npz,) --seed $(SEED) --out-dir $(OUT)/ablation
+
+data-wide: install  ## a dataset of the paper's weight range [-2, 2) (60,000 throws; about 40 min) -> out/data_w2.npz
+	$(THROWING) data --recipe paper --size 60000 --seed $(SEED) --out $(OUT)/data_w2.npz
 
 sweep: install  ## the geometry / weight-range measurement behind the spec's defaults
 	$(PY) -m training.sweep

@@ -161,12 +161,63 @@ def bench_servo(quick=False):
             "baseline": rates["ideal"], "baseline_name": "ideal robot (same motions)", "goal": None, "n": n}
 
 
+def _wall(args, reps=3) -> float:
+    """Median wall time [s] of a fresh process `args` (stdout and stderr discarded)."""
+    import subprocess
+    import sys
+
+    times = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                       env=dict(os.environ, THROWING_THREADS="1"), check=False)
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+#: Cold commands and their wall-time goals [s] on a quiet 2-core machine (issue 21).
+COLD = (("throwing --help", ["--help"], 0.3), ("throwing config", ["config"], 0.3),
+        ("throwing search l1 1.0", ["search", "--situation", "l1", "--target", "1.0", "--quiet"], 1.5))
+
+
+def bench_cold(quick=False):
+    """Cold start of a command: runs/s of a fresh `python -m throwing ...` beside `python -c pass`
+    measured in the same run; goal: the issue's wall time (as runs/s)."""
+    reps = 1 if quick else 3
+    base = _wall(["-c", "pass"], reps)
+    rows = []
+    for name, args, goal_s in COLD:
+        s = _wall(["-m", "throwing", *args], reps)
+        rows.append({"name": f"cold {name}", "unit": "runs/s", "rate": 1 / s, "baseline": 1 / base,
+                     "baseline_name": "python -c pass", "goal": 1 / goal_s, "seconds": s, "goal_seconds": goal_s,
+                     "baseline_seconds": base})
+    return rows
+
+
+def bench_service(quick=False):
+    """Warm /plan throughput of the planning service (8 clients, situation l1 at 1.0 m) beside the
+    cold command line doing the same plan (one process per plan)."""
+    import fastapi  # noqa: F401 -- ImportError: the row is skipped (the optional [serve] extra)
+
+    from .load import run
+
+    res = run(clients=2 if quick else 8, plans=5 if quick else 50, max_seconds=120, mixed=False)
+    w = res["warm_l1"]
+    cold = _wall(["-m", "throwing", "search", "--situation", "l1", "--target", "1.0", "--quiet", "--no-verify"],
+                 1 if quick else 3)
+    return {"name": "service warm /plan (l1, 1.0 m)", "unit": "plans/s", "rate": w["throughput_per_s"],
+            "baseline": 1 / cold, "baseline_name": "cold 'throwing search' per plan", "goal": None,
+            "p50_ms": w["p50_ms"], "p99_ms": w["p99_ms"], "errors": w["errors"], "clients": w["clients"]}
+
+
 #: Extra benchmark rows from later stages: name -> "module:function" returning a row or rows.
 EXTRA = {
     "mujoco": "app.bench:bench_mujoco",
     "envs": "app.bench:bench_vector_env",
     "servo": "app.bench:bench_servo",
     "search": "search.bench:bench_search",
+    "cold": "app.bench:bench_cold",
+    "service": "app.bench:bench_service",
 }
 
 

@@ -19,26 +19,36 @@ from throwing.backends import add_robot_argument
 from throwing.errors import UserError, seed_arg
 from throwing.spec import DEFAULT_SPEC
 
-#: Modules contributing subcommands (each defines ``register(subparsers)``).
-COMMAND_MODULES = (
-    "app.cli",
-    "training.dataset",
-    "app.bench",
-    "training.cli",
-    "training.evaluation",
-    "training.coverage",
-    "training.ablation",
-    "search.cli",
-    "search.battery",
-    "search.suite",
-    "throwing.compare",
-    "throwing.render",
-    "throwing.view",
-    "throwing.robot",
-    "app.demo",
-    "app.report",
-    "app.service",
-)
+#: Every command: (the module whose ``register(subparsers)`` adds it, its one-line help). A command
+#: imports only its own module (``throwing --help`` and a cold ``throwing config`` import no
+#: simulator, torch or pycma); the help here is the listing's, held equal to each module's own
+#: by tests/test_cli_core.py::test_command_table_matches_the_modules.
+COMMANDS = {
+    "config": ("app.cli", "print the task specification"),
+    "simulate": ("app.cli", "simulate motions from an .npz file"),
+    "data": ("training.dataset", "generate a levelled training dataset"),
+    "bench": ("app.bench", "measure throughput of each stage against baselines"),
+    "train": ("training.cli", "train a generator (cWGAN-GP or conditional flow)"),
+    "generate": ("training.evaluation", "generate motions with a trained generator"),
+    "evaluate": ("training.evaluation", "evaluate a generator (the paper's accuracy figure)"),
+    "coverage": ("training.coverage", "the coverage battery: generators vs the data, situation by situation"),
+    "ablation": ("training.ablation", "the paper's cWGAN-GP losses alone, one open choice changed per variant"),
+    "situations": ("search.cli", "list the built-in situations"),
+    "search": ("search.cli", "CMA-ES search for a motion that satisfies a situation"),
+    "search-battery": ("search.battery", "the default latent search on every battery cell, many seeds"),
+    "suite": ("search.suite", "every search method on every battery cell, counted in simulated motions"),
+    "compare": ("throwing.compare", "cross-validate the analytic backend against MuJoCo"),
+    "render": ("throwing.render", "render a throw to PNG / MP4 / GIF (off-screen)"),
+    "view": ("throwing.view", "replay a throw in MuJoCo's interactive viewer (needs a display)"),
+    "robot": ("throwing.robot", "measure the servo robot against the ideal one and the analytic rule"),
+    "demo": ("app.demo", "run the main job end to end on the shipped generator"),
+    "report": ("app.report", "assemble reports/REPORT.md from the stage outputs"),
+    "diversity-sheet": ("app.report", "render several latent samples for one target"),
+    "serve": ("app.service", "the planning service (HTTP JSON API) and the studio in the browser"),
+    "load": ("app.load", "concurrent clients against a local planning service (latency, errors, memory)"),
+}
+#: The modules contributing commands, in the listing's order.
+COMMAND_MODULES = tuple(dict.fromkeys(module for module, _ in COMMANDS.values()))
 
 
 def _summary(result, backend):
@@ -154,13 +164,34 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def build_parser():
+def build_parser(command=None):
+    """The parser. With `command` (a name of :data:`COMMANDS`) only its module is imported and
+    registered; the other commands are listed by name and help (enough for ``--help`` and for
+    argparse's "invalid choice"). Without, every module registers (tests and docs use that)."""
     parser = _Parser(prog="throwing", description="Throwing robot cGAN: simulators, dataset, "
-                     "training, latent search. Run 'throwing COMMAND --help' for details.")
+                     "training, latent search, planning service. Run 'throwing COMMAND --help' for details.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
-    for name in COMMAND_MODULES:
+    modules = COMMAND_MODULES if command is None else (COMMANDS[command][0],) if command in COMMANDS else ()
+    for name in modules:
         importlib.import_module(name).register(sub)
+    for name, (_, help_text) in COMMANDS.items():  # the rest: listed, never parsed
+        if name not in sub.choices:
+            sub.add_parser(name, help=help_text, add_help=False)
+    # the listing in the table's order, with the table's help
+    order = list(COMMANDS)
+    sub._choices_actions.sort(key=lambda a: order.index(a.dest) if a.dest in order else len(order))
+    for action in sub._choices_actions:
+        if action.dest in COMMANDS:
+            action.help = COMMANDS[action.dest][1]
     return parser
+
+
+def _command_of(argv):
+    """The first argument that is not an option: the command's name (or None)."""
+    for a in argv:
+        if not a.startswith("-"):
+            return a
+    return None
 
 
 def _sigterm(signum, frame):
@@ -168,7 +199,8 @@ def _sigterm(signum, frame):
 
 
 def main(argv=None):
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(_command_of(argv) or "")
     try:
         args = parser.parse_args(argv)
     except SystemExit as e:  # --help (0) or a usage / argument-type error (2, one line already printed)

@@ -202,6 +202,30 @@ def _fmt(v):
 BYTES_PER_CANDIDATE = 96 * 1024
 
 
+def import_cma():
+    """pycma, imported without the two heavy modules it only needs for features this project does
+    not use: ``scipy.stats`` (its surrogate models' Kendall tau, which it replaces by a pure-Python
+    one) and ``matplotlib.pyplot`` (its plots). Saves about 1 s of a cold command (issue 21;
+    ``throwing bench`` row "cold search"). Where either is already imported nothing is blocked."""
+    import sys
+    import warnings
+
+    if "cma" in sys.modules:
+        return sys.modules["cma"]
+    blocked = [m for m in ("scipy.stats", "matplotlib", "matplotlib.pyplot") if m not in sys.modules]
+    for m in blocked:
+        sys.modules[m] = None  # "import m" raises ImportError: pycma falls back
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            import cma
+    finally:
+        for m in blocked:
+            if sys.modules.get(m, 0) is None:
+                del sys.modules[m]
+    return cma
+
+
 def check_population(popsize, restarts=0, budget=None):
     """UserError (before any work) when the largest population the search can ask for (popsize doubled
     per restart, never much beyond the evaluation budget) would not fit in memory."""
@@ -237,7 +261,7 @@ def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, po
     Among the solved candidates of the solving update the one landing closest to the
     target is returned (all have objective 0); ``landing_x_first_solved`` is the first.
     """
-    import cma
+    cma = import_cma()
 
     if popsize < 2:
         raise FieldError("popsize", f"must be at least 2, got {popsize}")

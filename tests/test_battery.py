@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from search import battery
-from throwing import cells, situation as situations
+from throwing import cells as cell_defs, situation as situations
 from search.standin import StandInGenerator
 
 
@@ -52,9 +52,9 @@ def test_battery_bad_input(cli, tmp_path):
 
 
 def test_battery_cells_are_searchable_files():
-    cells = cells.battery_cells()
+    cells = cell_defs.battery_cells()
     assert len(cells) >= 12
-    ids = [cells.cell_id(s, t) for s, t, _ in cells]
+    ids = [cell_defs.cell_id(s, t) for s, t, _ in cells]
     assert len(set(ids)) == len(ids)
     for s, t, path in cells:
         assert situations.load(path).name == s.name and 0.8 <= t <= 1.4

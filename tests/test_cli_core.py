@@ -92,3 +92,32 @@ def test_help_lists_commands():
     out = run_cli("--help", check=0).stdout
     for cmd in ("config", "simulate", "data", "bench"):
         assert cmd in out
+
+
+def test_command_table_matches_the_modules():
+    """app.cli.COMMANDS (what a cold command imports, and the listing's help) is what the modules
+    register: the same names, each in its module, with the same one-line help."""
+    import argparse
+    import importlib
+
+    from app import cli as app_cli
+
+    for module in app_cli.COMMAND_MODULES:
+        sub = argparse.ArgumentParser().add_subparsers()
+        importlib.import_module(module).register(sub)
+        helps = {a.dest: a.help for a in sub._choices_actions}
+        mine = {name for name, (m, _) in app_cli.COMMANDS.items() if m == module}
+        assert set(sub.choices) == mine, module
+        for name in mine:
+            assert helps[name] == app_cli.COMMANDS[name][1], name
+
+
+def test_a_command_imports_only_its_module():
+    import subprocess
+    import sys
+
+    code = ("import sys; from app import cli; cli.build_parser('config'); "
+            "print(','.join(m for m in ('torch', 'cma', 'mujoco', 'search.engine', 'training.generators') "
+            "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert out == ""

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from search import clutter
-from throwing import cells, situation as situations
+from throwing import cells as cell_defs, situation as situations
 from throwing import analytic, objective
 from throwing.situation import CLUTTER_DIR, check_name, clutter_names, impossibility, load
 
@@ -28,7 +28,7 @@ def doc_table() -> dict:
 
 
 def test_battery_has_enough_cells_and_they_load():
-    cells = cells.resolve_cells("clutter")
+    cells = cell_defs.resolve_cells("clutter")
     assert len(cells) >= 16
     ids = [c for c, _, _ in cells]
     assert len(set(ids)) == len(ids)
@@ -42,8 +42,8 @@ def test_battery_has_enough_cells_and_they_load():
         assert tomllib.loads(s.to_toml()) == tomllib.loads((CLUTTER_DIR / f"{s.name}.toml").read_text())
     assert sorted(f"clutter/{s.name}" for s in {s.name: s for _, s, _ in cells}.values()) == clutter_names()
     # --cells picks from the clutter cells; the built-in battery is not among them
-    assert [c for c, _, _ in cells.resolve_cells("clutter", cells=[ids[0]])] == [ids[0]]
-    assert not set(ids) & {c for c, _, _ in cells.resolve_cells("battery")}
+    assert [c for c, _, _ in cell_defs.resolve_cells("clutter", cells=[ids[0]])] == [ids[0]]
+    assert not set(ids) & {c for c, _, _ in cell_defs.resolve_cells("battery")}
 
 
 def test_package_data_ships_the_clutter_battery():
@@ -53,13 +53,13 @@ def test_package_data_ships_the_clutter_battery():
 
 def test_doc_table_covers_the_battery():
     table = doc_table()
-    assert sorted(table) == sorted(c for c, _, _ in cells.resolve_cells("clutter"))
+    assert sorted(table) == sorted(c for c, _, _ in cell_defs.resolve_cells("clutter"))
     zero = [c for c, k in table.items() if k == 0]
     assert len(zero) >= 4 and max(table.values()) > 0
 
 
 def test_every_cell_without_a_witness_has_a_certificate_that_rechecks():
-    cells = {c: (s, t) for c, s, t in cells.resolve_cells("clutter")}
+    cells = {c: (s, t) for c, s, t in cell_defs.resolve_cells("clutter")}
     certs = json.loads(clutter.CERTIFICATES.read_text())["certificates"]
     by_cell = {c["cell"]: c for c in certs}
     assert len(by_cell) == len(certs) and set(by_cell) <= set(cells)
@@ -70,14 +70,14 @@ def test_every_cell_without_a_witness_has_a_certificate_that_rechecks():
         th = np.asarray(cert["theta_init"], dtype=np.float64).reshape(1, 3)
         w = np.asarray(cert["weights"], dtype=np.float64).reshape(1, 3, 10)
         sim = analytic.simulate(th, w, threads=1)  # recomputed here: no stored flag is trusted
-        csit = cells.cell_situation(s)
-        assert csit.basket is not None or csit.landing_tolerance == cells.WINDOW
+        csit = cell_defs.cell_situation(s)
+        assert csit.basket is not None or csit.landing_tolerance == cell_defs.WINDOW
         total, terms = objective.evaluate(th, w, csit, landing_x=sim["landing_x"], target=t, sim=sim)
         assert total[0] == 0, (cid, {k: float(v[0]) for k, v in terms.items()})
         assert bool(sim["valid"][0]), cid
         assert abs(float(sim["landing_x"][0]) - cert["landing_x"]) < 1e-9
         if csit.basket is None:
-            assert abs(sim["landing_x"][0] - t) <= cells.WINDOW
+            assert abs(sim["landing_x"][0] - t) <= cell_defs.WINDOW
         assert clutter.check_certificate(cert, s, t)["solved"]
         # and the certificate counts as a witness of its cell, of no cell it does not solve
         row = clutter.witness_counts([(cid, s, t)], (th, w, sim["landing_x"]))[0]
@@ -85,7 +85,7 @@ def test_every_cell_without_a_witness_has_a_certificate_that_rechecks():
 
 
 def test_witness_counts_reject_a_throw_that_does_not_solve_the_cell():
-    cells = {c: (s, t) for c, s, t in cells.resolve_cells("clutter")}
+    cells = {c: (s, t) for c, s, t in cell_defs.resolve_cells("clutter")}
     cert = clutter.load_certificates()["fence_085_090@1.00"]
     th, w = np.asarray([cert["theta_init"]]), np.asarray([cert["weights"]])
     x = analytic.simulate(th, w, threads=1)["landing_x"]
@@ -100,7 +100,7 @@ def test_witness_counts_on_the_stored_throws_match_the_doc():
 
     th, w, x, _ = load_dataset(DATA)
     want = doc_table()
-    todo = [c for c in cells.resolve_cells("clutter") if c[0] in ("basket_105_tall@1.10", "combo_l1_fence@1.00")]
+    todo = [c for c in cell_defs.resolve_cells("clutter") if c[0] in ("basket_105_tall@1.10", "combo_l1_fence@1.00")]
     for row in clutter.witness_counts(todo, (th, w, x)):
         assert row["witnesses"] == want[row["cell"]], row
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from search import engine
-from throwing import cells, situation as situations
+from throwing import cells as cell_defs, situation as situations
 from search.gradient import gradient_search
 from throwing import situation as S
 from throwing.errors import UserError
@@ -23,7 +23,7 @@ def gen():
 
 
 def test_counts_and_determinism(gen):
-    cell = cells.cell_situation(FENCE)
+    cell = cell_defs.cell_situation(FENCE)
     ev = engine.Evaluator(cell, 1.0)
     a = gradient_search(gen, ev, seed=3, max_evaluations=64 + 4 * 48, popsize=16)
     b = gradient_search(gen, ev, seed=3, max_evaluations=64 + 4 * 48, popsize=16)
@@ -39,7 +39,7 @@ def test_counts_and_determinism(gen):
 
 
 def test_the_descent_lowers_the_objective(gen):
-    cell = cells.cell_situation(FENCE)
+    cell = cell_defs.cell_situation(FENCE)
     ev = engine.Evaluator(cell, 1.0)
     r = gradient_search(gen, ev, seed=0, max_evaluations=64 + 30 * 48)
     h = r.history["best"]
@@ -47,9 +47,9 @@ def test_the_descent_lowers_the_objective(gen):
 
 
 def test_an_easy_cell_is_solved_in_the_first_population(gen):
-    ev = engine.Evaluator(cells.cell_situation(S.load("l1")), 1.0)
+    ev = engine.Evaluator(cell_defs.cell_situation(S.load("l1")), 1.0)
     r = gradient_search(gen, ev, seed=0, max_evaluations=6400)
-    assert r.solved and r.evaluations == 64 and abs(r.landing_x - 1.0) <= cells.WINDOW
+    assert r.solved and r.evaluations == 64 and abs(r.landing_x - 1.0) <= cell_defs.WINDOW
 
 
 def test_bad_arguments(gen):

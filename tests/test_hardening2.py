@@ -247,3 +247,44 @@ def test_an_output_named_like_a_folder_is_refused(tmp_path):
 def test_search_plot_must_be_a_png(tmp_path):
     assert ".png" in _bad("search", "--situation", "l1", "--target", 1.0, "--quiet", "--plot", tmp_path / "p.jpg")
     assert not (tmp_path / "p.jpg").exists()
+
+
+# ---------------------------------------------------------------- item 10: tampered state.pt on --resume
+@pytest.mark.parametrize("tamper", ["missing-G", "step-negative", "step-string", "step-huge", "rows-bad",
+                                    "weights-shape", "noise-bad", "G-list"])
+def test_tampered_training_state_is_one_line_on_resume(tmp_path, tamper):
+    import dataclasses
+
+    import torch
+
+    from throwing.errors import UserError
+    from training import cgan
+    from training.dataset import DataConfig, generate as make_dataset
+
+    data = tmp_path / "d.npz"
+    make_dataset(DataConfig(size=200, seed=2), data, workers=1, progress=False)
+    cfg = dataclasses.replace(cgan.CONFIGS["quick-paper"], name="t", hidden=8, depth=1, batch_size=32, epochs=4.0,
+                              checkpoint_every=1e9)
+    out = tmp_path / "run"
+    cgan.train(data, out, cfg, progress=False, max_steps=2, evaluate_after=False)
+    st = torch.load(out / "state.pt", weights_only=True)
+    if tamper == "missing-G":
+        del st["G"]
+    elif tamper == "step-negative":
+        st["step"] = -3
+    elif tamper == "step-string":
+        st["step"] = "2"
+    elif tamper == "step-huge":
+        st["step"] = 10**15
+    elif tamper == "rows-bad":
+        st["rows"] = [[1, 2]]
+    elif tamper == "weights-shape":
+        st["G"]["net.0.weight"] = torch.zeros(3, 3)
+    elif tamper == "noise-bad":
+        st["noise"] = torch.zeros(3)
+    elif tamper == "G-list":
+        st["G"] = [1, 2, 3]
+    torch.save(st, out / "state.pt")
+    with pytest.raises(UserError, match="damaged or not this run's") as e:
+        cgan.train(data, out, cfg, resume=True, progress=False, evaluate_after=False)
+    assert "\n" not in str(e.value)

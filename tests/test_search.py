@@ -279,7 +279,7 @@ def test_cli_without_out_prints_and_writes_nothing(tmp_path, capsys, monkeypatch
     (["--situation", "compare", "--target", "nan"], "finite"),
     (["--situation", "compare", "--popsize", "1"], "popsize"),
     (["--situation", "compare", "--max-updates", "0"], "max-updates"),
-    (["--situation", "compare", "--backend", "bullet"], "unknown backend"),
+    (["--situation", "compare", "--backend", "bullet"], "invalid choice: 'bullet'"),
     (["--situation", "compare", "--seed", "-1"], "seed"),
     (["--situation", "compare", "--out", "/nonexistent/dir/m.npz"], "does not exist"),
 ])

@@ -469,10 +469,8 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
         if not runs.same_run(st["key"], key, dataclasses.asdict(TrainConfig())):
             raise UserError(f"--resume: {run_dir} was trained with another config, spec or dataset; "
                             "rerun with those or choose another --out")
-        G.load_state_dict(st["G"]), D.load_state_dict(st["D"])
-        opt_g.load_state_dict(st["opt_g"]), opt_d.load_state_dict(st["opt_d"])
-        noise.set_state(st["noise"])
-        step, elapsed, rows = st["step"], st["elapsed"], [tuple(r) for r in st["rows"]]
+        step, elapsed, rows = runs.restore(state_path, st, len(CSV_FIELDS), noise, G=G, D=D, opt_g=opt_g,
+                                           opt_d=opt_d)
     else:
         fileio.save_json(cfg_path, {"config": dataclasses.asdict(config), "architecture": arch,
                                     "data": str(data_path), "dataset": key["dataset"],

@@ -232,10 +232,7 @@ def train(data_path, run_dir, config: CorrectorConfig, resume=False, device="cpu
         if not runs.same_run(st["key"], key, dataclasses.asdict(CorrectorConfig())):
             raise UserError(f"--resume: {run_dir} was trained with another config, base, spec or dataset; "
                             "rerun with those or choose another --out")
-        model.net.load_state_dict(st["net"])
-        opt.load_state_dict(st["opt"])
-        noise.set_state(st["noise"])
-        step, elapsed, rows = st["step"], st["elapsed"], [tuple(r) for r in st["rows"]]
+        step, elapsed, rows = runs.restore(state_path, st, len(CSV_FIELDS), noise, net=model.net, opt=opt)
     else:
         fileio.save_json(cfg_path, {"config": dataclasses.asdict(config), "architecture": arch, "family": FAMILY,
                                     "base": {"name": config.base, "family": base.family, "sha256": base_sha},

@@ -244,10 +244,7 @@ def train(data_path, run_dir, config: FlowConfig, resume=False, device="cpu", sp
         if not runs.same_run(st["key"], key, dataclasses.asdict(FlowConfig())):
             raise UserError(f"--resume: {run_dir} was trained with another config, spec or dataset; "
                             "rerun with those or choose another --out")
-        model.flow.load_state_dict(st["flow"])
-        opt.load_state_dict(st["opt"])
-        noise.set_state(st["noise"])
-        step, elapsed, rows = st["step"], st["elapsed"], [tuple(r) for r in st["rows"]]
+        step, elapsed, rows = runs.restore(state_path, st, len(CSV_FIELDS), noise, flow=model.flow, opt=opt)
     else:
         fileio.save_json(cfg_path, {"config": dataclasses.asdict(config), "architecture": arch, "family": FAMILY,
                                     "data": str(data_path), "dataset": key["dataset"],

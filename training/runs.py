@@ -94,6 +94,50 @@ def load_state(path):
     return st
 
 
+#: Largest step a training state may claim (far beyond any run; a tampered 10^15 is refused).
+MAX_STEP = 10**9
+
+
+def restore(path, st, n_fields, noise, **targets):
+    """Load a training state `st` (from :func:`load_state`) into this run: each of `targets`
+    (name in `st` -> a module or optimiser with ``load_state_dict``), the noise generator, and
+    (step, elapsed, rows), each checked. A missing key, a wrong type, a step that is negative,
+    not an integer or beyond :data:`MAX_STEP`, rows of the wrong width, or weights that do not fit
+    the networks: a one-line UserError naming the file, never a traceback."""
+    import numbers
+
+    def bad(why):
+        raise UserError(f"training state {path} is damaged or not this run's ({why}); "
+                        "start a new run (another --out) or restore the file")
+
+    for key in (*targets, "noise", "step", "elapsed", "rows"):
+        if key not in st:
+            bad(f"no '{key}'")
+    step, elapsed, rows = st["step"], st["elapsed"], st["rows"]
+    if isinstance(step, bool) or not isinstance(step, numbers.Integral) or not 0 <= step <= MAX_STEP:
+        bad(f"step {step!r} is not an integer in [0, {MAX_STEP}]")
+    if isinstance(elapsed, bool) or not isinstance(elapsed, numbers.Real) or not math.isfinite(elapsed) or elapsed < 0:
+        bad(f"elapsed {elapsed!r} is not a time")
+    if not isinstance(rows, (list, tuple)) or len(rows) > int(step):
+        bad("rows is not a list of at most step rows")
+    for r in rows:
+        if not isinstance(r, (list, tuple)) or len(r) != n_fields or not all(
+                isinstance(v, numbers.Real) and not isinstance(v, bool) for v in r):
+            bad(f"a row is not {n_fields} numbers")
+    for key, target in targets.items():
+        if not isinstance(st[key], dict):
+            bad(f"'{key}' is not a state dict")
+        try:
+            target.load_state_dict(st[key])
+        except Exception as e:  # noqa: BLE001 -- any mismatch is the file's
+            bad(f"'{key}' does not fit ({e.__class__.__name__})")
+    try:
+        noise.set_state(st["noise"])
+    except Exception as e:  # noqa: BLE001
+        bad(f"'noise' is not a generator state ({e.__class__.__name__})")
+    return int(step), float(elapsed), [tuple(r) for r in rows]
+
+
 def saved_step(path):
     """The step of the state at `path`, or None when there is none (or it is unreadable)."""
     try:
