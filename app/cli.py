@@ -15,7 +15,7 @@ import sys
 
 import numpy as np
 
-from throwing.backends import add_robot_argument
+from throwing.backends import add_backend_argument, add_robot_argument
 from throwing.errors import UserError, seed_arg
 from throwing.spec import DEFAULT_SPEC
 
@@ -29,6 +29,7 @@ COMMANDS = {
     "data": ("training.dataset", "generate a levelled training dataset"),
     "bench": ("app.bench", "measure throughput of each stage against baselines"),
     "train": ("training.cli", "train a generator (cWGAN-GP or conditional flow)"),
+    "losses": ("training.cli", "the training-losses figure of runs, from their TensorBoard files"),
     "generate": ("training.evaluation", "generate motions with a trained generator"),
     "evaluate": ("training.evaluation", "evaluate a generator (the paper's accuracy figure)"),
     "coverage": ("training.coverage", "the coverage battery: generators vs the data, situation by situation"),
@@ -147,7 +148,7 @@ def register(sub):
                        description="Simulate the motions in MOTIONS.npz (theta_init (N, 3), weights "
                                    "(N, 3, J), radians) and write per-motion results.")
     p.add_argument("motions", help="input MOTIONS.npz")
-    p.add_argument("--backend", default="analytic", help="analytic (default) or mujoco")
+    add_backend_argument(p)
     p.add_argument("--out", required=True, help="output RESULT.npz")
     p.add_argument("--trajectories", action="store_true", help="also store the full trajectories")
     add_robot_argument(p)

@@ -660,7 +660,9 @@ def diversity_sheet(out, target=1.1, n=6, seed=0, checkpoint=None, allow_extrapo
 
     from throwing import render
 
-    out = fileio.check_output(out, inputs=[checkpoint], what="--out")
+    from training.generators import checkpoint_files
+
+    out = fileio.check_output(out, inputs=[checkpoint, *checkpoint_files(checkpoint)], what="--out")
     if out.suffix.lower() != ".png":
         raise UserError(f"--out must be a .png file, got {out.name}")
     gen = load_generator(checkpoint)

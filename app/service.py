@@ -136,23 +136,43 @@ class Overloaded(Exception):
 
 
 class Planner:
-    """The loaded generator(s), a bounded pool of search threads, and the answers' shapes."""
+    """The loaded generator(s), a bounded pool of search workers, and the answers' shapes.
 
-    def __init__(self, checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT):
-        from training.generators import load_generator
+    processes: run the searches in ``workers`` processes (each loads the generator once, at start)
+    instead of threads of this one: searches are mostly Python and numpy on small arrays, which
+    hold the GIL, so threads share one core while processes use all (``throwing serve``'s default;
+    the in-process tests use threads). Either way the answers are the same."""
 
+    def __init__(self, checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT, processes=False):
         self.workers, self.queue, self.time_limit = int(workers), int(queue), float(time_limit)
-        self.pool = ThreadPoolExecutor(self.workers, thread_name_prefix="plan")
+        self.processes = bool(processes)
         self.pending = 0
-        self._lock = threading.Lock()
-        self._generators = {}
-        self.default = load_generator(checkpoint, device="cpu")
-        self._generators[(checkpoint, self.default.refine_steps, None)] = self.default
         self.checkpoint = checkpoint
         self.served = 0
+        self._lock = threading.Lock()
+        self._generators = {}
+        if self.processes:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            self.pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                            initializer=_worker_init, initargs=(checkpoint, self.time_limit))
+            # start (and warm) every worker now, not on a client's first request
+            infos = [f.result() for f in [self.pool.submit(_worker_call, "describe", None) for _ in range(self.workers)]]
+            self.info = infos[0]
+            return
+        from training.generators import load_generator
+
+        self.pool = ThreadPoolExecutor(self.workers, thread_name_prefix="plan")
+        default = load_generator(checkpoint, device="cpu")
+        self._generators[(checkpoint, default.refine_steps, None)] = default
+        self.info = {"generator": default.name, "family": default.family}
         # One small plan first: torch's and the simulators' lazy set-up is paid here, not by a client.
         self.plan(PlanRequest(situation="l1", target=1.0, popsize=8, max_updates=1, trajectories=True).validated())
         self.served = 0
+
+    def describe(self, _=None) -> dict:
+        return self.info
 
     def generator(self, req: PlanRequest):
         from training.generators import load_generator
@@ -160,21 +180,34 @@ class Planner:
         key = (req.checkpoint if req.checkpoint is not None else self.checkpoint, req.refine_steps, req.temperature)
         with self._lock:
             if key not in self._generators:
-                if len(self._generators) >= 8:  # a bounded cache: the oldest other one goes
-                    self._generators.pop(next(k for k in self._generators if self._generators[k] is not self.default))
+                if len(self._generators) >= 8:  # a bounded cache: the oldest one goes (never the first)
+                    self._generators.pop(list(self._generators)[1])
                 self._generators[key] = load_generator(key[0], device="cpu", refine_steps=req.refine_steps,
                                                        temperature=req.temperature)
             return self._generators[key]
 
-    async def submit(self, fn):
-        """Run fn() on the pool; Overloaded when workers + queue requests are already in."""
+    async def _run(self, call):
+        """Run call() on the thread pool (or, with a process pool, `call` is (kind, req) for the
+        workers); Overloaded when workers + queue requests are already in."""
         if self.pending >= self.workers + self.queue:
             raise Overloaded
         self.pending += 1
         try:
-            return await asyncio.get_running_loop().run_in_executor(self.pool, fn)
+            if self.processes:
+                return await asyncio.wrap_future(self.pool.submit(_worker_call, *call))
+            return await asyncio.get_running_loop().run_in_executor(self.pool, call)
         finally:
             self.pending -= 1
+
+    async def submit(self, kind: str, req):
+        """The answer of ``plan`` or ``simulate`` for a checked request, computed on a worker."""
+        out = await self._run((kind, req) if self.processes else (lambda: getattr(self, kind)(req)))
+        if kind == "plan":
+            self.served += 1
+        return out
+
+    def close(self):
+        self.pool.shutdown(wait=False, cancel_futures=True)
 
     def plan(self, req: PlanRequest) -> dict:
         from search import engine, requests
@@ -199,7 +232,6 @@ class Planner:
             if req.verify and req.backend != "mujoco":
                 out["trajectory_mujoco"] = trajectory(res.theta_init[0], res.weights[0], "mujoco", situation,
                                                       req.robot)
-        self.served += 1
         return out
 
     def simulate(self, req: SimulateRequest) -> dict:
@@ -225,6 +257,25 @@ class Planner:
         if req.trajectories:
             out["trajectory"] = trajectory(th[0], w[0], req.backend, situation, req.robot)
         return out
+
+
+_WORKER = None
+
+
+def _worker_init(checkpoint, time_limit):
+    """A search process: one thread for torch, and its own (warmed) planner."""
+    global _WORKER
+    import torch
+
+    torch.set_num_threads(1)
+    _WORKER = Planner(checkpoint, workers=1, queue=0, time_limit=time_limit)
+
+
+def _worker_call(kind, req):
+    try:
+        return getattr(_WORKER, kind)(req)
+    except UserError as e:  # FieldError and UserError cross the process boundary as themselves
+        raise e from None
 
 
 def trajectory(theta_init, weights, backend="analytic", situation=None, robot="ideal", fps=FPS) -> dict:
@@ -331,13 +382,13 @@ def _pydantic_model(cls, name):
     return create_model(name, __config__=ConfigDict(extra="forbid", title=name), __doc__=cls.__doc__, **fields)
 
 
-def create_app(checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT, planner=None):
-    """The FastAPI application (the generator is loaded here, once)."""
+def create_app(checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT, planner=None, processes=False):
+    """The FastAPI application (the generator is loaded here, once per worker)."""
     from fastapi import FastAPI, Request as HTTPRequest
     from fastapi.responses import FileResponse, JSONResponse
     from fastapi.staticfiles import StaticFiles
 
-    planner = planner or Planner(checkpoint, workers, queue, time_limit)
+    planner = planner or Planner(checkpoint, workers, queue, time_limit, processes=processes)
     PlanBody = _pydantic_model(PlanRequest, "PlanRequest")
     SimulateBody = _pydantic_model(SimulateRequest, "SimulateRequest")
     app = FastAPI(title="throwing-cgan planning service", version="1",
@@ -348,9 +399,9 @@ def create_app(checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT, plan
         return JSONResponse(status_code=422, content={"detail": [
             {"loc": ["body", e.field], "msg": e.problem, "type": "value_error"}]})
 
-    async def answer(fn):
+    async def answer(kind, req):
         try:
-            return await planner.submit(fn)
+            return await planner.submit(kind, req)
         except Overloaded:
             return JSONResponse(status_code=503, headers={"Retry-After": "1"},
                                 content={"detail": f"busy: {planner.workers} searches running and "
@@ -368,7 +419,7 @@ def create_app(checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT, plan
             _situation_of(req.situation)  # a bad situation answers 422 before it queues
         except FieldError as e:
             return unprocessable(e)
-        return await answer(lambda: planner.plan(req))
+        return await answer("plan", req)
 
     @app.post("/simulate", summary="simulate one motion")
     async def simulate(body: SimulateBody):  # type: ignore[valid-type]
@@ -376,7 +427,7 @@ def create_app(checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT, plan
             req = SimulateRequest(**body.model_dump()).validated()
         except FieldError as e:
             return unprocessable(e)
-        return await answer(lambda: planner.simulate(req))
+        return await answer("simulate", req)
 
     @app.post("/export/motion", summary="a motion as MOTION.npz (what 'throwing render --motion' replays)")
     async def export_motion(body: SimulateBody):  # type: ignore[valid-type]
@@ -419,8 +470,7 @@ def create_app(checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT, plan
 
     @app.get("/health", summary="the service's state")
     async def health():
-        g = planner.default
-        return {"status": "ok", "generator": g.name, "family": g.family, "workers": planner.workers,
+        return {"status": "ok", **planner.info, "workers": planner.workers, "processes": planner.processes,
                 "queue": planner.queue, "pending": planner.pending, "served": planner.served,
                 "time_limit_s": planner.time_limit}
 
@@ -453,8 +503,8 @@ def cmd_serve(args):
     import torch
 
     torch.set_num_threads(1)  # searches run in parallel threads; torch's own would only compete
-    app = create_app(args.checkpoint, args.workers, args.queue, args.time_limit)
-    print(f"throwing serve: generator {app.state.planner.default.name}; studio at http://{args.host}:{args.port}/ "
+    app = create_app(args.checkpoint, args.workers, args.queue, args.time_limit, processes=not args.threads)
+    print(f"throwing serve: generator {app.state.planner.info['generator']}; studio at http://{args.host}:{args.port}/ "
           f"(API docs /docs); Ctrl-C stops", flush=True)
     uvicorn.run(app, host=args.host, port=args.port, log_level="warning")
 
@@ -472,6 +522,9 @@ def register(sub):
     p.add_argument("--workers", type=integer(1, 64), default=2, help="searches run at once (default 2)")
     p.add_argument("--queue", type=integer(0, 10_000), default=16,
                    help="searches that may wait; beyond them the service answers 503 (default 16)")
+    p.add_argument("--threads", action="store_true",
+                   help="run the searches in threads of the server process instead of --workers processes "
+                        "(less memory, less parallel: the searches hold the GIL)")
     p.add_argument("--time-limit", type=positive_float, default=TIME_LIMIT,
                    help=f"seconds one /plan may search (default {TIME_LIMIT:g})")
     p.set_defaults(func=cmd_serve)

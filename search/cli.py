@@ -63,6 +63,10 @@ def cmd_search(args):
     except ImportError as e:
         raise UserError(f"backend '{req.backend}' is not available ({e})") from None
     inputs = [situations.path_of(args.situation), req.checkpoint]
+    if req.space == "latent":  # the files the generator's load reads (generator.pt, base.pt)
+        from training.generators import checkpoint_files
+
+        inputs += checkpoint_files(req.checkpoint)
     if args.out is not None:
         fileio.check_output(args.out, inputs=inputs, what="--out")
     if args.plot:

@@ -448,9 +448,9 @@ def cmd_suite(args):
     else:
         cells = resolve_cells(args.situations, args.targets, args.cells)
         method_list = resolve_methods(args.methods, args.generators)
-    if args.report:
-        fileio.check_writable(args.report)
     data = Path(args.data) if args.data else default_data()
+    if args.report:
+        fileio.check_output(args.report, inputs=[data], what="--report")
     out_dir = Path(args.out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise UserError(f"--out-dir {out_dir} exists and is not a directory")
@@ -485,7 +485,8 @@ def _suite_and_report(args, cells, method_list, data):
 
 
 def register(sub):
-    from training.coverage import WINDOW
+    from throwing.backends import add_backend_argument
+    from throwing.cells import WINDOW
 
     p = sub.add_parser(
         "suite", help="every search method on every battery cell, counted in simulated motions",
@@ -509,8 +510,7 @@ def register(sub):
     p.add_argument("--seeds", type=integer(1, MAX_SEEDS), default=20,
                    help=f"runs per method and cell, 1 to {MAX_SEEDS:,} (default 20)")
     p.add_argument("--seed", type=seed_arg, default=0, help="first seed (runs use seed .. seed + seeds - 1)")
-    p.add_argument("--backend", choices=("analytic", "mujoco"), default="analytic",
-                   help="simulator of the search's objective and of 'solved' (default analytic)")
+    add_backend_argument(p, help="simulator of the search's objective and of 'solved' (default analytic)")
     p.add_argument("--budget", type=int, default=BUDGET, metavar="EVALS",
                    help=f"simulated motions per run (default {BUDGET})")
     p.add_argument("--data", default=None, help="dataset for witnesses, lookup and distances "

@@ -68,7 +68,7 @@ def test_unknown_backend_and_unwritable_output(tmp_path):
     src = tmp_path / "m.npz"
     np.savez(src, theta_init=th, weights=w)
     proc = run_cli("simulate", src, "--backend", "bullet", "--out", tmp_path / "r.npz")
-    assert proc.returncode == 2 and "unknown backend 'bullet'" in proc.stderr
+    assert proc.returncode == 2 and "invalid choice: 'bullet'" in proc.stderr
     proc = run_cli("simulate", src, "--out", tmp_path / "nodir" / "r.npz")
     assert proc.returncode == 2 and "does not exist" in proc.stderr
     ro = tmp_path / "ro"

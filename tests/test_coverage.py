@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from throwing import objective, situations
+from throwing import cells as cell_defs, objective, situation as situations
 from throwing.situation import Situation
 from search.standin import StandInGenerator
 from app import cli
@@ -32,12 +32,12 @@ def data(tmp_path_factory):
 # ------------------------------------------------------------------ battery files
 def test_battery_files_load_and_targets_are_in_range():
     lo, hi = DEFAULT_SPEC.target_range
-    cells = situations.battery_cells()
+    cells = cell_defs.battery_cells()
     assert len(cells) >= 12
     assert all(lo <= t <= hi for _, t, _ in cells)
     assert all(p.exists() and s.description for s, _, p in cells)
     ids = [cov.cell_id(s, t) for s, t, _ in cells]
-    assert len(set(ids)) == len(ids) and ids == [cov.cell_id(s, t) for s, t, _ in situations.battery_cells()]
+    assert len(set(ids)) == len(ids) and ids == [cov.cell_id(s, t) for s, t, _ in cell_defs.battery_cells()]
     for name in situations.battery_names():
         assert name.startswith("battery/") and situations.load(name).targets
     by_id = {cov.cell_id(s, t): s for s, t, _ in cells}

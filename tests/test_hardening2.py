@@ -288,3 +288,39 @@ def test_tampered_training_state_is_one_line_on_resume(tmp_path, tamper):
     with pytest.raises(UserError, match="damaged or not this run's") as e:
         cgan.train(data, out, cfg, resume=True, progress=False, evaluate_after=False)
     assert "\n" not in str(e.value)
+
+
+# ---------------------------------------------------------------- item 1: outputs onto inputs named indirectly
+def test_outputs_never_replace_a_file_the_command_reads(tmp_path):
+    import shutil
+
+    from conftest import bad_cli
+    from training.generators import SHIPPED
+
+    ck, fs = tmp_path / "ck", tmp_path / "fs"
+    shutil.copytree(SHIPPED["default"], ck)
+    shutil.copytree(SHIPPED["flow-surrogate"], fs)
+    before = {p: p.read_bytes() for p in (ck / "generator.pt", fs / "base.pt")}
+    assert "also an input" in bad_cli(["generate", "--checkpoint", ck, "--n", 2, "--target", 1.0,
+                                       "--out", ck / "generator.pt"])
+    assert "also an input" in bad_cli(["search", "--situation", "l1", "--target", 1.0, "--checkpoint", fs,
+                                       "--out", fs / "base.pt", "--quiet"])
+    s = tmp_path / "S"
+    s.mkdir()
+    (s / "s.toml").write_text('name = "s"\ntargets = [1.0]\n')
+    assert "also an input" in bad_cli(["search-battery", "--situations", s, "--out", s / "s.toml", "--seeds", 1])
+    data = tmp_path / "d.npz"
+    from training.dataset import DataConfig, generate as make_dataset
+
+    make_dataset(DataConfig(size=200, seed=1), data, workers=1, progress=False)
+    keep = data.read_bytes()
+    assert "also an input" in bad_cli(["suite", "--data", data, "--report", data, "--out-dir", tmp_path / "o",
+                                       "--seeds", 1, "--quiet"])
+    rb = tmp_path / "rb"
+    rb.mkdir()
+    shutil.copy(data, rb / "robot.npz")
+    assert "also an input" in bad_cli(["robot", "--data", rb / "robot.npz", "--out-dir", rb, "--n", 5])
+    for p, b in before.items():
+        assert p.read_bytes() == b
+    assert data.read_bytes() == keep and (rb / "robot.npz").read_bytes() == keep
+    assert (s / "s.toml").read_text().startswith('name = "s"')

@@ -41,7 +41,7 @@ def cli_json(cli, *args):
 # ---------------------------------------------------------------- endpoints
 def test_health_spec_situations(client):
     h = client.get("/health").json()
-    assert h["status"] == "ok" and h["workers"] == 2 and h["queue"] == 2
+    assert h["status"] == "ok" and h["workers"] == 2 and h["queue"] == 2 and h["generator"] == "flow-surrogate"
     spec = client.get("/spec").json()
     assert spec["link_lengths"] == [0.3, 0.3, 0.18] and spec["target_range"] == [0.8, 1.4]
     sits = client.get("/situations").json()
@@ -215,7 +215,7 @@ def test_full_queue_answers_503_with_retry_after(planner):
 
         transport = httpx.ASGITransport(app=app)
         async with httpx.AsyncClient(transport=transport, base_url="http://t") as c:
-            blockers = [asyncio.ensure_future(planner.submit(gate.wait)) for _ in range(planner.workers + planner.queue)]
+            blockers = [asyncio.ensure_future(planner._run(gate.wait)) for _ in range(planner.workers + planner.queue)]
             await asyncio.sleep(0.05)
             r = await c.post("/plan", json={"situation": "l1", "target": 1.0})
             gate.set()

@@ -54,6 +54,14 @@ def get_backend(name: str, robot: str = "ideal", situation=None):
     raise UserError(f"unknown backend '{name}' (choose from {', '.join(BACKENDS)})")
 
 
+def add_backend_argument(parser, default="analytic", both=False, help=None):
+    """The ``--backend`` option of every command that simulates: one of :data:`BACKENDS` (or
+    ``both`` where a command runs each), checked by argparse."""
+    choices = (*BACKENDS, "both") if both else BACKENDS
+    parser.add_argument("--backend", default=default, choices=choices,
+                        help=help or f"simulator: {' or '.join(choices)} (default {default})")
+
+
 def add_robot_argument(parser):
     """The ``--robot ideal|servo`` option of every command that runs MuJoCo."""
     parser.add_argument("--robot", default="ideal", choices=ROBOTS,

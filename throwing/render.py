@@ -460,15 +460,15 @@ def add_situation_arguments(p):
 
 
 def register(sub):
+    from .backends import add_backend_argument, add_robot_argument
+
     p = sub.add_parser("render", help="render a throw to PNG / MP4 / GIF (off-screen)",
                        description="Render one motion of MOTIONS.npz through the MJCF scene: a "
                                    "snapshot sheet (.png) or a real-time video (.mp4, .gif).")
     add_motion_arguments(p)
-    p.add_argument("--backend", default="both", choices=("analytic", "mujoco", "both"))
+    add_backend_argument(p, default="both", both=True)
     p.add_argument("--out", required=True, help="FILE.png, FILE.mp4 or FILE.gif")
     add_situation_arguments(p)
     p.add_argument("--json", action="store_true", help="print a JSON summary")
-    from .backends import add_robot_argument
-
     add_robot_argument(p)
     p.set_defaults(func=cmd_render)

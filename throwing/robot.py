@@ -221,9 +221,8 @@ def cmd_robot(args):
 
     if args.n <= 0:
         raise UserError(f"--n must be positive, got {args.n}")
-    out_dir = Path(args.out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise UserError(f"--out-dir {out_dir} is not a directory")
+    out_dir = fileio.check_output_dir(args.out_dir, inputs=[args.data], what="--out-dir",
+                                      names=("robot.npz", "robot.json", "robot.png"))
     th, w, _ = fileio.load_motions(args.data)
     if len(th) == 0:
         raise UserError(f"motions file {args.data} holds no throws")

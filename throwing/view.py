@@ -100,13 +100,13 @@ def cmd_view(args):
 
 def register(sub):
     from . import render
+    from .backends import add_backend_argument
 
     p = sub.add_parser("view", help="replay a throw in MuJoCo's interactive viewer (needs a display)",
                        description="Replay one motion of MOTIONS.npz in mujoco.viewer, in real time, with "
                                    "the situation's walls. Without a display: exit 2; use 'throwing render'.")
     render.add_motion_arguments(p)
-    p.add_argument("--backend", default="mujoco", choices=("analytic", "mujoco"),
-                   help="whose trajectory to replay (default mujoco)")
+    add_backend_argument(p, default="mujoco", help="whose trajectory to replay (default mujoco)")
     render.add_situation_arguments(p)
     p.add_argument("--loop", action="store_true", help="replay until the window is closed")
     p.add_argument("--speed", type=positive_float, default=1.0, help="playback speed (default 1 = real time)")

@@ -89,7 +89,46 @@ def cmd_train(args):
         print(line)
 
 
+def cmd_losses(args):
+    """The losses figure of runs, from their TensorBoard event files."""
+    import tempfile
+    from pathlib import Path
+
+    from . import runs
+    from .generators import resolve_checkpoint
+
+    if not runs.tensorboard_available():
+        raise UserError("throwing losses needs the optional package tensorboard (pip install 'throwing-cgan[tensorboard]')")
+    out = fileio.check_output(args.out, what="--out")
+    if not str(out).lower().endswith(".png"):
+        raise UserError(f"--out {args.out} must end in .png")
+    scalars = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for run in args.run:
+            run_dir = resolve_checkpoint(run).parent
+            label = Path(run).name if not run.endswith("/") else Path(run).parent.name
+            logdir = run_dir / "tb"
+            if not logdir.is_dir():  # trained before the event files: converted from its losses.csv
+                if not (run_dir / "losses.csv").is_file():
+                    raise UserError(f"{run}: no TensorBoard files (tb/) and no losses.csv")
+                fields = open(run_dir / "losses.csv").readline().strip().split(",")
+                logdir = runs.csv_to_tensorboard(run_dir / "losses.csv", Path(tmp) / label, fields)
+            scalars[label] = runs.read_scalars(logdir)
+        runs.losses_figure(scalars, out)
+    print(f"wrote {out}")
+
+
 def register(sub):
+    p = sub.add_parser("losses", help="the training-losses figure of runs, from their TensorBoard files",
+                       description="Draw L_D, L_G, the Wasserstein estimate and the held-out landing error of "
+                                   "one or more runs from their TensorBoard event files (RUN_DIR/tb; a run "
+                                   "trained before them, such as the shipped paper, is read from its losses.csv).")
+    p.add_argument("--run", action="append", required=True, metavar="NAME|RUN_DIR",
+                   help="a shipped generator or a run directory (repeatable)")
+    p.add_argument("--out", required=True, help="output PNG")
+    p.set_defaults(func=cmd_losses)
+
+
     names = ", ".join(f"{n} ({f})" for n, (f, _) in family_configs().items())
     p = sub.add_parser("train", help="train a generator (cWGAN-GP or conditional flow)",
                        description="Train a generator on a dataset from 'throwing data'. RUN_DIR gets "

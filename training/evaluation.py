@@ -12,11 +12,11 @@ from __future__ import annotations
 import numpy as np
 
 from throwing import fileio
-from throwing.backends import check_batch
+from throwing.backends import add_backend_argument, check_batch
 from throwing.errors import UserError, finite_float, positive_float, positive_int, refine_steps_arg, seed_arg
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
-from .generators import check_targets, load_generator, sample_inputs
+from .generators import check_targets, checkpoint_files, load_generator, sample_inputs
 
 def generate(checkpoint, n, out, target=None, target_range=None, seed=0, allow_extrapolation=False,
              device="cpu"):
@@ -25,7 +25,7 @@ def generate(checkpoint, n, out, target=None, target_range=None, seed=0, allow_e
         raise UserError(f"--n must be positive, got {n}")
     if target_range is not None and not target_range[0] <= target_range[1]:
         raise UserError(f"--target-range A B needs A <= B, got {target_range}")
-    out = fileio.check_output(out, inputs=[checkpoint])
+    out = fileio.check_output(out, inputs=[checkpoint, *checkpoint_files(checkpoint)])
     fileio.check_memory(n * BYTES_PER_GENERATED, f"generating {n:,} motions")
     gen = load_generator(checkpoint, device)
     if target is not None:
@@ -85,7 +85,7 @@ def evaluate(checkpoint=None, n=1000, backend="analytic", seed=0, out_dir=None, 
     if refine_steps:
         name = name.replace(".json", f"_refine{refine_steps}.json")
     if out_dir is not None:
-        out_dir = fileio.check_output_dir(out_dir, inputs=[checkpoint], what="--out-dir",
+        out_dir = fileio.check_output_dir(out_dir, inputs=[checkpoint, *checkpoint_files(checkpoint)], what="--out-dir",
                                           names=[name, name.replace(".json", ".png")])
     fileio.check_memory(n * BYTES_PER_GENERATED, f"generating {n:,} motions")
     check_batch(n)
@@ -206,7 +206,7 @@ def register(sub):
                                    "simulate them: mean error, valid and drop fractions, diversity, a PNG.")
     p.add_argument("--checkpoint", default=None, help="RUN_DIR or generator.pt (default: the shipped generator)")
     p.add_argument("--n", type=positive_int, default=1000, help="number of motions (default 1000, as the paper)")
-    p.add_argument("--backend", default="analytic", help="analytic (default) or mujoco")
+    add_backend_argument(p)
     p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
     p.add_argument("--out-dir", default=None, help="write evaluation[_BACKEND][_ROBOT][_refineN].json and .png here")
     from throwing.backends import add_robot_argument

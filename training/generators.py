@@ -174,6 +174,17 @@ def landing_steps(x, target, landing, steps: int):
     return x.detach()
 
 
+def checkpoint_files(checkpoint) -> list[Path]:
+    """Every file loading `checkpoint` reads (its generator.pt and the base.pt beside it): what a
+    command's outputs are checked against. Empty where the checkpoint does not resolve (the load
+    reports that)."""
+    try:
+        path = resolve_checkpoint(checkpoint)
+    except UserError:
+        return []
+    return [path, path.parent / "base.pt"]  # training.surrogate.BASE_FILE (no import of the family here)
+
+
 def resolve_checkpoint(checkpoint) -> Path:
     """A shipped name, a RUN_DIR or a generator.pt -> the generator.pt path (UserError if absent)."""
     name = DEFAULT_NAME if checkpoint is None else str(checkpoint)

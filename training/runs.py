@@ -349,3 +349,43 @@ def read_scalars(logdir) -> dict:
         ev = acc.Scalars(tag)
         out[tag] = (np.array([e.step for e in ev]), np.array([e.value for e in ev]))
     return out
+
+
+def csv_to_tensorboard(csv_path, logdir, fields):
+    """TensorBoard event files (``loss/`` every TB_EVERY steps) from a losses.csv, for runs trained
+    before the event files (the shipped ``paper``); returns logdir."""
+    with open(csv_path) as f:
+        rows = list(csv.reader(f))[1:]
+    log = TrainLog(None, fields, logdir=logdir)
+    for r in rows:
+        log.row(tuple([int(float(r[0]))] + [float(v) for v in r[1:]]))
+    log.close()
+    return logdir
+
+
+def losses_figure(runs_scalars: dict, path):
+    """The paper's figure of training losses from TensorBoard scalars: {label: read_scalars(logdir)}.
+    Left: L_D and the adversarial L_G per generator step; right: the critic's Wasserstein estimate,
+    and the held-out landing error where the run logged it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 3.8), constrained_layout=True)
+    smooth = lambda v: np.convolve(v, np.ones(max(1, len(v) // 200)) / max(1, len(v) // 200), mode="valid")
+    for label, sc in runs_scalars.items():
+        for ax, tag, name in ((axes[0], "loss/loss_d", "$L_D$"), (axes[0], "loss/loss_g", "$L_G$"),
+                              (axes[1], "loss/wasserstein", "W")):
+            if tag in sc and len(sc[tag][0]):
+                s, v = sc[tag]
+                ax.plot(s[len(s) - len(smooth(v)):], smooth(v), label=f"{label} {name}")
+        if "heldout/mean_error_pct" in sc and len(sc["heldout/mean_error_pct"][0]):
+            axes[2].plot(*sc["heldout/mean_error_pct"], marker=".", label=label)
+    axes[0].set(xlabel="generator step", ylabel="loss", title="Training losses")
+    axes[1].set(xlabel="generator step", title="Wasserstein estimate")
+    axes[2].set(xlabel="generator step", ylabel="%", title="held-out landing error")
+    axes[2].axhline(9.0, color="k", ls=":", lw=1, label="paper: 9 %")
+    for ax in axes:
+        ax.legend(fontsize=8)
+    save_figure(path, fig)
