@@ -185,7 +185,9 @@ def bench_cold(quick=False):
     measured in the same run; goal: the issue's wall time (as runs/s)."""
     reps = 1 if quick else 3
     base = _wall(["-c", "pass"], reps)
-    rows = []
+    torch_s = _wall(["-c", "import torch"], reps)  # the floor of any command that runs a generator
+    rows = [{"name": "cold python -c 'import torch'", "unit": "runs/s", "rate": 1 / torch_s, "baseline": 1 / base,
+             "baseline_name": "python -c pass", "goal": None, "seconds": torch_s, "baseline_seconds": base}]
     for name, args, goal_s in COLD:
         s = _wall(["-m", "throwing", *args], reps)
         rows.append({"name": f"cold {name}", "unit": "runs/s", "rate": 1 / s, "baseline": 1 / base,

@@ -187,6 +187,19 @@ def build_parser(command=None):
     return parser
 
 
+#: The commands that draw through MuJoCo's OpenGL (the others never open a GL context).
+RENDERING_COMMANDS = frozenset({"render", "view", "demo", "report", "diversity-sheet"})
+
+
+def _gl_off_unless_rendering(command):
+    """A command that never renders, where MUJOCO_GL was the package's default and MuJoCo is not
+    loaded yet: MuJoCo imports without its OpenGL back end (PyOpenGL and OSMesa take 0.3 s)."""
+    import throwing
+
+    if command not in RENDERING_COMMANDS and throwing.GL_DEFAULTED and "mujoco" not in sys.modules:
+        os.environ["MUJOCO_GL"] = "disable"
+
+
 def _command_of(argv):
     """The first argument that is not an option: the command's name (or None)."""
     for a in argv:
@@ -216,6 +229,7 @@ def main(argv=None):
         from throwing.environment import check_all
 
         check_all()  # a bad THROWING_* or MUJOCO_GL: one line, before any work
+        _gl_off_unless_rendering(args.command)
         import numpy as np
 
         with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):

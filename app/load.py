@@ -75,12 +75,14 @@ def rss_mb(pid: int) -> float | None:
 class Server:
     """``throwing serve`` in a child process on 127.0.0.1 (a context manager)."""
 
-    def __init__(self, workers=2, queue=64, checkpoint=None):
+    def __init__(self, workers=2, queue=64, checkpoint=None, threads=False):
         self.port = _free_port()
         args = [sys.executable, "-m", "throwing", "serve", "--port", str(self.port), "--workers", str(workers),
                 "--queue", str(queue)]
         if checkpoint:
             args += ["--checkpoint", checkpoint]
+        if threads:
+            args.append("--threads")
         self.args = args
 
     def __enter__(self):
@@ -181,10 +183,11 @@ def mixed_cases():
     return cases
 
 
-def run(clients=8, plans=200, max_seconds=300.0, workers=2, mixed=True, trajectories=True) -> dict:
+def run(clients=8, plans=200, max_seconds=300.0, workers=2, mixed=True, trajectories=True, checkpoint=None,
+        threads=False) -> dict:
     out = {"clients": clients, "plans_per_client": plans, "server_workers": workers, "cpus": os.cpu_count(),
-           "goals": {"p50_ms": GOAL_P50_MS, "p99_ms": GOAL_P99_MS}}
-    with Server(workers=workers, queue=max(64, 2 * clients)) as srv:
+           "checkpoint": checkpoint, "threads": threads, "goals": {"p50_ms": GOAL_P50_MS, "p99_ms": GOAL_P99_MS}}
+    with Server(workers=workers, queue=max(64, 2 * clients), checkpoint=checkpoint, threads=threads) as srv:
         pid = srv.proc.pid
         # warm-up: one plan per client (not counted)
         phase(srv.port, lambda i: [{"situation": "l1", "target": 1.0, "seed": 10_000 + i}], clients, 60, None)
@@ -210,7 +213,8 @@ def run(clients=8, plans=200, max_seconds=300.0, workers=2, mixed=True, trajecto
 
 def table(res) -> str:
     lines = [f"planning service load: {res['clients']} clients x {res['plans_per_client']} plans, "
-             f"{res['server_workers']} server workers, {res['cpus']} CPUs"]
+             f"{res['server_workers']} server {'threads' if res.get('threads') else 'processes'}, {res['cpus']} CPUs, "
+             f"generator {res.get('server', {}).get('generator')}"]
     lines.append(f"{'phase':<10} {'plans':>6} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} {'plans/s':>8} {'errors':>6} "
                  f"{'RSS MB before -> after':>24}")
     for key in ("warm_l1", "mixed"):
@@ -233,7 +237,8 @@ def cmd_load(args):
 
     if args.out:
         fileio.check_output(args.out, what="--out")
-    res = run(args.clients, args.plans, args.max_seconds, args.workers, mixed=not args.l1_only)
+    res = run(args.clients, args.plans, args.max_seconds, args.workers, mixed=not args.l1_only,
+              checkpoint=args.checkpoint, threads=args.threads)
     if args.out:
         fileio.save_json(args.out, res)
     print(fileio.json_text(res) if args.json else table(res))
@@ -250,6 +255,8 @@ def register(sub):
     p.add_argument("--workers", type=integer(1, 64), default=2, help="the server's search threads (default 2)")
     p.add_argument("--max-seconds", type=positive_float, default=300.0, help="most seconds per phase (default 300)")
     p.add_argument("--l1-only", action="store_true", help="only the warm l1 phase")
+    p.add_argument("--checkpoint", default=None, help="the server's generator (a shipped name; default: the default)")
+    p.add_argument("--threads", action="store_true", help="the server's searches in threads, not processes")
     p.add_argument("--out", default=None, help="also write the JSON here")
     p.add_argument("--json", action="store_true", help="print JSON instead of the table")
     p.set_defaults(func=cmd_load)

@@ -401,7 +401,11 @@ def create_app(checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT, plan
 
     async def answer(kind, req):
         try:
-            return await planner.submit(kind, req)
+            # the project's one JSON writer (NaN and infinity as null), without FastAPI's per-value encoder
+            from fastapi.responses import Response
+            from throwing.fileio import json_text
+
+            return Response(json_text(await planner.submit(kind, req), indent=None), media_type="application/json")
         except Overloaded:
             return JSONResponse(status_code=503, headers={"Retry-After": "1"},
                                 content={"detail": f"busy: {planner.workers} searches running and "

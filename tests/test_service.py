@@ -260,3 +260,29 @@ def test_serve_refuses_bad_arguments(cli):
     assert r.returncode == 2 and "--port" in r.stderr
     r = cli("serve", "--checkpoint", "/tmp")
     assert r.returncode == 2 and "not a shipped generator" in r.stderr
+
+
+def test_load_command_runs_against_a_real_server(cli, tmp_path):
+    """`throwing load` (tiny): a real `throwing serve` with worker processes, two clients."""
+    out = tmp_path / "load.json"
+    r = cli("load", "--clients", 2, "--plans", 3, "--l1-only", "--out", out, timeout=300)
+    assert r.returncode == 0, r.stderr + r.stdout
+    res = json.loads(out.read_text())
+    w = res["warm_l1"]
+    assert w["plans"] == 6 and w["errors"] == 0 and w["p50_ms"] > 0 and w["p99_ms"] >= w["p50_ms"]
+    assert res["server"]["processes"] is True and res["server"]["served"] >= 6
+    assert w["rss_mb_before"] is None or w["rss_mb_before"] > 100  # the server and its workers
+
+
+def test_a_command_that_never_renders_loads_no_opengl():
+    import os
+    import subprocess
+    import sys
+
+    code = ("import sys; from app import cli; sys.argv = ['throwing', 'simulate', '--help']; "
+            "cli._gl_off_unless_rendering('search'); import mujoco; "
+            "print(os.environ['MUJOCO_GL'], 'OpenGL' in sys.modules)")
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+    out = subprocess.run([sys.executable, "-c", "import os; " + code], capture_output=True, text=True, env=env,
+                         check=True).stdout.split()
+    assert out == ["disable", "False"]

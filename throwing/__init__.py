@@ -9,6 +9,9 @@ import os
 
 # Off-screen rendering needs the GL backend chosen before mujoco is first imported;
 # OSMesa works everywhere (set MUJOCO_GL=egl to use a GPU's EGL instead).
+#: Whether MUJOCO_GL was this package's choice (not the user's): a command that never renders may
+#: then turn MuJoCo's OpenGL off and skip loading it (app.cli; 0.3 s of a cold command).
+GL_DEFAULTED = "MUJOCO_GL" not in os.environ
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 from .spec import DEFAULT_SPEC, TaskSpec  # noqa: E402

@@ -21,7 +21,8 @@ from .errors import UserError
 
 MAX_THREADS = 256
 MAX_MEMORY = float(1 << 60)
-GL_BACKENDS = ("osmesa", "egl", "glfw")
+#: "disable": no OpenGL (what a command that never renders sets; rendering then fails with one line).
+GL_BACKENDS = ("osmesa", "egl", "glfw", "disable")
 
 
 def threads() -> int:

@@ -47,6 +47,7 @@ def measure(run_dir: Path, heldout, n_eval=1000, n_coverage=4000, seed=0) -> dic
 
     ev = evaluate(run_dir / GENERATOR_FILE, n=n_eval, seed=seed, out_dir=run_dir)
     gen = load_generator(run_dir / GENERATOR_FILE)
+    follow = conditioning(gen, n_eval, seed)
     cov = coverage([gen], heldout, n=n_coverage, seed=seed)
     summ = cov["generators"][label(gen)]
     return {"mean_error_pct": ev["mean_error_pct"], "valid_pct": 100 * ev["valid_fraction"],
@@ -54,7 +55,27 @@ def measure(run_dir: Path, heldout, n_eval=1000, n_coverage=4000, seed=0) -> dic
             "landing_std_cm_fixed_target": ev["diversity"]["landing_std_cm"],
             "min_ratio": summ["summary"]["min_ratio"], "median_ratio": summ["summary"]["median_ratio"],
             "cells_covered": summ["summary"]["cells_covered"], "cells_with_data": summ["summary"]["cells_with_data"],
-            "recall": summ["prdc_mean"]["recall"], "precision": summ["prdc_mean"]["precision"]}
+            "recall": summ["prdc_mean"]["recall"], "precision": summ["prdc_mean"]["precision"], **follow}
+
+
+def conditioning(gen, n=1000, seed=0) -> dict:
+    """How much the landing follows the condition: over the released throws of n generated motions
+    (targets U[target range], the evaluation's inputs), the correlation of landing and target and
+    the slope of landing on target (both 1 for a generator that lands on its condition; 0 for one
+    that ignores it)."""
+    import numpy as np
+
+    from throwing import analytic
+
+    from .generators import sample_inputs
+
+    z, t = sample_inputs(n, gen.latent_dim, target_range=gen.target_range, seed=seed)
+    res = analytic.simulate(*gen.generate(z, t))
+    ok = np.asarray(res["released"]) & np.isfinite(res["landing_x"])
+    x, t = np.asarray(res["landing_x"])[ok], t[ok]
+    if len(x) < 3 or np.std(x) == 0:
+        return {"condition_corr": None, "condition_slope": None}
+    return {"condition_corr": float(np.corrcoef(t, x)[0, 1]), "condition_slope": float(np.polyfit(t, x, 1)[0])}
 
 
 def run(variants, data, heldout, out_dir, wide_data=None, seed=0, max_steps=None, n_eval=1000,
@@ -105,8 +126,9 @@ def _fmt(v, digits=3):
 def table(results: dict) -> str:
     """The ranked Markdown table (by mean error, lowest first)."""
     head = ("| rank | config | change from quick-paper | mean error | valid | error of valid | drop | "
-            "landing std, one target | min ratio | cells >= 0.5 | recall | train s |\n"
-            "|---|---|---|---|---|---|---|---|---|---|---|---|\n")
+            "landing follows target (corr / slope) | landing std, one target | min ratio | cells >= 0.5 | recall | "
+            "train s |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     rows = sorted(results.values(), key=lambda r: r["mean_error_pct"])
     lines = []
     for i, r in enumerate(rows, 1):
@@ -115,6 +137,7 @@ def table(results: dict) -> str:
             change = "data: weights from [-2, 2)"
         lines.append(f"| {i} | {r['config']} | {change} | {r['mean_error_pct']:.1f} % | {r['valid_pct']:.1f} % | "
                      f"{_fmt(r['valid_error_pct'])} % | {r['drop_pct']:.1f} % | "
+                     f"{_fmt(r.get('condition_corr'), 2)} / {_fmt(r.get('condition_slope'), 2)} | "
                      f"{r['landing_std_cm_fixed_target']:.1f} cm | {_fmt(r['min_ratio'])} | "
                      f"{r['cells_covered']}/{r['cells_with_data']} | {_fmt(r['recall'])} | {r['train_seconds']:.0f} |")
     return head + "\n".join(lines) + "\n"
