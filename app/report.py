@@ -689,8 +689,14 @@ def diversity_sheet(out, target=1.1, n=6, seed=0, checkpoint=None, allow_extrapo
 
 
 def cmd_report(args):
-    path = build(args.inputs, args.out, data=args.data, data_paper=args.data_paper, title_note=args.note or "",
-                 figures=args.figures)
+    try:
+        path = build(args.inputs, args.out, data=args.data, data_paper=args.data_paper, title_note=args.note or "",
+                     figures=args.figures)
+    except (KeyError, TypeError, IndexError, AttributeError, ValueError) as e:
+        # A JSON input of the right syntax and the wrong shape (a list, a missing or mistyped field):
+        # one line naming the folder (the report is written atomically, so nothing was replaced).
+        raise UserError(f"an input under --inputs {args.inputs} does not have the shape its stage writes "
+                        f"({e.__class__.__name__}: {str(e)[:80]}); rerun the stage that wrote it") from None
     print(f"wrote {path}")
 
 

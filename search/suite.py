@@ -360,6 +360,9 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
             import ray  # noqa: F401
         except ImportError:
             raise UserError("--executor ray needs Ray: pip install -e \".[cluster]\"") from None
+        from throwing.environment import check_ray_reachable
+
+        check_ray_reachable()  # a bad RAY_ADDRESS: one line in seconds, not minutes of retries
     weights = {}  # method -> its checkpoint's sha256: a retrained generator of the same name is a new run
     for m in method_list:  # a missing generator -> one line before any work
         if m.generator is not None:
@@ -451,16 +454,30 @@ def cmd_suite(args):
     data = Path(args.data) if args.data else default_data()
     if args.report:
         fileio.check_output(args.report, inputs=[data], what="--report")
+    from throwing.errors import SEED_MAX
+
+    if args.seed + args.seeds - 1 > SEED_MAX:  # the runs use seed .. seed + seeds - 1: refuse before any work
+        raise UserError(f"--seed {args.seed} with --seeds {args.seeds} reaches seed {args.seed + args.seeds - 1}, "
+                        f"above the largest seed {SEED_MAX}")
     out_dir = Path(args.out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise UserError(f"--out-dir {out_dir} exists and is not a directory")
+    made = [p for p in [out_dir, *out_dir.parents] if not p.exists()]
     try:
         out_dir.mkdir(parents=True, exist_ok=True)  # as before: OUT_DIR and its parents are made
     except OSError as e:
         raise UserError(f"--out-dir {out_dir} cannot be made: {e.strerror}") from None
-    fileio.check_output_dir(out_dir, inputs=[data, args.report], what="--out-dir")
-    with fileio.output_lock(out_dir):  # two suites on one OUT_DIR would both redo everything
-        return _suite_and_report(args, cells, method_list, data)
+    try:
+        fileio.check_output_dir(out_dir, inputs=[data, args.report], what="--out-dir")
+        with fileio.output_lock(out_dir):  # two suites on one OUT_DIR would both redo everything
+            return _suite_and_report(args, cells, method_list, data)
+    except BaseException:
+        for folder in made:  # an error before any result: no empty folders left behind
+            try:
+                folder.rmdir()  # only where empty
+            except OSError:
+                break
+        raise
 
 
 def _suite_and_report(args, cells, method_list, data):

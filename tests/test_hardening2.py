@@ -324,3 +324,39 @@ def test_outputs_never_replace_a_file_the_command_reads(tmp_path):
         assert p.read_bytes() == b
     assert data.read_bytes() == keep and (rb / "robot.npz").read_bytes() == keep
     assert (s / "s.toml").read_text().startswith('name = "s"')
+
+
+# ---------------------------------------------------------------- item 14: report on corrupt input JSON
+@pytest.mark.parametrize("content", ["[1, 2, 3]", '{"rows": "none"}', '{"mean_error_pct": "high"}', "42"])
+def test_report_inputs_of_the_wrong_shape_are_one_line(tmp_path, content):
+    from conftest import bad_cli
+
+    inputs = tmp_path / "in"
+    inputs.mkdir()
+    for name in ("bench.json", "evaluation.json"):
+        (inputs / name).write_text(content)
+    out = tmp_path / "R.md"
+    err = bad_cli(["report", "--inputs", inputs, "--out", out, "--data", tmp_path / "none.npz"], leftover=out)
+    assert "report input" in err or "does not have the shape" in err
+
+
+# ---------------------------------------------------------------- item 7: a bad RAY_ADDRESS
+@pytest.mark.parametrize("address, needle", [("garbage", "must be HOST:PORT"), ("garbage:1", "nothing answers"),
+                                             ("127.0.0.1:1", "nothing answers"), ("ray://127.0.0.1:1", "nothing answers")])
+def test_bad_ray_address_is_one_line_in_seconds(tmp_path, monkeypatch, address, needle):
+    pytest.importorskip("ray")
+    from conftest import bad_cli
+
+    monkeypatch.setenv("RAY_ADDRESS", address)
+    err = bad_cli(["suite", "--executor", "ray", "--seeds", 1, "--cells", "l1@1.00", "--methods", "action-centre",
+                   "--out-dir", tmp_path / "o", "--quiet"])
+    assert needle in err
+
+
+def test_suite_refuses_seeds_past_the_bound_before_any_work_and_leaves_no_folder(tmp_path):
+    from conftest import bad_cli
+
+    out = tmp_path / "new" / "suite"
+    err = bad_cli(["suite", "--seed", 4294967, "--seeds", 3, "--cells", "l1@1.00", "--methods", "action-centre",
+                   "--out-dir", out, "--quiet"])
+    assert "above the largest seed" in err and not (tmp_path / "new").exists()

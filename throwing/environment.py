@@ -63,6 +63,45 @@ def mujoco_gl() -> str | None:
     return raw.lower()
 
 
+#: Seconds `suite --executor ray` waits for RAY_ADDRESS to answer before it gives up.
+RAY_CONNECT_TIMEOUT = 5.0
+
+
+def ray_address() -> tuple[str, str, int] | None:
+    """RAY_ADDRESS as (scheme, host, port), scheme "ray" for ``ray://HOST:PORT`` (Ray's client) or
+    "gcs" for ``HOST:PORT``; None where unset or ``auto`` / ``local`` (Ray finds or starts one)."""
+    raw = os.environ.get("RAY_ADDRESS")
+    if raw is None or raw.strip() in ("", "auto", "local"):
+        return None
+    scheme, rest = ("ray", raw[len("ray://"):]) if raw.startswith("ray://") else ("gcs", raw)
+    host, _, port = rest.rpartition(":")
+    if not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise UserError(f"RAY_ADDRESS must be HOST:PORT or ray://HOST:PORT, got {raw!r}")
+    return scheme, host, int(port)
+
+
+def check_ray_reachable():
+    """Before a Ray suite: RAY_ADDRESS parses, Ray's client is installed for ray://, and something
+    answers at the address within RAY_CONNECT_TIMEOUT (else Ray retries for minutes); one line
+    otherwise."""
+    import socket
+
+    addr = ray_address()
+    if addr is None:
+        return
+    scheme, host, port = addr
+    if scheme == "ray":
+        try:
+            import grpc  # noqa: F401 -- what ray[client] adds
+        except ImportError:
+            raise UserError("RAY_ADDRESS ray://... needs Ray's client: pip install 'ray[client]'") from None
+    try:
+        socket.create_connection((host, port), timeout=RAY_CONNECT_TIMEOUT).close()
+    except OSError as e:
+        raise UserError(f"RAY_ADDRESS {host}:{port}: nothing answers within {RAY_CONNECT_TIMEOUT:g} s "
+                        f"({e.strerror or e.__class__.__name__}); start Ray there or unset RAY_ADDRESS") from None
+
+
 def check_all():
     """Parse every variable above; UserError (one line naming it) at the first bad one."""
     threads()

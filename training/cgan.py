@@ -219,6 +219,8 @@ ABLATION = {
     "abl-ttur": {"lr": 1e-4, "lr_critic": 4e-4},
     "abl-ncritic1": {"n_critic": 1, "epochs": 12},
     "abl-w2": {},
+    # the changes that helped alone, together
+    "abl-combo": {"critic": "projection", "cond_every_layer": True, "cond_encoding": "fourier"},
 }
 CONFIGS.update({name: dataclasses.replace(CONFIGS["quick-paper"], name=name, **changes)
                 for name, changes in ABLATION.items()})

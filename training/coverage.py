@@ -409,11 +409,20 @@ def cmd_coverage(args):
         raise UserError("no shipped generator is present; pass --checkpoint RUN_DIR")
     gens = [load_generator(c, refine_steps=r, temperature=args.temperature) for c in checkpoints
             for r in args.refine_steps]
+    fresh = out_dir is not None and not out_dir.exists()
     if out_dir is not None:
         out_dir.mkdir(exist_ok=True)
         fileio.check_writable(out_dir / "coverage.json")
     t0 = time.perf_counter()
-    result = coverage(gens, args.data, cells, n=args.n, seed=args.seed, progress=not (args.quiet or args.json))
+    try:
+        result = coverage(gens, args.data, cells, n=args.n, seed=args.seed, progress=not (args.quiet or args.json))
+    except BaseException:
+        if fresh:  # interrupted or failed before writing: no empty folder left behind
+            try:
+                out_dir.rmdir()
+            except OSError:
+                pass
+        raise
     if out_dir is not None:
         plot(result, out_dir / "coverage.png")
         fileio.save_json(out_dir / "coverage.json", result)
