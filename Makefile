@@ -243,27 +243,31 @@ report: install $(OUT)/data.npz $(OUT)/data_heldout.npz  ## quick reproduction r
 	  $$(test -f $(OUT)/data_paper.npz && echo --data-paper $(OUT)/data_paper.npz)
 
 P := $(OUT)/reproduce
+# The training config of `make reproduce`: paper (Table II) or paper-best (Table II with the ablation's
+# best open choices, docs/reproduction.md "Ablation"). Each has its own run folder, resumable.
+PAPER_CONFIG ?= paper
+RUN := $(P)/run-$(PAPER_CONFIG)
 reproduce: install $(OUT)/data_heldout.npz  ## every stage at paper scale (dataset 282,500; config paper: HOURS on a CPU, resumable) -> reports/REPORT_paper.md
 	@echo "make reproduce: the paper config trains 1000 epochs of 282,500 motions (about 55,000 generator steps, 276,000 critic steps);"
 	@echo "  expect many hours on this 2-core CPU (about 15 min on one GPU with DEVICE=cuda). Interrupt and rerun to resume."
 	@mkdir -p $(P)
 	test -f $(OUT)/data_paper.npz || $(THROWING) data --size 282500 --seed $(SEED) --out $(OUT)/data_paper.npz
-	$(THROWING) train --data $(OUT)/data_paper.npz --out $(P)/run-paper --config paper --seed $(SEED) \
-	  --device $(or $(DEVICE),cpu) $(TRAIN_ARGS) $$(test -f $(P)/run-paper/state.pt && echo --resume)
+	$(THROWING) train --data $(OUT)/data_paper.npz --out $(RUN) --config $(PAPER_CONFIG) --seed $(SEED) \
+	  --device $(or $(DEVICE),cpu) $(TRAIN_ARGS) $$(test -f $(RUN)/state.pt && echo --resume)
 	$(PY) -c "from throwing import primitives; primitives.plot('$(P)/primitives.png')"
-	$(THROWING) evaluate --checkpoint $(P)/run-paper --n 1000 --backend analytic --out-dir $(P)
-	$(THROWING) evaluate --checkpoint $(P)/run-paper --n 1000 --backend mujoco --out-dir $(P)
-	cp $(P)/run-paper/losses.png $(P)/losses.png
-	$(THROWING) diversity-sheet --checkpoint $(P)/run-paper --target 1.1 --n 6 --out $(P)/diversity.png
+	$(THROWING) evaluate --checkpoint $(RUN) --n 1000 --backend analytic --out-dir $(P)
+	$(THROWING) evaluate --checkpoint $(RUN) --n 1000 --backend mujoco --out-dir $(P)
+	cp $(RUN)/losses.png $(P)/losses.png
+	$(THROWING) diversity-sheet --checkpoint $(RUN) --target 1.1 --n 6 --out $(P)/diversity.png
 	$(THROWING) compare --data $(OUT)/data_paper.npz --n 1000 --seed $(SEED) --out-dir $(P)/compare
-	$(THROWING) suite --preset paper --seeds 20 --quiet --generators $(P)/run-paper $(SHIPPED_NAMES) \
+	$(THROWING) suite --preset paper --seeds 20 --quiet --generators $(RUN) $(SHIPPED_NAMES) \
 	  --data $(OUT)/data_paper.npz --out-dir $(P)/search
 	$(THROWING) bench --out $(P)/bench.json
-	$(THROWING) coverage --checkpoint $(P)/run-paper \
+	$(THROWING) coverage --checkpoint $(RUN) \
 	  $$(for g in $(SHIPPED_NAMES); do echo --checkpoint $$g; done) \
 	  --data $(OUT)/data_heldout.npz --refine-steps 0 3 --seed $(SEED) --out-dir $(P)/coverage
 	@rm -rf $(P)/search_battery && mkdir -p $(P)/search_battery
-	for g in $(P)/run-paper $(SHIPPED_NAMES); do \
+	for g in $(RUN) $(SHIPPED_NAMES); do \
 	  $(THROWING) search-battery --checkpoint $$g --seeds 20 --quiet --out $(P)/search_battery/$$(basename $$g).json \
 	    || { rc=$$?; [ $$rc -eq 1 ] || exit $$rc; }; \
 	done

@@ -209,7 +209,13 @@ def _command_of(argv):
 
 
 def _sigterm(signum, frame):
-    raise KeyboardInterrupt  # SIGTERM cleans up like Ctrl-C: no temporary file left, progress saved
+    """SIGTERM and SIGHUP clean up like Ctrl-C (no temporary file left, progress saved). The first one
+    starts the clean-up; later ones are ignored, so that a second signal cannot interrupt the
+    clean-up itself with a traceback."""
+    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+        if sig is not None:
+            signal.signal(sig, signal.SIG_IGN)
+    raise KeyboardInterrupt
 
 
 def main(argv=None):
@@ -225,6 +231,8 @@ def main(argv=None):
     # SIGTERM and SIGHUP (a closed terminal) clean up like Ctrl-C: progress saved, no partial file
     hangups = [sig for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)) if sig is not None]
     old = {sig: signal.signal(sig, _sigterm) for sig in hangups} if main_thread else {}
+    if main_thread:
+        old[signal.SIGINT] = signal.getsignal(signal.SIGINT)  # restored below (the interrupt path ignores it)
     try:
         from throwing.environment import check_all
 
@@ -243,6 +251,8 @@ def main(argv=None):
         print(f"throwing {args.command}: error: {message}", file=sys.stderr)
         return e.exit_code
     except KeyboardInterrupt:
+        if main_thread:  # the clean-up is done; a further Ctrl-C while this line prints is not an error
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
         print(f"throwing {args.command}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:

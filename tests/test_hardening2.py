@@ -360,3 +360,23 @@ def test_suite_refuses_seeds_past_the_bound_before_any_work_and_leaves_no_folder
     err = bad_cli(["suite", "--seed", 4294967, "--seeds", 3, "--cells", "l1@1.00", "--methods", "action-centre",
                    "--out-dir", out, "--quiet"])
     assert "above the largest seed" in err and not (tmp_path / "new").exists()
+
+
+# ---------------------------------------------------------------- item 16: a second SIGTERM during clean-up
+def test_a_second_sigterm_during_cleanup_is_ignored():
+    """The first SIGTERM raises KeyboardInterrupt (the clean-up starts); one arriving during the
+    clean-up is ignored instead of interrupting it with a traceback (deterministic: both signals
+    are sent by the process to itself, the second inside the clean-up)."""
+    code = r'''
+import os, signal, sys
+from app import cli
+signal.signal(signal.SIGTERM, cli._sigterm)
+try:
+    os.kill(os.getpid(), signal.SIGTERM)
+    signal.pause()
+except KeyboardInterrupt:
+    os.kill(os.getpid(), signal.SIGTERM)   # the second one, during the clean-up
+    print("cleaned up")
+'''
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and r.stdout.strip() == "cleaned up" and "Traceback" not in r.stderr, r.stderr

@@ -127,6 +127,14 @@ function draw(frame) {
     ctx.fillRect(px(b.x0), pz(b.z1), (b.x1 - b.x0) * SCALE, (b.z1 - b.z0) * SCALE);
     ctx.fillStyle = "#fff"; ctx.fillRect(px(b.x1) - HANDLE, pz(b.z0) - HANDLE, HANDLE, HANDLE);
   });
+  // MuJoCo's flight, where the plan was verified: the physical judge's ball path (blue)
+  const mj = state.result && state.traj && state.result.trajectory_mujoco;
+  if (mj) {
+    ctx.strokeStyle = "rgba(40,90,200,0.7)"; ctx.setLineDash([2, 4]); ctx.beginPath();
+    mj.ball.forEach((p, i) => { if (i) ctx.lineTo(px(p[0]), pz(p[1])); else ctx.moveTo(px(p[0]), pz(p[1])); });
+    ctx.stroke(); ctx.setLineDash([]);
+    if (mj.landing_x !== null) { ctx.fillStyle = "rgba(40,90,200,0.9)"; ctx.fillText("MuJoCo", px(mj.landing_x) - 20, pz(0) - 10); }
+  }
   // the throw
   const tr = state.traj;
   let q = null, ball = null;
