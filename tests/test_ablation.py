@@ -146,6 +146,9 @@ def test_ablation_runner_measures_ranks_and_skips_finished(data, tmp_path, monke
     assert saved["abl-projection"]["changes"] == {"critic": "projection"}
     for r in saved.values():
         assert 0 <= r["valid_pct"] <= 100 and r["mean_error_pct"] >= 0
+        assert r["condition_corr"] is None or -1 <= r["condition_corr"] <= 1
+        for k in ("critic_gap_generated", "critic_gap_condition", "critic_gap_noise3"):
+            assert isinstance(r[k], float)
     md = (out / ablation.TABLE).read_text().splitlines()
     ranked = [line.split("|")[2].strip() for line in md[2:]]
     errors = [saved[n]["mean_error_pct"] for n in ranked]

@@ -48,6 +48,8 @@ def measure(run_dir: Path, heldout, n_eval=1000, n_coverage=4000, seed=0) -> dic
     ev = evaluate(run_dir / GENERATOR_FILE, n=n_eval, seed=seed, out_dir=run_dir)
     gen = load_generator(run_dir / GENERATOR_FILE)
     follow = conditioning(gen, n_eval, seed)
+    data = fileio.load_json(run_dir / "config.json")["data"]
+    probe = critic_probe(run_dir, data, seed=seed) if Path(data).is_file() else {}
     cov = coverage([gen], heldout, n=n_coverage, seed=seed)
     summ = cov["generators"][label(gen)]
     return {"mean_error_pct": ev["mean_error_pct"], "valid_pct": 100 * ev["valid_fraction"],
@@ -55,7 +57,45 @@ def measure(run_dir: Path, heldout, n_eval=1000, n_coverage=4000, seed=0) -> dic
             "landing_std_cm_fixed_target": ev["diversity"]["landing_std_cm"],
             "min_ratio": summ["summary"]["min_ratio"], "median_ratio": summ["summary"]["median_ratio"],
             "cells_covered": summ["summary"]["cells_covered"], "cells_with_data": summ["summary"]["cells_with_data"],
-            "recall": summ["prdc_mean"]["recall"], "precision": summ["prdc_mean"]["precision"], **follow}
+            "recall": summ["prdc_mean"]["recall"], "precision": summ["prdc_mean"]["precision"], **follow, **probe}
+
+
+def critic_probe(run_dir: Path, data, n=4000, seed=0) -> dict:
+    """What the trained critic D (from the run's state.pt) tells apart, as gaps of its mean score
+    E[D(real)] - E[D(other)] on n training throws: ``critic_gap_generated`` (the generator's throws for
+    the same conditions; what the adversarial loss pushes on), ``critic_gap_condition`` (the same real
+    throws paired with shuffled conditions: a critic that ties the motion to its landing scores these
+    far below the real pairs), and ``critic_gap_noise3`` (real throws moved by 3 % of each dimension's
+    range, which lands them about 9 % off their target)."""
+    import numpy as np
+    import torch
+
+    from throwing import fileio as fio
+
+    from .dataset import load_dataset
+
+    st = torch.load(run_dir / STATE_FILE, map_location="cpu", weights_only=True)
+    obj = torch.load(run_dir / GENERATOR_FILE, map_location="cpu", weights_only=True)
+    lo, hi = np.asarray(obj.get("norm_lo", obj["lo"])), np.asarray(obj.get("norm_hi", obj["hi"]))
+    G, D = cgan.build_networks(obj["architecture"], lo, hi, obj["target_range"])
+    G.load_state_dict(st["G"])
+    D.load_state_dict(st["D"])
+    G.eval(), D.eval()
+    th, w, land, _ = load_dataset(data)
+    x = fio.flatten(th, w)
+    rng = np.random.default_rng(seed)
+    idx = rng.choice(len(x), min(n, len(x)), replace=False)
+    u = torch.as_tensor(2 * (x[idx] - lo) / (hi - lo) - 1, dtype=torch.float32)
+    t = torch.as_tensor(land[idx], dtype=torch.float32)
+    with torch.no_grad():
+        c = G.condition(t)
+        real = D(u, c).mean().item()
+        z = torch.as_tensor(rng.uniform(-1, 1, (len(idx), G.latent_dim)), dtype=torch.float32)
+        shuffled = torch.as_tensor(rng.permutation(len(idx)))
+        noise = torch.as_tensor(rng.normal(0, 0.03 * 2, u.shape), dtype=torch.float32)  # u spans 2 per range
+        return {"critic_gap_generated": real - D(G.normalised(z, t), c).mean().item(),
+                "critic_gap_condition": real - D(u, c[shuffled]).mean().item(),
+                "critic_gap_noise3": real - D(u + noise, c).mean().item()}
 
 
 def conditioning(gen, n=1000, seed=0) -> dict:
@@ -126,9 +166,9 @@ def _fmt(v, digits=3):
 def table(results: dict) -> str:
     """The ranked Markdown table (by mean error, lowest first)."""
     head = ("| rank | config | change from quick-paper | mean error | valid | error of valid | drop | "
-            "landing follows target (corr / slope) | landing std, one target | min ratio | cells >= 0.5 | recall | "
-            "train s |\n"
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
+            "landing follows target (corr / slope) | critic gap: generated / shuffled condition / 3 % noise | "
+            "landing std, one target | min ratio | cells >= 0.5 | recall | train s |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     rows = sorted(results.values(), key=lambda r: r["mean_error_pct"])
     lines = []
     for i, r in enumerate(rows, 1):
@@ -138,6 +178,8 @@ def table(results: dict) -> str:
         lines.append(f"| {i} | {r['config']} | {change} | {r['mean_error_pct']:.1f} % | {r['valid_pct']:.1f} % | "
                      f"{_fmt(r['valid_error_pct'])} % | {r['drop_pct']:.1f} % | "
                      f"{_fmt(r.get('condition_corr'), 2)} / {_fmt(r.get('condition_slope'), 2)} | "
+                     f"{_fmt(r.get('critic_gap_generated'), 2)} / {_fmt(r.get('critic_gap_condition'), 2)} / "
+                     f"{_fmt(r.get('critic_gap_noise3'), 2)} | "
                      f"{r['landing_std_cm_fixed_target']:.1f} cm | {_fmt(r['min_ratio'])} | "
                      f"{r['cells_covered']}/{r['cells_with_data']} | {_fmt(r['recall'])} | {r['train_seconds']:.0f} |")
     return head + "\n".join(lines) + "\n"
