@@ -122,7 +122,8 @@ def test_tensorboard_files_are_written_readable_and_resume_cleanly(data, tmp_pat
     cgan.train(data, out, cfg, progress=False, max_steps=5, evaluate_after=False)
     cgan.train(data, out, cfg, resume=True, progress=False, evaluate_after=False)
     scalars = runs.read_scalars(out / "tb")
-    for tag in ("loss/loss_d", "loss/loss_g", "loss/wasserstein", "heldout/mean_error_pct", "heldout/valid_pct"):
+    for tag in ("loss/loss_d", "loss/loss_g", "loss/wasserstein", "heldout/mean_error_pct", "heldout/valid_pct",
+                "heldout/critic_gap_condition", "heldout/critic_gap_generated"):
         assert tag in scalars, tag
     steps, values = scalars["loss/wasserstein"]
     assert list(steps) == [10] and np.isfinite(values).all()

@@ -495,6 +495,23 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
     z_heldout = torch.as_tensor(np.random.default_rng([config.seed, 2]).uniform(-1, 1, (len(heldout.targets),
                                 config.latent_dim)), dtype=torch.float32, device=dev)
 
+    probe = torch.as_tensor(np.random.default_rng([config.seed, 3]).choice(n, min(n, 1024), replace=False),
+                            device=dev)
+
+    def critic_gaps():
+        """The critic's score of real throws minus its score of the same throws paired with shuffled
+        conditions (does D tie a motion to its landing?) and minus its score of generated throws."""
+        with torch.no_grad():
+            u, c = u_all[probe], c_all[probe]
+            real = D(u, c).mean()
+            shuffled = D(u, c[torch.flip(torch.arange(len(c), device=dev), [0])]).mean()
+            G.eval()
+            z = torch.rand(len(probe), config.latent_dim, generator=torch.Generator(device=dev).manual_seed(7),
+                           device=dev) * 2 - 1
+            fake = D(G.normalised(z, land_all[probe]), c).mean()
+            G.train()
+        return {"critic_gap_condition": float(real - shuffled), "critic_gap_generated": float(real - fake)}
+
     def heldout_motions(targets):
         G.eval()
         with torch.no_grad():
@@ -591,7 +608,7 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
                 bar.update(1)
                 log.row(rows[-1])
                 if log.enabled and heldout.due(step, stop_at):
-                    log.heldout(step, heldout.measure(heldout_motions))
+                    log.heldout(step, {**heldout.measure(heldout_motions), **critic_gaps()})
                 if step % 20 == 0:
                     bar.set_postfix(D=f"{values[0]:.3f}", G=f"{values[1]:.3f}", W=f"{values[2]:.3f}",
                                     cons=f"{values[4] * 100:.1f}cm")
