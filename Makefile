@@ -105,8 +105,8 @@ ablation: install $(OUT)/data.npz $(OUT)/data_heldout.npz  ## the cWGAN-GP ablat
 	$(THROWING) ablation --data $(OUT)/data.npz --heldout $(OUT)/data_heldout.npz \
 	  $(if $(wildcard $(OUT)/data_w2.npz),--wide-data $(OUT)/data_w2.npz,) --seed $(SEED) --out-dir $(OUT)/ablation
 
-data-wide: install  ## a dataset of the paper's weight range [-2, 2) (60,000 throws; about 40 min) -> out/data_w2.npz
-	$(THROWING) data --recipe paper --size 60000 --seed $(SEED) --out $(OUT)/data_w2.npz
+data-wide: install  ## a dataset of the paper's weight range [-2, 2) (2e9 candidates, levelled to its rarest bin: 28,248 throws; about 1 h) -> out/data_w2.npz
+	$(THROWING) data --recipe paper --size 60000 --seed $(SEED) --level-to-rarest --out $(OUT)/data_w2.npz
 
 sweep: install  ## the geometry / weight-range measurement behind the spec's defaults
 	$(PY) -m training.sweep

@@ -161,8 +161,13 @@ class Planner:
             infos = [f.result() for f in [self.pool.submit(_worker_call, "describe", None) for _ in range(self.workers)]]
             self.info = infos[0]
             return
+        import torch
+
         from training.generators import load_generator
 
+        # One torch thread, as a command-line search generates (search.engine._torch_threads): the
+        # answers do not depend on a thread count that parallel searches would otherwise change.
+        torch.set_num_threads(1)
         self.pool = ThreadPoolExecutor(self.workers, thread_name_prefix="plan")
         default = load_generator(checkpoint, device="cpu")
         self._generators[(checkpoint, default.refine_steps, None)] = default

@@ -63,7 +63,7 @@ class _torch_threads:
         import sys
 
         torch = sys.modules.get("torch")
-        if torch is not None:
+        if torch is not None and torch.get_num_threads() != self.n:  # (threads already at n: nothing to undo)
             self.torch, self.old = torch, torch.get_num_threads()
             torch.set_num_threads(self.n)
 

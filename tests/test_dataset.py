@@ -99,3 +99,25 @@ def test_data_cli_smoke(tmp_path):
     out = tmp_path / "d.npz"
     proc = run_cli("data", "--size", "48", "--bins", "4", "--seed", "1", "--out", out, "--json", "--quiet", check=0)
     assert '"size": 48' in proc.stdout and out.exists()
+
+
+def test_level_to_rarest_finishes_a_run_that_gave_up(tmp_path):
+    """A run whose candidate budget ends before the far bins fill gives up (one line naming the
+    option); the same run with level_to_rarest (resumed from its partial file) keeps the rarest
+    bin's count in every bin: still levelled, smaller."""
+    import dataclasses
+
+    from throwing.errors import UserError
+    from training.dataset import CHUNK, DataConfig, generate, load_dataset
+
+    cfg = DataConfig(size=24_000, seed=4, max_candidates=2 * CHUNK)
+    out = tmp_path / "d.npz"
+    with pytest.raises(UserError, match="level-to-rarest"):
+        generate(cfg, out, workers=1, progress=False)
+    assert not out.exists() and (tmp_path / "d.npz.partial.npz").exists()
+    meta = generate(dataclasses.replace(cfg, level_to_rarest=True), out, workers=1, progress=False)
+    th, w, x, m = load_dataset(out)
+    counts = np.asarray(m["bins"]["count"])
+    assert len(set(counts.tolist())) == 1 and 0 < counts[0] < 1000 and len(x) == counts.sum() == meta["size"]
+    edges = np.asarray(m["bins"]["edges"])
+    assert (np.bincount(np.clip(np.searchsorted(edges, x, side="right") - 1, 0, 23), minlength=24) == counts).all()

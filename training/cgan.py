@@ -218,7 +218,8 @@ ABLATION = {
     "abl-table2-opt": {"lr": 1e-5, "beta1": 0.0, "beta2": 0.5},
     "abl-ttur": {"lr": 1e-4, "lr_critic": 4e-4},
     "abl-ncritic1": {"n_critic": 1, "epochs": 12},
-    "abl-w2": {},
+    # 28,248 levelled throws (`make data-wide`): the epochs that give the same 2,812 generator steps
+    "abl-w2": {"epochs": 127.4},
     # the changes that helped alone, together
     "abl-combo": {"critic": "projection", "cond_every_layer": True, "cond_encoding": "fourier"},
 }

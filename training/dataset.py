@@ -65,6 +65,10 @@ class DataConfig:
     """Levelling bins over the target range (equal counts per bin)."""
     max_candidates: int = 2_000_000_000
     """Give up (error) after screening this many candidates."""
+    level_to_rarest: bool = False
+    """When max_candidates are spent before every bin is full: keep the rarest bin's count in every
+    bin (a smaller, still levelled dataset) instead of giving up. Not part of the resume key (it
+    does not change the candidate stream), so a run that gave up can be finished this way."""
 
     @property
     def weight_range(self):
@@ -197,8 +201,8 @@ class _State:
         self.elapsed = 0.0
 
     def key(self):
-        return json.dumps({"config": asdict(self.config), "spec": self.spec.fingerprint(), "chunk": CHUNK},
-                          sort_keys=True)
+        config = {k: v for k, v in asdict(self.config).items() if k != "level_to_rarest"}
+        return json.dumps({"config": config, "spec": self.spec.fingerprint(), "chunk": CHUNK}, sort_keys=True)
 
     def bins(self, x):
         return np.clip(np.searchsorted(self.edges, x, side="right") - 1, 0, self.config.n_bins - 1)
@@ -223,6 +227,18 @@ class _State:
     @property
     def done(self):
         return bool((self.count >= self.quota).all())
+
+    def level_to_rarest(self):
+        """Keep the first ``min(count)`` throws of every bin (the rarest bin's count): levelled again."""
+        m = int(self.count.min())
+        th, w, x = self.arrays()
+        b = self.bins(x)
+        keep = np.zeros(len(x), dtype=bool)
+        for k in range(self.config.n_bins):
+            keep[np.flatnonzero(b == k)[:m]] = True
+        self.th, self.w, self.x = [th[keep]], [w[keep]], [x[keep]]
+        self.count = np.full(self.config.n_bins, m, dtype=np.int64)
+        self.quota = self.count.copy()
 
     def arrays(self):
         j = self.spec.n_primitives
@@ -363,9 +379,15 @@ def _generate(config, out, partial, workers, spec, progress):
             for c in range(state.next_chunk, state.next_chunk + ahead):
                 pool.submit(c, task(c))
         while not state.done:
+            if state.candidates >= config.max_candidates and config.level_to_rarest and state.count.min() > 0:
+                with _held_signals():
+                    state.level_to_rarest()
+                break
             if state.candidates >= config.max_candidates:
                 raise UserError(f"gave up after {state.candidates} candidates: bins "
-                                f"{np.flatnonzero(state.count < state.quota).tolist()} stay short")
+                                f"{np.flatnonzero(state.count < state.quota).tolist()} stay short "
+                                f"(rarest {int(state.count.min())} of {int(state.quota.max())}; --level-to-rarest "
+                                "keeps that many in every bin)")
             c = state.next_chunk
             if pool:
                 th, w, x = pool.result(c)
@@ -471,7 +493,8 @@ def load_dataset(path, spec: TaskSpec = DEFAULT_SPEC):
 
 
 def cmd_data(args):
-    config = DataConfig(size=args.size, seed=args.seed, recipe=args.recipe, n_bins=args.bins)
+    config = DataConfig(size=args.size, seed=args.seed, recipe=args.recipe, n_bins=args.bins,
+                        level_to_rarest=args.level_to_rarest)
     meta = generate(config, args.out, workers=args.workers, progress=not args.quiet)
     summary = {k: meta[k] for k in ("size", "candidates", "valid_rate", "seconds", "candidates_per_s",
                                     "situation_shares", "diversity")}
@@ -497,6 +520,9 @@ def register(sub):
     p.add_argument("--recipe", default="uniform", choices=sorted(RECIPES),
                    help="weight range: uniform = spec.weight_range (default), paper = [-2, 2)")
     p.add_argument("--bins", type=positive_int, default=24, help="levelling bins (default 24)")
+    p.add_argument("--level-to-rarest", action="store_true",
+                   help="when the candidate budget (2e9) runs out before every bin is full, keep the rarest "
+                        "bin's count in every bin instead of giving up (the paper's weight range needs it)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(func=cmd_data)
