@@ -85,8 +85,9 @@ def cmd_config(args):
 
 def cmd_simulate(args):
     from throwing import fileio
-    from throwing.backends import check_batch, get_backend
+    from throwing.backends import check_batch, check_robot_applies, get_backend
 
+    check_robot_applies(args.backend, args.robot)
     simulate = get_backend(args.backend, args.robot)
     fileio.check_output(args.out, inputs=[args.motions])
     th, w, _ = fileio.load_motions(args.motions)

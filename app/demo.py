@@ -10,6 +10,7 @@ command a user would run, so the demo doubles as a walkthrough (`--dry-run` prin
 from __future__ import annotations
 
 import json
+import os
 import shlex
 import subprocess
 import sys
@@ -44,9 +45,15 @@ def run(out_dir="out/demo", target=1.0, seed=0, n_compare=200, video=True, dry_r
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out-dir {out} exists and is not a directory")
+    existing = next(p for p in [out, *out.parents] if os.path.lexists(p) or p == Path(p.anchor or "."))
+    if existing != out and not existing.is_dir():  # a file where a folder of the path must be
+        raise UserError(f"--out-dir {out}: {existing} is not a directory")
     if out.parent.is_dir() or out.is_dir():
         fileio.check_output_dir(out, what="--out-dir")
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UserError(f"--out-dir {out} cannot be made: {e.strerror}") from None
     rows, files = [], []
     with open(out / "demo.log", "w") as log:
         for sit in SEARCHES:

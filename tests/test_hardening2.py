@@ -380,3 +380,22 @@ except KeyboardInterrupt:
 '''
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and r.stdout.strip() == "cleaned up" and "Traceback" not in r.stderr, r.stderr
+
+
+# ---------------------------------------------------------------- item 18 (part): smaller cases
+def test_demo_out_dir_under_a_file_and_servo_on_analytic_are_one_line(tmp_path):
+    from conftest import bad_cli
+
+    f = tmp_path / "afile"
+    f.write_text("x")
+    assert "is not a directory" in bad_cli(["demo", "--out-dir", f / "x"])
+    assert "applies to the mujoco backend" in bad_cli(["evaluate", "--robot", "servo", "--n", 5])
+    m = tmp_path / "m.npz"
+    from conftest import random_motions
+
+    import numpy as np
+
+    th, w = random_motions(3)
+    np.savez(m, theta_init=th, weights=w)
+    assert "applies to the mujoco backend" in bad_cli(["simulate", m, "--robot", "servo", "--out", tmp_path / "r.npz"],
+                                                      leftover=tmp_path / "r.npz")

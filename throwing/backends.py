@@ -62,6 +62,14 @@ def add_backend_argument(parser, default="analytic", both=False, help=None):
                         help=help or f"simulator: {' or '.join(choices)} (default {default})")
 
 
+def check_robot_applies(backend, robot):
+    """A robot other than the ideal one only changes a MuJoCo simulation: refuse it where nothing
+    would use it (the analytic backend alone), instead of ignoring it."""
+    if robot not in (None, "ideal") and backend == "analytic":
+        raise UserError(f"--robot {robot} applies to the mujoco backend; the analytic one has no robot "
+                        "(use --backend mujoco)")
+
+
 def add_robot_argument(parser):
     """The ``--robot ideal|servo`` option of every command that runs MuJoCo."""
     parser.add_argument("--robot", default="ideal", choices=ROBOTS,

@@ -220,8 +220,8 @@ ABLATION = {
     "abl-ncritic1": {"n_critic": 1, "epochs": 12},
     # 28,248 levelled throws (`make data-wide`): the epochs that give the same 2,812 generator steps
     "abl-w2": {"epochs": 127.4},
-    # the changes that helped alone, together
-    "abl-combo": {"critic": "projection", "cond_every_layer": True, "cond_encoding": "fourier"},
+    # the three changes that helped most alone, together
+    "abl-combo": {"g_norm": "batch", "critic": "projection", "cond_every_layer": True},
 }
 CONFIGS.update({name: dataclasses.replace(CONFIGS["quick-paper"], name=name, **changes)
                 for name, changes in ABLATION.items()})

@@ -171,6 +171,9 @@ def cmd_generate(args):
 
 
 def cmd_evaluate(args):
+    from throwing.backends import check_robot_applies
+
+    check_robot_applies(args.backend, args.robot)
     r = evaluate(args.checkpoint, n=args.n, backend=args.backend, seed=args.seed, out_dir=args.out_dir,
                  device=args.device, refine_steps=args.refine_steps, temperature=args.temperature,
                  robot=args.robot)
