@@ -10,10 +10,11 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")
 from throwing.spec import DEFAULT_SPEC  # noqa: E402
 
 
-def run_cli(*args, check=None, timeout=300):
-    """Run `throwing ARGS...` in a subprocess; returns CompletedProcess (text)."""
+def run_cli(*args, check=None, timeout=300, env=None, cwd=None):
+    """Run `throwing ARGS...` in a subprocess (the one helper every test file uses); `env`: variables
+    added to this process's environment. Returns CompletedProcess (text)."""
     proc = subprocess.run([sys.executable, "-m", "throwing", *map(str, args)], capture_output=True,
-                          text=True, timeout=timeout)
+                          text=True, timeout=timeout, cwd=cwd, env=None if env is None else {**os.environ, **env})
     if check is not None:
         assert proc.returncode == check, proc.stderr + proc.stdout
     return proc

@@ -41,9 +41,9 @@ def run(data, tmp_path_factory):
 
 
 def _cli(*args, cwd=None):
-    env = dict(os.environ, THROWING_THREADS="1")
-    return subprocess.run([sys.executable, "-m", "throwing", *map(str, args)], capture_output=True, text=True,
-                          env=env, cwd=cwd, timeout=120)
+    from conftest import run_cli
+
+    return run_cli(*args, env={"THROWING_THREADS": "1"}, cwd=cwd, timeout=120)
 
 
 # ---------------------------------------------------------------- losses

@@ -33,8 +33,9 @@ def _motions_file(path, n=6, seed=0, **extra):
 
 def _bad(*args, env=None, message=None):
     """The CLI exits 2 with one line on stderr (no traceback)."""
-    proc = subprocess.run([sys.executable, "-m", "throwing", *map(str, args)], capture_output=True, text=True,
-                          timeout=300, env=None if env is None else {**os.environ, **env})
+    from conftest import run_cli
+
+    proc = run_cli(*args, env=env)
     assert proc.returncode == 2, proc.stderr + proc.stdout
     assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
     if message is not None:

@@ -31,8 +31,9 @@ def dataset(tmp_path_factory):
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "throwing", *map(str, args)], capture_output=True, text=True,
-                          timeout=600)
+    from conftest import run_cli
+
+    return run_cli(*args, timeout=600)
 
 
 def _suite(cli, out, data, *extra, seeds=2, budget=512, methods=METHODS):
