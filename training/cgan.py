@@ -222,6 +222,9 @@ ABLATION = {
     "abl-w2": {"epochs": 127.4},
     # the three changes that helped most alone, together
     "abl-combo": {"g_norm": "batch", "critic": "projection", "cond_every_layer": True},
+    # ... and the two-time-scale optimiser, the best optimiser change
+    "abl-combo-ttur": {"g_norm": "batch", "critic": "projection", "cond_every_layer": True,
+                       "lr": 1e-4, "lr_critic": 4e-4},
 }
 CONFIGS.update({name: dataclasses.replace(CONFIGS["quick-paper"], name=name, **changes)
                 for name, changes in ABLATION.items()})
