@@ -229,7 +229,7 @@ ABLATION = {
 CONFIGS.update({name: dataclasses.replace(CONFIGS["quick-paper"], name=name, **changes)
                 for name, changes in ABLATION.items()})
 #: The ablation's best variant (lowest mean error at the quick budget; docs/reproduction.md).
-ABLATION_BEST = "abl-projection"
+ABLATION_BEST = "abl-combo"
 # Table II (the paper's optimiser, batch, epochs, losses) with the best variant's architecture:
 # what `make reproduce PAPER_CONFIG=paper-best` trains at paper scale.
 CONFIGS["paper-best"] = dataclasses.replace(CONFIGS["paper"], name="paper-best", **{
