@@ -85,6 +85,13 @@ def methods(generators=None) -> dict[str, Method]:
     from training.generators import DEFAULT_NAME, shipped_names
 
     gens = [str(g) for g in generators] if generators else shipped_names()
+    labels = {}
+    for g in gens:  # two run folders with one name would make one method and silently drop the other
+        lab = generator_label(g)
+        if lab in labels and labels[lab] != g:
+            raise UserError(f"--generators {labels[lab]} and {g} both give the method name '{lab}'; "
+                            "rename one of the folders")
+        labels[lab] = g
     out = {}
     for g in gens:
         lab = generator_label(g)

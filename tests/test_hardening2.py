@@ -399,3 +399,15 @@ def test_demo_out_dir_under_a_file_and_servo_on_analytic_are_one_line(tmp_path):
     np.savez(m, theta_init=th, weights=w)
     assert "applies to the mujoco backend" in bad_cli(["simulate", m, "--robot", "servo", "--out", tmp_path / "r.npz"],
                                                       leftover=tmp_path / "r.npz")
+
+
+def test_suite_generators_sharing_a_folder_name_are_refused(tmp_path):
+    import shutil
+
+    from conftest import bad_cli
+    from training.generators import SHIPPED
+
+    for sub in ("a", "b"):
+        shutil.copytree(SHIPPED["default"], tmp_path / sub / "run")
+    err = bad_cli(["suite", "--generators", tmp_path / "a" / "run", tmp_path / "b" / "run", "--list"])
+    assert "both give the method name 'run'" in err
