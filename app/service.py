@@ -438,7 +438,7 @@ def create_app(checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT, plan
             return unprocessable(e)
         return await answer("simulate", req)
 
-    @app.post("/export/motion", summary="a motion as MOTION.npz (what 'throwing render --motion' replays)")
+    @app.post("/export/motion", summary="a motion as MOTION.npz (what 'throwing render MOTION.npz' replays)")
     async def export_motion(body: SimulateBody):  # type: ignore[valid-type]
         from fastapi.responses import Response
 

@@ -127,7 +127,7 @@ def register(sub):
         "checkpoint": "generator: a shipped name (see 'throwing coverage') or a RUN_DIR (default: the default "
                       "generator)"}, required=("situation",))
     p.add_argument("--out", default=None, help="write the found motion to this MOTION.npz (replay it with "
-                   "'throwing render --motion'); default: print the result only")
+                   "'throwing render MOTION.npz --out FILE.mp4'); default: print the result only")
     p.add_argument("--plot", default=None, help="also write the convergence curve to this PNG")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.add_argument("--quiet", action="store_true", help="no per-update progress lines")
