@@ -257,6 +257,12 @@ class Planner:
                 req.fail("target", "is required with a situation (except one with a basket)")
             total, terms = objective.evaluate(th, w, situation, landing_x=sim["landing_x"], target=float(target),
                                               sim=sim if req.backend == "mujoco" else None)
+            contacts = objective.contact_term(sim)  # MuJoCo's contacts with the solids count, as in its verdict
+            if contacts is not None:
+                total = total + contacts
+                terms = {**terms, "contacts": contacts}
+                out["arm_obstacle_contacts"] = int(np.asarray(sim["arm_obstacle_contacts"])[0])
+                out["ball_obstacle_contact"] = bool(np.asarray(sim["ball_obstacle_contact"])[0])
             out["objective"] = float(total[0]) if np.isfinite(total[0]) else None
             out["terms"] = {k: float(v[0]) for k, v in terms.items()}
         if req.trajectories:

@@ -286,3 +286,14 @@ def test_a_command_that_never_renders_loads_no_opengl():
     out = subprocess.run([sys.executable, "-c", "import os; " + code], capture_output=True, text=True, env=env,
                          check=True).stdout.split()
     assert out == ["disable", "False"]
+
+
+def test_simulate_on_mujoco_counts_the_contacts_with_solids(client):
+    """A motion through a wall: MuJoCo's contacts are a term of the objective, as in the verdict."""
+    plan = client.post("/plan", json={"situation": "l1", "target": 1.2, "seed": 3, "trajectories": False}).json()
+    wall = {"name": "wall", "box": [{"x": [0.2, 0.3], "z": [0.0, 2.0]}]}
+    d = client.post("/simulate", json={"theta_init": plan["theta_init"], "weights": plan["weights"],
+                                       "backend": "mujoco", "situation": wall, "target": 1.2,
+                                       "trajectories": False}).json()
+    assert d["arm_obstacle_contacts"] + int(d["ball_obstacle_contact"]) > 0
+    assert d["terms"]["contacts"] > 0 and d["objective"] >= d["terms"]["contacts"]
