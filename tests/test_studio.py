@@ -158,6 +158,13 @@ def test_builtins_load_into_the_form(server, browser):
     boxes = browser.execute_script("return window.studio.boxes")
     assert len(boxes) == len(with_box["situation"]["box"])
     assert browser.execute_script("return situationBody().box") == with_box["situation"]["box"]
+    # the search fields' help and choices come from the request declaration (via /openapi.json)
+    from search.requests import SearchRequest
+
+    params = SearchRequest.params()
+    assert browser.find_element(By.ID, "seed").get_attribute("title") == params["seed"][0].doc
+    options = [o.text for o in Select(browser.find_element(By.ID, "method")).options]
+    assert tuple(options) == params["method"][0].choices
 
 
 def _api_get(url, path):

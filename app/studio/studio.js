@@ -378,6 +378,28 @@ $("builtin").addEventListener("change", () => {
   if (s) setSituation(s.situation, s.default_target);
 });
 
+// The search fields' help, bounds and choices come from the service's request declaration
+// (PlanRequest in /openapi.json: search.requests.SearchRequest), the same one as the CLI's flags.
+async function formFromContract() {
+  try {
+    const doc = await (await fetch("/openapi.json")).json();
+    const props = doc.components.schemas.PlanRequest.properties;
+    for (const [id, key] of [["space", "space"], ["method", "method"], ["budget", "budget"], ["seed", "seed"],
+                             ["verify", "verify"], ["target", "target"]]) {
+      const p = props[key];
+      if (!p) continue;
+      if (p.description) $(id).title = p.description;
+      const lo = p.minimum !== undefined ? p.minimum : (p.anyOf || []).map((a) => a.minimum).find((v) => v !== undefined);
+      if (lo !== undefined && $(id).type === "number" && id !== "target") $(id).min = lo;
+      const choices = p.enum || (p.anyOf || []).map((a) => a.enum).find((v) => v);
+      if (choices && $(id).tagName === "SELECT") {
+        $(id).innerHTML = choices.map((c) => `<option>${c}</option>`).join("");
+        if (p.default !== undefined) $(id).value = p.default;
+      }
+    }
+  } catch (e) { /* the form keeps its own defaults */ }
+}
+
 async function start() {
   try {
     state.spec = await (await fetch("/spec")).json();
@@ -391,6 +413,7 @@ async function start() {
       sel.appendChild(o);
     }
     $("target").min = state.spec.target_range[0]; $("target").max = state.spec.target_range[1];
+    await formFromContract();
     document.body.dataset.ready = "1";
   } catch (e) {
     $("health").textContent = "service unreachable: " + e;
