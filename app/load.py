@@ -249,10 +249,14 @@ def register(sub):
     from throwing.errors import integer, positive_float
 
     p = sub.add_parser("load", help="concurrent clients against a local planning service (latency, errors, memory)",
-                       description=__doc__.split("\n\n")[1].replace("\n", " "))
+                       description="Start 'throwing serve' on a free loopback port, then run two phases of "
+                                   "CLIENTS concurrent clients x PLANS /plan requests each: situation l1 at 1.0 m "
+                                   "(a new seed each), then the built-ins and the coverage battery at their "
+                                   "targets. Prints p50 / p99 / max latency, throughput, errors and the server's "
+                                   "memory (with its workers) before and after each phase. Exit 1 on any error answer.")
     p.add_argument("--clients", type=integer(1, 256), default=8, help="concurrent clients (default 8)")
     p.add_argument("--plans", type=integer(1, 100_000), default=200, help="plans per client and phase (default 200)")
-    p.add_argument("--workers", type=integer(1, 64), default=2, help="the server's search threads (default 2)")
+    p.add_argument("--workers", type=integer(1, 64), default=2, help="the server's search workers (default 2)")
     p.add_argument("--max-seconds", type=positive_float, default=300.0, help="most seconds per phase (default 300)")
     p.add_argument("--l1-only", action="store_true", help="only the warm l1 phase")
     p.add_argument("--checkpoint", default=None, help="the server's generator (a shipped name; default: the default)")

@@ -215,7 +215,12 @@ def cmd_ablation(args):
 
 def register(sub):
     p = sub.add_parser("ablation", help="the paper's cWGAN-GP losses alone, one open choice changed per variant",
-                       description=__doc__.split("\n\n")[1].replace("\n", " "))
+                       description="Each variant is a named config (throwing train --config abl-... trains one "
+                                   "by hand): the quick budget with the paper's losses only, one open choice "
+                                   "changed. Trains each into OUT_DIR/NAME (resuming an interrupted run, skipping a "
+                                   "finished one), measures it (evaluate --n 1000, coverage --coverage-n against "
+                                   "--heldout, how the landing follows the condition, what the trained critic tells "
+                                   "apart) and writes OUT_DIR/ablation.json and the ranked OUT_DIR/ABLATION.md.")
     p.add_argument("--data", required=True, help="training dataset (the quick budget's: out/data.npz)")
     p.add_argument("--heldout", required=True, help="held-out reference throws for the coverage battery")
     p.add_argument("--wide-data", default=None, help="dataset of the paper's weight range for abl-w2")
