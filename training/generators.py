@@ -21,6 +21,7 @@ ones live in ``training/checkpoints/NAME`` and every ``--checkpoint`` takes thei
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -51,6 +52,23 @@ FAMILIES = {"cwgan-gp": "training.cgan", "flow": "training.flow", "corrected": "
 def shipped_names(existing_only=True) -> list[str]:
     """Names of the shipped generators (those whose files are present, by default)."""
     return [n for n, p in SHIPPED.items() if not existing_only or (p / GENERATOR_FILE).exists()]
+
+
+@runtime_checkable
+class GeneratorLike(Protocol):
+    """What every user of a generator relies on (the search, the coverage battery, the suite, the
+    environments, the service): any object with these members is a generator, trained or not
+    (e.g. :class:`search.standin.StandInGenerator`). ``tests/test_generators.py`` holds every
+    shipped family to it."""
+
+    name: str
+    family: str
+    latent_dim: int
+    target_range: tuple
+    refine_steps: int
+
+    def generate(self, z, target) -> tuple:
+        """z (N, d) in [-1, 1], target (N,) or scalar [m] -> theta_init (N, 3), weights (N, 3, J)."""
 
 
 class Generator:
