@@ -249,7 +249,7 @@ def train(data_path, run_dir, config: CorrectorConfig, resume=False, device="cpu
     tlo, thi = t_range
 
     def lr_at(k):  # cosine from lr to lr_final over the run
-        return config.lr_final + 0.5 * (config.lr - config.lr_final) * (1 + math.cos(math.pi * min(1.0, k / total)))
+        return runs.cosine_lr(k, total, config.lr, config.lr_final)
 
     def save():
         nonlocal last_save

@@ -269,7 +269,7 @@ def train(data_path, run_dir, config: FlowConfig, resume=False, device="cpu", sp
         return perm_cache[e][b * config.batch_size:(b + 1) * config.batch_size]
 
     def lr_at(k):  # cosine from lr to lr_final over the run
-        return config.lr_final + 0.5 * (config.lr - config.lr_final) * (1 + math.cos(math.pi * min(1.0, k / total)))
+        return runs.cosine_lr(k, total, config.lr, config.lr_final)
 
     def save():
         nonlocal last_save

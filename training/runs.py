@@ -69,6 +69,12 @@ def data_fingerprint(x, landing):
     return h.hexdigest()[:16]
 
 
+def cosine_lr(step, total, lr, lr_final):
+    """The learning rate at `step` of a cosine schedule from `lr` to `lr_final` over `total` steps
+    (the flow, corrector and surrogate families)."""
+    return lr_final + 0.5 * (lr - lr_final) * (1 + math.cos(math.pi * min(1.0, step / max(total, 1))))
+
+
 def losses_ok(values, threshold):
     """False when a loss is NaN/inf or its magnitude exceeds `threshold` (the run stops)."""
     return all(math.isfinite(v) and abs(v) < threshold for v in values)

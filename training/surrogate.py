@@ -267,7 +267,7 @@ def train(data_path, run_dir, config: SurrogateConfig, resume=False, device="cpu
     B = config.batch_size
 
     def lr_at(k):  # cosine from lr to lr_final over the run
-        return config.lr_final + 0.5 * (config.lr - config.lr_final) * (1 + math.cos(math.pi * min(1.0, k / total)))
+        return runs.cosine_lr(k, total, config.lr, config.lr_final)
 
     def test_mae():
         with torch.no_grad():
