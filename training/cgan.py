@@ -600,9 +600,8 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
                 total_g.backward()
                 values = [float(v.detach()) for v in (loss_d, loss_g, wdist, gp, cons, val)]
                 if not runs.losses_ok(values, config.explode_threshold):
-                    stopped = (f"loss became {'NaN/inf' if not all(map(math.isfinite, values)) else 'too large'} "
-                               f"at step {step + 1} (loss_d={values[0]:.3g}, loss_g={values[1]:.3g}); "
-                               f"the last good checkpoint (step {runs.saved_step(state_path)}) is kept in {run_dir}")
+                    stopped = runs.exploded(values, step, state_path, run_dir,
+                                            f"loss_d={values[0]:.3g}, loss_g={values[1]:.3g}")
                     break
                 opt_g.step()
                 step += 1
@@ -623,7 +622,7 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
             interrupted = stop.requested
     except KeyboardInterrupt:
         interrupted = True
-        stopped = stopped or f"interrupted hard; the last checkpoint (step {runs.saved_step(state_path)}) is kept"
+        stopped = stopped or runs.interrupted_hard(state_path)
     finally:
         bar.close()
         log.close()

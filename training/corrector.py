@@ -302,9 +302,7 @@ def train(data_path, run_dir, config: CorrectorConfig, resume=False, device="cpu
                 loss.backward()
                 values = [float(v.detach()) for v in (loss, cons, val, anchor, data)]
                 if not runs.losses_ok(values, config.explode_threshold):
-                    stopped = (f"loss became {'NaN/inf' if not all(map(math.isfinite, values)) else 'too large'} "
-                               f"at step {step + 1}; the last good checkpoint "
-                               f"(step {runs.saved_step(state_path)}) is kept in {run_dir}")
+                    stopped = runs.exploded(values, step, state_path, run_dir)
                     break
                 torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
                 opt.step()
@@ -322,7 +320,7 @@ def train(data_path, run_dir, config: CorrectorConfig, resume=False, device="cpu
                     save()
     except KeyboardInterrupt:
         interrupted = True
-        stopped = stopped or f"interrupted hard; the last checkpoint (step {runs.saved_step(state_path)}) is kept"
+        stopped = stopped or runs.interrupted_hard(state_path)
     finally:
         bar.close()
         log.close()

@@ -335,9 +335,7 @@ def train(data_path, run_dir, config: FlowConfig, resume=False, device="cpu", sp
                 loss.backward()
                 values = [float(v.detach()) for v in (loss, nll, cons, val)]
                 if not runs.losses_ok(values, config.explode_threshold):
-                    stopped = (f"loss became {'NaN/inf' if not all(map(math.isfinite, values)) else 'too large'} "
-                               f"at step {step + 1} (nll={values[1]:.3g}); the last good checkpoint "
-                               f"(step {runs.saved_step(state_path)}) is kept in {run_dir}")
+                    stopped = runs.exploded(values, step, state_path, run_dir, f"nll={values[1]:.3g}")
                     break
                 torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
                 opt.step()
@@ -357,7 +355,7 @@ def train(data_path, run_dir, config: FlowConfig, resume=False, device="cpu", sp
                     save()
     except KeyboardInterrupt:
         interrupted = True
-        stopped = stopped or f"interrupted hard; the last checkpoint (step {runs.saved_step(state_path)}) is kept"
+        stopped = stopped or runs.interrupted_hard(state_path)
     finally:
         bar.close()
         log.close()

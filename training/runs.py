@@ -80,6 +80,20 @@ def losses_ok(values, threshold):
     return all(math.isfinite(v) and abs(v) < threshold for v in values)
 
 
+def exploded(values, step, state_path, run_dir, shown="") -> str:
+    """The message of a run stopped by a NaN/inf or too large loss at `step` (0-based), naming the
+    last good checkpoint; `shown`: the losses to quote, e.g. "loss_d=0.1, loss_g=3"."""
+    kind = "NaN/inf" if not all(map(math.isfinite, values)) else "too large"
+    quoted = f" ({shown})" if shown else ""
+    return (f"loss became {kind} at step {step + 1}{quoted}; the last good checkpoint "
+            f"(step {saved_step(state_path)}) is kept in {run_dir}")
+
+
+def interrupted_hard(state_path) -> str:
+    """The message of a run stopped by a second interrupt (the last checkpoint is kept)."""
+    return f"interrupted hard; the last checkpoint (step {saved_step(state_path)}) is kept"
+
+
 def atomic_torch_save(path, obj):
     import torch
 

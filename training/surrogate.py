@@ -302,9 +302,7 @@ def train(data_path, run_dir, config: SurrogateConfig, resume=False, device="cpu
                 loss.backward()
                 value = float(loss.detach())
                 if not runs.losses_ok([value], config.explode_threshold):
-                    stopped = (f"loss became {'NaN/inf' if not math.isfinite(value) else 'too large'} at step "
-                               f"{step + 1}; the last good checkpoint (step {runs.saved_step(state_path)}) is kept "
-                               f"in {run_dir}")
+                    stopped = runs.exploded([value], step, state_path, run_dir)
                     break
                 opt.step()
                 step += 1
@@ -322,7 +320,7 @@ def train(data_path, run_dir, config: SurrogateConfig, resume=False, device="cpu
                     save()
     except KeyboardInterrupt:
         interrupted = True
-        stopped = stopped or f"interrupted hard; the last checkpoint (step {runs.saved_step(state_path)}) is kept"
+        stopped = stopped or runs.interrupted_hard(state_path)
     finally:
         bar.close()
         log.close()
