@@ -256,6 +256,8 @@ def format_table(result) -> str:
             lines.append(f"{r['name']:<34} skipped: {r['error']}")
             continue
         goal = f"{r['goal']:,.0f}" if r.get("goal") else (f"{r['goal_ratio']:g}x" if r.get("goal_ratio") else "-")
+        if r.get("goal_seconds"):  # a cold command: its goal is a wall time, its rate 1 / seconds
+            goal = f"<= {r['goal_seconds']:g} s"
         mark = "" if "meets_goal" not in r else (" ok" if r["meets_goal"] else " MISSED")
         lines.append(f"{r['name']:<34} {_num(r['rate']):>14} {_num(r['baseline']):>12} "
                      f"{r.get('ratio', float('nan')):>7.1f}x {goal:>10}{mark}  {r['unit']} / {r['baseline_name']}")
