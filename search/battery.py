@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from throwing import fileio, geometry
-from throwing.errors import SEED_MAX, UserError, integer, positive_float, refine_steps_arg
+from throwing.errors import SEED_MAX, UserError, integer, positive_float, refine_steps_arg, temperature_arg
 
 from throwing import cells as situations
 
@@ -116,7 +116,7 @@ def register(sub):
     p.add_argument("--checkpoint", default=None, help="generator (default: the default generator)")
     p.add_argument("--refine-steps", type=refine_steps_arg, default=None,
                    help=f"landing refinement steps (default: the search's default, {engine.DEFAULT_REFINE_STEPS})")
-    p.add_argument("--temperature", type=positive_float, default=None,
+    p.add_argument("--temperature", type=temperature_arg, default=None,
                    help="flow only: scale of the base sample instead of the checkpoint's own")
     p.add_argument("--seeds", type=integer(1, SEED_MAX + 1), default=20, help="seeds 0..N-1 per cell (default 20)")
     p.add_argument("--situations", default=None, metavar="DIR|battery|clutter",

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from throwing.contract import Request, param
-from throwing.errors import COUNT_MAX, MAX_REFINE_STEPS, MAX_RESTARTS, SEED_MAX
+from throwing.errors import COUNT_MAX, MAX_REFINE_STEPS, MAX_RESTARTS, MAX_TEMPERATURE, SEED_MAX
 
 from . import engine
 
@@ -62,7 +62,7 @@ class SearchRequest(Request):
     checkpoint: str | None = param(None, "generator: a shipped name or (command line only) a RUN_DIR; "
                                          "default: the default generator", "str", optional=True)
     temperature: float | None = param(None, "flow only: scale of the base sample instead of the checkpoint's own",
-                                      "float", lo=0, lo_open=True, optional=True)
+                                      "float", lo=0, lo_open=True, hi=MAX_TEMPERATURE, optional=True)
     refine_steps: int = param(engine.DEFAULT_REFINE_STEPS, "beyond the paper: Gauss-Newton steps that move each "
                                                            "generated motion onto its target landing (0 = the paper)",
                               "int", lo=0, hi=MAX_REFINE_STEPS)

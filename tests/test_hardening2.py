@@ -411,3 +411,16 @@ def test_suite_generators_sharing_a_folder_name_are_refused(tmp_path):
         shutil.copytree(SHIPPED["default"], tmp_path / sub / "run")
     err = bad_cli(["suite", "--generators", tmp_path / "a" / "run", tmp_path / "b" / "run", "--list"])
     assert "both give the method name 'run'" in err
+
+
+def test_temperature_is_bounded_everywhere():
+    """--temperature 1e300 used to overflow into NaN motions and numpy warnings: it is a number in (0, 10]."""
+    from conftest import bad_cli
+    from throwing.errors import UserError
+    from training.generators import load_generator
+
+    assert "must be <= 10" in bad_cli(["evaluate", "--checkpoint", "flow", "--temperature", "1e300", "--n", 5])
+    assert "must be <= 10" in bad_cli(["search", "--situation", "l1", "--target", 1.0, "--checkpoint", "flow",
+                                       "--temperature", "1e300"])
+    with pytest.raises(UserError, match="temperature"):
+        load_generator("flow", temperature=1e300)

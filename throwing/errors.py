@@ -142,3 +142,8 @@ seed_arg.__name__ = "seed"
 MAX_REFINE_STEPS = 100
 #: --refine-steps: an integer in [0, MAX_REFINE_STEPS].
 refine_steps_arg = integer(0, MAX_REFINE_STEPS)
+#: Largest --temperature (the scale of a flow's base sample): beyond a few standard deviations a
+#: flow's output is no throw at all, and 1e300 overflows.
+MAX_TEMPERATURE = 10.0
+#: --temperature: a number in (0, MAX_TEMPERATURE].
+temperature_arg = number(0, MAX_TEMPERATURE, lo_open=True)

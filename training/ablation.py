@@ -180,7 +180,7 @@ def table(results: dict) -> str:
                      f"{_fmt(r.get('condition_corr'), 2)} / {_fmt(r.get('condition_slope'), 2)} | "
                      f"{_fmt(r.get('critic_gap_generated'), 2)} / {_fmt(r.get('critic_gap_condition'), 2)} / "
                      f"{_fmt(r.get('critic_gap_noise3'), 2)} | "
-                     f"{r['landing_std_cm_fixed_target']:.1f} cm | {_fmt(r['min_ratio'])} | "
+                     f"{_fmt(r['landing_std_cm_fixed_target'])} cm | {_fmt(r['min_ratio'])} | "
                      f"{r['cells_covered']}/{r['cells_with_data']} | {_fmt(r['recall'])} | {r['train_seconds']:.0f} |")
     return head + "\n".join(lines) + "\n"
 

@@ -32,7 +32,7 @@ import numpy as np
 
 from throwing.cells import WINDOW, cell_id, select_cells  # noqa: F401 (WINDOW: re-exported)
 from throwing import analytic, fileio
-from throwing.errors import UserError, positive_float, positive_int, refine_steps_arg, seed_arg
+from throwing.errors import UserError, positive_float, positive_int, refine_steps_arg, seed_arg, temperature_arg
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 #: Generated motions per cell (default of --n).
@@ -444,7 +444,7 @@ def register(sub):
                    help="a generator (repeatable; default: every shipped generator present)")
     p.add_argument("--refine-steps", type=refine_steps_arg, nargs="+", default=[0], metavar="N",
                    help="landing-refinement steps; several values evaluate each generator with each (default 0)")
-    p.add_argument("--temperature", type=positive_float, default=None,
+    p.add_argument("--temperature", type=temperature_arg, default=None,
                    help="flow only: scale of the base sample instead of each checkpoint's own")
     p.add_argument("--data", default=str(DEFAULT_DATA),
                    help=f"reference (held-out) dataset (default {DEFAULT_DATA}, from 'make data-heldout')")

@@ -13,7 +13,7 @@ import numpy as np
 
 from throwing import fileio
 from throwing.backends import add_backend_argument, check_batch
-from throwing.errors import UserError, finite_float, positive_float, positive_int, refine_steps_arg, seed_arg
+from throwing.errors import UserError, finite_float, positive_float, positive_int, refine_steps_arg, seed_arg, temperature_arg
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 from .generators import check_targets, checkpoint_files, load_generator, sample_inputs
@@ -103,7 +103,9 @@ def evaluate(checkpoint=None, n=1000, backend="analytic", seed=0, out_dir=None, 
     # Landing spread of the fixed-target set, and its validity.
     zd, td = sample_inputs(div["n"], gen.latent_dim, target=div["target"], seed=seed + 7)
     rd = simulate(*gen.generate(zd, td), spec)
-    div["landing_std_cm"] = float(np.nanstd(rd["landing_x"]) * 100)
+    landed = np.asarray(rd["landing_x"], dtype=float)
+    landed = landed[np.isfinite(landed)]
+    div["landing_std_cm"] = float(landed.std() * 100) if len(landed) > 1 else None  # None: fewer than 2 throws
     div["valid_fraction"] = float(np.mean(rd["valid"]))
     pct = lambda a: float(np.mean(a) * 100) if len(a) else None
     result = {
@@ -215,7 +217,7 @@ def register(sub):
     from throwing.backends import add_robot_argument
 
     add_robot_argument(p)
-    p.add_argument("--temperature", type=positive_float, default=None,
+    p.add_argument("--temperature", type=temperature_arg, default=None,
                    help="flow only: scale of the base sample instead of the checkpoint's own")
     p.add_argument("--refine-steps", type=refine_steps_arg, default=0,
                    help="beyond the paper: Gauss-Newton landing refinement steps on each generated motion "

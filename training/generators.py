@@ -311,6 +311,9 @@ def load_generator(checkpoint=None, device="cpu", spec: TaskSpec = DEFAULT_SPEC,
         gen.name = DEFAULT_NAME if checkpoint is None else str(checkpoint)
     gen.refine_steps = int(refine_steps)
     if temperature is not None:
+        from throwing.errors import MAX_TEMPERATURE, check_number
+
+        temperature = check_number(temperature, "temperature", 0, MAX_TEMPERATURE, lo_open=True)
         if not hasattr(gen, "temperature"):
             raise UserError(f"--temperature applies to generators with a base distribution (flow), "
                             f"not to {gen.family}")
