@@ -235,3 +235,50 @@ def register(sub):
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.set_defaults(func=cmd_ablation)
+
+
+def sensitivity(data, levels=(0.001, 0.003, 0.01, 0.03, 0.1), n=2000, seed=0) -> list[dict]:
+    """How precise a generator must be: stored throws of `data` moved by Gaussian noise of each level
+    (a fraction of each dimension's range in the data), simulated on the analytic backend; the
+    median landing shift, the mean landing error relative to the throw's own landing (never
+    released = landing at 0) and the share still valid. ``python -m training.ablation sensitivity DATA``."""
+    import numpy as np
+
+    from throwing import analytic
+    from throwing import fileio as fio
+
+    from .dataset import load_dataset
+
+    th, w, land, _ = load_dataset(data)
+    x = fio.flatten(th, w)
+    lo, hi = x.min(0), x.max(0)
+    rng = np.random.default_rng(seed)
+    idx = rng.choice(len(x), min(n, len(x)), replace=False)
+    rows = []
+    for s in levels:
+        t2, w2 = fio.unflatten(x[idx] + rng.normal(0, s, (len(idx), x.shape[1])) * (hi - lo))
+        r = analytic.simulate(np.ascontiguousarray(t2), np.ascontiguousarray(w2))
+        xl = np.where(r["released"] & np.isfinite(r["landing_x"]), r["landing_x"], 0.0)
+        err = np.abs(xl - land[idx])
+        rows.append({"noise_fraction_of_range": s, "median_shift_cm": float(np.median(err) * 100),
+                     "mean_error_pct": float(np.mean(err / land[idx]) * 100), "valid_pct": float(np.mean(r["valid"]) * 100)})
+    return rows
+
+
+if __name__ == "__main__":  # python -m training.ablation sensitivity DATA.npz ... | conditioning NAME|RUN_DIR ...
+    import sys
+
+    if len(sys.argv) < 3 or sys.argv[1] not in ("sensitivity", "conditioning"):
+        sys.exit("usage: python -m training.ablation sensitivity DATA.npz [...] | conditioning NAME|RUN_DIR [...]")
+    if sys.argv[1] == "conditioning":
+        from .generators import load_generator
+
+        for name in sys.argv[2:]:
+            c = conditioning(load_generator(name))
+            print(f"{name}: landing vs target over 1000 generated throws: corr {c['condition_corr']:.3f}, "
+                  f"slope {c['condition_slope']:.3f}")
+        sys.exit(0)
+    for path in sys.argv[2:]:
+        for row in sensitivity(path):
+            print(f"{path}: noise {row['noise_fraction_of_range'] * 100:g} % of range -> median shift "
+                  f"{row['median_shift_cm']:.1f} cm, mean error {row['mean_error_pct']:.1f} %, valid {row['valid_pct']:.0f} %")
