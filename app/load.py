@@ -86,12 +86,17 @@ class Server:
         self.args = args
 
     def __enter__(self):
+        import tempfile
+
         env = dict(os.environ, THROWING_THREADS="1")
-        self.proc = subprocess.Popen(self.args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        # its output goes to a file, not a pipe nobody reads (a full pipe would stall the server)
+        self.log = tempfile.TemporaryFile("w+")
+        self.proc = subprocess.Popen(self.args, env=env, stdout=self.log, stderr=subprocess.STDOUT, text=True)
         deadline = time.time() + 180
         while time.time() < deadline:
             if self.proc.poll() is not None:
-                raise UserError("throwing serve exited: " + self.proc.stdout.read()[-400:])
+                self.log.seek(0)
+                raise UserError("throwing serve exited: " + self.log.read()[-400:])
             try:
                 status, _ = request(self.port, "GET", "/health", None, timeout=2)
                 if status == 200:
@@ -99,6 +104,7 @@ class Server:
             except OSError:
                 time.sleep(0.2)
         self.proc.kill()
+        self.log.close()
         raise UserError("throwing serve did not answer within 180 s")
 
     def __exit__(self, *exc):
@@ -107,6 +113,7 @@ class Server:
             self.proc.wait(timeout=30)
         except subprocess.TimeoutExpired:
             self.proc.kill()
+        self.log.close()
 
 
 def request(port, method, path, body, timeout=60, conn=None):

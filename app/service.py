@@ -64,14 +64,7 @@ class PlanRequest(SearchRequest):
 
     def check(self):
         super().check()
-        if isinstance(self.situation, str):
-            from throwing.situation import battery_names, builtin_names, clutter_names
-
-            if self.situation not in builtin_names() + battery_names() + clutter_names():
-                self.fail("situation", f"'{self.situation[:60]}' is not a built-in situation (see GET /situations); "
-                                       "send the situation's keys as an object")
-        elif not isinstance(self.situation, dict):
-            self.fail("situation", "must be an object of situation keys or a built-in name")
+        check_situation_value(self.situation)
         if self.checkpoint is not None:
             from training.generators import shipped_names
 
@@ -117,17 +110,29 @@ class SimulateRequest(Request):
             if not np.isfinite(a).all():
                 self.fail(name, "must be finite numbers")
         if self.situation is not None:
-            PlanRequest(situation=self.situation, target=1.0).check()  # the same rule for names and bodies
+            check_situation_value(self.situation)
 
 
-def _situation_of(value):
-    """A Situation of a checked request's ``situation`` (a name or a dict); FieldError naming it."""
-    from throwing.situation import Situation, load
+def check_situation_value(value):
+    """The service's rule for a ``situation``: a built-in or battery name (never a path: names
+    are checked against the list, nothing is opened), an object of situation keys, or a Situation
+    already parsed from one; FieldError otherwise."""
+    from throwing.situation import Situation, battery_names, builtin_names, clutter_names
 
-    try:
-        return load(value) if isinstance(value, str) else Situation.of(dict(value))
-    except UserError as e:
-        raise FieldError("situation", str(e)) from None
+    if isinstance(value, str):
+        if value not in builtin_names() + battery_names() + clutter_names():
+            raise FieldError("situation", f"'{value[:60]}' is not a built-in situation (see GET /situations); "
+                                          "send the situation's keys as an object")
+    elif not isinstance(value, (dict, Situation)):
+        raise FieldError("situation", "must be an object of situation keys or a built-in name")
+
+
+def situation_of(value):
+    """The Situation of a value that passed :func:`check_situation_value`."""
+    from search.requests import situation_of as parse
+
+    check_situation_value(value)
+    return parse(value)
 
 
 # ---------------------------------------------------------------- the planner (no HTTP in here)
@@ -217,7 +222,7 @@ class Planner:
     def plan(self, req: PlanRequest) -> dict:
         from search import engine, requests
 
-        situation = _situation_of(req.situation)
+        situation = situation_of(req.situation)
         target = requests.resolve_target(req, situation)
         gen = self.generator(req) if req.space == "latent" else None
         deadline = time.perf_counter() + self.time_limit
@@ -245,7 +250,7 @@ class Planner:
 
         th = np.asarray(req.theta_init, dtype=np.float64)[None]
         w = np.asarray(req.weights, dtype=np.float64)[None]
-        situation = None if req.situation is None else _situation_of(req.situation)
+        situation = None if req.situation is None else situation_of(req.situation)
         sim = get_backend(req.backend, req.robot, situation=situation)(th, w)
         x = float(sim["landing_x"][0])
         out = {"backend": req.backend, "landing_x": x if np.isfinite(x) else None,
@@ -320,7 +325,7 @@ def motion_npz(req: SimulateRequest) -> bytes:
 
     buf = io.BytesIO()
     meta = {"source": "throwing serve", "spec": DEFAULT_SPEC.to_dict(), "target": req.target,
-            "situation": None if req.situation is None else _situation_of(req.situation).to_dict()}
+            "situation": None if req.situation is None else situation_of(req.situation).to_dict()}
     arrays = {"theta_init": np.asarray(req.theta_init, float)[None], "weights": np.asarray(req.weights, float)[None]}
     if req.target is not None:
         arrays["target"] = np.array([float(req.target)])
@@ -406,52 +411,47 @@ def create_app(checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT, plan
                   description=__doc__.split("\n\n")[1].replace("\n", " "))
     app.state.planner = planner
 
-    def unprocessable(e: FieldError):
+    # Errors become answers in one place: a field's (422 naming it), the client's otherwise (422),
+    # a full queue (503 with Retry-After).
+    @app.exception_handler(FieldError)
+    async def unprocessable(request: HTTPRequest, e: FieldError):
         return JSONResponse(status_code=422, content={"detail": [
             {"loc": ["body", e.field], "msg": e.problem, "type": "value_error"}]})
 
-    async def answer(kind, req):
-        try:
-            # the project's one JSON writer (NaN and infinity as null), without FastAPI's per-value encoder
-            from fastapi.responses import Response
-            from throwing.fileio import json_text
+    @app.exception_handler(UserError)
+    async def bad_input(request: HTTPRequest, e: UserError):  # found during the work: still the client's
+        return JSONResponse(status_code=422, content={"detail": [{"loc": ["body"], "msg": str(e),
+                                                                  "type": "value_error"}]})
 
-            return Response(json_text(await planner.submit(kind, req), indent=None), media_type="application/json")
-        except Overloaded:
-            return JSONResponse(status_code=503, headers={"Retry-After": "1"},
-                                content={"detail": f"busy: {planner.workers} searches running and "
-                                                   f"{planner.queue} waiting; retry shortly"})
-        except FieldError as e:
-            return unprocessable(e)
-        except UserError as e:  # a bad situation or motion found during the work: still the client's
-            return JSONResponse(status_code=422, content={"detail": [{"loc": ["body"], "msg": str(e),
-                                                                      "type": "value_error"}]})
+    @app.exception_handler(Overloaded)
+    async def busy(request: HTTPRequest, e: Overloaded):
+        return JSONResponse(status_code=503, headers={"Retry-After": "1"},
+                            content={"detail": f"busy: {planner.workers} searches running and "
+                                               f"{planner.queue} waiting; retry shortly"})
+
+    async def answer(kind, req):
+        # the project's one JSON writer (NaN and infinity as null), without FastAPI's per-value encoder
+        from fastapi.responses import Response
+        from throwing.fileio import json_text
+
+        return Response(json_text(await planner.submit(kind, req), indent=None), media_type="application/json")
 
     @app.post("/plan", summary="search a motion for a situation and a target")
     async def plan(body: PlanBody):  # type: ignore[valid-type]
-        try:
-            req = PlanRequest(**body.model_dump()).validated()
-            _situation_of(req.situation)  # a bad situation answers 422 before it queues
-        except FieldError as e:
-            return unprocessable(e)
+        req = PlanRequest(**body.model_dump()).validated()
+        # parsed here, once: a bad situation answers 422 before it queues, and the worker gets it parsed
+        req = dataclasses.replace(req, situation=situation_of(req.situation))
         return await answer("plan", req)
 
     @app.post("/simulate", summary="simulate one motion")
     async def simulate(body: SimulateBody):  # type: ignore[valid-type]
-        try:
-            req = SimulateRequest(**body.model_dump()).validated()
-        except FieldError as e:
-            return unprocessable(e)
-        return await answer("simulate", req)
+        return await answer("simulate", SimulateRequest(**body.model_dump()).validated())
 
     @app.post("/export/motion", summary="a motion as MOTION.npz (what 'throwing render MOTION.npz' replays)")
     async def export_motion(body: SimulateBody):  # type: ignore[valid-type]
         from fastapi.responses import Response
 
-        try:
-            req = SimulateRequest(**body.model_dump()).validated()
-        except FieldError as e:
-            return unprocessable(e)
+        req = SimulateRequest(**body.model_dump()).validated()
         return Response(motion_npz(req), media_type="application/octet-stream",
                         headers={"Content-Disposition": 'attachment; filename="motion.npz"'})
 
@@ -459,21 +459,15 @@ def create_app(checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT, plan
     async def export_situation(body: dict):
         from fastapi.responses import PlainTextResponse
 
-        try:
-            s = _situation_of(PlanRequest(situation=body.get("situation"), target=1.0).validated().situation)
-        except FieldError as e:
-            return unprocessable(e)
+        s = situation_of(body.get("situation"))
         return PlainTextResponse(s.to_toml(), headers={"Content-Disposition": f'attachment; filename="{s.name}.toml"'})
 
     @app.post("/import/situation", summary="a situation TOML file's text -> its keys (checked)")
     async def import_situation(body: dict):
         text = body.get("toml")
         if not isinstance(text, str) or len(text) > 65536:
-            return unprocessable(FieldError("toml", "must be the text of a TOML file, at most 64 KiB"))
-        try:
-            return {"situation": situation_from_toml(text).to_toml_dict()}
-        except FieldError as e:
-            return unprocessable(e)
+            raise FieldError("toml", "must be the text of a TOML file, at most 64 KiB")
+        return {"situation": situation_from_toml(text).to_toml_dict()}
 
     @app.get("/situations", summary="the built-in situations and the batteries")
     async def situations():

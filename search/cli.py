@@ -55,7 +55,7 @@ def save_motion(path, res, situation, target, summary, space):
 
 def cmd_search(args):
     req = SearchRequest.from_args(args).validated()
-    situation = requests.load_situation(req)  # bad file -> exit 2 before any work
+    situation = requests.situation_of(req.situation)  # bad file -> exit 2 before any work
     from throwing.backends import get_backend
 
     try:

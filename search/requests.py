@@ -124,15 +124,15 @@ def summary_of(res, situation, target, args_like, other):
     return out
 
 
-def load_situation(req: SearchRequest):
-    """The request's Situation (a name, a path, a dict or a Situation); FieldError naming
-    ``situation`` where it is bad."""
+def situation_of(value):
+    """A Situation of a request's ``situation`` (a name, a TOML path, a dict of its keys or a
+    Situation); FieldError naming ``situation`` where it is bad."""
     from throwing.contract import FieldError
     from throwing.errors import UserError
     from throwing.situation import Situation, load
 
     try:
-        return Situation.of(req.situation) if not isinstance(req.situation, str) else load(req.situation)
+        return load(value) if isinstance(value, str) else Situation.of(value)
     except FieldError:
         raise
     except UserError as e:
@@ -175,7 +175,3 @@ def run(req: SearchRequest, situation, target: float, generator=None, progress=N
     if generator is not None:
         summary.update(generator=generator.name, family=generator.family, refine_steps=generator.refine_steps)
     return res, summary
-
-
-def finite_or_none(v):
-    return float(v) if v is not None and np.isfinite(v) else None

@@ -297,3 +297,11 @@ def test_simulate_on_mujoco_counts_the_contacts_with_solids(client):
                                        "trajectories": False}).json()
     assert d["arm_obstacle_contacts"] + int(d["ball_obstacle_contact"]) > 0
     assert d["terms"]["contacts"] > 0 and d["objective"] >= d["terms"]["contacts"]
+
+
+def test_field_errors_cross_process_boundaries():
+    """A worker process's FieldError reaches the service as itself (field and problem intact)."""
+    import pickle
+
+    e = pickle.loads(pickle.dumps(FieldError("situation", "box[0] is bad", "--situation")))
+    assert (e.field, e.problem, e.for_cli()) == ("situation", "box[0] is bad", "--situation box[0] is bad")

@@ -11,9 +11,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import socket
-import subprocess
-import sys
 import time
 import urllib.request
 from pathlib import Path
@@ -31,35 +28,12 @@ pytestmark = pytest.mark.skipif(CHROMIUM is None or DRIVER is None,
 SHOT = Path(__file__).resolve().parents[1] / "out" / "studio" / "studio.png"
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def server():
-    port = _free_port()
-    env = dict(os.environ, THROWING_THREADS="1")
-    proc = subprocess.Popen([sys.executable, "-m", "throwing", "serve", "--port", str(port)], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    url = f"http://127.0.0.1:{port}"
-    deadline = time.time() + 120
-    while time.time() < deadline:
-        try:
-            with urllib.request.urlopen(url + "/health", timeout=2) as r:
-                if r.status == 200:
-                    break
-        except OSError:
-            if proc.poll() is not None:
-                pytest.fail("throwing serve exited: " + proc.stdout.read())
-            time.sleep(0.3)
-    else:
-        proc.kill()
-        pytest.fail("throwing serve did not answer /health within 120 s")
-    yield url
-    proc.terminate()
-    proc.wait(timeout=30)
+    from app.load import Server
+
+    with Server() as srv:  # `throwing serve` on a free loopback port, answering /health
+        yield f"http://127.0.0.1:{srv.port}"
 
 
 @pytest.fixture(scope="module")

@@ -30,6 +30,9 @@ class FieldError(UserError):
         self.field, self.problem, self.flag = field_name, problem, flag
         super().__init__(f"{field_name} {problem}")
 
+    def __reduce__(self):  # crosses process boundaries intact (the service's search workers)
+        return (FieldError, (self.field, self.problem, self.flag))
+
     def for_cli(self) -> str:
         """The message with the field's flag: ``--popsize must be >= 2, got 1``."""
         return f"{self.flag or '--' + self.field.replace('_', '-')} {self.problem}"

@@ -89,13 +89,10 @@ def critic_probe(run_dir: Path, data, n=4000, seed=0) -> dict:
     t = torch.as_tensor(land[idx], dtype=torch.float32)
     with torch.no_grad():
         c = G.condition(t)
-        real = D(u, c).mean().item()
-        z = torch.as_tensor(rng.uniform(-1, 1, (len(idx), G.latent_dim)), dtype=torch.float32)
-        shuffled = torch.as_tensor(rng.permutation(len(idx)))
-        noise = torch.as_tensor(rng.normal(0, 0.03 * 2, u.shape), dtype=torch.float32)  # u spans 2 per range
-        return {"critic_gap_generated": real - D(G.normalised(z, t), c).mean().item(),
-                "critic_gap_condition": real - D(u, c[shuffled]).mean().item(),
-                "critic_gap_noise3": real - D(u + noise, c).mean().item()}
+    z = torch.as_tensor(rng.uniform(-1, 1, (len(idx), G.latent_dim)), dtype=torch.float32)
+    shuffled = torch.as_tensor(rng.permutation(len(idx)))
+    noise = torch.as_tensor(rng.normal(0, 0.03 * 2, u.shape), dtype=torch.float32)  # u spans 2 per range
+    return cgan.critic_probe(G, D, u, c, t, z, shuffled, noise)
 
 
 def conditioning(gen, n=1000, seed=0) -> dict:

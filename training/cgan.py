@@ -426,6 +426,25 @@ def generator_adversarial_loss(critic, fake_u, c):
     return -critic(fake_u, c).mean()
 
 
+def critic_probe(G, D, u, c, target, z, order, noise=None) -> dict:
+    """What a critic D tells apart, as gaps of its mean score E[D(u, c)] - E[D(other)] on real
+    throws u with their condition features c: ``critic_gap_generated`` (G's throws for the same
+    targets from latents z), ``critic_gap_condition`` (the same real throws with the conditions
+    reordered by `order`: a critic that ties a motion to its landing scores these lower), and, with
+    `noise`, ``critic_gap_noise3`` (u + noise). The training log and ``throwing ablation`` use it."""
+    torch = _torch()
+    with torch.no_grad():
+        real = D(u, c).mean()
+        was = G.training
+        G.eval()
+        fake = D(G.normalised(z, target), c).mean()
+        G.train(was)
+        out = {"critic_gap_generated": float(real - fake), "critic_gap_condition": float(real - D(u, c[order]).mean())}
+        if noise is not None:
+            out["critic_gap_noise3"] = float(real - D(u + noise, c).mean())
+    return out
+
+
 # ====================================================================== 5. training
 CSV_FIELDS = ("step", "epoch", "loss_d", "loss_g", "wasserstein", "gp", "consistency", "validity", "seconds")
 
@@ -503,18 +522,10 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
                             device=dev)
 
     def critic_gaps():
-        """The critic's score of real throws minus its score of the same throws paired with shuffled
-        conditions (does D tie a motion to its landing?) and minus its score of generated throws."""
-        with torch.no_grad():
-            u, c = u_all[probe], c_all[probe]
-            real = D(u, c).mean()
-            shuffled = D(u, c[torch.flip(torch.arange(len(c), device=dev), [0])]).mean()
-            G.eval()
-            z = torch.rand(len(probe), config.latent_dim, generator=torch.Generator(device=dev).manual_seed(7),
-                           device=dev) * 2 - 1
-            fake = D(G.normalised(z, land_all[probe]), c).mean()
-            G.train()
-        return {"critic_gap_condition": float(real - shuffled), "critic_gap_generated": float(real - fake)}
+        z = torch.rand(len(probe), config.latent_dim, generator=torch.Generator(device=dev).manual_seed(7),
+                       device=dev) * 2 - 1
+        return critic_probe(G, D, u_all[probe], c_all[probe], land_all[probe], z,
+                            torch.flip(torch.arange(len(probe), device=dev), [0]))
 
     def heldout_motions(targets):
         G.eval()

@@ -106,12 +106,13 @@ def cmd_losses(args):
     with tempfile.TemporaryDirectory() as tmp:
         for run in args.run:
             run_dir = resolve_checkpoint(run).parent
-            label = Path(run).name if not run.endswith("/") else Path(run).parent.name
+            label = Path(run).name  # (a trailing slash is dropped by Path)
             logdir = run_dir / "tb"
             if not logdir.is_dir():  # trained before the event files: converted from its losses.csv
                 if not (run_dir / "losses.csv").is_file():
                     raise UserError(f"{run}: no TensorBoard files (tb/) and no losses.csv")
-                fields = open(run_dir / "losses.csv").readline().strip().split(",")
+                with open(run_dir / "losses.csv") as f:
+                    fields = f.readline().strip().split(",")
                 logdir = runs.csv_to_tensorboard(run_dir / "losses.csv", Path(tmp) / label, fields)
             scalars[label] = runs.read_scalars(logdir)
         runs.losses_figure(scalars, out)
