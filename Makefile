@@ -244,7 +244,7 @@ report: install $(OUT)/data.npz $(OUT)/data_heldout.npz  ## quick reproduction r
 
 P := $(OUT)/reproduce
 # The training config of `make reproduce`: paper (Table II) or paper-best (Table II with the ablation's
-# best open choices, docs/reproduction.md "Ablation"). Each has its own run folder, resumable.
+# best open choices, docs/generators.md "Ablation: the paper's losses alone"). Each has its own run folder, resumable.
 PAPER_CONFIG ?= paper
 RUN := $(P)/run-$(PAPER_CONFIG)
 reproduce: install $(OUT)/data_heldout.npz  ## every stage at paper scale (dataset 282,500; config paper: HOURS on a CPU, resumable) -> reports/REPORT_paper.md

@@ -1,17 +1,19 @@
 """`throwing demo`: the main job end to end, on the shipped generator.
 
 Latent search for the paper's situations l1 and l2 with the default generator (the one
-the coverage battery chose; docs/reproduction.md, "One default"), target 1.0 m, exactly as
-`throwing search --situation l1 --target 1.0` runs it, verification of the found throws on MuJoCo, snapshot sheets and videos of both, a small backend comparison,
-and a summary table with the paths of everything written. Each step is the public
+the coverage battery chose; docs/generators.md, "One default"), target 1.0 m, exactly as
+`throwing search --situation l1 --target 1.0` runs it, verification of the found throws on
+MuJoCo, snapshot sheets and videos of both, a small backend comparison, and a summary table with the paths of everything written. Each step is the public
 command a user would run, so the demo doubles as a walkthrough (`--dry-run` prints them).
 """
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -19,6 +21,7 @@ from pathlib import Path
 
 from throwing import fileio
 from throwing.errors import UserError, finite_float, positive_int, seed_arg
+from throwing.spec import DEFAULT_SPEC
 
 
 #: The paper's two situations, searched with the default generator and the search's defaults.
@@ -50,30 +53,47 @@ def run(out_dir="out/demo", target=1.0, seed=0, n_compare=200, video=True, dry_r
         raise UserError(f"--out-dir {out}: {existing} is not a directory")
     if out.parent.is_dir() or out.is_dir():
         fileio.check_output_dir(out, what="--out-dir")
+    lo, hi = DEFAULT_SPEC.target_range  # the shipped generators' range: refused before any folder is made
+    if not lo <= target <= hi:
+        raise UserError(f"--target {target} m is outside the range the shipped generators were trained on "
+                        f"[{lo}, {hi}] m")
+    if dry_run:  # print the commands only: no folder, no log
+        return _steps(out, target, seed, n_compare, video, True, robot, io.StringIO())
+    missing = [p for p in [out, *out.parents] if not os.path.lexists(p)]
+    made = missing[-1] if missing else None  # the topmost folder this demo makes
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise UserError(f"--out-dir {out} cannot be made: {e.strerror}") from None
+    try:
+        with open(out / "demo.log", "w") as log:
+            return _steps(out, target, seed, n_compare, video, False, robot, log)
+    except BaseException:
+        if made is not None:  # a failed or interrupted demo leaves no folder of its own behind
+            shutil.rmtree(made, ignore_errors=True)
+        raise
+
+
+def _steps(out, target, seed, n_compare, video, dry_run, robot, log) -> dict:
     rows, files = [], []
-    with open(out / "demo.log", "w") as log:
-        for sit in SEARCHES:
-            motion = out / f"{sit}.npz"
-            _, stdout = _run(["search", "--situation", sit, "--target", target, "--seed", seed,
-                              "--out", motion, "--plot", out / f"{sit}_convergence.png", "--json",
-                              "--robot", robot], log, dry_run)
-            res = json.loads(stdout)
-            files += [motion, out / f"{sit}_convergence.png"]
-            for ext in ("png", "mp4") if video else ("png",):
-                path = out / f"{sit}.{ext}"
-                _run(["render", motion, "--backend", "both", "--out", path, "--robot", robot], log, dry_run)
-                files.append(path)
-            rows.append({"situation": sit, "generator": res.get("generator", "-"), **{k: res.get(k) for k in (
-                "solved", "objective", "updates", "seconds", "landing_x_analytic", "landing_x_mujoco",
-                "valid", "valid_other_backend")}})
-        _, stdout = _run(["compare", "--n", n_compare, "--seed", seed, "--out-dir", out / "compare", "--json",
+    for sit in SEARCHES:
+        motion = out / f"{sit}.npz"
+        _, stdout = _run(["search", "--situation", sit, "--target", target, "--seed", seed,
+                          "--out", motion, "--plot", out / f"{sit}_convergence.png", "--json",
                           "--robot", robot], log, dry_run)
-        cmp = json.loads(stdout)
-        files += [out / "compare" / "compare.png", out / "compare" / "compare.json"]
+        res = json.loads(stdout)
+        files += [motion, out / f"{sit}_convergence.png"]
+        for ext in ("png", "mp4") if video else ("png",):
+            path = out / f"{sit}.{ext}"
+            _run(["render", motion, "--backend", "both", "--out", path, "--robot", robot], log, dry_run)
+            files.append(path)
+        rows.append({"situation": sit, "generator": res.get("generator", "-"), **{k: res.get(k) for k in (
+            "solved", "objective", "updates", "seconds", "landing_x_analytic", "landing_x_mujoco",
+            "valid", "valid_other_backend")}})
+    _, stdout = _run(["compare", "--n", n_compare, "--seed", seed, "--out-dir", out / "compare", "--json",
+                      "--robot", robot], log, dry_run)
+    cmp = json.loads(stdout)
+    files += [out / "compare" / "compare.png", out / "compare" / "compare.json"]
     summary = {"target": target, "seed": seed, "searches": rows, "compare": {k: cmp.get(k) for k in (
         "n", "released_both", "landing_abs_diff_median", "landing_abs_diff_p90", "valid_agree")},
         "files": [str(f) for f in files]}

@@ -38,14 +38,14 @@ LATENT_SIGMA0 = 0.4
 ACTION_SIGMA0 = 0.2
 """Initial step size of the action-space search, in units of each coordinate's range
 (theta: the Table I range; w: the dataset's weight range). Chosen by a small sweep
-(docs/reproduction.md, "Latent search")."""
+(docs/search.md, "Latent search")."""
 POPSIZE = 64
 """Candidates per CMA-ES update (the paper's 64)."""
 MAX_UPDATES = 100
 """Default budget in CMA-ES updates (budget in evaluations = updates x popsize)."""
 DEFAULT_REFINE_STEPS = 0
 """Landing-refinement steps applied to every generated candidate by default (``--refine-steps``;
-0 = the paper's method). Chosen by the battery (docs/reproduction.md, "One default")."""
+0 = the paper's method). Chosen by the battery (docs/generators.md, "One default")."""
 
 
 def tanh_map(y):

@@ -57,11 +57,8 @@ def test_shapes_dtypes_determinism(gen):
 
 def test_checkpoint_round_trip(gen, tmp_path):
     """The generator.pt dict read back by its family's from_checkpoint gives the same motions."""
-    import importlib
-
     obj = generators.load_checkpoint_dict(gen.checkpoint)
-    again = importlib.import_module(generators.FAMILIES[gen.family]).from_checkpoint(obj, gen.checkpoint, "cpu",
-                                                                                      DEFAULT_SPEC)
+    again = generators.family_loader(gen.family)(obj, gen.checkpoint, "cpu", DEFAULT_SPEC)
     z = np.random.default_rng(2).uniform(-1, 1, (9, gen.latent_dim))
     np.testing.assert_array_equal(again.generate(z, 1.2)[1], gen.generate(z, 1.2)[1])
 
@@ -83,3 +80,46 @@ def test_refinement_is_a_property_of_the_loaded_generator(gen):
     torch.manual_seed(0)
     z = np.random.default_rng(3).uniform(-1, 1, (4, gen.latent_dim))
     np.testing.assert_array_equal(refined.generate(z, 1.0)[1], refined.generate(z, 1.0)[1])
+
+
+def test_options_are_constructor_arguments_and_immutable(gen):
+    """name, refine_steps and temperature are fixed at construction; replace() makes another
+    generator (sharing the networks) and leaves this one as it was."""
+    for option in generators.Generator.OPTIONS:
+        with pytest.raises(AttributeError):
+            setattr(gen, option, getattr(gen, option))
+    renamed = gen.replace(name="other", refine_steps=1)
+    assert (renamed.name, renamed.refine_steps) == ("other", 1) and (gen.name, gen.refine_steps) == (gen.name, 0)
+    with pytest.raises(TypeError, match="unknown options"):
+        gen.replace(latent_dim=3)
+    z = np.random.default_rng(4).uniform(-1, 1, (6, gen.latent_dim))
+    before = gen.generate(z, 1.1)[1]
+    if gen.temperature is None:  # no base distribution: a temperature is refused, here and by the loader
+        with pytest.raises(Exception, match="base distribution"):
+            gen.replace(temperature=0.9)
+        with pytest.raises(Exception, match="base distribution"):
+            generators.load_generator(gen.name, temperature=0.9)
+    else:
+        hot = gen.replace(temperature=2 * gen.temperature)
+        assert hot.temperature == 2 * gen.temperature and hot.name == gen.name
+        assert not np.allclose(hot.generate(z, 1.1)[1], before)
+        loaded = generators.load_generator(gen.name, temperature=2 * gen.temperature)
+        assert loaded.name == f"{gen.name}@T{2 * gen.temperature:g}"
+        np.testing.assert_array_equal(loaded.generate(z, 1.1)[1], hot.generate(z, 1.1)[1])
+    np.testing.assert_array_equal(gen.generate(z, 1.1)[1], before)  # the original is untouched
+
+
+def test_the_registry_loads_families_lazily_and_refuses_unknown_ones(monkeypatch):
+    from throwing.errors import UserError
+
+    assert all(":" in entry for entry in generators.FAMILIES.values())
+    monkeypatch.setattr(generators, "FAMILIES", dict(generators.FAMILIES))
+    with pytest.raises(UserError, match="unknown generator family 'nope'"):
+        generators.family_loader("nope")
+    with pytest.raises(ValueError, match="module:function"):
+        generators.register_family("mine", "no_colon")
+    generators.register_family("mine", "training.flow:from_checkpoint")
+    assert generators.family_loader("mine") is generators.family_loader("flow")
+    obj = generators.load_checkpoint_dict(generators.resolve_checkpoint("flow"))
+    with pytest.raises(UserError, match="allowed here: cwgan-gp"):
+        generators.from_dict(obj, "x", families=("cwgan-gp",))

@@ -424,3 +424,34 @@ def test_temperature_is_bounded_everywhere():
                                        "--temperature", "1e300"])
     with pytest.raises(UserError, match="temperature"):
         load_generator("flow", temperature=1e300)
+
+
+def test_demo_leaves_no_folder_on_a_refusal_a_dry_run_or_a_failed_step(tmp_path):
+    """A target out of range is refused before the folder is made; --dry-run makes nothing; a step
+    that fails (here: rendering without a usable GL) removes the folder the demo made."""
+    from conftest import bad_cli, run_cli
+
+    assert "outside the range" in bad_cli(["demo", "--out-dir", tmp_path / "a" / "b", "--target", 7])
+    r = run_cli("demo", "--out-dir", tmp_path / "dry", "--dry-run", check=0)
+    assert "throwing search" in r.stdout
+    r = run_cli("demo", "--out-dir", tmp_path / "new" / "demo", "--no-video", env={"MUJOCO_GL": "glfw", "DISPLAY": ""})
+    assert r.returncode == 2 and "step failed" in r.stderr and r.stderr.strip().count("\n") == 0, r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_an_unusable_display_or_gl_is_one_line_without_glfw_noise(tmp_path):
+    """`view` with a display that cannot be opened, and `render` under MUJOCO_GL=glfw without one:
+    exit 2, one line, no GLFW warnings, no MUJOCO_LOG.TXT left in the working folder."""
+    from conftest import random_motions, run_cli
+
+    import numpy as np
+
+    th, w = random_motions(2)
+    np.savez(tmp_path / "m.npz", theta_init=th, weights=w)
+    r = run_cli("view", "m.npz", env={"DISPLAY": ":97", "WAYLAND_DISPLAY": ""}, cwd=tmp_path)
+    assert r.returncode == 2 and "cannot be opened" in r.stderr and "throwing render" in r.stderr, r.stderr
+    assert r.stderr.strip().count("\n") == 0 and "GLFW" not in r.stderr.split("(")[0], r.stderr
+    r = run_cli("render", "m.npz", "--out", "r.png", env={"MUJOCO_GL": "glfw", "DISPLAY": ""}, cwd=tmp_path)
+    assert r.returncode == 2 and "off-screen rendering is not available" in r.stderr, r.stderr
+    assert r.stderr.strip().count("\n") == 0 and "GLFWError" not in r.stderr, r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.npz"]

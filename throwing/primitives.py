@@ -4,7 +4,7 @@ phi_j is a rest-to-rest S-curve from 0 to 1 on [0, T] with piecewise-constant je
 +k1 on [0, tau/2), -k1 on [tau/2, tau), -k2 on [tau, (tau+T)/2), +k2 on [(tau+T)/2, T],
 k1 = 8 / (tau^2 T), k2 = 8 / ((T - tau)^2 T), tau_j = (j + 1) / (J + 2) T.
 The first half is exactly the paper's equation; the paper's printed second half (+k1 /
--k1 again) does not return to rest (see docs/reproduction.md). Properties:
+-k1 again) does not return to rest (see docs/task.md, "Motion primitives"). Properties:
 phi(tau) = tau / T, phi'(tau) = 2 / T (the peak speed), phi(T) = 1, phi'(T) = phi''(T) = 0.
 """
 

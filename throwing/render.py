@@ -147,12 +147,16 @@ class Scene:
 
         self.spec = spec
         self.M = model.build(spec, situation=situation, model_dir=model.model_dir_for(spec))
+        import warnings
+
         import mujoco
 
         self.mujoco = mujoco
         self.data = mujoco.MjData(self.M.model)
         try:
-            self.renderer = mujoco.Renderer(self.M.model, height=height, width=width)
+            with warnings.catch_warnings():  # GLFW's own warnings (MUJOCO_GL=glfw): the error below says it
+                warnings.simplefilter("ignore")
+                self.renderer = mujoco.Renderer(self.M.model, height=height, width=width)
         except Exception as e:  # ImportError, RuntimeError, mujoco.FatalError from GL
             msg = str(e).strip().splitlines()[0] if str(e).strip() else e.__class__.__name__
             raise UserError(f"off-screen rendering is not available "

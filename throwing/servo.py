@@ -46,9 +46,10 @@ def inverse_model(spec: TaskSpec = DEFAULT_SPEC):
     """The controller's model: the servo arm alone (no ball), constraints off, Euler,
     discrete-time inverse (``invdiscrete``). Returns (MjModel, MjData)."""
     import mujoco
-    from dm_control import mjcf
 
-    arm = mjcf.from_xml_string(arm_xml(spec, "servo"))
+    from .model import import_mjcf
+
+    arm = import_mjcf().from_xml_string(arm_xml(spec, "servo"))
     arm.option.timestep = spec.mj_timestep
     arm.option.gravity = [0, 0, -spec.gravity]
     arm.option.integrator = "Euler"

@@ -65,7 +65,7 @@ class TaskSpec:
     """Mass of the ball [kg] (MuJoCo model)."""
     bowl_radius: float = 0.1
     """Radius of curvature of the bowl's inner surface [m] (MuJoCo model and renders): a
-    shallow dish; see docs/reproduction.md "MuJoCo backend" for why it is not a deep cup."""
+    shallow dish; see docs/simulators.md, "MuJoCo backend" for why it is not a deep cup."""
     # ---------------------------------------------- MuJoCo model (models/, throwing.model)
     mj_timestep: float = 0.0025
     """MuJoCo integration step [s]; dt must be a whole multiple of it."""
@@ -92,7 +92,7 @@ class TaskSpec:
 
     # ------------------------------------- servo robot (`--robot servo`, throwing.servo)
     # A physical stand-in for the paper's ToroboArm; each value's reason is in
-    # docs/reproduction.md "Servo robot". The `ideal` robot (throwing.model) ignores them.
+    # docs/robot.md, "Model and controller". The `ideal` robot (throwing.model) ignores them.
     servo_link_mass: tuple[float, float, float] = (2.5, 1.5, 0.6)
     """Mass of links 1-3 [kg]; link 1 and 2 carry the next joint's drive, link 3 the bowl."""
     servo_link_com: tuple[float, float, float] = (0.5, 0.5, 0.6)
@@ -206,7 +206,7 @@ TASK_FIELDS = ("link_lengths", "shoulder_height", "gravity", "duration", "n_prim
                "target_range", "weight_range")
 
 DEFAULT_SPEC = TaskSpec()
-"""The project's task specification; see docs/reproduction.md for how it was chosen."""
+"""The project's task specification; see docs/task.md for how it was chosen."""
 
 PAPER_WEIGHT_RANGE = (-2.0, 2.0)
 """The paper's weight range [-2, 2), selectable as a dataset recipe."""

@@ -25,6 +25,30 @@ def has_display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
+def display_problem() -> str | None:
+    """None when a viewer window can be opened here, else why not (one line). GLFW is asked first,
+    quietly: the viewer itself would print GLFW warnings, exit with status 1 and leave a
+    MUJOCO_LOG.TXT behind when a display is set but unusable."""
+    if not has_display():
+        return "no display to open the viewer on (DISPLAY / WAYLAND_DISPLAY unset)"
+    import warnings
+
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            import glfw
+
+            ok = glfw.init()
+    except Exception as e:  # noqa: BLE001 -- a missing or broken GLFW library comes in many types
+        return f"the viewer's window library GLFW is not usable ({e.__class__.__name__})"
+    if ok:
+        glfw.terminate()
+        return None
+    shown = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    why = str(caught[-1].message).strip() if caught else "GLFW could not be initialised"
+    return f"the display {shown!r} cannot be opened ({why})"[:300]
+
+
 def _no_viewer(motions, why):
     return UserError(f"{why}; to watch this throw without one, render it: "
                      f"'throwing render {motions} --out throw.mp4' (or .gif / .png)")
@@ -62,8 +86,9 @@ def view(motions, index=None, near=None, situation=None, backend="mujoco", loop=
     """Open the viewer on one motion of a MOTIONS file (see :func:`throwing.render.pick_motion`)."""
     from . import model, render
 
-    if not has_display():
-        raise _no_viewer(motions, "no display to open the viewer on (DISPLAY / WAYLAND_DISPLAY unset)")
+    problem = display_problem()
+    if problem:
+        raise _no_viewer(motions, problem)
     th, w, index, target = render.pick_motion(motions, index, near, spec)
     throw = render.throw_of(th, w, backend, spec, situation=situation)
     states = render.replay(throw)
@@ -91,8 +116,9 @@ def cmd_view(args):
     from .render import _situation_of
 
     situation = _situation_of(args)
-    if not has_display():  # before any simulation: the one-line answer comes at once
-        raise _no_viewer(args.motions, "no display to open the viewer on (DISPLAY / WAYLAND_DISPLAY unset)")
+    problem = display_problem()  # before any simulation: the one-line answer comes at once
+    if problem:
+        raise _no_viewer(args.motions, problem)
     s = view(args.motions, index=args.index, near=args.near, situation=situation, backend=args.backend,
              loop=args.loop, speed=args.speed)
     print(f"motion {s['index']} ({s['backend']}): {s['states']} states shown")

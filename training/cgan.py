@@ -27,9 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -38,7 +36,7 @@ from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 from . import runs
-from .generators import GENERATOR_FILE, STATE_FILE, Generator, pick_device
+from .generators import Generator, pick_device
 
 FAMILY = "cwgan-gp"
 CHECKPOINT_FORMAT = 1
@@ -186,7 +184,7 @@ CONFIGS = {
     "quick": TrainConfig(name="quick", epochs=60, batch_size=256, lr=2e-4, beta1=0.0, beta2=0.9,
                          gp_lambda=10.0, consistency_weight=20.0, validity_weight=20.0, validity_slack=0.03),
     # Quick with weak consistency / validity terms: keeps the rarer modes of the data (such as the
-    # throws that satisfy the paper's l2) at the cost of accuracy (docs/reproduction.md, cWGAN-GP).
+    # throws that satisfy the paper's l2) at the cost of accuracy (docs/generators.md, "Two shipped cWGAN-GPs: accurate and diverse").
     "diverse": TrainConfig(name="diverse", epochs=60, batch_size=256, lr=2e-4, beta1=0.0, beta2=0.9,
                            gp_lambda=10.0, consistency_weight=5.0, validity_weight=2.0, validity_slack=0.03,
                            consistency_slack=0.02, consistency_warmup=0.5),
@@ -199,7 +197,7 @@ CONFIGS = {
                                beta2=0.9, gp_lambda=10.0),
 }
 
-#: The ablation of issue 20 (docs/reproduction.md, "Ablation: the paper's losses alone"): every
+#: The ablation (docs/generators.md, "Ablation: the paper's losses alone"): every
 #: variant is ``quick-paper`` (the quick budget, the paper's losses only: no consistency and no
 #: validity term) with one choice the paper leaves open changed. ``abl-w2`` is trained on a
 #: dataset of the paper's weight range [-2, 2) (``throwing data --recipe paper``).
@@ -228,7 +226,7 @@ ABLATION = {
 }
 CONFIGS.update({name: dataclasses.replace(CONFIGS["quick-paper"], name=name, **changes)
                 for name, changes in ABLATION.items()})
-#: The ablation's best variant (lowest mean error at the quick budget; docs/reproduction.md).
+#: The ablation's best variant (lowest mean error at the quick budget; docs/generators.md, "Ablation: the paper's losses alone").
 ABLATION_BEST = "abl-combo"
 # Table II (the paper's optimiser, batch, epochs, losses) with the best variant's architecture:
 # what `make reproduce PAPER_CONFIG=paper-best` trains at paper scale.
@@ -461,7 +459,6 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
     from training.dataset import load_dataset
 
     torch = _torch()
-    run_dir = Path(run_dir)
     th, w, landing, dmeta = load_dataset(data_path, spec)
     x = fileio.flatten(th, w)
     n = len(x)
@@ -470,13 +467,10 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
     config.check()
     if config.pack < 1 or config.batch_size % config.pack:
         raise UserError(f"config {config.name}: batch size {config.batch_size} is not a multiple of pack {config.pack}")
-    state_path, cfg_path = run_dir / STATE_FILE, run_dir / "config.json"
     key = {"config": dataclasses.asdict(config), "spec_fingerprint": spec.fingerprint(),
            "dataset": {"size": n, "fingerprint": runs.data_fingerprint(x, landing)}}
-    runs.check_run_dir(run_dir, state_path, resume)
     dev = pick_device(device)
-    threads = runs.set_threads()
-    run_dir.mkdir(exist_ok=True)
+    run = runs.Run(run_dir, key, CSV_FIELDS, config).open(resume)
 
     lo, hi = runs.data_ranges(x)
     # The map of u = -1 / +1 to radians: the data's box (tanh output) or mean -/+ std (linear output).
@@ -494,30 +488,16 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
                              betas=(config.beta1, config.beta2))
     noise = torch.Generator(device=dev).manual_seed(config.seed + 1)
     sim = TorchSim(spec, device=dev)
-    rows, step, elapsed = [], 0, 0.0
-    if resume:
-        st = runs.load_state(state_path)
-        if not runs.same_run(st["key"], key, dataclasses.asdict(TrainConfig())):
-            raise UserError(f"--resume: {run_dir} was trained with another config, spec or dataset; "
-                            "rerun with those or choose another --out")
-        step, elapsed, rows = runs.restore(state_path, st, len(CSV_FIELDS), noise, G=G, D=D, opt_g=opt_g,
-                                           opt_d=opt_d)
-    else:
-        fileio.save_json(cfg_path, {"config": dataclasses.asdict(config), "architecture": arch,
-                                    "data": str(data_path), "dataset": key["dataset"],
-                                    "spec_fingerprint": spec.fingerprint(), "device": str(dev),
-                                    "threads": threads})
-        fileio.save_json(run_dir / "dataset_meta.json", dmeta)
+    run.begin(noise, {"G": G, "D": D, "opt_g": opt_g, "opt_d": opt_d},
+              {"architecture": arch, "data": str(data_path), "dataset": key["dataset"], "device": str(dev)}, dmeta)
 
     u_all = torch.as_tensor(2 * (x - norm_lo) / (norm_hi - norm_lo) - 1, dtype=torch.float32, device=dev)
     land_all = torch.as_tensor(landing, dtype=torch.float32, device=dev)
     with torch.no_grad():
         c_all = G.condition(land_all)  # the condition features e(p_g) of every throw (N, n_cond)
-    log = runs.TrainLog(run_dir, CSV_FIELDS, resume_step=step, logdir=logdir)
     heldout = runs.HeldOut(spec)
     z_heldout = torch.as_tensor(np.random.default_rng([config.seed, 2]).uniform(-1, 1, (len(heldout.targets),
                                 config.latent_dim)), dtype=torch.float32, device=dev)
-
     probe = torch.as_tensor(np.random.default_rng([config.seed, 3]).choice(n, min(n, 1024), replace=False),
                             device=dev)
 
@@ -533,9 +513,10 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
             xm = G(z_heldout, torch.as_tensor(targets, dtype=torch.float32, device=dev)).cpu().numpy()
         G.train()
         return xm[:, :spec.n_joints], xm[:, spec.n_joints:].reshape(len(xm), spec.n_joints, -1)
+
     nb = n // config.batch_size  # full batches per epoch (the remainder is dropped)
     total = config.total_steps(n)
-    stop_at = total if max_steps is None else min(total, step + max_steps)
+    bs = config.batch_size
     perm_cache = {}
 
     def batch(i):  # critic iteration i -> index tensor of its real batch
@@ -549,97 +530,57 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
         xm = G.denormalise(xu)
         return xm[:, :3], xm[:, 3:].reshape(-1, 3, spec.n_primitives)
 
-    def save(final=False):
-        nonlocal last_save
-        st = {"key": key, "G": G.state_dict(), "D": D.state_dict(), "opt_g": opt_g.state_dict(),
-              "opt_d": opt_d.state_dict(), "noise": noise.get_state(), "step": step, "elapsed": elapsed,
-              "rows": rows}
-        runs.atomic_torch_save(state_path, st)
-        _save_generator(run_dir / GENERATOR_FILE, G, arch, lo, hi, t_range, spec, config, step, total,
+    def step(k):
+        # ---- critic: n_critic updates, each on one real batch, fakes with its conditions
+        for j in range(config.n_critic):
+            idx = batch(k * config.n_critic + j)
+            real_u, c = u_all[idx], c_all[idx]
+            z = torch.rand(bs, config.latent_dim, generator=noise, device=dev) * 2 - 1
+            if config.pack > 1:  # one interpolation weight per packed group
+                eps = torch.rand(bs // config.pack, 1, generator=noise, device=dev).repeat_interleave(config.pack, 0)
+            else:
+                eps = torch.rand(bs, 1, generator=noise, device=dev)
+            with torch.no_grad():
+                fake_u = G.normalised(z, land_all[idx])
+            loss_d, wdist, gp = critic_loss(D, real_u, fake_u, c, eps, config.gp_lambda)
+            opt_d.zero_grad(set_to_none=True)
+            loss_d.backward()
+            opt_d.step()
+        # ---- generator: conditions of the last real batch
+        z = torch.rand(bs, config.latent_dim, generator=noise, device=dev) * 2 - 1
+        target = land_all[idx]
+        fake_u = G.normalised(z, target)
+        loss_g = generator_adversarial_loss(D, fake_u, c)
+        cons = val = torch.zeros((), device=dev)
+        if config.consistency_weight > 0 or config.validity_weight > 0:
+            out = sim(*split(fake_u))
+            # Only throws that hold the ball at t = 0 and release it later: elsewhere the
+            # landing's gradient leads to the degenerate "drop it at t = 0" solution.
+            ok = ((out["margin0"] >= 0) & out["released"]).to(target.dtype)
+            err = torch.relu((out["landing_x"] - target).abs() - config.consistency_slack * target)
+            if config.consistency_normalise:
+                (gl,) = torch.autograd.grad(out["landing_x"].sum(), fake_u, retain_graph=True)
+                err = err / gl.norm(dim=1).detach().clamp(min=0.1)
+            cons = (err * ok).sum() / ok.sum().clamp(min=1.0)
+            val = sim.validity_penalty(out, config.validity_slack).mean()
+        ramp = min(1.0, max(0.0, k - config.consistency_start * total) / max(1.0, config.consistency_warmup * total))
+        total_g = loss_g + ramp * config.consistency_weight * cons + config.validity_weight * val
+        opt_g.zero_grad(set_to_none=True)
+        total_g.backward()
+        return [float(v.detach()) for v in (loss_d, loss_g, wdist, gp, cons, val)], opt_g.step
+
+    def write_generator(path, k):
+        _save_generator(path, G, arch, lo, hi, t_range, spec, config, k, total,
                         norm=(norm_lo, norm_hi) if config.output != "tanh" else None)
-        runs.write_csv(run_dir / "losses.csv", rows, CSV_FIELDS)
-        last_save = time.perf_counter()
 
-    from throwing.progress import bar as progress_bar
-
-    bar = progress_bar(total=total, initial=step, desc=f"train {config.name}", unit="step", quiet=not progress,
-               smoothing=0.05, dynamic_ncols=True)
-    last_save = time.perf_counter()
-    t0 = time.perf_counter() - elapsed
-    bs = config.batch_size
-    stopped = None
-    try:
-        with runs.StopFlag() as stop:
-            while step < stop_at:
-                # ---- critic: n_critic updates, each on one real batch, fakes with its conditions
-                for j in range(config.n_critic):
-                    idx = batch(step * config.n_critic + j)
-                    real_u, c = u_all[idx], c_all[idx]
-                    z = torch.rand(bs, config.latent_dim, generator=noise, device=dev) * 2 - 1
-                    if config.pack > 1:  # one interpolation weight per packed group
-                        eps = torch.rand(bs // config.pack, 1, generator=noise, device=dev).repeat_interleave(
-                            config.pack, 0)
-                    else:
-                        eps = torch.rand(bs, 1, generator=noise, device=dev)
-                    with torch.no_grad():
-                        fake_u = G.normalised(z, land_all[idx])
-                    loss_d, wdist, gp = critic_loss(D, real_u, fake_u, c, eps, config.gp_lambda)
-                    opt_d.zero_grad(set_to_none=True)
-                    loss_d.backward()
-                    opt_d.step()
-                # ---- generator: conditions of the last real batch
-                z = torch.rand(bs, config.latent_dim, generator=noise, device=dev) * 2 - 1
-                target = land_all[idx]
-                fake_u = G.normalised(z, target)
-                loss_g = generator_adversarial_loss(D, fake_u, c)
-                cons = val = torch.zeros((), device=dev)
-                if config.consistency_weight > 0 or config.validity_weight > 0:
-                    out = sim(*split(fake_u))
-                    # Only throws that hold the ball at t = 0 and release it later: elsewhere the
-                    # landing's gradient leads to the degenerate "drop it at t = 0" solution.
-                    ok = ((out["margin0"] >= 0) & out["released"]).to(target.dtype)
-                    err = torch.relu((out["landing_x"] - target).abs() - config.consistency_slack * target)
-                    if config.consistency_normalise:
-                        (gl,) = torch.autograd.grad(out["landing_x"].sum(), fake_u, retain_graph=True)
-                        err = err / gl.norm(dim=1).detach().clamp(min=0.1)
-                    cons = (err * ok).sum() / ok.sum().clamp(min=1.0)
-                    val = sim.validity_penalty(out, config.validity_slack).mean()
-                ramp = min(1.0, max(0.0, step - config.consistency_start * total)
-                           / max(1.0, config.consistency_warmup * total))
-                total_g = loss_g + ramp * config.consistency_weight * cons + config.validity_weight * val
-                opt_g.zero_grad(set_to_none=True)
-                total_g.backward()
-                values = [float(v.detach()) for v in (loss_d, loss_g, wdist, gp, cons, val)]
-                if not runs.losses_ok(values, config.explode_threshold):
-                    stopped = runs.exploded(values, step, state_path, run_dir,
-                                            f"loss_d={values[0]:.3g}, loss_g={values[1]:.3g}")
-                    break
-                opt_g.step()
-                step += 1
-                elapsed = time.perf_counter() - t0
-                rows.append((step, round(step * config.n_critic / nb, 4), *[round(v, 6) for v in values],
-                             round(elapsed, 2)))
-                bar.update(1)
-                log.row(rows[-1])
-                if log.enabled and heldout.due(step, stop_at):
-                    log.heldout(step, {**heldout.measure(heldout_motions), **critic_gaps()})
-                if step % 20 == 0:
-                    bar.set_postfix(D=f"{values[0]:.3f}", G=f"{values[1]:.3f}", W=f"{values[2]:.3f}",
-                                    cons=f"{values[4] * 100:.1f}cm")
-                if stop.requested:
-                    break
-                if time.perf_counter() - last_save > config.checkpoint_every:
-                    save()
-            interrupted = stop.requested
-    except KeyboardInterrupt:
-        interrupted = True
-        stopped = stopped or runs.interrupted_hard(state_path)
-    finally:
-        bar.close()
-        log.close()
-    runs.finish(run_dir, state_path, rows, CSV_FIELDS, stopped, interrupted, step, total, save,
-                lambda: plot_losses(run_dir / "losses.png", rows, config))
-    return runs.summary(run_dir, FAMILY, config, step, total, elapsed, evaluate_after, spec, device)
+    loop = runs.Loop(
+        step=step, write_generator=write_generator, plot=lambda path, rows: plot_losses(path, rows, config),
+        epoch=lambda k: k * config.n_critic / nb,
+        postfix=lambda v, _: dict(D=f"{v[0]:.3f}", G=f"{v[1]:.3f}", W=f"{v[2]:.3f}", cons=f"{v[4] * 100:.1f}cm"),
+        heldout=(heldout, lambda: {**heldout.measure(heldout_motions), **critic_gaps()}),
+        shown=lambda v: f"loss_d={v[0]:.3g}, loss_g={v[1]:.3g}")
+    runs.train_loop(run, loop, total, max_steps, progress, logdir)
+    return runs.summary(run.dir, FAMILY, config, run.step, total, run.elapsed, evaluate_after, spec, device)
 
 
 def _save_generator(path, G, arch, lo, hi, target_range, spec, config, step, total, norm=None):
@@ -680,8 +621,8 @@ class CGANGenerator(Generator):
 
     family = FAMILY
 
-    def __init__(self, module, meta, path, device, spec: TaskSpec = DEFAULT_SPEC):
-        super().__init__(meta, path, device, spec)
+    def __init__(self, module, meta, path, device, spec: TaskSpec = DEFAULT_SPEC, **options):
+        super().__init__(meta, path, device, spec, **options)
         self.torch_module = module.eval()
 
     def motion_vectors(self, z, target):
@@ -700,8 +641,9 @@ def torch_dtype(gen):
     return next(gen.torch_module.parameters()).dtype
 
 
-def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC) -> CGANGenerator:
-    """A :class:`CGANGenerator` from a checked checkpoint dict (see training.generators.load_generator)."""
+def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC, **options) -> CGANGenerator:
+    """A :class:`CGANGenerator` from a checked checkpoint dict (the family's loader in
+    :data:`training.generators.FAMILIES`); `options`: :attr:`Generator.OPTIONS`."""
     if obj.get("format") != CHECKPOINT_FORMAT:
         raise UserError(f"checkpoint {path} has format {obj.get('format')}, this code reads {CHECKPOINT_FORMAT}")
     arch = obj.get("architecture", {})
@@ -716,4 +658,4 @@ def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC) -> C
                         f"({e.__class__.__name__})") from None
     meta = {k: v for k, v in obj.items() if k != "state_dict"}
     meta["latent_dim"] = int(arch["latent_dim"])
-    return CGANGenerator(G.to(device), meta, path, device, spec)
+    return CGANGenerator(G.to(device), meta, path, device, spec, **options)

@@ -15,7 +15,7 @@ import shutil
 from throwing import fileio
 from throwing.errors import UserError, number, positive_int, seed_arg
 
-from .generators import FAMILIES, STATE_FILE
+from .generators import FAMILIES, STATE_FILE, family_module
 
 #: Largest --epochs (far beyond any run; keeps the step count finite).
 MAX_EPOCHS = 1e6
@@ -28,8 +28,8 @@ DEFAULT_TRAIN_CONFIG = "flow-corrected"
 def family_configs() -> dict:
     """{config name: (family, module)} over every family."""
     out = {}
-    for family, modname in FAMILIES.items():
-        mod = importlib.import_module(modname)
+    for family in FAMILIES:
+        mod = importlib.import_module(family_module(family))
         for name in mod.CONFIGS:
             out[name] = (family, mod)
     return out
@@ -41,7 +41,7 @@ def cmd_train(args):
     if args.family is not None and args.family not in FAMILIES:
         raise UserError(f"unknown --family '{args.family}' (choose from {', '.join(FAMILIES)})")
     if args.config is None and args.family is not None:
-        name = importlib.import_module(FAMILIES[args.family]).DEFAULT_CONFIG
+        name = importlib.import_module(family_module(args.family)).DEFAULT_CONFIG
     if name not in configs:
         raise UserError(f"unknown config '{name}' (choose from {', '.join(configs)})")
     family, mod = configs[name]

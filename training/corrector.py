@@ -17,7 +17,7 @@ p_g ~ U[target range]) to minimise
 The last term is what keeps the base's coverage. A data throw already lands on its own target,
 so C must leave it where it is: C learns to correct *off* the data manifold, and every mode of
 the data, the rare ones included, stays where the base put it. A global accuracy term on the
-generator itself moves mass off the hard modes instead (docs/reproduction.md, "Recipes tried").
+generator itself moves mass off the hard modes instead (docs/generators.md, "Recipes tried").
 It is landing refinement amortised into one network call: no simulator at generation time, and
 the latent space (the base's) is searched by the same CMA-ES.
 
@@ -28,11 +28,8 @@ generator.pt holds the base's checkpoint too, so it loads on its own.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import math
-import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -41,9 +38,8 @@ from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 from . import runs
-from .generators import (FAMILIES, GENERATOR_FILE, STATE_FILE, Generator, OnBase, load_checkpoint_dict,
-                         pick_device,
-                         refine, resolve_checkpoint)
+from .generators import (Generator, OnBase, file_sha256, from_dict,
+                         load_checkpoint_dict, load_generator, pick_device, refine)
 
 FAMILY = "corrected"
 CHECKPOINT_FORMAT = 1
@@ -106,7 +102,7 @@ class CorrectorConfig:
 
 
 CONFIGS = {
-    # The shipped default's recipe: the shipped flow, corrected (docs/reproduction.md, "Corrector").
+    # The shipped flow-corrected: the shipped flow, corrected (docs/generators.md, "Corrector").
     "flow-corrected": CorrectorConfig(),
     # The paper's family with the same corrector: the cWGAN-GP that keeps the most modes.
     "diverse-corrected": CorrectorConfig(name="diverse-corrected", base="diverse", base_temperature=None,
@@ -159,32 +155,15 @@ class Correction:
         return self.mean + (s + self.delta(s, target)) * self.std
 
 
-def _base_module(family):
-    import importlib
-
-    # a surrogate's own base lives in a file beside it, which a corrector's checkpoint does not carry
-    bases = [f for f in FAMILIES if f not in (FAMILY, "surrogate")]
-    if family not in bases:
-        raise UserError(f"a corrector's base must be one of {', '.join(bases)}, got '{family}'")
-    return importlib.import_module(FAMILIES[family])
+#: The families a corrector may correct (a surrogate's own base lives in a file beside it, which a
+#: corrector's checkpoint does not carry).
+BASE_FAMILIES = ("cwgan-gp", "flow")
 
 
-def _load_base(base, device, spec, temperature):
-    """(base generator, its checkpoint dict, the checkpoint file's sha256)."""
-    path = resolve_checkpoint(base)
-    obj = load_checkpoint_dict(path)
-    if obj.get("spec_fingerprint") != spec.fingerprint():
-        raise UserError(f"base checkpoint {path} was trained for another task spec")
-    gen = _base_module(obj.get("family", "cwgan-gp")).from_checkpoint(obj, path, device, spec)
-    _set_temperature(gen, temperature)
-    return gen, obj, hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
-
-
-def _set_temperature(gen, temperature):
-    if temperature is not None:
-        if not hasattr(gen, "temperature"):
-            raise UserError(f"a temperature applies to a base with a base distribution (flow), not to {gen.family}")
-        gen.temperature = float(temperature)
+def load_base(base, device, spec, temperature):
+    """(base generator, its checkpoint dict, the checkpoint file's sha256), through the public loader."""
+    gen = load_generator(base, device, spec, temperature=temperature, families=BASE_FAMILIES)
+    return gen, load_checkpoint_dict(gen.checkpoint), file_sha256(gen.checkpoint)
 
 
 # ====================================================================== training
@@ -196,25 +175,19 @@ def train(data_path, run_dir, config: CorrectorConfig, resume=False, device="cpu
     """
     import torch
 
-    from throwing.progress import bar as progress_bar
     from throwing.torchsim import TorchSim
     from training.dataset import load_dataset
 
-
-    run_dir = Path(run_dir)
     th, w, landing, dmeta = load_dataset(data_path, spec)
     x = fileio.flatten(th, w)
     n = len(x)
     if n < config.batch_size:
         raise UserError(f"dataset {data_path} has {n} motions, fewer than the batch size {config.batch_size}")
     dev = pick_device(device)
-    base, base_obj, base_sha = _load_base(config.base, dev, spec, config.base_temperature)
-    state_path, cfg_path = run_dir / STATE_FILE, run_dir / "config.json"
+    base, base_obj, base_sha = load_base(config.base, dev, spec, config.base_temperature)
     key = {"config": dataclasses.asdict(config), "spec_fingerprint": spec.fingerprint(), "family": FAMILY,
            "base_sha256": base_sha, "dataset": {"size": n, "fingerprint": runs.data_fingerprint(x, landing)}}
-    runs.check_run_dir(run_dir, state_path, resume)
-    threads = runs.set_threads()
-    run_dir.mkdir(exist_ok=True)
+    run = runs.Run(run_dir, key, CSV_FIELDS, config).open(resume)
 
     mean, std = x.mean(0), np.maximum(x.std(0), 1e-6)
     lo, hi = runs.data_ranges(x)
@@ -226,107 +199,60 @@ def train(data_path, run_dir, config: CorrectorConfig, resume=False, device="cpu
     opt = torch.optim.Adam(params, lr=config.lr)
     noise = torch.Generator(device="cpu").manual_seed(config.seed + 1)
     sim = TorchSim(spec, device=dev)
-    rows, step, elapsed = [], 0, 0.0
-    if resume:
-        st = runs.load_state(state_path)
-        if not runs.same_run(st["key"], key, dataclasses.asdict(CorrectorConfig())):
-            raise UserError(f"--resume: {run_dir} was trained with another config, base, spec or dataset; "
-                            "rerun with those or choose another --out")
-        step, elapsed, rows = runs.restore(state_path, st, len(CSV_FIELDS), noise, net=model.net, opt=opt)
-    else:
-        fileio.save_json(cfg_path, {"config": dataclasses.asdict(config), "architecture": arch, "family": FAMILY,
-                                    "base": {"name": config.base, "family": base.family, "sha256": base_sha},
-                                    "data": str(data_path), "dataset": key["dataset"],
-                                    "spec_fingerprint": spec.fingerprint(), "device": str(dev),
-                                    "threads": threads})
-        fileio.save_json(run_dir / "dataset_meta.json", dmeta)
+    run.begin(noise, {"net": model.net, "opt": opt},
+              {"architecture": arch, "family": FAMILY,
+               "base": {"name": config.base, "family": base.family, "sha256": base_sha},
+               "data": str(data_path), "dataset": key["dataset"], "device": str(dev)}, dmeta)
 
     x_all = torch.as_tensor(x, dtype=torch.float32, device=dev)
     land_all = torch.as_tensor(landing, dtype=torch.float32, device=dev)
     total = config.total_steps(n)
-    stop_at = total if max_steps is None else min(total, step + max_steps)
     nj, B = spec.n_joints, config.batch_size
     tlo, thi = t_range
 
-    def lr_at(k):  # cosine from lr to lr_final over the run
-        return runs.cosine_lr(k, total, config.lr, config.lr_final)
+    def step(k):
+        # The base's samples (frozen) and a data batch, both from the run's own generator.
+        z = 2 * torch.rand(B, base.latent_dim, generator=noise, dtype=torch.float64) - 1
+        target = tlo + (thi - tlo) * torch.rand(B, generator=noise, dtype=torch.float64)
+        idx = torch.randint(0, n, (B,), generator=noise).to(dev)
+        xb = torch.as_tensor(base.motion_vectors(z.numpy(), target.numpy()), dtype=torch.float32, device=dev)
+        tb = target.to(device=dev, dtype=torch.float32)
+        s = (xb - model.mean) / model.std
+        d = model.delta(s, tb)
+        xc = model.mean + (s + d) * model.std
+        out = sim(xc[:, :nj], xc[:, nj:].reshape(B, nj, -1))
+        ok = ((out["margin0"] >= 0) & out["released"]).to(xc.dtype)
+        cons = ((out["landing_x"] - tb).abs() * ok).sum() / ok.sum().clamp(min=1.0)
+        val = sim.validity_penalty(out, config.validity_slack).mean()
+        anchor = (d * d).sum(1).mean()
+        sd = (x_all[idx] - model.mean) / model.std
+        dd = model.delta(sd, land_all[idx])
+        data = (dd * dd).sum(1).mean()
+        loss = (config.consistency_weight * cons + config.validity_weight * val
+                + config.anchor_weight * anchor + config.data_weight * data)
+        if config.refine_weight > 0:
+            s_ref = (torch.as_tensor(refine(xb.double().cpu().numpy(), target.numpy(), config.refine_steps, spec),
+                                     dtype=torch.float32, device=dev) - model.mean) / model.std
+            gap = ((s + d - s_ref) ** 2).sum(1)
+            finite = torch.isfinite(gap)
+            loss = loss + config.refine_weight * torch.where(finite, gap, 0).sum() / finite.sum().clamp(min=1)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
 
-    def save():
-        nonlocal last_save
-        st = {"key": key, "net": model.net.state_dict(), "opt": opt.state_dict(), "noise": noise.get_state(),
-              "step": step, "elapsed": elapsed, "rows": rows}
-        runs.atomic_torch_save(state_path, st)
-        save_generator(run_dir / GENERATOR_FILE, model, arch, base_obj, mean, std, lo, hi, t_range, spec, config,
-                       step, total)
-        runs.write_csv(run_dir / "losses.csv", rows, CSV_FIELDS)
-        last_save = time.perf_counter()
+        def apply():
+            torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
+            opt.step()
+        return [float(v.detach()) for v in (loss, cons, val, anchor, data)], apply
 
-    log = runs.TrainLog(run_dir, CSV_FIELDS, resume_step=step, logdir=logdir)
-    bar = progress_bar(total=total, initial=step, desc=f"train {config.name}", unit="step", quiet=not progress)
-    last_save = time.perf_counter()
-    t0 = time.perf_counter() - elapsed
-    stopped, interrupted = None, False
-    try:
-        with runs.StopFlag() as stop:
-            while step < stop_at:
-                lr = lr_at(step)
-                for g in opt.param_groups:
-                    g["lr"] = lr
-                # The base's samples (frozen) and a data batch, both from the run's own generator.
-                z = 2 * torch.rand(B, base.latent_dim, generator=noise, dtype=torch.float64) - 1
-                target = tlo + (thi - tlo) * torch.rand(B, generator=noise, dtype=torch.float64)
-                idx = torch.randint(0, n, (B,), generator=noise).to(dev)
-                xb = torch.as_tensor(base.motion_vectors(z.numpy(), target.numpy()), dtype=torch.float32,
-                                     device=dev)
-                tb = target.to(device=dev, dtype=torch.float32)
-                s = (xb - model.mean) / model.std
-                d = model.delta(s, tb)
-                xc = model.mean + (s + d) * model.std
-                out = sim(xc[:, :nj], xc[:, nj:].reshape(B, nj, -1))
-                ok = ((out["margin0"] >= 0) & out["released"]).to(xc.dtype)
-                cons = ((out["landing_x"] - tb).abs() * ok).sum() / ok.sum().clamp(min=1.0)
-                val = sim.validity_penalty(out, config.validity_slack).mean()
-                anchor = (d * d).sum(1).mean()
-                sd = (x_all[idx] - model.mean) / model.std
-                dd = model.delta(sd, land_all[idx])
-                data = (dd * dd).sum(1).mean()
-                loss = (config.consistency_weight * cons + config.validity_weight * val
-                        + config.anchor_weight * anchor + config.data_weight * data)
-                if config.refine_weight > 0:
-                    s_ref = (torch.as_tensor(refine(xb.double().cpu().numpy(), target.numpy(), config.refine_steps,
-                                                    spec), dtype=torch.float32, device=dev) - model.mean) / model.std
-                    gap = ((s + d - s_ref) ** 2).sum(1)
-                    finite = torch.isfinite(gap)
-                    loss = loss + config.refine_weight * torch.where(finite, gap, 0).sum() / finite.sum().clamp(min=1)
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                values = [float(v.detach()) for v in (loss, cons, val, anchor, data)]
-                if not runs.losses_ok(values, config.explode_threshold):
-                    stopped = runs.exploded(values, step, state_path, run_dir)
-                    break
-                torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
-                opt.step()
-                step += 1
-                elapsed = time.perf_counter() - t0
-                rows.append((step, round(step * B / n, 4), *[round(v, 6) for v in values], lr, round(elapsed, 2)))
-                bar.update(1)
-                log.row(rows[-1])
-                if step % 20 == 0:
-                    bar.set_postfix(cons=f"{values[1] * 100:.2f}cm", val=f"{values[2]:.3f}", data=f"{values[4]:.4f}")
-                if stop.requested:
-                    interrupted = True
-                    break
-                if time.perf_counter() - last_save > config.checkpoint_every:
-                    save()
-    except KeyboardInterrupt:
-        interrupted = True
-        stopped = stopped or runs.interrupted_hard(state_path)
-    finally:
-        bar.close()
-        log.close()
-    runs.finish(run_dir, state_path, rows, CSV_FIELDS, stopped, interrupted, step, total, save,
-                lambda: plot_losses(run_dir / "losses.png", rows, config))
-    return runs.summary(run_dir, FAMILY, config, step, total, elapsed, evaluate_after, spec, device)
+    def write_generator(path, k):
+        save_generator(path, model, arch, base_obj, mean, std, lo, hi, t_range, spec, config, k, total)
+
+    loop = runs.Loop(
+        step=step, write_generator=write_generator, plot=lambda path, rows: plot_losses(path, rows, config),
+        schedule=(opt,), epoch=lambda k: k * B / n,
+        postfix=lambda v, _: dict(cons=f"{v[1] * 100:.2f}cm", val=f"{v[2]:.3f}", data=f"{v[4]:.4f}"))
+    runs.train_loop(run, loop, total, max_steps, progress, logdir)
+    return runs.summary(run.dir, FAMILY, config, run.step, total, run.elapsed, evaluate_after, spec, device)
 
 
 def save_generator(path, model: Correction, arch, base_obj, mean, std, lo, hi, target_range, spec, config, step,
@@ -361,9 +287,10 @@ class CorrectedGenerator(OnBase):
 
     family = FAMILY
 
-    def __init__(self, base: Generator, model: Correction, meta, path, device, spec: TaskSpec = DEFAULT_SPEC):
-        super().__init__(meta, path, device, spec)
-        self.base, self.model = base, model
+    def __init__(self, base: Generator, model: Correction, meta, path, device, spec: TaskSpec = DEFAULT_SPEC,
+                 **options):
+        super().__init__(base, meta, path, device, spec, **options)
+        self.model = model
 
     def motion_vectors(self, z, target):
         import torch
@@ -380,8 +307,11 @@ class CorrectedGenerator(OnBase):
         return self.model.correct(self.base.torch_motions(z, target), target.to(torch.float32))
 
 
-def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC) -> CorrectedGenerator:
-    """A :class:`CorrectedGenerator` from a checked checkpoint dict (see training.generators.load_generator)."""
+def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC, *, temperature=None,
+                    **options) -> CorrectedGenerator:
+    """A :class:`CorrectedGenerator` from a checked checkpoint dict (the family's loader in
+    :data:`training.generators.FAMILIES`); `options`: :attr:`Generator.OPTIONS`; `temperature`
+    (None: the checkpoint's own) is its base's."""
     if obj.get("format") != CHECKPOINT_FORMAT:
         raise UserError(f"checkpoint {path} has format {obj.get('format')}, this code reads {CHECKPOINT_FORMAT}")
     base_obj, arch = obj.get("base"), obj.get("architecture")
@@ -389,7 +319,9 @@ def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC) -> C
         raise UserError(f"checkpoint {path}: its base generator is missing")
     if base_obj.get("spec_fingerprint") != spec.fingerprint():
         raise UserError(f"checkpoint {path}: its base generator was trained for another task spec")
-    base = _base_module(base_obj.get("family", "cwgan-gp")).from_checkpoint(base_obj, path, device, spec)
+    if base_obj.get("family", "cwgan-gp") not in BASE_FAMILIES:
+        raise UserError(f"checkpoint {path}: a corrector's base must be one of {', '.join(BASE_FAMILIES)}, "
+                        f"got '{base_obj.get('family')}'")
     if not isinstance(arch, dict) or arch.get("features") != spec.motion_dim:
         raise UserError(f"checkpoint {path}: features {arch.get('features') if isinstance(arch, dict) else None} "
                         f"!= the spec's motion_dim {spec.motion_dim}")
@@ -399,15 +331,17 @@ def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC) -> C
         mean, std = np.asarray(obj["mean"], dtype=np.float64), np.asarray(obj["std"], dtype=np.float64)
         if mean.shape != (spec.motion_dim,) or std.shape != (spec.motion_dim,) or not (std > 0).all():
             raise ValueError("normalisation")
-        temperature = obj.get("temperature")
-        if temperature is not None and not (math.isfinite(float(temperature)) and float(temperature) > 0):
+        stored_temperature = obj.get("temperature")
+        if stored_temperature is not None and not (math.isfinite(float(stored_temperature))
+                                                   and float(stored_temperature) > 0):
             raise ValueError("temperature")
     except Exception as e:  # noqa: BLE001
         raise UserError(f"checkpoint {path}: weights do not match its architecture {arch} "
                         f"({e.__class__.__name__})") from None
-    _set_temperature(base, temperature)
+    base = from_dict(base_obj, path, device, spec, families=BASE_FAMILIES,
+                     temperature=temperature if temperature is not None else stored_temperature)
     model = Correction(net.to(device).eval(), mean, std, obj["target_range"], device)
     meta = {k: v for k, v in obj.items() if k not in ("state_dict", "base")}
     meta["latent_dim"] = int(base.latent_dim)
     meta["base"] = {"family": base.family, "name": base_obj.get("config", {}).get("name")}
-    return CorrectedGenerator(base, model, meta, path, device, spec)
+    return CorrectedGenerator(base, model, meta, path, device, spec, **options)

@@ -32,7 +32,7 @@ import numpy as np
 
 from throwing.cells import WINDOW, cell_id, select_cells  # noqa: F401 (WINDOW: re-exported)
 from throwing import analytic, fileio
-from throwing.errors import UserError, positive_float, positive_int, refine_steps_arg, seed_arg, temperature_arg
+from throwing.errors import UserError, positive_int, refine_steps_arg, seed_arg, temperature_arg
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 #: Generated motions per cell (default of --n).

@@ -33,7 +33,7 @@ from throwing.analytic import sample_candidates
 from throwing.errors import Interrupted, UserError, integer, positive_int, seed_arg
 from throwing.spec import DEFAULT_SPEC, PAPER_WEIGHT_RANGE, TaskSpec
 
-#: Weight ranges by recipe name; "uniform" is the project's default (see docs/reproduction.md).
+#: Weight ranges by recipe name; "uniform" is the project's default (see docs/task.md, "Geometry, bowl normal and weight range").
 RECIPES = {"uniform": DEFAULT_SPEC.weight_range, "paper": PAPER_WEIGHT_RANGE}
 DEFAULT_SIZE = 60_000
 PAPER_SIZE = 282_500

@@ -13,7 +13,7 @@ import numpy as np
 
 from throwing import fileio
 from throwing.backends import add_backend_argument, check_batch
-from throwing.errors import UserError, finite_float, positive_float, positive_int, refine_steps_arg, seed_arg, temperature_arg
+from throwing.errors import UserError, finite_float, positive_int, refine_steps_arg, seed_arg, temperature_arg
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 from .generators import check_targets, checkpoint_files, load_generator, sample_inputs

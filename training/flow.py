@@ -29,9 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -40,7 +38,7 @@ from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 from . import runs
-from .generators import GENERATOR_FILE, STATE_FILE, Generator, pick_device
+from .generators import Generator, pick_device
 
 FAMILY = "flow"
 CHECKPOINT_FORMAT = 1
@@ -128,10 +126,10 @@ class FlowConfig:
 _COMMON = dict(transforms=6, hidden=256, depth=2, batch_size=512, epochs=11.0, sample_start=0.4, sample_warmup=0.1,
                validity_weight=5.0, validity_slack=0.01, dataset_size_hint=282_500)
 CONFIGS = {
-    # The shipped default: maximum likelihood, then consistency and validity around the data throws
-    # (anchor_noise), generated at temperature 0.7 (docs/reproduction.md, "One default").
+    # The shipped `flow` (the base of the default flow-surrogate): maximum likelihood, then consistency and validity around the data throws
+    # (anchor_noise), generated at temperature 0.7 (docs/generators.md, "A conditional normalizing flow").
     "flow": FlowConfig(name="flow", anchor_noise=0.3, consistency_weight=20.0, temperature=0.7, **_COMMON),
-    # The recipes measured beside it (docs/reproduction.md, "Recipes tried"):
+    # The recipes measured beside it (docs/generators.md, "Recipes tried"):
     # sample terms on e ~ N(0, I) (what the generator samples): they move mass off the hard modes;
     "flow-global": FlowConfig(name="flow-global", consistency_weight=20.0, **_COMMON),
     # the same, the landing error divided by its gradient's norm (a distance in motion space);
@@ -141,8 +139,7 @@ CONFIGS = {
     "flow-anchored-strong": FlowConfig(name="flow-anchored-strong", anchor_noise=0.5, consistency_weight=40.0,
                                        **_COMMON),
     # the shipped recipe with 3.6x the budget (40 epochs): does a longer likelihood phase thin the
-    # flow around the data without losing the rare modes? (started at the end of the session that
-    # shipped `flow`; see docs/reproduction.md, "Recipes tried")
+    # flow around the data without losing the rare modes? (docs/generators.md, "Recipes tried")
     "flow-long": FlowConfig(name="flow-long", anchor_noise=0.3, consistency_weight=20.0, temperature=0.7,
                             **dict(_COMMON, epochs=40.0)),
     # maximum likelihood only (the family's own baseline), same budget.
@@ -209,24 +206,18 @@ def train(data_path, run_dir, config: FlowConfig, resume=False, device="cpu", sp
     """
     import torch
 
-    from throwing.progress import bar as progress_bar
     from throwing.torchsim import TorchSim
     from training.dataset import load_dataset
 
-
-    run_dir = Path(run_dir)
     th, w, landing, dmeta = load_dataset(data_path, spec)
     x = fileio.flatten(th, w)
     n = len(x)
     if n < config.batch_size:
         raise UserError(f"dataset {data_path} has {n} motions, fewer than the batch size {config.batch_size}")
-    state_path, cfg_path = run_dir / STATE_FILE, run_dir / "config.json"
     key = {"config": dataclasses.asdict(config), "spec_fingerprint": spec.fingerprint(), "family": FAMILY,
            "dataset": {"size": n, "fingerprint": runs.data_fingerprint(x, landing)}}
-    runs.check_run_dir(run_dir, state_path, resume)
     dev = pick_device(device)
-    threads = runs.set_threads()
-    run_dir.mkdir(exist_ok=True)
+    run = runs.Run(run_dir, key, CSV_FIELDS, config).open(resume)
 
     mean, std = x.mean(0), np.maximum(x.std(0), 1e-6)
     lo, hi = runs.data_ranges(x)
@@ -238,25 +229,14 @@ def train(data_path, run_dir, config: FlowConfig, resume=False, device="cpu", sp
     opt = torch.optim.Adam(params, lr=config.lr)
     noise = torch.Generator(device=dev).manual_seed(config.seed + 1)
     sim = TorchSim(spec, device=dev)
-    rows, step, elapsed = [], 0, 0.0
-    if resume:
-        st = runs.load_state(state_path)
-        if not runs.same_run(st["key"], key, dataclasses.asdict(FlowConfig())):
-            raise UserError(f"--resume: {run_dir} was trained with another config, spec or dataset; "
-                            "rerun with those or choose another --out")
-        step, elapsed, rows = runs.restore(state_path, st, len(CSV_FIELDS), noise, flow=model.flow, opt=opt)
-    else:
-        fileio.save_json(cfg_path, {"config": dataclasses.asdict(config), "architecture": arch, "family": FAMILY,
-                                    "data": str(data_path), "dataset": key["dataset"],
-                                    "spec_fingerprint": spec.fingerprint(), "device": str(dev),
-                                    "threads": threads})
-        fileio.save_json(run_dir / "dataset_meta.json", dmeta)
+    run.begin(noise, {"flow": model.flow, "opt": opt},
+              {"architecture": arch, "family": FAMILY, "data": str(data_path), "dataset": key["dataset"],
+               "device": str(dev)}, dmeta)
 
     s_all = torch.as_tensor((x - mean) / std, dtype=torch.float32, device=dev)
     land_all = torch.as_tensor(landing, dtype=torch.float32, device=dev)
     nb = n // config.batch_size
     total = config.total_steps(n)
-    stop_at = total if max_steps is None else min(total, step + max_steps)
     perm_cache = {}
     nj = spec.n_joints
     tlo, thi = t_range
@@ -268,21 +248,7 @@ def train(data_path, run_dir, config: FlowConfig, resume=False, device="cpu", sp
             perm_cache[e] = torch.as_tensor(np.random.default_rng([config.seed, e]).permutation(n), device=dev)
         return perm_cache[e][b * config.batch_size:(b + 1) * config.batch_size]
 
-    def lr_at(k):  # cosine from lr to lr_final over the run
-        return runs.cosine_lr(k, total, config.lr, config.lr_final)
-
-    def save():
-        nonlocal last_save
-        st = {"key": key, "flow": model.flow.state_dict(), "opt": opt.state_dict(), "noise": noise.get_state(),
-              "step": step, "elapsed": elapsed, "rows": rows}
-        runs.atomic_torch_save(state_path, st)
-        save_generator(run_dir / GENERATOR_FILE, model.flow, arch, mean, std, lo, hi, t_range, spec, config,
-                       step, total)
-        runs.write_csv(run_dir / "losses.csv", rows, CSV_FIELDS)
-        last_save = time.perf_counter()
-
     use_samples = config.consistency_weight > 0 or config.validity_weight > 0
-    log = runs.TrainLog(run_dir, CSV_FIELDS, resume_step=step, logdir=logdir)
     heldout = runs.HeldOut(spec)
     e_heldout = torch.as_tensor(np.random.default_rng([config.seed, 2]).standard_normal(
         (len(heldout.targets), spec.motion_dim)), dtype=torch.float32, device=dev)
@@ -293,75 +259,52 @@ def train(data_path, run_dir, config: FlowConfig, resume=False, device="cpu", sp
             xm = model.to_motion(model.sample_standardised(e_heldout, t)).cpu().numpy()
         return xm[:, :nj], xm[:, nj:].reshape(len(xm), nj, -1)
 
-    bar = progress_bar(total=total, initial=step, desc=f"train {config.name}", unit="step", quiet=not progress,
-               smoothing=0.05, dynamic_ncols=True)
-    last_save = time.perf_counter()
-    t0 = time.perf_counter() - elapsed
-    stopped, interrupted = None, False
-    try:
-        with runs.StopFlag() as stop:
-            while step < stop_at:
-                lr = lr_at(step)
-                for g in opt.param_groups:
-                    g["lr"] = lr
-                idx = batch(step)
-                # zuko's log_prob, step by step, to keep the base points of the data throws.
-                dist = model.flow(model.condition(land_all[idx]))
-                e_data, ladj = dist.transform.call_and_ladj(s_all[idx])
-                nll = -(dist.base.log_prob(e_data) + ladj).mean()
-                cons = val = torch.zeros((), device=dev)
-                ramp = min(1.0, max(0.0, step - config.sample_start * total) / max(1.0, config.sample_warmup * total))
-                if use_samples and ramp > 0:
-                    m = min(config.sample_batch, len(idx))
-                    if config.anchor_noise > 0:
-                        target = land_all[idx[:m]]
-                        e = e_data[:m].detach() + config.anchor_noise * torch.randn(
-                            m, spec.motion_dim, generator=noise, device=dev)
-                    else:
-                        target = tlo + (thi - tlo) * torch.rand(m, generator=noise, device=dev)
-                        e = torch.randn(m, spec.motion_dim, generator=noise, device=dev)
-                    sm = model.sample_standardised(e, target)
-                    xm = model.to_motion(sm)
-                    out = sim(xm[:, :nj], xm[:, nj:].reshape(m, nj, -1))
-                    ok = ((out["margin0"] >= 0) & out["released"]).to(xm.dtype)
-                    err = torch.relu((out["landing_x"] - target).abs() - config.consistency_slack * target)
-                    if config.consistency_normalise:
-                        (gl,) = torch.autograd.grad(out["landing_x"].sum(), sm, retain_graph=True)
-                        err = err / gl.norm(dim=1).detach().clamp(min=1e-3)
-                    cons = (err * ok).sum() / ok.sum().clamp(min=1.0)
-                    val = sim.validity_penalty(out, config.validity_slack).mean()
-                loss = nll + ramp * (config.consistency_weight * cons + config.validity_weight * val)
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                values = [float(v.detach()) for v in (loss, nll, cons, val)]
-                if not runs.losses_ok(values, config.explode_threshold):
-                    stopped = runs.exploded(values, step, state_path, run_dir, f"nll={values[1]:.3g}")
-                    break
-                torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
-                opt.step()
-                step += 1
-                elapsed = time.perf_counter() - t0
-                rows.append((step, round(step / nb, 4), *[round(v, 6) for v in values], lr, round(elapsed, 2)))
-                bar.update(1)
-                log.row(rows[-1])
-                if log.enabled and heldout.due(step, stop_at):
-                    log.heldout(step, heldout.measure(heldout_motions))
-                if step % 20 == 0:
-                    bar.set_postfix(nll=f"{values[1]:.2f}", cons=f"{values[2] * 100:.2f}cm", val=f"{values[3]:.3f}")
-                if stop.requested:
-                    interrupted = True
-                    break
-                if time.perf_counter() - last_save > config.checkpoint_every:
-                    save()
-    except KeyboardInterrupt:
-        interrupted = True
-        stopped = stopped or runs.interrupted_hard(state_path)
-    finally:
-        bar.close()
-        log.close()
-    runs.finish(run_dir, state_path, rows, CSV_FIELDS, stopped, interrupted, step, total, save,
-                lambda: plot_losses(run_dir / "losses.png", rows, config))
-    return runs.summary(run_dir, FAMILY, config, step, total, elapsed, evaluate_after, spec, device)
+    def step(k):
+        idx = batch(k)
+        # zuko's log_prob, step by step, to keep the base points of the data throws.
+        dist = model.flow(model.condition(land_all[idx]))
+        e_data, ladj = dist.transform.call_and_ladj(s_all[idx])
+        nll = -(dist.base.log_prob(e_data) + ladj).mean()
+        cons = val = torch.zeros((), device=dev)
+        ramp = min(1.0, max(0.0, k - config.sample_start * total) / max(1.0, config.sample_warmup * total))
+        if use_samples and ramp > 0:
+            m = min(config.sample_batch, len(idx))
+            if config.anchor_noise > 0:
+                target = land_all[idx[:m]]
+                e = e_data[:m].detach() + config.anchor_noise * torch.randn(m, spec.motion_dim, generator=noise,
+                                                                            device=dev)
+            else:
+                target = tlo + (thi - tlo) * torch.rand(m, generator=noise, device=dev)
+                e = torch.randn(m, spec.motion_dim, generator=noise, device=dev)
+            sm = model.sample_standardised(e, target)
+            xm = model.to_motion(sm)
+            out = sim(xm[:, :nj], xm[:, nj:].reshape(m, nj, -1))
+            ok = ((out["margin0"] >= 0) & out["released"]).to(xm.dtype)
+            err = torch.relu((out["landing_x"] - target).abs() - config.consistency_slack * target)
+            if config.consistency_normalise:
+                (gl,) = torch.autograd.grad(out["landing_x"].sum(), sm, retain_graph=True)
+                err = err / gl.norm(dim=1).detach().clamp(min=1e-3)
+            cons = (err * ok).sum() / ok.sum().clamp(min=1.0)
+            val = sim.validity_penalty(out, config.validity_slack).mean()
+        loss = nll + ramp * (config.consistency_weight * cons + config.validity_weight * val)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+
+        def apply():
+            torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
+            opt.step()
+        return [float(v.detach()) for v in (loss, nll, cons, val)], apply
+
+    def write_generator(path, k):
+        save_generator(path, model.flow, arch, mean, std, lo, hi, t_range, spec, config, k, total)
+
+    loop = runs.Loop(
+        step=step, write_generator=write_generator, plot=lambda path, rows: plot_losses(path, rows, config),
+        schedule=(opt,), epoch=lambda k: k / nb,
+        postfix=lambda v, _: dict(nll=f"{v[1]:.2f}", cons=f"{v[2] * 100:.2f}cm", val=f"{v[3]:.3f}"),
+        heldout=(heldout, lambda: heldout.measure(heldout_motions)), shown=lambda v: f"nll={v[1]:.3g}")
+    runs.train_loop(run, loop, total, max_steps, progress, logdir)
+    return runs.summary(run.dir, FAMILY, config, run.step, total, run.elapsed, evaluate_after, spec, device)
 
 
 def save_generator(path, flow, arch, mean, std, lo, hi, target_range, spec, config, step, total):
@@ -397,13 +340,16 @@ class FlowGenerator(Generator):
     """A trained flow behind :class:`training.generators.Generator` (latent_dim = 33)."""
 
     family = FAMILY
+    HAS_TEMPERATURE = True
 
-    def __init__(self, model: FlowModule, meta, path, device, spec: TaskSpec = DEFAULT_SPEC):
+    def __init__(self, model: FlowModule, meta, path, device, spec: TaskSpec = DEFAULT_SPEC, *,
+                 temperature: float | None = None, **options):
+        """temperature: the scale of the base sample (None: the checkpoint's own, else 1)."""
         from .flow_sampler import fast_inverse_for
 
-        super().__init__(meta, path, device, spec)
+        super().__init__(meta, path, device, spec, temperature=float(meta.get("temperature", 1.0))
+                         if temperature is None else temperature, **options)
         self.model = model
-        self.temperature = float(meta.get("temperature", 1.0))
         # Generation needs no gradient: the fast inverse (training/flow_sampler.py), zuko's otherwise.
         self.fast_inverse = fast_inverse_for(model.flow)
 
@@ -427,8 +373,9 @@ class FlowGenerator(Generator):
         return self.model.to_motion(self.model.sample_standardised(e, target.to(torch.float32)))
 
 
-def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC) -> FlowGenerator:
-    """A :class:`FlowGenerator` from a checked checkpoint dict (see training.generators.load_generator)."""
+def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC, **options) -> FlowGenerator:
+    """A :class:`FlowGenerator` from a checked checkpoint dict (the family's loader in
+    :data:`training.generators.FAMILIES`); `options`: :attr:`Generator.OPTIONS`."""
     if obj.get("format") != CHECKPOINT_FORMAT:
         raise UserError(f"checkpoint {path} has format {obj.get('format')}, this code reads {CHECKPOINT_FORMAT}")
     arch = obj.get("architecture")
@@ -452,7 +399,7 @@ def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC) -> F
     model = FlowModule(flow.to(device).eval(), mean, std, obj["target_range"], device)
     meta = {k: v for k, v in obj.items() if k != "state_dict"}
     meta["latent_dim"] = int(spec.motion_dim)
-    gen = FlowGenerator(model, meta, path, device, spec)
+    gen = FlowGenerator(model, meta, path, device, spec, **options)
     # The first pass through a loaded flow costs ~0.4 s of one-off set-up in torch and zuko; it is
     # part of loading, so that a search's timing measures the search (each later call of 64 ~30 ms).
     gen.motion_vectors(np.zeros((2, gen.latent_dim)), np.full(2, gen.target_range[0]))

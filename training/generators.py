@@ -33,7 +33,7 @@ CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
 #: Shipped generators by name (any --checkpoint also takes these names), best first.
 SHIPPED = {name: CHECKPOINT_DIR / name
            for name in ("flow-surrogate", "flow-corrected", "flow", "default", "diverse", "paper")}
-#: The generator every --checkpoint defaults to (chosen by the coverage battery; docs/reproduction.md).
+#: The generator every --checkpoint defaults to (chosen by the coverage battery; docs/generators.md, "One default").
 DEFAULT_NAME = "flow-surrogate"
 GENERATOR_FILE = "generator.pt"  # weights + normalisation + architecture (shipped)
 STATE_FILE = "state.pt"  # full training state for --resume (not shipped)
@@ -42,11 +42,39 @@ REFINE_MAX_STEP = 0.1
 #: Simulated motions one landing-refinement step costs per motion, as the suite counts evaluations:
 #: one forward simulation for the landing plus one reverse-mode gradient pass for its Jacobian
 #: (d landing / d x, 1 x 33), which costs about one more simulation (the cheap-gradient principle;
-#: docs/reproduction.md, "Suite"). A black-box simulator would need 33 more (finite differences).
+#: docs/search.md, "Suite"). A black-box simulator would need 33 more (finite differences).
 REFINE_STEP_EVALUATIONS = 2
-#: Families by the ``family`` field of a checkpoint -> module with ``from_checkpoint(obj, path, device)``.
-FAMILIES = {"cwgan-gp": "training.cgan", "flow": "training.flow", "corrected": "training.corrector",
-            "surrogate": "training.surrogate"}
+#: The registry of families: the ``family`` field of a checkpoint -> its loader, ``"module:function"``,
+#: imported on first use (Gymnasium's entry points). A loader is called as
+#: ``loader(obj, path, device, spec, name=..., refine_steps=..., temperature=...)`` with a checked
+#: checkpoint dict (:func:`load_checkpoint_dict`) and returns a generator (:class:`GeneratorLike`).
+#: Add a family with :func:`register_family`.
+FAMILIES = {"cwgan-gp": "training.cgan:from_checkpoint", "flow": "training.flow:from_checkpoint",
+            "corrected": "training.corrector:from_checkpoint", "surrogate": "training.surrogate:from_checkpoint"}
+
+
+def register_family(family: str, entry_point: str):
+    """Register a generator family: checkpoints whose ``family`` field is `family` load through
+    `entry_point` (``"module:function"``, see :data:`FAMILIES`)."""
+    module, sep, attr = entry_point.partition(":")
+    if not (family and module and sep and attr):
+        raise ValueError(f"entry point must look like 'module:function', got {entry_point!r}")
+    FAMILIES[family] = entry_point
+
+
+def family_module(family: str) -> str:
+    """The module of a registered family (it also defines the family's ``CONFIGS`` and ``train``)."""
+    return FAMILIES[family].partition(":")[0]
+
+
+def family_loader(family: str):
+    """The loader function of a registered family (imported now); UserError for an unknown family."""
+    import importlib
+
+    if family not in FAMILIES:
+        raise UserError(f"unknown generator family '{family}' (known: {', '.join(FAMILIES)})")
+    module, _, attr = FAMILIES[family].partition(":")
+    return getattr(importlib.import_module(module), attr)
 
 
 def shipped_names(existing_only=True) -> list[str]:
@@ -59,38 +87,90 @@ class GeneratorLike(Protocol):
     """What every user of a generator relies on (the search, the coverage battery, the suite, the
     environments, the service): any object with these members is a generator, trained or not
     (e.g. :class:`search.standin.StandInGenerator`). ``tests/test_generators.py`` holds every
-    shipped family to it."""
+    registered family to it. ``temperature`` is None for families without a base distribution."""
 
     name: str
     family: str
     latent_dim: int
     target_range: tuple
     refine_steps: int
+    temperature: float | None
 
     def generate(self, z, target) -> tuple:
         """z (N, d) in [-1, 1], target (N,) or scalar [m] -> theta_init (N, 3), weights (N, 3, J)."""
 
 
 class Generator:
-    """Base of the trained families: metadata, batching, refinement.
+    """Base of the trained families: metadata, batching, refinement. Immutable: every option is a
+    constructor argument, and :meth:`replace` makes a generator with other options that shares
+    this one's networks.
 
     Subclasses implement :meth:`motion_vectors` (z (N, d), target (N,) -> x (N, 33) numpy).
-    Attributes: family, name, latent_dim, target_range, spec_fingerprint, checkpoint (Path),
-    meta (the checkpoint dict without weights), refine_steps, device.
+
+    Arguments:
+        meta: the checkpoint dict without weights (``latent_dim``, ``target_range``, ``spec_fingerprint``).
+        path: the checkpoint file it came from.
+        device: the torch device its networks run on.
+        spec: the task it was trained for.
+        name: how results name it (default: the checkpoint's ``name`` field, else its path).
+        refine_steps: landing-refinement steps after each generation (beyond the paper; 0: none).
+        temperature: the scale of the base sample, for families that have one (else None).
     """
 
     family = "?"
+    #: The options :meth:`replace` may change.
+    OPTIONS = ("name", "refine_steps", "temperature")
+    #: Whether the family has a base distribution whose scale ``temperature`` sets (the flow).
+    HAS_TEMPERATURE = False
 
-    def __init__(self, meta: dict, path, device="cpu", spec: TaskSpec = DEFAULT_SPEC):
+    def __init__(self, meta: dict, path, device="cpu", spec: TaskSpec = DEFAULT_SPEC, *, name: str | None = None,
+                 refine_steps: int = 0, temperature: float | None = None):
+        from throwing.errors import MAX_REFINE_STEPS, check_integer
+
         self.meta = meta
         self.checkpoint = Path(path)
-        self.name = meta.get("name") or str(self.checkpoint)
         self.device = device
         self.spec = spec
         self.latent_dim = int(meta["latent_dim"])
         self.target_range = tuple(float(v) for v in meta["target_range"])
         self.spec_fingerprint = meta["spec_fingerprint"]
-        self.refine_steps = 0
+        self._name = name or meta.get("name") or str(self.checkpoint)
+        self._refine_steps = check_integer(refine_steps, "refine_steps", 0, MAX_REFINE_STEPS)
+        self._temperature = None
+        self._with_temperature(temperature)
+
+    name = property(lambda self: self._name, doc="How results name this generator.")
+    refine_steps = property(lambda self: self._refine_steps, doc="Landing-refinement steps after generation.")
+    temperature = property(lambda self: self._temperature,
+                           doc="The scale of the base sample (families with a base distribution), else None.")
+
+    def replace(self, **options) -> "Generator":
+        """A generator like this one with other :data:`OPTIONS` (sharing its networks), like
+        :func:`dataclasses.replace`; a temperature where this family has none is a UserError."""
+        import copy
+
+        unknown = set(options) - set(self.OPTIONS)
+        if unknown:
+            raise TypeError(f"replace() got unknown options {sorted(unknown)} (options: {', '.join(self.OPTIONS)})")
+        new = copy.copy(self)
+        if "name" in options:
+            new._name = str(options["name"])
+        if "refine_steps" in options:
+            from throwing.errors import MAX_REFINE_STEPS, check_integer
+
+            new._refine_steps = check_integer(options["refine_steps"], "refine_steps", 0, MAX_REFINE_STEPS)
+        if "temperature" in options:
+            new._with_temperature(options["temperature"])
+        return new
+
+    def _with_temperature(self, temperature):
+        """Set the temperature of a fresh copy (:meth:`replace`); families with a base distribution
+        accept a number, the others only None."""
+        if self.HAS_TEMPERATURE:
+            self._temperature = check_temperature(temperature)
+        elif temperature is not None:
+            raise UserError(f"a temperature applies to generators with a base distribution (flow), "
+                            f"not to {self.family}")
 
     def motion_vectors(self, z, target):
         raise NotImplementedError
@@ -137,19 +217,24 @@ class Generator:
 
 class OnBase(Generator):
     """A generator that transforms the throws of a frozen base generator, ``self.base`` (the
-    corrector and surrogate families): its ``temperature`` is the base's, and exists exactly when
-    the base has one (load_generator checks it with hasattr)."""
+    corrector and surrogate families): its temperature is the base's."""
 
-    def __getattr__(self, name):
-        if name == "temperature":
-            return getattr(self.__dict__["base"], "temperature")
-        raise AttributeError(name)
+    def __init__(self, base: Generator, meta: dict, path, device="cpu", spec: TaskSpec = DEFAULT_SPEC, **options):
+        self.base = base  # before the options: its temperature is this generator's
+        super().__init__(meta, path, device, spec, **{k: v for k, v in options.items() if k != "temperature"})
 
-    def __setattr__(self, name, value):
-        if name == "temperature":
-            setattr(self.base, "temperature", value)
-        else:
-            super().__setattr__(name, value)
+    temperature = property(lambda self: self.base.temperature, doc="The base's temperature.")
+
+    def _with_temperature(self, temperature):
+        if temperature is not None:
+            self.base = self.base.replace(temperature=temperature)
+
+
+def check_temperature(value) -> float:
+    """A temperature: a number in (0, MAX_TEMPERATURE] (UserError naming ``temperature`` otherwise)."""
+    from throwing.errors import MAX_TEMPERATURE, check_number
+
+    return float(check_number(value, "temperature", 0, MAX_TEMPERATURE, lo_open=True))
 
 
 def refine(x, target, steps, spec: TaskSpec = DEFAULT_SPEC):
@@ -219,9 +304,12 @@ def resolve_checkpoint(checkpoint) -> Path:
 
 
 def pick_device(name):
-    """torch.device for --device (cpu or cuda); a one-line UserError if unavailable."""
+    """torch.device for --device (cpu or cuda; a torch.device is taken as it is); a one-line
+    UserError if unavailable."""
     import torch
 
+    if isinstance(name, torch.device):
+        return name
     if name not in ("cpu", "cuda"):
         raise UserError(f"unknown device '{name}' (choose cpu or cuda)")
     if name == "cuda" and not torch.cuda.is_available():
@@ -281,45 +369,60 @@ def check_checkpoint_fields(obj: dict, path, depth: int = 0):
     walk(obj, "")
 
 
+def from_dict(obj: dict, path, device="cpu", spec: TaskSpec = DEFAULT_SPEC, *, families=None,
+              name: str | None = None, refine_steps: int = 0, temperature: float | None = None) -> Generator:
+    """A generator from a checkpoint dict already read and checked (:func:`load_checkpoint_dict`;
+    a base stored inside another checkpoint), through its family's registered loader.
+
+    families: the families allowed here (default: every registered one); temperature: for families
+    with a base distribution, the scale of its sample instead of the checkpoint's own (None keeps it).
+    UserError (one line) on an unknown or unallowed family or another spec.
+    """
+    family = obj.get("family", "cwgan-gp")
+    allowed = list(FAMILIES) if families is None else list(families)
+    if family not in FAMILIES:
+        raise UserError(f"checkpoint {path} has unknown family '{family}' (known: {', '.join(FAMILIES)})")
+    if family not in allowed:
+        raise UserError(f"checkpoint {path} has family '{family}' (allowed here: {', '.join(allowed)})")
+    if obj.get("spec_fingerprint") != spec.fingerprint():
+        raise UserError(f"checkpoint {path} was trained for another task spec "
+                        f"({obj.get('spec_fingerprint')} != {spec.fingerprint()})")
+    return family_loader(family)(obj, path, device, spec, name=name, refine_steps=refine_steps,
+                                 temperature=None if temperature is None else check_temperature(temperature))
+
+
 def load_generator(checkpoint=None, device="cpu", spec: TaskSpec = DEFAULT_SPEC, refine_steps: int = 0,
-                   temperature: float | None = None) -> Generator:
+                   temperature: float | None = None, families=None) -> Generator:
     """Load a trained generator of any family: a shipped name, a RUN_DIR, its generator.pt, or
     None for the default (:data:`DEFAULT_NAME`).
 
+    refine_steps: landing-refinement steps after each generation (0: none).
     temperature: for families with a base distribution (the flow), the scale of the base sample
     instead of the checkpoint's own (its name then ends in ``@T<value>``); None keeps it.
+    families: the families allowed (default: all; e.g. a base that must be a flow).
 
     Raises UserError (one line) on a missing/corrupt checkpoint, an unknown family, or one of
     another spec or architecture.
     """
-    import importlib
-
     from throwing.errors import MAX_REFINE_STEPS, check_integer
 
     refine_steps = check_integer(refine_steps, "refine_steps", 0, MAX_REFINE_STEPS)
+    if temperature is not None:
+        temperature = check_temperature(temperature)
     path = resolve_checkpoint(checkpoint)
     obj = load_checkpoint_dict(path)
-    family = obj.get("family", "cwgan-gp")
-    if family not in FAMILIES:
-        raise UserError(f"checkpoint {path} has unknown family '{family}' (known: {', '.join(FAMILIES)})")
-    if obj.get("spec_fingerprint") != spec.fingerprint():
-        raise UserError(f"checkpoint {path} was trained for another task spec "
-                        f"({obj.get('spec_fingerprint')} != {spec.fingerprint()})")
-    dev = pick_device(device)
-    gen = importlib.import_module(FAMILIES[family]).from_checkpoint(obj, path, dev, spec)
-    if checkpoint is None or str(checkpoint) in SHIPPED:
-        gen.name = DEFAULT_NAME if checkpoint is None else str(checkpoint)
-    gen.refine_steps = int(refine_steps)
+    name = DEFAULT_NAME if checkpoint is None else str(checkpoint) if str(checkpoint) in SHIPPED else None
     if temperature is not None:
-        from throwing.errors import MAX_TEMPERATURE, check_number
+        name = f"{name or obj.get('name') or path}@T{temperature:g}"
+    return from_dict(obj, path, pick_device(device), spec, families=families, name=name,
+                     refine_steps=refine_steps, temperature=temperature)
 
-        temperature = check_number(temperature, "temperature", 0, MAX_TEMPERATURE, lo_open=True)
-        if not hasattr(gen, "temperature"):
-            raise UserError(f"--temperature applies to generators with a base distribution (flow), "
-                            f"not to {gen.family}")
-        gen.temperature = float(temperature)
-        gen.name = f"{gen.name}@T{float(temperature):g}"
-    return gen
+
+def file_sha256(path) -> str:
+    """The short sha256 of a file (a base checkpoint's identity in a run's key)."""
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
 def sample_inputs(n, latent_dim, target=None, target_range=None, seed=0):

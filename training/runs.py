@@ -1,4 +1,10 @@
-"""Run directories shared by every training family: signals, threads, checkpoints, resume, CSV.
+"""The training loop and run directories shared by every training family.
+
+:class:`Run` is a RUN_DIR and the state of its run (key, step, rows, resume); :func:`train_loop`
+is the one loop: it owns the learning-rate schedule, the stop flag (SIGINT/SIGTERM/SIGHUP), the
+checkpoint cadence, the explosion check, the progress bar, the logs and the interrupt messages. A
+family supplies its loss and its state as a :class:`Loop` (zuko-style composition): each family's
+``train()`` builds its networks, a :class:`Run` and a :class:`Loop`, and calls ``train_loop``.
 
 A RUN_DIR holds ``state.pt`` (the full training state, for ``--resume``; tensors, plain
 containers and numbers only, loaded with ``weights_only=True``), ``generator.pt`` (what
@@ -9,10 +15,15 @@ containers and numbers only, loaded with ``weights_only=True``), ``generator.pt`
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import math
 import os
 import signal
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -20,15 +31,19 @@ from throwing import fileio
 from throwing.errors import Interrupted, UserError
 
 
+#: The signals that stop a run at the next step with a checkpoint (SIGHUP: a closed terminal).
+STOP_SIGNALS = tuple(s for s in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)) if s is not None)
+
+
 class StopFlag:
-    """SIGINT/SIGTERM set a flag; the loop checkpoints at the next step boundary and stops.
+    """SIGINT/SIGTERM/SIGHUP set a flag; the loop checkpoints at the next step boundary and stops.
     A second signal raises KeyboardInterrupt at once (the last checkpoint is kept)."""
 
     def __init__(self):
         self.requested = False
 
     def __enter__(self):
-        self.old = {s: signal.signal(s, self._handle) for s in (signal.SIGINT, signal.SIGTERM)}
+        self.old = {s: signal.signal(s, self._handle) for s in STOP_SIGNALS}
         return self
 
     def _handle(self, signum, frame):
@@ -409,3 +424,162 @@ def losses_figure(runs_scalars: dict, path):
     for ax in axes:
         ax.legend(fontsize=8)
     save_figure(path, fig)
+
+
+# ---------------------------------------------------------------- the loop
+class Run:
+    """A RUN_DIR and the state of its run: ``key`` (what a resumed run must match: config, spec,
+    dataset, base), ``step``, ``elapsed``, ``rows`` (the losses.csv rows so far) and the parts saved
+    in ``state.pt`` (modules and optimisers by name, and the noise generator).
+
+    Creating one checks the folder (:func:`check_run_dir`), sets the torch threads and makes the
+    folder; :meth:`begin` restores a resumed run or records a new one (config.json,
+    dataset_meta.json). Errors are one-line UserErrors, before any work.
+    """
+
+    def __init__(self, run_dir, key: dict, fields, config):
+        from .generators import STATE_FILE
+
+        self.dir = Path(run_dir)
+        self.state_path = self.dir / STATE_FILE
+        self.key, self.fields, self.config = key, tuple(fields), config
+        self.step, self.elapsed, self.rows = 0, 0.0, []
+        self.parts, self.noise = {}, None
+        self.threads = 0
+
+    def open(self, resume: bool):
+        """Check the folder (before any work) and make it; sets the torch threads."""
+        self.resume = resume
+        check_run_dir(self.dir, self.state_path, resume)
+        self.threads = set_threads()
+        self.dir.mkdir(exist_ok=True)
+        return self
+
+    def begin(self, noise, parts: dict, record: dict, dataset_meta: dict):
+        """Resume into `parts` (state name -> module or optimiser) and `noise` (a torch.Generator), or
+        write config.json (`record` plus the config, spec fingerprint and threads) and dataset_meta.json."""
+        self.parts, self.noise = parts, noise
+        if self.resume:
+            st = load_state(self.state_path)
+            defaults = dataclasses.asdict(type(self.config)())
+            if not same_run(st["key"], self.key, defaults):
+                what = "config, base, spec or dataset" if "base_sha256" in self.key else "config, spec or dataset"
+                raise UserError(f"--resume: {self.dir} was trained with another {what}; "
+                                "rerun with those or choose another --out")
+            self.step, self.elapsed, self.rows = restore(self.state_path, st, len(self.fields), noise, **parts)
+        else:
+            fileio.save_json(self.dir / "config.json", {"config": dataclasses.asdict(self.config), **record,
+                                                        "spec_fingerprint": self.key["spec_fingerprint"],
+                                                        "threads": self.threads})
+            fileio.save_json(self.dir / "dataset_meta.json", dataset_meta)
+
+    def save_state(self):
+        """state.pt (atomically) and losses.csv."""
+        st = {"key": self.key, **{k: v.state_dict() for k, v in self.parts.items()},
+              "noise": self.noise.get_state(), "step": self.step, "elapsed": self.elapsed, "rows": self.rows}
+        atomic_torch_save(self.state_path, st)
+        write_csv(self.dir / "losses.csv", self.rows, self.fields)
+
+
+@dataclass
+class Loop:
+    """What a family supplies to :func:`train_loop`.
+
+    Arguments:
+        step: ``step(k) -> (values, apply)`` for the 0-based step k: computes the losses and their
+            gradients; `values` (floats, the loss columns of losses.csv) are checked for NaN/inf and
+            explosion before ``apply()`` takes the optimiser step(s).
+        write_generator: ``write_generator(path, step)`` saves generator.pt at a checkpoint.
+        plot: ``plot(path, rows)`` draws losses.png at the end.
+        schedule: the optimisers whose learning rate follows the cosine from ``config.lr`` to
+            ``config.lr_final`` (the lr is then a CSV column before ``seconds``); () keeps it constant.
+        epoch: ``epoch(k) -> float`` after k steps, the CSV's second column; None: no such column.
+        extras: ``extras(k) -> list`` of measured columns after the losses (not explosion-checked).
+        postfix: ``postfix(values, extras) -> dict`` shown on the progress bar every 20 steps.
+        heldout: (:class:`HeldOut`-like with ``due(step, stop_at)``, ``metrics() -> dict``) logged to
+            TensorBoard when due.
+        shown: ``shown(values) -> str``, the losses an explosion message quotes.
+    """
+
+    step: Callable
+    write_generator: Callable
+    plot: Callable
+    schedule: tuple = ()
+    epoch: Callable | None = None
+    extras: Callable | None = None
+    postfix: Callable | None = None
+    heldout: tuple | None = None
+    shown: Callable | None = None
+
+
+#: Steps between two updates of the progress bar's postfix.
+POSTFIX_EVERY = 20
+
+
+def train_loop(run: Run, loop: Loop, total: int, max_steps=None, progress=True, logdir=None):
+    """Train `run` to `total` steps (or `max_steps` more in this call) with the family's `loop`.
+
+    Checkpoints every ``config.checkpoint_every`` seconds and at the end; SIGINT/SIGTERM/SIGHUP stop
+    at the next step with a checkpoint (Interrupted, exit 130; resume with ``--resume``), a second
+    one stops at once keeping the last checkpoint; a NaN/inf or too large loss stops the run
+    keeping the last good checkpoint (UserError). See :func:`finish`."""
+    from throwing.progress import bar as progress_bar
+
+    from .generators import GENERATOR_FILE
+
+    config = run.config
+    stop_at = total if max_steps is None else min(total, run.step + max_steps)
+
+    def save():
+        run.save_state()
+        loop.write_generator(run.dir / GENERATOR_FILE, run.step)
+        nonlocal last_save
+        last_save = time.perf_counter()
+
+    log = TrainLog(run.dir, run.fields, resume_step=run.step, logdir=logdir)
+    bar = progress_bar(total=total, initial=run.step, desc=f"train {config.name}", unit="step", quiet=not progress,
+                       smoothing=0.05, dynamic_ncols=True)
+    last_save = time.perf_counter()
+    t0 = time.perf_counter() - run.elapsed
+    stopped, interrupted = None, False
+    try:
+        with StopFlag() as stop:
+            while run.step < stop_at:
+                lr = None
+                if loop.schedule:
+                    lr = cosine_lr(run.step, total, config.lr, config.lr_final)
+                    for opt in loop.schedule:
+                        for g in opt.param_groups:
+                            g["lr"] = lr
+                values, apply = loop.step(run.step)
+                if not losses_ok(values, config.explode_threshold):
+                    stopped = exploded(values, run.step, run.state_path, run.dir,
+                                       loop.shown(values) if loop.shown else "")
+                    break
+                apply()
+                run.step += 1
+                extras = loop.extras(run.step) if loop.extras else []
+                run.elapsed = time.perf_counter() - t0
+                run.rows.append((run.step, *([round(loop.epoch(run.step), 4)] if loop.epoch else []),
+                                 *[round(v, 6) for v in values], *[round(v, 6) for v in extras],
+                                 *([lr] if loop.schedule else []), round(run.elapsed, 2)))
+                bar.update(1)
+                log.row(run.rows[-1])
+                if loop.heldout and log.enabled and loop.heldout[0].due(run.step, stop_at):
+                    log.heldout(run.step, loop.heldout[1]())
+                if loop.postfix and run.step % POSTFIX_EVERY == 0:
+                    bar.set_postfix(loop.postfix(values, extras))
+                if stop.requested:
+                    interrupted = True
+                    break
+                if time.perf_counter() - last_save > config.checkpoint_every:
+                    save()
+    except KeyboardInterrupt:
+        interrupted = True
+        stopped = stopped or interrupted_hard(run.state_path)
+    finally:
+        bar.close()
+        log.close()
+    finish(run.dir, run.state_path, run.rows, run.fields, stopped, interrupted, run.step, total, save,
+           lambda: loop.plot(run.dir / "losses.png", run.rows))
+

@@ -16,7 +16,7 @@ with ``newton_steps`` pairs of layers, then one last P:
 No simulator runs at generation time: L is a network, P is the motion model's kinematics. Why
 this and not a corrector network: the base's throws that an obstacle in front asks for sit in
 its tails (T = 1), where a corrector's one-shot correction is 2x less accurate than on the bulk
-(docs/reproduction.md, "Coverage against accuracy"), while a surrogate is a plain regression
+(docs/generators.md, "Coverage against accuracy"), while a surrogate is a plain regression
 with a dense target (the landing of every sample) and a Newton step on it inherits the
 simulator's geometry. Each layer moves a throw by the least change that fixes what it fixes, so
 the families of throws the base holds stay where they are.
@@ -34,7 +34,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,9 +44,8 @@ from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 from . import runs
-from .corrector import _base_module, _load_base, _set_temperature
-from .generators import (GENERATOR_FILE, STATE_FILE, Generator, OnBase, landing_steps, load_checkpoint_dict,
-                         pick_device)
+from .generators import (Generator, OnBase, file_sha256, from_dict, landing_steps,
+                         load_checkpoint_dict, load_generator, pick_device)
 
 FAMILY = "surrogate"
 CHECKPOINT_FORMAT = 1
@@ -68,7 +66,7 @@ class SurrogateConfig:
     """Name of the config."""
     base: str = "flow"
     """The generator whose throws are corrected: a shipped name, a RUN_DIR or a generator.pt
-    (frozen). The shipped `flow-surrogate` uses the likelihood-only flow (docs/reproduction.md)."""
+    (frozen). The shipped `flow-surrogate` uses the likelihood-only flow (docs/generators.md, "A learned landing surrogate")."""
     sample_temperatures: tuple = (1.0, 1.2)
     """Temperatures of the base's samples in the training set (flow bases)."""
     sample_counts: tuple = (300_000, 100_000)
@@ -119,7 +117,7 @@ class SurrogateConfig:
 
 
 CONFIGS = {
-    # The shipped recipe (docs/reproduction.md, "A learned landing surrogate").
+    # The shipped recipe (docs/generators.md, "A learned landing surrogate").
     "flow-surrogate": SurrogateConfig(),
     # A small budget for smoke runs and tests of the plumbing.
     "surrogate-quick": SurrogateConfig(name="surrogate-quick", sample_counts=(4000, 1000), hidden=32, depth=2,
@@ -174,17 +172,12 @@ def training_set(base, x_data, config: SurrogateConfig, spec: TaskSpec, sim, see
     rng = np.random.default_rng(seed)
     parts = []
     tlo, thi = base.target_range
-    old = getattr(base, "temperature", None)
-    try:
-        for temperature, count in zip(config.sample_temperatures, config.sample_counts):
-            _set_temperature(base, temperature)
-            z = rng.uniform(-1, 1, (int(count), base.latent_dim))
-            tg = rng.uniform(tlo, thi, int(count))
-            parts += [base.motion_vectors(z[i:i + SAMPLE_CHUNK], tg[i:i + SAMPLE_CHUNK])
-                      for i in range(0, int(count), SAMPLE_CHUNK)]
-    finally:
-        if old is not None:
-            base.temperature = old
+    for temperature, count in zip(config.sample_temperatures, config.sample_counts):
+        at = base.replace(temperature=temperature)
+        z = rng.uniform(-1, 1, (int(count), base.latent_dim))
+        tg = rng.uniform(tlo, thi, int(count))
+        parts += [at.motion_vectors(z[i:i + SAMPLE_CHUNK], tg[i:i + SAMPLE_CHUNK])
+                  for i in range(0, int(count), SAMPLE_CHUNK)]
     x = torch.as_tensor(np.concatenate(parts + [x_data]), dtype=torch.float64)
     nj = spec.n_joints
     land, keep = [], []
@@ -210,26 +203,22 @@ def train(data_path, run_dir, config: SurrogateConfig, resume=False, device="cpu
     """
     import torch
 
-    from throwing.progress import bar as progress_bar
     from throwing.torchsim import TorchSim
     from training.dataset import load_dataset
 
-    run_dir = Path(run_dir)
     if len(config.sample_temperatures) != len(config.sample_counts):
         raise UserError("sample_temperatures and sample_counts must have the same length")
     th, w, landing, dmeta = load_dataset(data_path, spec)
     x_data = fileio.flatten(th, w)
     n = len(x_data)
     dev = pick_device(device)
-    base, base_obj, base_sha = _load_base(config.base, dev, spec, None)
-    if not hasattr(base, "temperature"):
+    base = load_generator(config.base, dev, spec)
+    base_obj, base_sha = load_checkpoint_dict(base.checkpoint), file_sha256(base.checkpoint)
+    if base.temperature is None:
         raise UserError(f"the surrogate family needs a base with a base distribution (flow), not {base.family}")
-    state_path, cfg_path = run_dir / STATE_FILE, run_dir / "config.json"
     key = {"config": dataclasses.asdict(config), "spec_fingerprint": spec.fingerprint(), "family": FAMILY,
            "base_sha256": base_sha, "dataset": {"size": n, "fingerprint": runs.data_fingerprint(x_data, landing)}}
-    runs.check_run_dir(run_dir, state_path, resume)
-    threads = runs.set_threads()
-    run_dir.mkdir(exist_ok=True)
+    run = runs.Run(run_dir, key, CSV_FIELDS, config).open(resume)
 
     mean, std = x_data.mean(0), np.maximum(x_data.std(0), 1e-6)
     offset = float(np.mean(landing))
@@ -237,25 +226,14 @@ def train(data_path, run_dir, config: SurrogateConfig, resume=False, device="cpu
     arch = config.architecture(spec)
     torch.manual_seed(config.seed)
     model = Landing(build_net(arch).to(dev), mean, std, offset, dev)
-    params = list(model.net.parameters())
-    opt = torch.optim.Adam(params, lr=config.lr)
+    opt = torch.optim.Adam(model.net.parameters(), lr=config.lr)
     noise = torch.Generator(device="cpu").manual_seed(config.seed + 1)
-    rows, step, elapsed = [], 0, 0.0
-    if resume:
-        st = runs.load_state(state_path)
-        if not runs.same_run(st["key"], key, dataclasses.asdict(SurrogateConfig())):
-            raise UserError(f"--resume: {run_dir} was trained with another config, base, spec or dataset; "
-                            "rerun with those or choose another --out")
-        step, elapsed, rows = runs.restore(state_path, st, len(CSV_FIELDS), noise, net=model.net, opt=opt)
-    else:
-        fileio.save_json(cfg_path, {"config": dataclasses.asdict(config), "architecture": arch, "family": FAMILY,
-                                    "base": {"name": config.base, "family": base.family, "sha256": base_sha},
-                                    "data": str(data_path), "dataset": key["dataset"],
-                                    "spec_fingerprint": spec.fingerprint(), "device": str(dev),
-                                    "threads": threads})
-        fileio.save_json(run_dir / "dataset_meta.json", dmeta)
+    run.begin(noise, {"net": model.net, "opt": opt},
+              {"architecture": arch, "family": FAMILY,
+               "base": {"name": config.base, "family": base.family, "sha256": base_sha},
+               "data": str(data_path), "dataset": key["dataset"], "device": str(dev)}, dmeta)
 
-    base_ref = save_base(run_dir, base_obj, overwrite=not resume)
+    base_ref = save_base(run.dir, base_obj, overwrite=not resume)
     # The same seed makes the same training set, so a resumed run regenerates it.
     xs, ys = training_set(base, x_data, config, spec, TorchSim(spec, dtype=torch.float64), config.seed)
     if len(xs) <= 2 * config.batch_size:
@@ -263,70 +241,31 @@ def train(data_path, run_dir, config: SurrogateConfig, resume=False, device="cpu
     test = min(TEST_SAMPLES, len(xs) // 5)
     xs, ys = xs.to(dev), ys.to(dev)
     total = config.total_steps()
-    stop_at = total if max_steps is None else min(total, step + max_steps)
     B = config.batch_size
+    measured = [float("nan")]  # the held-out error at the last measurement
 
-    def lr_at(k):  # cosine from lr to lr_final over the run
-        return runs.cosine_lr(k, total, config.lr, config.lr_final)
+    def step(k):
+        idx = torch.randint(test, len(xs), (B,), generator=noise).to(dev)
+        loss = (model(xs[idx]) - ys[idx]).abs().mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        return [float(loss.detach())], opt.step
 
-    def test_mae():
-        with torch.no_grad():
-            return float(torch.cat([(model(xs[i:i + 8192]) - ys[i:i + 8192]).abs()
-                                    for i in range(0, test, 8192)]).mean())
+    def test_mae(k):
+        if k % config.test_every == 0 or k == total:
+            with torch.no_grad():
+                measured[0] = float(torch.cat([(model(xs[i:i + 8192]) - ys[i:i + 8192]).abs()
+                                               for i in range(0, test, 8192)]).mean())
+        return measured
 
-    def save():
-        nonlocal last_save
-        st = {"key": key, "net": model.net.state_dict(), "opt": opt.state_dict(), "noise": noise.get_state(),
-              "step": step, "elapsed": elapsed, "rows": rows}
-        runs.atomic_torch_save(state_path, st)
-        save_generator(run_dir / GENERATOR_FILE, model, arch, base_ref, base.target_range, lo, hi, spec, config,
-                       step, total)
-        runs.write_csv(run_dir / "losses.csv", rows, CSV_FIELDS)
-        last_save = time.perf_counter()
+    def write_generator(path, k):
+        save_generator(path, model, arch, base_ref, base.target_range, lo, hi, spec, config, k, total)
 
-    log = runs.TrainLog(run_dir, CSV_FIELDS, resume_step=step, logdir=logdir)
-    bar = progress_bar(total=total, initial=step, desc=f"train {config.name}", unit="step", quiet=not progress)
-    last_save = time.perf_counter()
-    t0 = time.perf_counter() - elapsed
-    stopped, interrupted = None, False
-    mae = float("nan")
-    try:
-        with runs.StopFlag() as stop:
-            while step < stop_at:
-                lr = lr_at(step)
-                for g in opt.param_groups:
-                    g["lr"] = lr
-                idx = torch.randint(test, len(xs), (B,), generator=noise).to(dev)
-                loss = (model(xs[idx]) - ys[idx]).abs().mean()
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                value = float(loss.detach())
-                if not runs.losses_ok([value], config.explode_threshold):
-                    stopped = runs.exploded([value], step, state_path, run_dir)
-                    break
-                opt.step()
-                step += 1
-                if step % config.test_every == 0 or step == total:
-                    mae = test_mae()
-                    bar.set_postfix(test=f"{mae * 100:.2f}cm")
-                elapsed = time.perf_counter() - t0
-                rows.append((step, round(value, 6), round(mae, 6), lr, round(elapsed, 2)))
-                bar.update(1)
-                log.row(rows[-1])
-                if stop.requested:
-                    interrupted = True
-                    break
-                if time.perf_counter() - last_save > config.checkpoint_every:
-                    save()
-    except KeyboardInterrupt:
-        interrupted = True
-        stopped = stopped or runs.interrupted_hard(state_path)
-    finally:
-        bar.close()
-        log.close()
-    runs.finish(run_dir, state_path, rows, CSV_FIELDS, stopped, interrupted, step, total, save,
-                lambda: plot_losses(run_dir / "losses.png", rows, config))
-    return runs.summary(run_dir, FAMILY, config, step, total, elapsed, evaluate_after, spec, device)
+    loop = runs.Loop(step=step, write_generator=write_generator,
+                     plot=lambda path, rows: plot_losses(path, rows, config), schedule=(opt,), extras=test_mae,
+                     postfix=lambda _, e: dict(test=f"{e[0] * 100:.2f}cm"))
+    runs.train_loop(run, loop, total, max_steps, progress, logdir)
+    return runs.summary(run.dir, FAMILY, config, run.step, total, run.elapsed, evaluate_after, spec, device)
 
 
 def save_base(run_dir, base_obj, overwrite: bool) -> dict:
@@ -338,7 +277,7 @@ def save_base(run_dir, base_obj, overwrite: bool) -> dict:
     return {"file": BASE_FILE, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
 
 
-def load_base(obj: dict, path) -> dict:
+def base_dict(obj: dict, path) -> dict:
     """The base checkpoint dict a surrogate checkpoint names: base.pt beside it, checked against its
     sha256 (an embedded base dict is read as it is). UserError when it is missing or altered."""
     ref = obj.get("base")
@@ -391,11 +330,11 @@ class SurrogateGenerator(OnBase):
     family = FAMILY
 
     def __init__(self, base: Generator, landing: Landing, settings: dict, meta, path, device,
-                 spec: TaskSpec = DEFAULT_SPEC):
+                 spec: TaskSpec = DEFAULT_SPEC, **options):
         from throwing.torchsim import LimitProjection
 
-        super().__init__(meta, path, device, spec)
-        self.base, self.landing, self.settings = base, landing, settings
+        super().__init__(base, meta, path, device, spec, **options)
+        self.landing, self.settings = landing, settings
         self.project = LimitProjection(spec, device=device)
 
     def motion_vectors(self, z, target):
@@ -423,18 +362,20 @@ class SurrogateGenerator(OnBase):
         return x + (out - x).detach()
 
 
-def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC) -> SurrogateGenerator:
-    """A :class:`SurrogateGenerator` from a checked checkpoint dict (see training.generators.load_generator)."""
+def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC, *, temperature=None,
+                    **options) -> SurrogateGenerator:
+    """A :class:`SurrogateGenerator` from a checked checkpoint dict (the family's loader in
+    :data:`training.generators.FAMILIES`); `options`: :attr:`Generator.OPTIONS`; `temperature`
+    (None: the checkpoint's own) is its base flow's."""
     if obj.get("format") != CHECKPOINT_FORMAT:
         raise UserError(f"checkpoint {path} has format {obj.get('format')}, this code reads {CHECKPOINT_FORMAT}")
-    base_obj, arch, cfg = load_base(obj, path), obj.get("architecture"), obj.get("config")
+    base_obj, arch, cfg = base_dict(obj, path), obj.get("architecture"), obj.get("config")
     if base_obj.get("kind") != "throwing-generator":
         raise UserError(f"checkpoint {path}: its base generator is missing")
     if base_obj.get("spec_fingerprint") != spec.fingerprint():
         raise UserError(f"checkpoint {path}: its base generator was trained for another task spec")
     if base_obj.get("family") != "flow":
         raise UserError(f"checkpoint {path}: its base must be a flow, not {base_obj.get('family')}")
-    base = _base_module("flow").from_checkpoint(base_obj, path, device, spec)
     if not isinstance(arch, dict) or arch.get("features") != spec.motion_dim:
         raise UserError(f"checkpoint {path}: features {arch.get('features') if isinstance(arch, dict) else None} "
                         f"!= the spec's motion_dim {spec.motion_dim}")
@@ -450,15 +391,17 @@ def from_checkpoint(obj: dict, path, device, spec: TaskSpec = DEFAULT_SPEC) -> S
                 and all(0 <= float(settings[k]) < 0.5 for k in ("projection_slack", "final_slack"))
                 and math.isfinite(offset)):
             raise ValueError("settings")
-        temperature = obj.get("temperature")
-        if temperature is not None and not (math.isfinite(float(temperature)) and float(temperature) > 0):
+        stored_temperature = obj.get("temperature")
+        if stored_temperature is not None and not (math.isfinite(float(stored_temperature))
+                                                   and float(stored_temperature) > 0):
             raise ValueError("temperature")
     except Exception as e:  # noqa: BLE001
         raise UserError(f"checkpoint {path}: weights or settings do not match its architecture {arch} "
                         f"({e.__class__.__name__})") from None
-    _set_temperature(base, temperature)
+    base = from_dict(base_obj, path, device, spec, families=("flow",),
+                     temperature=temperature if temperature is not None else stored_temperature)
     landing = Landing(net.to(device).eval(), mean, std, offset, device)
     meta = {k: v for k, v in obj.items() if k not in ("state_dict", "base")}
     meta["latent_dim"] = int(base.latent_dim)
     meta["base"] = {"family": base.family, "name": base_obj.get("config", {}).get("name")}
-    return SurrogateGenerator(base, landing, settings, meta, path, device, spec)
+    return SurrogateGenerator(base, landing, settings, meta, path, device, spec, **options)
