@@ -114,9 +114,9 @@ def bench_screen(n_chunks=None, workers=None):
 
 def bench_mujoco(quick=False):
     """MuJoCo throws/s through mujoco.rollout beside a per-step Python loop."""
-    from throwing import mujoco_backend
+    from throwing import mujoco_bench
 
-    r = mujoco_backend.bench(n=200 if quick else 2000, n_loop=5 if quick else 20)
+    r = mujoco_bench.bench(n=200 if quick else 2000, n_loop=5 if quick else 20)
     return {"name": "MuJoCo simulate", "unit": "throws/s", "rate": r["throws_per_s"],
             "baseline": r["loop_throws_per_s"], "baseline_name": "per-step Python loop",
             "goal": 500, "n": r["n"], "threads": r["threads"]}
@@ -147,10 +147,10 @@ def bench_servo(quick=False):
     robot's on the same motions, in the same run."""
     import time
 
-    from throwing import mujoco_backend
+    from throwing import mujoco_backend, samplers
 
     n = 100 if quick else 1000
-    th, w = mujoco_backend.sample_valid(n, 0)
+    th, w = samplers.sample_valid(n, 0)
     rates = {}
     for robot in ("ideal", "servo"):
         mujoco_backend.simulate(th[:4], w[:4], robot=robot)  # warm-up: model compile, threads

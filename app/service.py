@@ -170,7 +170,7 @@ class Planner:
 
         from training.generators import load_generator
 
-        # One torch thread, as a command-line search generates (search.engine._torch_threads): the
+        # One torch thread, as a command-line search generates (search.engine.torch_threads): the
         # answers do not depend on a thread count that parallel searches would otherwise change.
         torch.set_num_threads(1)
         self.pool = ThreadPoolExecutor(self.workers, thread_name_prefix="plan")

@@ -125,7 +125,7 @@ def random_sampling(generator, evaluator: Evaluator, seed=0, budget=6400, popsiz
     """Latent random sampling: z ~ U[-1, 1]^d, popsize per population, until solved or out of budget."""
     from training.generators import REFINE_STEP_EVALUATIONS
 
-    from .engine import _torch_threads
+    from .engine import torch_threads
 
     cost = 1 + REFINE_STEP_EVALUATIONS * int(getattr(generator, "refine_steps", 0) or 0)
     rng = np.random.default_rng(int(seed))
@@ -134,7 +134,7 @@ def random_sampling(generator, evaluator: Evaluator, seed=0, budget=6400, popsiz
     def batches():
         while True:
             z = rng.uniform(-1.0, 1.0, (popsize, d))
-            with _torch_threads(1):
+            with torch_threads(1):
                 th, w = generator.generate(z, np.full(popsize, evaluator.target))
             yield np.asarray(th, np.float64), np.asarray(w, np.float64), {"z": z}
 

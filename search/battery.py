@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from throwing import fileio, geometry
-from throwing.errors import SEED_MAX, UserError, integer, positive_float, refine_steps_arg, temperature_arg
+from throwing.errors import SEED_MAX, UserError, integer, refine_steps_arg, temperature_arg
 
 from throwing import cells as situations
 

@@ -53,7 +53,7 @@ def tanh_map(y):
     return np.tanh(np.asarray(y, dtype=np.float64))
 
 
-class _torch_threads:
+class torch_threads:
     """Temporarily set torch's intra-op threads (a no-op where torch is not imported)."""
 
     def __init__(self, n):
@@ -92,7 +92,7 @@ class LatentSpace:
     def decode(self, y):
         y = np.asarray(y, dtype=np.float64)
         z = tanh_map(y)
-        with _torch_threads(1):  # a 64-row forward pass: threads only add overhead
+        with torch_threads(1):  # a 64-row forward pass: threads only add overhead
             th, w = self.generator.generate(z, np.full(len(z), self.target))
         return np.asarray(th, dtype=np.float64), np.asarray(w, dtype=np.float64), {"y": y, "z": z}
 

@@ -54,13 +54,13 @@ class LatentDecoder:
         self.target_range = (max(lo, slo), min(hi, shi))
 
     def __call__(self, actions, targets):
-        from search.engine import _torch_threads
+        from search.engine import torch_threads
 
         from throwing import fileio
 
         d = self.action_space.shape[0]
         z = np.clip(np.asarray(actions, dtype=np.float64).reshape(-1, d), -1.0, 1.0)
-        with _torch_threads(1):  # as the search runs the generator: torch's threads only add overhead here
+        with torch_threads(1):  # as the search runs the generator: torch's threads only add overhead here
             th, w = self.generator.generate(z, np.asarray(targets, dtype=np.float64))
         return fileio.check_motions(th, w, self.spec, where="generator output")
 

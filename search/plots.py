@@ -13,7 +13,7 @@ from throwing import fileio
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 
-def _plt():
+def pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -22,8 +22,8 @@ def _plt():
     return plt
 
 
-def _save(fig, path):
-    plt = _plt()
+def save_figure(fig, path):
+    plt = pyplot()
     fileio.atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png", bbox_inches="tight"))
     plt.close(fig)
     return path
@@ -31,7 +31,7 @@ def _save(fig, path):
 
 def convergence(histories, labels, path, title=""):
     """Best and median objective per update (log scale; 0 drawn at the floor) for each run."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     floor = 1e-4
     for h, lab in zip(histories, labels):
@@ -47,7 +47,7 @@ def convergence(histories, labels, path, title=""):
     ax.grid(alpha=0.3, which="both")
     if len(histories) <= 6:
         ax.legend(fontsize=7)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def snapshot_sheet(theta_init, weights, path, situation=None, target=None, title="", backend="analytic",
@@ -92,7 +92,7 @@ def _top(situation, spec: TaskSpec = DEFAULT_SPEC):
     return top
 
 
-def _draw_limits(a, situation, target, labels):
+def draw_limits(a, situation, target, labels):
     a.axhline(0, color="k", lw=1)
     if situation is not None and situation.has_clutter:
         _draw_solids(a, situation, labels)
@@ -117,7 +117,7 @@ def stick_sheet(theta_init, weights, path, situation=None, target=None, title=""
     with the ball's whole flight. Constraint lines and the target in every panel."""
     from throwing import analytic
 
-    plt = _plt()
+    plt = pyplot()
     r = analytic.simulate(theta_init, weights, spec, trajectories=True)
     pts, ball, t = r["points"][0], r["ball"][0], r["times"]
     rel = int(r["release_index"][0])
@@ -138,7 +138,7 @@ def stick_sheet(theta_init, weights, path, situation=None, target=None, title=""
 
     for j, k in enumerate(frames):
         a = fig.add_subplot(gs[0, j])
-        _draw_limits(a, situation, None, False)
+        draw_limits(a, situation, None, False)
         arm(a, k, "tab:blue")
         a.plot(ball[0, : k + 1], ball[1, : k + 1], "-", color="tab:red", lw=0.8)
         a.plot(ball[0, k], ball[1, k], "o", color="tab:red", ms=4)
@@ -150,7 +150,7 @@ def stick_sheet(theta_init, weights, path, situation=None, target=None, title=""
         a.set_title(f"t = {t[k]:.2f} s" + (" release" if k == rel else ""), fontsize=8,
                     color="tab:red" if k == rel else "k")
     ax = fig.add_subplot(gs[1, :])
-    _draw_limits(ax, situation, target, True)
+    draw_limits(ax, situation, target, True)
     for j, k in enumerate(frames):
         arm(ax, k, cmap(j / max(1, len(frames) - 1)), lw=2.2 if k == rel else 1.2)
     ax.plot(ball[0], ball[1], "--", color="tab:red", lw=1, label="ball")
@@ -164,4 +164,4 @@ def stick_sheet(theta_init, weights, path, situation=None, target=None, title=""
     ax.set_title("frames overlaid (light = late); " + (f"the ball lands at {lx:.3f} m" if np.isfinite(lx)
                                                       else "the ball is never released"), fontsize=9)
     fig.suptitle(title)
-    return _save(fig, path)
+    return save_figure(fig, path)

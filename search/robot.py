@@ -170,7 +170,7 @@ def correct(row, situation=None, progress=print, spec=DEFAULT_SPEC):
 
 def render_sheet(row, path, situation=None, spec=DEFAULT_SPEC, title=""):
     """The servo robot's throw (strobe, orange path) with the analytic ball path in blue."""
-    from throwing.render import Scene, _label, _write_png, throw_of
+    from throwing.render import Scene, label, write_png, throw_of
 
     th, w = np.asarray(row["theta_init"]), np.asarray(row["weights"])
     servo = throw_of(th, w, "mujoco", spec, robot="servo")
@@ -179,7 +179,7 @@ def render_sheet(row, path, situation=None, spec=DEFAULT_SPEC, title=""):
         img = sc.sheet(servo, row["target"], overlay=ana)
     lines = [title, f"servo robot (orange): landing {servo['landing_x']:.3f} m",
              f"analytic rule (blue): landing {ana['landing_x']:.3f} m   target {row['target']:.2f} m (red)"]
-    _write_png(Path(path), _label(img, [x for x in lines if x]))
+    write_png(Path(path), label(img, [x for x in lines if x]))
 
 
 # ---------------------------------------------------------------------------- report

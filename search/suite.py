@@ -332,9 +332,16 @@ def _ray_map(tasks, workers):
             ray.shutdown()
 
 
+class SuiteRuns(list):
+    """The run results of :func:`run_suite`, in task order; ``resumed``: how many of them were read
+    from OUT_DIR (run before) rather than run now."""
+
+    resumed: int = 0
+
+
 def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, out_dir="out/suite", data=None,
               executor="local", workers=None, seed=0, progress=True):
-    """Run every (method, cell, seed) not already in out_dir; returns the list of run results."""
+    """Run every (method, cell, seed) not already in out_dir; returns the run results (:class:`SuiteRuns`)."""
     from throwing.progress import bar as progress_bar
 
     from throwing.backends import get_backend
@@ -438,14 +445,13 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
         results[r["key"]] = r
         bar.update(1)
     bar.close()
-    run_suite.resumed = len(tasks) - len(todo)  # for the report: runs taken from out_dir, not run now
-    return [results[t["key"]] for t in tasks]
+    out = SuiteRuns(results[t["key"]] for t in tasks)
+    out.resumed = len(tasks) - len(todo)
+    return out
 
 
 # ---------------------------------------------------------------------------- command line
 def cmd_suite(args):
-    from . import suite_report
-
     if args.list:
         for m in methods(args.generators).values():
             print(f"{m.name:<24} {m.description}")
@@ -497,7 +503,7 @@ def _suite_and_report(args, cells, method_list, data):
     result = suite_report.summarise(runs, cells, method_list, data=data, backend=args.backend, budget=args.budget,
                                     seeds=args.seeds, seed=args.seed, verify=not args.no_verify)
     result["seconds"] = time.perf_counter() - t0
-    result["runs_resumed"] = getattr(run_suite, "resumed", 0)
+    result["runs_resumed"] = runs.resumed
     result["search_seconds_total"] = float(sum(r["seconds"] for r in runs))
     result["command"] = "throwing suite " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["suite"] else None
     out_dir = Path(args.out_dir)

@@ -21,7 +21,7 @@ import numpy as np
 
 from throwing import fileio
 
-from .plots import _plt, _save
+from .plots import pyplot, save_figure
 
 #: Solved motions whose nearest-dataset distance is computed per chunk (memory: chunk x dataset).
 DIST_CHUNK = 32
@@ -281,7 +281,7 @@ def format_table(result) -> str:
 # ---------------------------------------------------------------------------- figures
 def ecdf_figure(result, runs, path):
     """Share of runs on witnessed cells solved within x evaluations, per method (log x)."""
-    plt = _plt()
+    plt = pyplot()
     feas = {c["cell"] for c in result["cells"] if c["feasible"]}
     fig, ax = plt.subplots(figsize=(7.5, 4.6))
     budget = result["budget"]
@@ -305,12 +305,12 @@ def ecdf_figure(result, runs, path):
                  f"({result['backend']} backend)", fontsize=10)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def heatmap_figure(result, path):
     """Solved share by method (rows) and cell (columns); no-witness cells marked."""
-    plt = _plt()
+    plt = pyplot()
     names = list(result["totals"])
     cells = [c["cell"] for c in result["cells"]]
     share = np.full((len(names), len(cells)), np.nan)
@@ -331,7 +331,7 @@ def heatmap_figure(result, path):
     fig.colorbar(im, ax=ax, label="share of seeds solved")
     ax.set_title(f"Solved share (%) by method and cell, {result['seeds']} seeds, {result['backend']} backend",
                  fontsize=10)
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def sheet_figure(result, runs, cells, path, spec=None):
@@ -340,10 +340,10 @@ def sheet_figure(result, runs, cells, path, spec=None):
     from throwing.fileio import unflatten
     from throwing.spec import DEFAULT_SPEC
 
-    from .plots import _draw_limits
+    from .plots import draw_limits
 
     spec = spec or DEFAULT_SPEC
-    plt = _plt()
+    plt = pyplot()
     feas = [c for c in cells if next(x for x in result["cells"] if x["cell"] == c[0])["feasible"]]
     pick = [feas[int(round(k))] for k in np.linspace(0, len(feas) - 1, min(SHEET_CELLS, len(feas)))] if feas else []
     pick = list(dict.fromkeys(pick))
@@ -357,7 +357,7 @@ def sheet_figure(result, runs, cells, path, spec=None):
             a = axes[i, j]
             rs = sorted((r for r in runs if r["method"] == name and r["cell"] == cid), key=lambda r: r["seed"])
             r = next((r for r in rs if r["solved"]), rs[0] if rs else None)
-            _draw_limits(a, sit, target, False)
+            draw_limits(a, sit, target, False)
             if r is not None:
                 th, w = unflatten(np.array([r["motion"]]), spec)
                 sim = analytic.simulate(np.ascontiguousarray(th), np.ascontiguousarray(w), spec, trajectories=True)
@@ -378,7 +378,7 @@ def sheet_figure(result, runs, cells, path, spec=None):
             if j == 0:
                 a.set_ylabel(cid, fontsize=7)
     fig.suptitle(f"Found throws (first solved seed) by cell and method, {result['backend']} backend", fontsize=9)
-    _save(fig, path)
+    save_figure(fig, path)
     return True
 
 

@@ -12,7 +12,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from throwing import analytic, fileio, geometry, kinematics, model, mujoco_backend as mb, objective
+from throwing import analytic, fileio, geometry, kinematics, model, mujoco_backend as mb, objective, samplers
 from throwing.situation import Basket, Box, Situation
 from throwing.spec import DEFAULT_SPEC as S
 
@@ -26,7 +26,7 @@ MIX = Situation(name="mix", box=(Box(0.95, 1.0, 0.0, 0.5), Box(-0.45, -0.3, 1.2,
 
 @pytest.fixture(scope="module")
 def throws():
-    th, w = mb.sample_valid(200, seed=0)
+    th, w = samplers.sample_valid(200, seed=0)
     return th, w, mb.simulate(th, w), analytic.simulate(th, w)
 
 
@@ -247,7 +247,7 @@ def test_render_throw_bounces_off_the_fence_and_situation_reaches_the_scene(thro
     # A search's stored situation keeps its solids for the drawing.
     p = tmp_path / "m.npz"
     fileio.save_npz(p, meta={"situation": MIX.to_dict()}, theta_init=th[i:i + 1], weights=w[i:i + 1])
-    sit = render._situation_of(SimpleNamespace(situation=None, motions=p, behind_x_min=None, front_x_max=None,
+    sit = render.situation_of_args(SimpleNamespace(situation=None, motions=p, behind_x_min=None, front_x_max=None,
                                                floor_min_height=None))
     assert sit.box == MIX.box and sit.basket == MIX.basket and sit.ceiling_z == MIX.ceiling_z
 
@@ -255,8 +255,8 @@ def test_render_throw_bounces_off_the_fence_and_situation_reaches_the_scene(thro
 def test_plots_draw_the_solids(tmp_path):
     from search import plots
 
-    plt = plots._plt()
+    plt = plots.pyplot()
     fig, ax = plt.subplots()
-    plots._draw_limits(ax, MIX, 1.2, True)
+    plots.draw_limits(ax, MIX, 1.2, True)
     assert len(ax.patches) == 2 + 2 + 1  # boxes, basket walls, ceiling
     plt.close(fig)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from throwing import analytic, kinematics, model, mujoco_backend as mb
+from throwing import analytic, kinematics, model, mujoco_backend as mb, samplers
 from app.cli import main
 from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC as S
@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 @pytest.fixture(scope="module")
 def valid():
-    th, w = mb.sample_valid(40, seed=123)
+    th, w = samplers.sample_valid(40, seed=123)
     return th, w
 
 
@@ -113,6 +113,57 @@ def test_ball_at_rest_stays_in_bowl():
     assert np.linalg.norm(d.qpos[M.ball_qpos] - tip) < 1e-3
     assert d.sensordata[M.sensor_bowl] > 0
     assert all(w.number == 0 for w in d.warning)
+
+
+@pytest.mark.parametrize("robot, situation", [("ideal", None), ("servo", None),
+                                              ("ideal", "wall")])
+def test_state_layout_is_mujocos_full_physics_state(robot, situation):
+    import mujoco
+    from mujoco import rollout
+
+    from throwing.situation import Box, Situation
+
+    if situation == "wall":  # solids add geoms, pairs and sensors, not coordinates
+        situation = Situation(name="wall", box=(Box(0.95, 1.0, 0.0, 0.5),), ceiling_z=1.95)
+    M = mb.get_model(S, robot, situation)
+    m, d = M.model, mujoco.MjData(M.model)
+    L = mb.StateLayout.of(M)
+    st = mujoco.mjtState
+    full = st.mjSTATE_FULLPHYSICS
+    # The full physics state holds its parts in mjtState's bit order: time, qpos and qvel (the lowest
+    # bits) first, then the rest (act and, by MuJoCo's version, history, plastic and plugin state).
+    first = st.mjSTATE_TIME | st.mjSTATE_QPOS | st.mjSTATE_QVEL
+    assert int(full) & int(first) == int(first) and int(first) == 7
+    assert L.size == mujoco.mj_stateSize(m, full)
+    assert (L.time, L.qpos.start, L.qvel.start) == (0, 1, 1 + m.nq)
+    assert (L.qpos.stop - L.qpos.start, L.qvel.stop - L.qvel.start) == (m.nq, m.nv)
+    assert L.qvel.stop + mujoco.mj_stateSize(m, int(full) & ~int(first)) == L.size
+    # Distinct values in the data land where the layout says (mj_getState writes what rollout returns).
+    d.time = 7.25
+    d.qpos[:] = 10 + np.arange(m.nq)
+    d.qvel[:] = 100 + np.arange(m.nv)
+    x = np.empty(L.size)
+    mujoco.mj_getState(m, d, x, full)
+    assert x[L.time] == d.time
+    np.testing.assert_array_equal(x[L.qpos], d.qpos)
+    np.testing.assert_array_equal(x[L.qvel], d.qvel)
+    joint = lambda name: d.joint(name)  # noqa: E731 - named access, as dm_control's named.data
+    np.testing.assert_array_equal(x[L.arm_q], [joint(f"{model.PREFIX}joint{i + 1}").qpos[0] for i in range(3)])
+    np.testing.assert_array_equal(x[L.arm_qd], [joint(f"{model.PREFIX}joint{i + 1}").qvel[0] for i in range(3)])
+    np.testing.assert_array_equal(x[L.ball_pos], [joint("ball_x").qpos[0], joint("ball_z").qpos[0]])
+    np.testing.assert_array_equal(x[L.ball_vel], [joint("ball_x").qvel[0], joint("ball_z").qvel[0]])
+    assert not L.ball_pos.flags.writeable
+    # mujoco.rollout's states have the same length; its time is the layout's.
+    s0 = mb.initial_states(M, np.array([[0.8, 1.0, -0.5]]))
+    mujoco.mj_setState(m, d, s0[0], full)
+    np.testing.assert_array_equal(d.qpos[M.arm_qpos], [0.8, 1.0, -0.5])
+    runner = rollout.Rollout(nthread=0)
+    try:
+        out, _ = runner.rollout(m, d, s0, np.zeros((1, 3, m.nu)))
+    finally:
+        runner.close()
+    assert out.shape == (1, 3, L.size)
+    np.testing.assert_allclose(out[0, :, L.time], m.opt.timestep * np.arange(1, 4))
 
 
 def test_simulate_fields_tracking_and_no_warnings(valid):

@@ -3,11 +3,11 @@
 import numpy as np
 
 from search import robot as sr
-from throwing import analytic, mujoco_backend as mb
+from throwing import analytic, samplers
 
 
 def test_correction_reaims_onto_a_moved_target():
-    th, w = mb.sample_valid(8, seed=2)
+    th, w = samplers.sample_valid(8, seed=2)
     x = analytic.simulate(th, w)["landing_x"]
     i = int(np.argmin(np.abs(x - 1.0)))
     # The target lies 6 cm beyond where the motion lands: the first trial must miss.

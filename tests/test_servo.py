@@ -4,7 +4,7 @@ robot unchanged by it."""
 import numpy as np
 import pytest
 
-from throwing import model, mujoco_backend as mb, servo
+from throwing import model, mujoco_backend as mb, samplers, servo
 from throwing.robot import trials
 from throwing.spec import DEFAULT_SPEC as S
 
@@ -14,7 +14,7 @@ SLOW_TRACK_MAX, SLOW_TRACK_RMS = 3e-3, 1e-3
 
 @pytest.fixture(scope="module")
 def motions():
-    return mb.sample_valid(4, seed=5)
+    return samplers.sample_valid(4, seed=5)
 
 
 def test_servo_model_file_is_the_specs():
@@ -77,7 +77,7 @@ def test_trial_spread_grows_with_the_ranges(motions):
     assert (np.abs(m / S.ball_mass - 1) <= S.trial_ball_mass + 1e-12).all()
 
 
-#: Ideal-robot landings [m] and release times [s] of mb.sample_valid(12, seed=5), recorded with
+#: Ideal-robot landings [m] and release times [s] of samplers.sample_valid(12, seed=5), recorded with
 #: the code before the servo robot existed (commit 9efbf82): the ideal robot must not move.
 IDEAL_LANDING = [1.038882910037, 0.808178050157, 0.925921571562, 1.044377826263, 0.923752470722,
                  1.104191174314, 1.01046072811, 0.93159513443, 0.923866104367, 0.988696598835,
@@ -86,7 +86,7 @@ IDEAL_RELEASE = [0.58, 0.2975, 0.1575, 0.58, 0.565, 0.635, 0.2, 0.3, 0.5975, 0.3
 
 
 def test_ideal_robot_unchanged():
-    th, w = mb.sample_valid(12, seed=5)
+    th, w = samplers.sample_valid(12, seed=5)
     r = mb.simulate(th, w)
     np.testing.assert_allclose(r["landing_x"], IDEAL_LANDING, rtol=0, atol=1e-9)
     np.testing.assert_allclose(r["release_time"], IDEAL_RELEASE, rtol=0, atol=1e-12)
@@ -110,7 +110,7 @@ def test_feedforward_at_rest_is_the_gravity_torque(motions):
 
 
 def test_robot_option_and_trials_cli(tmp_path, cli):
-    th, w = mb.sample_valid(2, seed=1)
+    th, w = samplers.sample_valid(2, seed=1)
     from throwing import fileio
 
     f = tmp_path / "m.npz"

@@ -1,19 +1,16 @@
 """`throwing view`: the display-less path and the replay it shares with `throwing render`."""
 
-import os
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
-from throwing import analytic, model, mujoco_backend as mb, render, view
+from conftest import main_cli
+from throwing import analytic, model, render, samplers, view
 from throwing.spec import DEFAULT_SPEC as S
 
 
 @pytest.fixture(scope="module")
 def motions(tmp_path_factory):
-    th, w = mb.sample_valid(3, seed=5)
+    th, w = samplers.sample_valid(3, seed=5)
     p = tmp_path_factory.mktemp("v") / "motions.npz"
     lx = analytic.simulate(th, w)["landing_x"]
     np.savez(p, theta_init=th, weights=w, landing_x=lx)
@@ -21,9 +18,8 @@ def motions(tmp_path_factory):
 
 
 def test_without_display_one_line_exit_2(motions, tmp_path):
-    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-    p = subprocess.run([sys.executable, "-m", "throwing", "view", str(motions[0]), "--loop", "--speed", "0.5"],
-                       capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120)
+    p = main_cli("view", motions[0], "--loop", "--speed", 0.5, env={"DISPLAY": None, "WAYLAND_DISPLAY": None},
+                 cwd=tmp_path)
     assert p.returncode == 2 and p.stdout == ""
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and "no display" in lines[0] and "throwing render" in lines[0]
@@ -31,8 +27,7 @@ def test_without_display_one_line_exit_2(motions, tmp_path):
 
 
 def test_bad_speed_is_a_usage_error(motions):
-    p = subprocess.run([sys.executable, "-m", "throwing", "view", str(motions[0]), "--speed", "0"],
-                       capture_output=True, text=True, timeout=120)
+    p = main_cli("view", motions[0], "--speed", 0)
     assert p.returncode == 2 and "--speed" in p.stderr
 
 

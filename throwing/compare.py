@@ -171,7 +171,7 @@ def cmd_compare(args):
                 break
         source = str(args.data)
     else:
-        from .mujoco_backend import sample_valid
+        from .samplers import sample_valid
 
         th, w = sample_valid(args.n or 1000, args.seed, DEFAULT_SPEC)
         source = f"{len(th)} fresh valid motions (seed {args.seed})"

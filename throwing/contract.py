@@ -134,7 +134,7 @@ def add_arguments(parser, cls, skip=(), help_overrides=None, required=()):
     """One flag per command-line field of request class `cls`, typed and documented by its
     declaration (the argparse type runs :func:`check_value`, so a bad value is a one-line usage
     error naming the flag)."""
-    from .errors import _arg_type
+    from .errors import arg_type
 
     help_overrides = help_overrides or {}
     for name, (p, default) in cls.params().items():
@@ -156,7 +156,7 @@ def add_arguments(parser, cls, skip=(), help_overrides=None, required=()):
         if p.kind in ("int", "float"):
             convert = int if p.kind == "int" else float
             kind = "an integer" if p.kind == "int" else "a number"
-            kw["type"] = _arg_type(p.kind, convert, kind,
+            kw["type"] = arg_type(p.kind, convert, kind,
                                    lambda v, _n=name, _p=p: _cli_check(_n, _p, v))
         elif p.kind == "choice":
             kw["choices"] = p.choices

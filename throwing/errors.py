@@ -99,7 +99,7 @@ def check_seed(seed, what="seed") -> int:
     return check_integer(seed, what, 0, SEED_MAX)
 
 
-def _arg_type(name, convert, kind, check):
+def arg_type(name, convert, kind, check):
     """argparse type: convert(text) (ValueError -> "must be KIND"), then check(value) (a UserError
     about "it" -> its message without "it ")."""
 
@@ -119,12 +119,12 @@ def _arg_type(name, convert, kind, check):
 
 def number(lo=None, hi=None, lo_open=False, hi_open=False):
     """argparse type: a finite float within the bounds (open bounds exclude the value)."""
-    return _arg_type("number", float, "a number", lambda v: check_number(v, "it", lo, hi, lo_open, hi_open))
+    return arg_type("number", float, "a number", lambda v: check_number(v, "it", lo, hi, lo_open, hi_open))
 
 
 def integer(lo=None, hi=None):
     """argparse type: a (decimal) integer within [lo, hi]."""
-    return _arg_type("integer", int, "an integer", lambda v: check_integer(v, "it", lo, hi))
+    return arg_type("integer", int, "an integer", lambda v: check_integer(v, "it", lo, hi))
 
 
 #: A finite number (a target, a wall position, ...).

@@ -15,7 +15,7 @@ flight), and its clutter -- boxes, basket walls, ceiling -- as world-fixed *coll
 report, per step, whether the ball or the arm touches one (the arm's contacts are detected
 only, they do not push it: see :data:`ARM_SOLID_GAP`).
 
-Model (x-z plane, y is the hinge axis, see docs/reproduction.md "MuJoCo backend"):
+Model (x-z plane, y is the hinge axis, see docs/simulators.md, "MuJoCo backend"):
 - three hinges with axis (0, -1, 0), so a positive angle turns +x towards +z, as the spec's
   angle convention; ranges from ``joint_min`` / ``joint_max``;
 - the bowl at the tip of link 3: ``bowl_segments`` boxes along a half circle whose centre
@@ -386,8 +386,19 @@ def _load_xml(path: Path, what: str):
         raise UserError(f"MJCF {what} file {path} is not valid XML ({e})") from None
 
 
+def import_mjcf():
+    """dm_control.mjcf, imported quietly: under MUJOCO_GL=glfw without a display dm_control's import
+    tries GLFW and warns; rendering reports that itself in one line (throwing.render.Scene)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        from dm_control import mjcf
+    return mjcf
+
+
 def _mjcf_from_text(text: str, model_dir, what: str):
-    from dm_control import mjcf
+    mjcf = import_mjcf()
 
     try:
         return mjcf.from_xml_string(text, model_dir=str(model_dir) if model_dir else None)

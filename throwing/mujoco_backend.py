@@ -43,6 +43,11 @@ the situation's solids, which the scene holds as collision geoms, :func:`throwin
   they never push the arm. A throw stays in the batch until T unless the arm's reference keeps
   ``ARM_SOLID_MARGIN`` (plus what it moves in half a sample) clear of every solid after its ball is
   done (:func:`arm_near_until`), so no contact of the arm goes uncounted.
+
+Code: states are read through a :class:`StateLayout` (named places in MuJoCo's full physics state);
+one :func:`simulate` call is a ``_Rollout`` with one method per job (batches, chunks, instability,
+release, the end of the ball's flight with and without solids, the records, the result). The
+benchmark is :mod:`throwing.mujoco_bench`, the sampler of valid motions :mod:`throwing.samplers`.
 """
 
 from __future__ import annotations
@@ -50,7 +55,7 @@ from __future__ import annotations
 import functools
 import logging
 import os
-import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -96,6 +101,23 @@ SOLID_MARGIN = 0.002
 ARM_SOLID_MARGIN = 0.01
 SERVO_ARM_SOLID_MARGIN = 0.05
 
+#: Slack [m] beyond the arm's reach, the bowl's extent and the ball's radius in the radius out of
+#: which the ball cannot touch the arm (covers rounding of the bound, which is exact for the reference
+#: arm, and the arm's tracking error).
+CLEAR_MARGIN = 0.002
+#: Horizon of the free-flight look-ahead [s]: a ball still within the arm's reach after it is kept in
+#: MuJoCo (it is close to the arm, rising slowly, or the motion is still going on).
+LOOKAHEAD_T = 1.0
+#: Samples of the look-ahead evaluated together: a ball that touches or leaves the reach early stops
+#: after a block instead of paying for the whole horizon, and a block is still a vectorised call.
+LOOKAHEAD_BLOCK = 25
+#: Slack [steps] when a time is rounded up to a whole number of steps (or samples): a time that is a
+#: whole number up to floating-point rounding stays on it instead of moving one step later.
+STEP_ROUND_TOL = 1e-9
+#: Relative slack of the torque limit: a force this close to it is saturated (MuJoCo clamps the force
+#: to the limit, up to rounding).
+SATURATION_TOL = 1e-9
+
 EXTRA_FIELDS = ("unstable", "track_rms", "track_max", "landing_x_z0", "arm_contact_after_release",
                 "clear_time", "clear_state", "torque_peak", "torque_demand_peak", "saturated_steps",
                 "saturated", "arm_obstacle_contacts", "ball_obstacle_contact")
@@ -131,7 +153,7 @@ def get_model(spec: TaskSpec = DEFAULT_SPEC, robot: str = "ideal", situation=Non
     return _cached_model(spec, None if d is None else str(d), robot, clutter_of(situation))
 
 
-def _reference(theta_init, weights, spec, n0, n1, h):
+def reference(theta_init, weights, spec, n0, n1, h):
     """Joint reference q(t_n) for n = n0 - 1 .. n1 (t clamped to [0, T]), (N, 3, n1 - n0 + 2)."""
     n = np.arange(n0 - 1, n1 + 1)
     t = np.clip(n, 0, None) * h
@@ -139,8 +161,9 @@ def _reference(theta_init, weights, spec, n0, n1, h):
     return q
 
 
-def _controls(qref, h):
-    """ctrl for steps n0 .. n1 - 1 from q(t_{n0-1}) .. q(t_{n1}) (N, 3, m + 2) -> (N, m, 3)."""
+def controls(qref, h):
+    """The ideal arm's ctrl for steps n0 .. n1 - 1 from its reference q(t_{n0-1}) .. q(t_{n1})
+    (:func:`reference`, (N, 3, m + 2)): the feedforward of the module docstring, (N, m, 3)."""
     from .model import ARMATURE, KP, KV
 
     qm, q0, qp = qref[..., :-2], qref[..., 1:-1], qref[..., 2:]
@@ -150,23 +173,59 @@ def _controls(qref, h):
     return np.ascontiguousarray(ctrl.transpose(0, 2, 1))
 
 
+@dataclass(frozen=True, eq=False)
+class StateLayout:
+    """Named places in MuJoCo's full physics state (``mjSTATE_FULLPHYSICS``), the state vector that
+    ``mujoco.rollout`` takes and returns and ``mj_getState`` / ``mj_setState`` exchange.
+
+    Its parts follow mjtState's bit order: time (1), qpos (nq), qvel (nv), then the rest (act and, by
+    MuJoCo's version, history, plastic and plugin state); the arm's and the ball's coordinates are
+    the model's joint addresses (:class:`throwing.model.Model`) within qpos and qvel. Index a state
+    array's last axis with them: ``st[..., layout.ball_pos]`` is the ball's (x, z) [m]. Built once
+    per model (:meth:`of`).
+    """
+
+    size: int  # length of a state vector
+    time: int  # t [s]
+    qpos: slice  # generalized positions (nq)
+    qvel: slice  # generalized velocities (nv)
+    arm_q: np.ndarray  # (3,) joint angles [rad]
+    arm_qd: np.ndarray  # (3,) joint velocities [rad/s]
+    ball_pos: np.ndarray  # (2,) ball centre x, z [m]
+    ball_vel: np.ndarray  # (2,) ball velocity vx, vz [m/s]
+
+    @classmethod
+    def of(cls, M) -> "StateLayout":
+        """The layout of `M` (a :class:`throwing.model.Model`)."""
+        import mujoco
+
+        m, part = M.model, mujoco.mjtState
+
+        def size(p):
+            return mujoco.mj_stateSize(m, p)
+
+        q0 = size(part.mjSTATE_TIME)
+        v0 = q0 + size(part.mjSTATE_QPOS)
+        index = [q0 + M.arm_qpos, v0 + M.arm_dof, q0 + M.ball_qpos, v0 + M.ball_dof]
+        for a in index:
+            a.setflags(write=False)
+        return cls(size(part.mjSTATE_FULLPHYSICS), 0, slice(q0, q0 + m.nq), slice(v0, v0 + m.nv), *index)
+
+
 def initial_states(M, theta_init):
     """Full-physics states at t = 0: arm at theta_init at rest, ball seated at the tip. (N, nstate)"""
-    import mujoco
-
-    m = M.model
-    nstate = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS)
-    st = np.zeros((len(theta_init), nstate))
+    L = StateLayout.of(M)
+    st = np.zeros((len(theta_init), L.size))
     tip = kinematics.points(theta_init[:, :, None], M.spec)[:, 2, :, 0]
-    st[:, 1 + M.arm_qpos] = theta_init
-    st[:, 1 + M.ball_qpos[0]] = tip[:, 0]
-    st[:, 1 + M.ball_qpos[1]] = tip[:, 1]
+    st[:, L.arm_q] = theta_init
+    st[:, L.ball_pos[0]] = tip[:, 0]
+    st[:, L.ball_pos[1]] = tip[:, 1]
     return st
 
 
 def clear_radius(spec: TaskSpec = DEFAULT_SPEC) -> float:
     """Distance from the shoulder beyond which the ball cannot touch the arm [m]."""
-    return spec.reach + geometry.bowl_extent(spec) + spec.ball_radius + 0.002
+    return spec.reach + geometry.bowl_extent(spec) + spec.ball_radius + CLEAR_MARGIN
 
 
 def _land(x, z, vx, vz, g, plane):
@@ -184,20 +243,20 @@ def may_touch(theta_init, weights, t0: float, ball, spec: TaskSpec = DEFAULT_SPE
     """Whether free balls could touch the arm again before they land or leave its reach.
 
     Args: theta_init, weights: (c, 3), (c, 3, J); t0: now [s]; ball: (c, 4) x, z, vx, vz.
-    The ball's parabola and the arm's reference are sampled every LOOKAHEAD_DT; a sample
-    counts as touching if the ball comes within radius + margin + the distance both can
-    move in half a sample of any capsule of :func:`throwing.geometry.arm_capsules`. Evaluated in blocks of
-    samples; a ball leaves as soon as it touches or is out of reach. Returns (c,) bool.
+    The ball's parabola and the arm's reference are sampled every LOOKAHEAD_DT up to
+    LOOKAHEAD_T; a sample counts as touching if the ball comes within radius + margin + the
+    distance both can move in half a sample of any capsule of :func:`throwing.geometry.arm_capsules`.
+    Evaluated in blocks of LOOKAHEAD_BLOCK samples; a ball leaves as soon as it touches or is out
+    of reach. Returns (c,) bool.
     """
     g, r = spec.gravity, spec.ball_radius
     r_clear = clear_radius(spec)
     touch = np.zeros(len(ball), dtype=bool)
     alive = np.arange(len(ball))
-    block = 25
-    for k0 in range(0, int(round(1.0 / LOOKAHEAD_DT)), block):
+    for k0 in range(0, int(round(LOOKAHEAD_T / LOOKAHEAD_DT)), LOOKAHEAD_BLOCK):
         if len(alive) == 0:
             break
-        s = (k0 + 1 + np.arange(block)) * LOOKAHEAD_DT
+        s = (k0 + 1 + np.arange(LOOKAHEAD_BLOCK)) * LOOKAHEAD_DT
         x, z, vx, vz = (ball[alive, i:i + 1] for i in range(4))
         bx = x + vx * s
         bz = z + vz * s - 0.5 * g * s * s
@@ -283,297 +342,435 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
         ball_path (N, 2, K') the simulated ball centre at t = k dt up to where its flight was
         handed to the parabola (NaN after; K' covers T + CLUTTER_POST_T).
     """
-    import mujoco
-    from mujoco import rollout
-
     theta_init = np.ascontiguousarray(theta_init, dtype=np.float64)
     weights = np.ascontiguousarray(weights, dtype=np.float64)
-    n = len(theta_init)
-    from . import servo
-
-    M = get_model(spec, robot, situation)
-    m = M.model
-    h = m.opt.timestep
-    g = spec.gravity
-    n_max = int(round((spec.duration + POST_T) / h))
-    stride = int(round(spec.dt / h))
-    clutter = bool(M.solids)
-    arm_steps = np.zeros(n, dtype=np.int64)
-    ball_hit = np.zeros(n, dtype=bool)
-    if clutter:
-        solids = [box for _, box in M.solids]
-        n_post, n_T = n_max, int(round(spec.duration / h))
-        n_max = int(round((spec.duration + CLUTTER_POST_T) / h))
-        n_held = int(round(HELD_T / h))
-        flying = np.ones(n, dtype=bool)  # the ball's part of the motion goes on
-        arm_end = np.full(n, -1, dtype=np.int64)  # last step whose arm contacts may matter
-        margin = SERVO_ARM_SOLID_MARGIN if robot == "servo" else ARM_SOLID_MARGIN
-        if trajectories:
-            K_path = n_max // stride + 1
-            traj_path = np.full((n, 2, K_path), np.nan)
+    n, j = len(theta_init), spec.n_joints
+    if theta_init.shape != (n, j) or weights.shape != (n, j, spec.n_primitives):
+        raise ValueError(f"simulate: theta_init (N, {j}) and weights (N, {j}, {spec.n_primitives}) expected, "
+                         f"got {theta_init.shape} and {weights.shape}")
     threads = (os.cpu_count() or 1) if threads is None else max(1, threads)
-    r_clear = clear_radius(spec)
-    ia, ib = 1 + M.arm_qpos, 1 + M.ball_qpos
-    vb = 1 + m.nq + M.ball_dof
-
-    def ball4(s_):  # ball (x, z, vx, vz) at the step times (leapfrog: v is a half step old)
-        return np.stack([s_[..., ib[0]], s_[..., ib[1]], s_[..., vb[0]],
-                         s_[..., vb[1]] - g * h / 2], axis=-1)
-
-    last_bowl = np.full(n, -1, dtype=np.int64)  # last step index n (time n h) with bowl contact
-    last_arm = np.full(n, -1, dtype=np.int64)
-    start_ok = np.ones(n, dtype=bool)
-    done_step = np.full(n, -1, dtype=np.int64)
-    done_state = np.full((n, 4), np.nan)
-    rel_state = np.full((n, 4), np.nan)
-    unstable = np.zeros(n, dtype=bool)
-    sq_err = np.zeros((n, 3))
-    max_err = np.zeros((n, 3))
-    n_err = np.zeros(n)
-    K = spec.n_samples
-    if trajectories:
-        traj_ball = np.full((n, 2, K), np.nan)
-        traj_q = np.full((n, 3, K), np.nan)
-    warnings = np.zeros(mujoco.mjtWarning.mjNWARNING.value, dtype=np.int64)
-    total_steps = 0
-    gain = m.actuator_gainprm[:3, 0].copy()
-    bias = m.actuator_biasprm[:3, :3].copy()  # force = gain ctrl + b0 + b1 q + b2 qd
-    limit = np.where(m.actuator_forcelimited[:3] > 0, m.actuator_forcerange[:3, 1], np.inf)
-    torque_peak = np.zeros((n, 3))
-    demand_peak = np.zeros((n, 3))
-    sat_steps = np.zeros((n, 3), dtype=np.int64)
-    va = 1 + m.nq + M.arm_dof
-    draws = models = None
-    if variation is not None:
-        draws = servo.draw(variation, n, spec)
-
+    rollout = _Rollout(theta_init, weights, spec, get_model(spec, robot, situation), robot,
+                       trajectories, variation)
     bar = None
     if progress:
         from .progress import bar as progress_bar
 
-        bar = progress_bar(total=n, unit="throw", desc="mujoco", leave=False)
-    datas = [mujoco.MjData(m) for _ in range(threads)]
-    runner = rollout.Rollout(nthread=threads if threads > 1 else 0)
+        bar = progress_bar(total=len(theta_init), unit="throw", desc="mujoco", leave=False)
     try:
-        for b0 in range(0, n, BATCH):
-            rows = np.arange(b0, min(b0 + BATCH, n))
-            state = initial_states(M, theta_init[rows])
-            if draws is not None:  # this batch's models and sensor noise
-                state[:, ib] = servo.ball_start(theta_init[rows], draws.ball_radius[rows],
-                                                   draws.offset[rows], spec)
-                models = dict(zip(rows.tolist(), servo.varied_models(M, draws, rows)))
-                n_q, n_qd = draws.noise(rows, n_max)
-                # Measured = true + noise, so the law's ctrl shifts by -(n_q + KV / KP n_qd).
-                noise_shift = -(n_q + (-bias[:, 2] / gain) * n_qd)
-                noise_row = {int(r): k for k, r in enumerate(rows)}
-            if robot == "servo":  # feed-forward of the whole horizon, (B, n_max, 3)
-                qs, vs, accs = servo.reference_steps(
-                    _reference(theta_init[rows], weights[rows], spec, 0, n_max, h), h)
-                ff = servo.feedforward(qs, vs, accs, spec)
-                ff_ctrl = qs + (ff + (-bias[:, 2]) * vs) / gain
-                ff_row = {int(r): k for k, r in enumerate(rows)}
-            if trajectories:
-                traj_q[rows, :, 0] = theta_init[rows]
-                traj_ball[rows, :, 0] = state[:, ib]
-            if clutter:
-                until = arm_near_until(theta_init[rows], weights[rows], solids, spec, margin)
-                arm_end[rows] = np.where(until >= 0, np.minimum(np.ceil(until / h - 1e-9), n_T), -1)
-                if trajectories:
-                    traj_path[rows, :, 0] = state[:, ib]
-            step = 0  # `state` is at time step * h
-            while len(rows) and step < n_max:
-                ms = min(CHUNK, n_max - step)
-                if clutter and step < n_post:  # a chunk ends at T + POST_T (the held balls drop out)
-                    ms = min(ms, n_post - step)
-                qref = _reference(theta_init[rows], weights[rows], spec, step, step + ms, h)
-                if robot == "servo":
-                    ctrl = ff_ctrl[[ff_row[int(r)] for r in rows], step:step + ms]
-                else:
-                    ctrl = _controls(qref, h)
-                if draws is not None:
-                    ctrl = ctrl + noise_shift[[noise_row[int(r)] for r in rows], step:step + ms]
-                ctrl = np.ascontiguousarray(ctrl)
-                mods = m if models is None else [models[int(r)] for r in rows]
-                st, sd = runner.rollout(mods, datas, state, ctrl)
-                total_steps += len(rows) * ms
-                for d in datas:
-                    warnings += [wn.number for wn in d.warning]
-                    for wn in d.warning:
-                        wn.number = 0
-                idx = step + 1 + np.arange(ms)  # step index of st[:, j]
-                # Stability: MuJoCo resets the data (time back to 0) on a bad qacc.
-                bad = ~np.isfinite(st).all(axis=(1, 2))
-                bad |= np.abs(st[:, :, 0] - idx * h).max(axis=1) > h / 2
-                fast = np.hypot(st[:, :, vb[0]], st[:, :, vb[1]]) > MAX_SPEED
-                if clutter:  # after its flight, a ball the arm knocks about is no blow-up
-                    fast &= flying[rows][:, None]
-                bad |= fast.any(axis=1)
-                bowl = sd[:, :, M.sensor_bowl] > 0
-                arm = sd[:, :, M.sensor_arm] > 0
-                if step == 0:
-                    # The ball starts touching at zero distance; it must be pressed into
-                    # the bowl (a contact) at t = dt, the first sample after the start.
-                    start_ok[rows] = bowl[:, stride - 1]
-                # Finished: out of the arm's reach, or (at the chunk's end) free and clear of
-                # the arm for the rest of its flight (look-ahead).
-                dist = np.hypot(st[:, :, ib[0]], st[:, :, ib[1]] - spec.shoulder_height)
-                out_of_reach = (dist > r_clear) & ~arm
-                fin = out_of_reach.any(axis=1)
-                first = np.where(fin, np.argmax(out_of_reach, axis=1), ms - 1)
-                had_bowl = (last_bowl[rows] >= 0) | bowl.any(axis=1)
-                if not clutter:
-                    cand = np.where(~fin & ~bad & had_bowl & ~arm[:, -1])[0]
-                    if len(cand):
-                        clear = ~may_touch(theta_init[rows[cand]], weights[rows[cand]],
-                                           idx[-1] * h, ball4(st[cand, -1]), spec)
-                        fin[cand[clear]] = True
-                    upto = np.where(fin, first, ms)  # samples [0, upto) belong to the motion
-                    done_j = first + 1  # index into [state, st...] of the state the flight starts from
-                else:
-                    live_r = flying[rows]
-                    b_solid = sd[:, :, M.sensor_ball_solid] > 0
-                    clear_s = ~b_solid & ~flight_may_hit(ball4(st), solids, spec)
-                    landed = (st[:, :, ib[1]] < spec.ball_radius) & ~bowl & ~arm
-                    ev = (out_of_reach & clear_s) | landed
-                    fin = ev.any(axis=1)
-                    first = np.where(fin, np.argmax(ev, axis=1), ms - 1)
-                    on_floor = fin & landed[np.arange(len(rows)), first]
-                    # A landed ball's flight starts from the step before it touched the floor.
-                    done_j = np.where(on_floor, first, first + 1)
-                    cand = np.where(~fin & ~bad & had_bowl & ~arm[:, -1] & clear_s[:, -1] & live_r)[0]
-                    if len(cand):
-                        clear = ~may_touch(theta_init[rows[cand]], weights[rows[cand]],
-                                           idx[-1] * h, ball4(st[cand, -1]), spec)
-                        fin[cand[clear]] = True
-                    fin &= live_r
-                    drop = np.zeros(len(rows), dtype=bool)
-                    if step + ms == n_post:  # still the arm's (or never in the bowl): no throw
-                        held = np.maximum(np.where(bowl.any(axis=1), idx[ms - 1 - np.argmax(bowl[:, ::-1], axis=1)],
-                                                   last_bowl[rows]),
-                                          np.where(arm.any(axis=1), idx[ms - 1 - np.argmax(arm[:, ::-1], axis=1)],
-                                                   last_arm[rows]))
-                        drop = live_r & ~fin & ((held >= n_post - n_held) | ~had_bowl)
-                    # A ball come to rest on a solid (the ball's rolling friction holds it on a box's
-                    # top, even on its edge) stays there: its part ends without a landing.
-                    pos = st[:, :, ib]
-                    still = (np.abs(pos - pos[:, -1:]).max(axis=(1, 2)) < REST_MOVE) & b_solid[:, -1]
-                    drop |= live_r & ~fin & still & ~bowl.any(axis=1) & ~arm.any(axis=1)
-                    upto = np.where(live_r, np.where(fin, first, ms), 0)
-                    jj = np.arange(ms)[None, :]
-                    # A step's sensors report the state it starts from (sd[j]: the state before
-                    # st[j]): the ball's states up to the last one of its part are sd[0 .. upto].
-                    ball_hit[rows] |= (b_solid & (jj <= upto[:, None]) & live_r[:, None]).any(axis=1)
-                    arm_steps[rows] += ((sd[:, :, M.sensor_arm_solid] > 0) & (idx - 1 <= n_T)[None, :]).sum(axis=1)
-                    if trajectories:  # the simulated ball, up to the state its parabola starts from
-                        for j in np.where(idx % stride == 0)[0]:
-                            ok = live_r & (j <= upto)
-                            traj_path[rows[ok], :, idx[j] // stride] = st[ok, j][:, ib]
-                jj = np.arange(ms)[None, :]
-                within = jj < upto[:, None]
-                bowl &= within
-                arm &= within
-                any_b, any_a = bowl.any(axis=1), arm.any(axis=1)
-                lb = idx[ms - 1 - np.argmax(bowl[:, ::-1], axis=1)]
-                la = idx[ms - 1 - np.argmax(arm[:, ::-1], axis=1)]
-                last_bowl[rows] = np.where(any_b, lb, last_bowl[rows])
-                last_arm[rows] = np.where(any_a, la, last_arm[rows])
-                # Torques: applied (sensor, after the limit) and asked for (the law before it);
-                # the law acts at the step's start state: the previous step's end.
-                tq = np.where(within[:, :, None], np.abs(sd[:, :, M.sensor_torque]), 0.0)
-                prev = np.concatenate([state[:, None], st[:, :-1]], axis=1)
-                dem = gain * ctrl + bias[:, 0] + bias[:, 1] * prev[:, :, ia] + bias[:, 2] * prev[:, :, va]
-                dem = np.where(within[:, :, None], np.abs(dem), 0.0)
-                torque_peak[rows] = np.maximum(torque_peak[rows], tq.max(axis=1))
-                demand_peak[rows] = np.maximum(demand_peak[rows], dem.max(axis=1))
-                sat_steps[rows] += (tq >= limit * (1 - 1e-9)).sum(axis=1)
-                err = np.abs(st[:, :, ia] - qref[:, :, 2:].transpose(0, 2, 1))
-                err = np.where(within[:, :, None], err, 0.0)
-                sq_err[rows] += (err**2).sum(axis=1)
-                max_err[rows] = np.maximum(max_err[rows], err.max(axis=1))
-                n_err[rows] += within.sum(axis=1)
-                # Release state: the first step after the last bowl contact, if in this chunk.
-                rel_j = last_bowl[rows] + 1 - (step + 1)
-                r_ok = (rel_j >= 0) & (rel_j < ms)
-                if clutter:
-                    r_ok &= live_r
-                r_ = np.where(r_ok)[0]
-                if len(r_):
-                    rel_state[rows[r_]] = ball4(st[r_, rel_j[r_]])
-                if trajectories:
-                    for j in np.where(idx % stride == 0)[0]:
-                        k = idx[j] // stride
-                        if k < K:
-                            live = j < upto
-                            traj_q[rows[live], :, k] = st[live, j][:, ia]
-                            traj_ball[rows[live], :, k] = st[live, j][:, ib]
-                f_ = np.where(fin & ~bad)[0]
-                if len(f_):
-                    ext = np.concatenate([state[f_, None], st[f_]], axis=1)  # states at step + 0 .. ms
-                    done_step[rows[f_]] = step + done_j[f_]
-                    done_state[rows[f_]] = ball4(ext[np.arange(len(f_)), done_j[f_]])
-                unstable[rows[bad]] = True
-                keep = ~(fin | bad)
-                if clutter:  # rows stay while their ball flies or their arm may still touch a solid
-                    flying[rows] = live_r & ~fin & ~drop
-                    keep = ~bad & (flying[rows] | (idx[-1] < arm_end[rows]))
-                if bar is not None:
-                    bar.update(int((~keep).sum()))
-                state = np.ascontiguousarray(st[keep, -1])
-                rows = rows[keep]
-                step += ms
-            if bar is not None and len(rows):
-                bar.update(len(rows))
+        rollout.run(threads, bar)
     finally:
-        runner.close()
         if bar is not None:
             bar.close()
+    return rollout.result()
 
-    released = (done_step >= 0) & (last_bowl >= 0) & ~unstable
-    x, z, vx, vz = done_state.T
-    landing_x, tf = _land(x, z, vx, vz, g, spec.ball_radius)
-    landing_z0, _ = _land(x, z, vx, vz, g, 0.0)
-    nan = np.where(released, 1.0, np.nan)
-    release_time = (last_bowl + 1) * h * nan
-    q0, qd0, qdd0 = kinematics.joint_trajectory(theta_init, weights, spec, t=np.zeros(1))
-    start_margin = kinematics.contact_margin(q0, qd0, qdd0, spec)[:, 0]
-    q, qd, _ = kinematics.joint_trajectory(theta_init, weights, spec)
-    within = analytic.limits_ok(q, qd, spec)
-    rel_idx = np.where(released, np.ceil(np.nan_to_num(release_time) / spec.dt - 1e-9), -1)
-    out = {
-        "released": released,
-        "release_index": rel_idx.astype(np.int64),
-        "release_time": release_time,
-        "release_pos": rel_state[:, :2] * nan[:, None],
-        "release_vel": rel_state[:, 2:] * nan[:, None],
-        "landing_x": landing_x * nan,
-        "flight_time": (done_step * h + tf) * nan - release_time,
-        "contact_at_start": (start_margin >= 0) & start_ok,
-        "within_limits": within,
-        "unstable": unstable,
-        "track_rms": np.sqrt(sq_err / np.maximum(n_err, 1)[:, None]),
-        "track_max": max_err,
-        "landing_x_z0": landing_z0 * nan,
-        "arm_contact_after_release": released & (last_arm > last_bowl),
-        "clear_time": done_step * h * nan,
-        "clear_state": done_state * nan[:, None],
-        "torque_peak": torque_peak,
-        "torque_demand_peak": demand_peak,
-        "saturated_steps": sat_steps,
-        "saturated": (sat_steps > 0).any(axis=1),
-    }
-    out["arm_obstacle_contacts"] = arm_steps
-    out["ball_obstacle_contact"] = ball_hit
-    if draws is not None:
-        out.update({"trial_" + k: v for k, v in draws.as_dict().items()})
-    out["valid"] = analytic.is_valid(out["landing_x"], out["contact_at_start"], within, spec) & ~unstable
-    out["mj_warnings"] = warnings
-    out["mj_steps"] = np.array(total_steps)
-    if trajectories:
-        out.update(_finish_trajectories(theta_init, weights, spec, out, traj_q, traj_ball,
-                                        done_step, done_state, h, stride))
-        if clutter:
-            out["ball_path"] = traj_path
-    return out
+
+@dataclass
+class _Batch:
+    """Up to BATCH motions in ``mujoco.rollout``: those still simulated and their states."""
+
+    rows: np.ndarray  # the motions still simulated (indices into N)
+    state: np.ndarray  # their states at time step h (StateLayout), (len(rows), nstate)
+    b0: int  # the batch's first motion: rows - b0 indexes the per-batch arrays below
+    step: int = 0
+    models: list | None = None  # with a variation: one MjModel per motion of the batch
+    noise_shift: np.ndarray | None = None  # with a variation: the sensor noise's ctrl shift (B, n_max, 3)
+    ff_ctrl: np.ndarray | None = None  # servo robot: ctrl of the whole horizon (B, n_max, 3)
+
+
+@dataclass
+class _Chunk:
+    """What one rollout call of a batch's motions returned (steps step + 1 .. step + ms)."""
+
+    rows: np.ndarray  # the motions (indices into N), (B,)
+    step: int  # `start` is at time step * h
+    ms: int  # steps simulated
+    idx: np.ndarray  # step index of st[:, j], (ms,)
+    start: np.ndarray  # states the chunk started from, (B, nstate)
+    st: np.ndarray  # states after each step, (B, ms, nstate)
+    sd: np.ndarray  # sensordata of each step's start state (sd[j]: before st[j]), (B, ms, nsensordata)
+    qref: np.ndarray  # the arm's reference (:func:`reference`), (B, 3, ms + 2)
+    ctrl: np.ndarray  # (B, ms, 3)
+    bowl: np.ndarray  # ball-bowl contact, (B, ms) bool
+    arm: np.ndarray  # ball-arm contact (any arm geom), (B, ms) bool
+    live: np.ndarray  # the ball's part of the motion went on at the chunk's start, (B,) bool
+
+
+class _Rollout:
+    """One :func:`simulate` call, one method per job.
+
+    The N motions run through ``mujoco.rollout`` in batches of BATCH (:meth:`_start_batch`) and
+    chunks of at most CHUNK steps (:meth:`_advance`); after each chunk its states and sensors are
+    read (instability, release, the end of the ball's part of the motion, with or without the
+    situation's solids) and recorded in per-motion arrays of N, and the motions that are done leave
+    the batch. :meth:`result` turns the records into :func:`simulate`'s dict.
+    """
+
+    def __init__(self, theta_init, weights, spec: TaskSpec, M, robot: str, trajectories: bool, variation):
+        import mujoco
+
+        from . import servo
+
+        n = len(theta_init)
+        m = M.model
+        self.theta_init, self.weights, self.spec, self.M, self.robot = theta_init, weights, spec, M, robot
+        self.trajectories = trajectories
+        self.layout = StateLayout.of(M)
+        self.h = h = m.opt.timestep
+        self.g = spec.gravity
+        self.stride = int(round(spec.dt / h))  # steps per sample of the spec
+        self.n_T = int(round(spec.duration / h))  # steps of the motion
+        self.n_post = int(round((spec.duration + POST_T) / h))  # steps to T + POST_T
+        self.clutter = bool(M.solids)
+        self.solids = [box for _, box in M.solids]
+        # Without solids every ball is done by T + POST_T; with them it may fly on.
+        self.n_max = int(round((spec.duration + CLUTTER_POST_T) / h)) if self.clutter else self.n_post
+        self.n_held = int(round(HELD_T / h))
+        self.arm_margin = SERVO_ARM_SOLID_MARGIN if robot == "servo" else ARM_SOLID_MARGIN
+        self.r_clear = clear_radius(spec)
+        self.gain = m.actuator_gainprm[:3, 0].copy()
+        self.bias = m.actuator_biasprm[:3, :3].copy()  # force = gain ctrl + b0 + b1 q + b2 qd
+        self.limit = np.where(m.actuator_forcelimited[:3] > 0, m.actuator_forcerange[:3, 1], np.inf)
+        self.draws = None if variation is None else servo.draw(variation, n, spec)
+
+        self.n = n
+        self.last_bowl = np.full(n, -1, dtype=np.int64)  # last step index n (time n h) with bowl contact
+        self.last_arm = np.full(n, -1, dtype=np.int64)
+        self.start_ok = np.ones(n, dtype=bool)
+        self.done_step = np.full(n, -1, dtype=np.int64)  # step whose ball state the parabola starts from
+        self.done_state = np.full((n, 4), np.nan)
+        self.rel_state = np.full((n, 4), np.nan)
+        self.unstable = np.zeros(n, dtype=bool)
+        self.sq_err = np.zeros((n, 3))
+        self.max_err = np.zeros((n, 3))
+        self.n_err = np.zeros(n)
+        self.torque_peak = np.zeros((n, 3))
+        self.demand_peak = np.zeros((n, 3))
+        self.sat_steps = np.zeros((n, 3), dtype=np.int64)
+        self.arm_steps = np.zeros(n, dtype=np.int64)
+        self.ball_hit = np.zeros(n, dtype=bool)
+        self.flying = np.ones(n, dtype=bool)  # the ball's part of the motion goes on
+        self.arm_end = np.full(n, -1, dtype=np.int64)  # last step whose arm contacts may matter
+        self.warnings = np.zeros(mujoco.mjtWarning.mjNWARNING.value, dtype=np.int64)
+        self.total_steps = 0
+        if trajectories:
+            self.traj_ball = np.full((n, 2, spec.n_samples), np.nan)
+            self.traj_q = np.full((n, 3, spec.n_samples), np.nan)
+            if self.clutter:
+                self.traj_path = np.full((n, 2, self.n_max // self.stride + 1), np.nan)
+
+    # ------------------------------------------------------------ driving the rollout
+    def run(self, threads: int, bar=None):
+        """Simulate every motion, batch by batch, on `threads` rollout threads; `bar` (tqdm or
+        None) counts the motions done."""
+        import mujoco
+        from mujoco import rollout
+
+        datas = [mujoco.MjData(self.M.model) for _ in range(threads)]
+        runner = rollout.Rollout(nthread=threads if threads > 1 else 0)
+        try:
+            for b0 in range(0, self.n, BATCH):
+                b = self._start_batch(np.arange(b0, min(b0 + BATCH, self.n)))
+                while len(b.rows) and b.step < self.n_max:
+                    left = self._advance(b, runner, datas)
+                    if bar is not None:
+                        bar.update(left)
+                if bar is not None and len(b.rows):
+                    bar.update(len(b.rows))
+        finally:
+            runner.close()
+
+    def _start_batch(self, rows) -> _Batch:
+        """The batch of `rows` at t = 0: initial states, with a variation its models and sensor noise,
+        for the servo robot its feedforward, and the records that start at t = 0."""
+        from . import servo
+
+        spec, h, L, d = self.spec, self.h, self.layout, self.draws
+        b = _Batch(rows=rows, state=initial_states(self.M, self.theta_init[rows]), b0=int(rows[0]))
+        if d is not None:
+            b.state[:, L.ball_pos] = servo.ball_start(self.theta_init[rows], d.ball_radius[rows],
+                                                      d.offset[rows], spec)
+            b.models = servo.varied_models(self.M, d, rows)
+            n_q, n_qd = d.noise(rows, self.n_max)
+            # Measured = true + noise, so the law's ctrl shifts by -(n_q + KV / KP n_qd).
+            b.noise_shift = -(n_q + (-self.bias[:, 2] / self.gain) * n_qd)
+        if self.robot == "servo":  # feed-forward of the whole horizon, (B, n_max, 3)
+            qs, vs, accs = servo.reference_steps(
+                reference(self.theta_init[rows], self.weights[rows], spec, 0, self.n_max, h), h)
+            ff = servo.feedforward(qs, vs, accs, spec)
+            b.ff_ctrl = qs + (ff + (-self.bias[:, 2]) * vs) / self.gain
+        if self.trajectories:
+            self.traj_q[rows, :, 0] = self.theta_init[rows]
+            self.traj_ball[rows, :, 0] = b.state[:, L.ball_pos]
+        if self.clutter:
+            until = arm_near_until(self.theta_init[rows], self.weights[rows], self.solids, spec, self.arm_margin)
+            self.arm_end[rows] = np.where(until >= 0, np.minimum(np.ceil(until / h - STEP_ROUND_TOL), self.n_T), -1)
+            if self.trajectories:
+                self.traj_path[rows, :, 0] = b.state[:, L.ball_pos]
+        return b
+
+    def _advance(self, b: _Batch, runner, datas) -> int:
+        """Simulate one chunk of `b`, record it, and drop the motions that are done from `b`.
+        Returns how many left."""
+        c = self._step_chunk(b, runner, datas)
+        bad = self._unstable_rows(c)
+        if c.step == 0:
+            self._check_start(c)
+        if self.clutter:
+            fin, upto, done_j, drop = self._end_of_flight_cluttered(c, bad)
+        else:
+            fin, upto, done_j = self._end_of_flight(c, bad)
+            drop = np.zeros(len(c.rows), dtype=bool)
+        # Steps [0, upto) of the chunk belong to the motion; the ball's flight from its end is exact.
+        within = np.arange(c.ms)[None, :] < upto[:, None]
+        self._record_contacts(c, within)
+        self._record_torques(c, within)
+        self._record_tracking(c, within)
+        self._record_release(c)
+        if self.trajectories:
+            self._record_samples(c, upto)
+        self._record_done(c, fin & ~bad, done_j)
+        self.unstable[c.rows[bad]] = True
+        # Rows stay while their ball flies or (with solids) their arm may still touch a solid.
+        self.flying[c.rows] = c.live & ~fin & ~drop
+        keep = ~bad & (self.flying[c.rows] | (c.idx[-1] < self.arm_end[c.rows]))
+        b.state = np.ascontiguousarray(c.st[keep, -1])
+        b.rows = b.rows[keep]
+        b.step += c.ms
+        return int((~keep).sum())
+
+    def _step_chunk(self, b: _Batch, runner, datas) -> _Chunk:
+        """Run the next chunk of `b` (controls from the reference), counting steps and warnings."""
+        M, h, step = self.M, self.h, b.step
+        ms = min(CHUNK, self.n_max - step)
+        if step < self.n_post:  # a chunk ends at T + POST_T (with solids, the held balls drop out there)
+            ms = min(ms, self.n_post - step)
+        rows, k, steps = b.rows, b.rows - b.b0, slice(step, step + ms)
+        qref = reference(self.theta_init[rows], self.weights[rows], self.spec, step, step + ms, h)
+        ctrl = controls(qref, h) if b.ff_ctrl is None else b.ff_ctrl[k, steps]
+        if b.noise_shift is not None:
+            ctrl = ctrl + b.noise_shift[k, steps]
+        ctrl = np.ascontiguousarray(ctrl)
+        models = M.model if b.models is None else [b.models[i] for i in k]
+        st, sd = runner.rollout(models, datas, b.state, ctrl)
+        self.total_steps += len(rows) * ms
+        for d in datas:
+            self.warnings += [wn.number for wn in d.warning]
+            for wn in d.warning:
+                wn.number = 0
+        return _Chunk(rows=rows, step=step, ms=ms, idx=step + 1 + np.arange(ms), start=b.state, st=st, sd=sd,
+                      qref=qref, ctrl=ctrl, bowl=sd[:, :, M.sensor_bowl] > 0, arm=sd[:, :, M.sensor_arm] > 0,
+                      live=self.flying[rows])
+
+    # ------------------------------------------------------------ reading a chunk
+    def _ball4(self, s):
+        """The ball's (x, z, vx, vz) at the step times from states (..., nstate) -> (..., 4): the
+        leapfrog's velocity is half a step old, gravity adds - g h / 2 to it."""
+        L = self.layout
+        return np.stack([s[..., L.ball_pos[0]], s[..., L.ball_pos[1]], s[..., L.ball_vel[0]],
+                         s[..., L.ball_vel[1]] - self.g * self.h / 2], axis=-1)
+
+    def _unstable_rows(self, c: _Chunk):
+        """(B,) bool: non-finite states, a MuJoCo reset or a blown-up ball speed in the chunk."""
+        L, h = self.layout, self.h
+        bad = ~np.isfinite(c.st).all(axis=(1, 2))
+        # MuJoCo resets the data (time back to 0) on a bad qacc: a time more than half a step off.
+        bad |= np.abs(c.st[:, :, L.time] - c.idx * h).max(axis=1) > h / 2
+        fast = np.hypot(c.st[:, :, L.ball_vel[0]], c.st[:, :, L.ball_vel[1]]) > MAX_SPEED
+        fast &= c.live[:, None]  # after its flight (with solids), a ball the arm knocks about is no blow-up
+        return bad | fast.any(axis=1)
+
+    def _check_start(self, c: _Chunk):
+        """The ball starts touching at zero distance; it must be pressed into the bowl (a contact)
+        at t = dt, the first sample after the start."""
+        self.start_ok[c.rows] = c.bowl[:, self.stride - 1]
+
+    def _out_of_reach(self, c: _Chunk):
+        """(B, ms) bool: the ball is outside the disc the arm can reach and touches no arm geom."""
+        L = self.layout
+        dist = np.hypot(c.st[:, :, L.ball_pos[0]], c.st[:, :, L.ball_pos[1]] - self.spec.shoulder_height)
+        return (dist > self.r_clear) & ~c.arm
+
+    def _had_bowl(self, c: _Chunk):
+        """(B,) bool: the ball has been in the bowl (a contact) by the chunk's end."""
+        return (self.last_bowl[c.rows] >= 0) | c.bowl.any(axis=1)
+
+    def _look_ahead(self, c: _Chunk, fin, cand):
+        """Mark finished (in `fin`) the candidates `cand` (positions in the chunk) whose free ball at
+        the chunk's end cannot touch the arm again (:func:`may_touch`)."""
+        if len(cand):
+            rows = c.rows[cand]
+            clear = ~may_touch(self.theta_init[rows], self.weights[rows], c.idx[-1] * self.h,
+                               self._ball4(c.st[cand, -1]), self.spec)
+            fin[cand[clear]] = True
+
+    def _end_of_flight(self, c: _Chunk, bad):
+        """Without solids: which balls are done in the chunk, out of the arm's reach or (at the chunk's
+        end) free and clear of the arm for the rest of their flight. Returns fin (B,), upto (B,: steps
+        [0, upto) belong to the motion) and done_j (B,: index into [start, st...] of the state the exact
+        flight starts from)."""
+        out_of_reach = self._out_of_reach(c)
+        fin = out_of_reach.any(axis=1)
+        first = np.where(fin, np.argmax(out_of_reach, axis=1), c.ms - 1)
+        self._look_ahead(c, fin, np.where(~fin & ~bad & self._had_bowl(c) & ~c.arm[:, -1])[0])
+        return fin, np.where(fin, first, c.ms), first + 1
+
+    def _end_of_flight_cluttered(self, c: _Chunk, bad):
+        """With solids: which balls are done in the chunk: out of reach with a parabola clear of every
+        solid, landed on the floor, or clear by the look-ahead; and which drop out without a throw
+        (still the arm's at T + POST_T, never in the bowl, at rest on a solid). Records the ball's and
+        the arm's contacts with the solids. Returns fin, upto, done_j (as :meth:`_end_of_flight`) and
+        drop (B,)."""
+        M, spec, st = self.M, self.spec, c.st
+        b_solid = c.sd[:, :, M.sensor_ball_solid] > 0
+        clear_s = ~b_solid & ~flight_may_hit(self._ball4(st), self.solids, spec)
+        landed = (st[:, :, self.layout.ball_pos[1]] < spec.ball_radius) & ~c.bowl & ~c.arm
+        ev = (self._out_of_reach(c) & clear_s) | landed
+        fin = ev.any(axis=1)
+        first = np.where(fin, np.argmax(ev, axis=1), c.ms - 1)
+        on_floor = fin & landed[np.arange(len(c.rows)), first]
+        # A landed ball's flight starts from the step before it touched the floor.
+        done_j = np.where(on_floor, first, first + 1)
+        had_bowl = self._had_bowl(c)
+        self._look_ahead(c, fin, np.where(~fin & ~bad & had_bowl & ~c.arm[:, -1] & clear_s[:, -1] & c.live)[0])
+        fin &= c.live
+        drop = np.zeros(len(c.rows), dtype=bool)
+        if c.step + c.ms == self.n_post:  # still the arm's (or never in the bowl): no throw
+            held = np.maximum(_last_step(c.bowl, c.idx, self.last_bowl[c.rows]),
+                              _last_step(c.arm, c.idx, self.last_arm[c.rows]))
+            drop = c.live & ~fin & ((held >= self.n_post - self.n_held) | ~had_bowl)
+        # A ball come to rest on a solid (the ball's rolling friction holds it on a box's
+        # top, even on its edge) stays there: its part ends without a landing.
+        pos = st[:, :, self.layout.ball_pos]
+        still = (np.abs(pos - pos[:, -1:]).max(axis=(1, 2)) < REST_MOVE) & b_solid[:, -1]
+        drop |= c.live & ~fin & still & ~c.bowl.any(axis=1) & ~c.arm.any(axis=1)
+        upto = np.where(c.live, np.where(fin, first, c.ms), 0)
+        self._record_solid_contacts(c, b_solid, upto)
+        return fin, upto, done_j, drop
+
+    # ------------------------------------------------------------ recording a chunk
+    def _record_solid_contacts(self, c: _Chunk, b_solid, upto):
+        """The ball's contacts with the solids up to the end of its part, the arm's up to T."""
+        jj = np.arange(c.ms)[None, :]
+        # A step's sensors report the state it starts from (sd[j]: the state before
+        # st[j]): the ball's states up to the last one of its part are sd[0 .. upto].
+        self.ball_hit[c.rows] |= (b_solid & (jj <= upto[:, None]) & c.live[:, None]).any(axis=1)
+        arm_solid = c.sd[:, :, self.M.sensor_arm_solid] > 0
+        self.arm_steps[c.rows] += (arm_solid & (c.idx - 1 <= self.n_T)[None, :]).sum(axis=1)
+
+    def _record_contacts(self, c: _Chunk, within):
+        """The last steps with a ball-bowl and a ball-arm contact within the motion."""
+        rows = c.rows
+        self.last_bowl[rows] = _last_step(c.bowl & within, c.idx, self.last_bowl[rows])
+        self.last_arm[rows] = _last_step(c.arm & within, c.idx, self.last_arm[rows])
+
+    def _record_torques(self, c: _Chunk, within):
+        """Torques: applied (sensor, after the limit) and asked for (the law before it); the law acts
+        at the step's start state: the previous step's end."""
+        L, rows = self.layout, c.rows
+        tq = np.where(within[:, :, None], np.abs(c.sd[:, :, self.M.sensor_torque]), 0.0)
+        prev = np.concatenate([c.start[:, None], c.st[:, :-1]], axis=1)
+        bias = self.bias
+        dem = self.gain * c.ctrl + bias[:, 0] + bias[:, 1] * prev[:, :, L.arm_q] + bias[:, 2] * prev[:, :, L.arm_qd]
+        dem = np.where(within[:, :, None], np.abs(dem), 0.0)
+        self.torque_peak[rows] = np.maximum(self.torque_peak[rows], tq.max(axis=1))
+        self.demand_peak[rows] = np.maximum(self.demand_peak[rows], dem.max(axis=1))
+        self.sat_steps[rows] += (tq >= self.limit * (1 - SATURATION_TOL)).sum(axis=1)
+
+    def _record_tracking(self, c: _Chunk, within):
+        """|q - q_ref| of the arm over the motion's steps."""
+        rows = c.rows
+        err = np.abs(c.st[:, :, self.layout.arm_q] - c.qref[:, :, 2:].transpose(0, 2, 1))
+        err = np.where(within[:, :, None], err, 0.0)
+        self.sq_err[rows] += (err**2).sum(axis=1)
+        self.max_err[rows] = np.maximum(self.max_err[rows], err.max(axis=1))
+        self.n_err[rows] += within.sum(axis=1)
+
+    def _record_release(self, c: _Chunk):
+        """Release state: the ball at the first step after the last bowl contact, if in this chunk."""
+        rel_j = self.last_bowl[c.rows] + 1 - (c.step + 1)
+        i = np.where((rel_j >= 0) & (rel_j < c.ms) & c.live)[0]
+        if len(i):
+            self.rel_state[c.rows[i]] = self._ball4(c.st[i, rel_j[i]])
+
+    def _record_samples(self, c: _Chunk, upto):
+        """The arm and the ball at the spec's sample times within the motion; with solids also the
+        simulated ball path, up to the state its parabola starts from."""
+        L, rows = self.layout, c.rows
+        for j in np.where(c.idx % self.stride == 0)[0]:
+            k = c.idx[j] // self.stride
+            if self.clutter:
+                ok = c.live & (j <= upto)
+                self.traj_path[rows[ok], :, k] = c.st[ok, j][:, L.ball_pos]
+            if k < self.spec.n_samples:
+                live = j < upto
+                self.traj_q[rows[live], :, k] = c.st[live, j][:, L.arm_q]
+                self.traj_ball[rows[live], :, k] = c.st[live, j][:, L.ball_pos]
+
+    def _record_done(self, c: _Chunk, done, done_j):
+        """Hand the balls that are done (B,) to the exact parabola: the step and ball state it starts from."""
+        f = np.where(done)[0]
+        if len(f):
+            ext = np.concatenate([c.start[f, None], c.st[f]], axis=1)  # states at step + 0 .. ms
+            self.done_step[c.rows[f]] = c.step + done_j[f]
+            self.done_state[c.rows[f]] = self._ball4(ext[np.arange(len(f)), done_j[f]])
+
+    # ------------------------------------------------------------ the result
+    def result(self) -> dict:
+        """:func:`simulate`'s dict from the records."""
+        spec, h, g = self.spec, self.h, self.g
+        theta_init, weights, unstable = self.theta_init, self.weights, self.unstable
+        last_bowl, done_step, done_state = self.last_bowl, self.done_step, self.done_state
+        released = (done_step >= 0) & (last_bowl >= 0) & ~unstable
+        x, z, vx, vz = done_state.T
+        landing_x, tf = _land(x, z, vx, vz, g, spec.ball_radius)
+        landing_z0, _ = _land(x, z, vx, vz, g, 0.0)
+        nan = np.where(released, 1.0, np.nan)
+        release_time = (last_bowl + 1) * h * nan
+        q0, qd0, qdd0 = kinematics.joint_trajectory(theta_init, weights, spec, t=np.zeros(1))
+        start_margin = kinematics.contact_margin(q0, qd0, qdd0, spec)[:, 0]
+        q, qd, _ = kinematics.joint_trajectory(theta_init, weights, spec)
+        within = analytic.limits_ok(q, qd, spec)
+        rel_idx = np.where(released, np.ceil(np.nan_to_num(release_time) / spec.dt - STEP_ROUND_TOL), -1)
+        out = {
+            "released": released,
+            "release_index": rel_idx.astype(np.int64),
+            "release_time": release_time,
+            "release_pos": self.rel_state[:, :2] * nan[:, None],
+            "release_vel": self.rel_state[:, 2:] * nan[:, None],
+            "landing_x": landing_x * nan,
+            "flight_time": (done_step * h + tf) * nan - release_time,
+            "contact_at_start": (start_margin >= 0) & self.start_ok,
+            "within_limits": within,
+            "unstable": unstable,
+            "track_rms": np.sqrt(self.sq_err / np.maximum(self.n_err, 1)[:, None]),
+            "track_max": self.max_err,
+            "landing_x_z0": landing_z0 * nan,
+            "arm_contact_after_release": released & (self.last_arm > last_bowl),
+            "clear_time": done_step * h * nan,
+            "clear_state": done_state * nan[:, None],
+            "torque_peak": self.torque_peak,
+            "torque_demand_peak": self.demand_peak,
+            "saturated_steps": self.sat_steps,
+            "saturated": (self.sat_steps > 0).any(axis=1),
+        }
+        out["arm_obstacle_contacts"] = self.arm_steps
+        out["ball_obstacle_contact"] = self.ball_hit
+        if self.draws is not None:
+            out.update({"trial_" + k: v for k, v in self.draws.as_dict().items()})
+        out["valid"] = analytic.is_valid(out["landing_x"], out["contact_at_start"], within, spec) & ~unstable
+        out["mj_warnings"] = self.warnings
+        out["mj_steps"] = np.array(self.total_steps)
+        if self.trajectories:
+            out.update(_finish_trajectories(theta_init, weights, spec, out, self.traj_q, self.traj_ball,
+                                            done_step, done_state, h, self.stride))
+            if self.clutter:
+                out["ball_path"] = self.traj_path
+        return out
+
+
+def _last_step(contact, idx, before):
+    """The last step index (idx (ms,)) with `contact` (B, ms) in a chunk, else `before` (B,)."""
+    return np.where(contact.any(axis=1), idx[len(idx) - 1 - np.argmax(contact[:, ::-1], axis=1)], before)
 
 
 def _finish_trajectories(theta_init, weights, spec, out, traj_q, traj_ball, done_step,
@@ -601,65 +798,3 @@ def _finish_trajectories(theta_init, weights, spec, out, traj_q, traj_ball, done
     pts = kinematics.points(q, spec)
     return {"times": t, "q": q, "qd": qd, "points": pts, "ball": ball}
 
-
-# ------------------------------------------------------------------------ benchmark
-def _python_loop(M, theta_init, weights, spec):
-    """Baseline: one motion at a time, mj_step in a Python loop over the full horizon."""
-    import mujoco
-
-    m = M.model
-    d = mujoco.MjData(m)
-    h = m.opt.timestep
-    n_max = int(round((spec.duration + POST_T) / h))
-    for i in range(len(theta_init)):
-        st = initial_states(M, theta_init[i:i + 1])[0]
-        mujoco.mj_setState(m, d, st, mujoco.mjtState.mjSTATE_FULLPHYSICS)
-        qref = _reference(theta_init[i:i + 1], weights[i:i + 1], spec, 0, n_max, h)
-        ctrl = _controls(qref, h)[0]
-        for k in range(n_max):
-            d.ctrl[:] = ctrl[k]
-            mujoco.mj_step(m, d)
-
-
-def bench(n: int = 2000, n_loop: int = 20, seed: int = 0, spec: TaskSpec = DEFAULT_SPEC) -> dict:
-    """Throws/s of :func:`simulate` (batched rollout) beside a per-step Python loop.
-
-    Motions: `n` valid dataset-like motions (uniform candidates screened by the analytic
-    backend). Returns dict: n, throws_per_s, seconds, n_loop, loop_throws_per_s,
-    loop_seconds, speedup, threads, timestep, steps_per_throw.
-    """
-    th, w = sample_valid(n, seed, spec)
-    M = get_model(spec)
-    simulate(th[:8], w[:8], spec)  # warm up (model compile, thread pool)
-    t0 = time.perf_counter()
-    res = simulate(th, w, spec)
-    dt = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    _python_loop(M, th[:n_loop], w[:n_loop], spec)
-    dt_loop = time.perf_counter() - t0
-    return {
-        "n": int(n),
-        "throws_per_s": n / dt,
-        "seconds": dt,
-        "n_loop": int(n_loop),
-        "loop_throws_per_s": n_loop / dt_loop,
-        "loop_seconds": dt_loop,
-        "speedup": (n / dt) / (n_loop / dt_loop),
-        "threads": os.cpu_count() or 1,
-        "timestep": M.model.opt.timestep,
-        "released": int(res["released"].sum()),
-    }
-
-
-def sample_valid(n: int, seed: int = 0, spec: TaskSpec = DEFAULT_SPEC):
-    """`n` valid motions (analytic rule) from uniform candidates: theta_init (n, 3), weights (n, 3, J)."""
-    rng = np.random.default_rng(seed)
-    ths, ws, have = [], [], 0
-    while have < n:
-        c = max(4 * n * 70, 10000)
-        th, w = analytic.sample_candidates(rng, c, spec.weight_range, spec)
-        v = analytic.simulate(th, w, spec)["valid"]
-        ths.append(th[v])
-        ws.append(w[v])
-        have += int(v.sum())
-    return np.concatenate(ths)[:n], np.concatenate(ws)[:n]

@@ -269,7 +269,7 @@ class Scene:
 
 
 # ------------------------------------------------------------------------ output
-def _label(img, lines):
+def label(img, lines):
     """Draw text lines in the top-left corner (PIL), returns a new array."""
     from PIL import Image, ImageDraw, ImageFont
 
@@ -317,9 +317,9 @@ def render(path_in, out, index: int | None = None, backend: str = "both", near: 
     throws = [throw_of(th, w, b, spec, robot, situation) for b in backends]
     with Scene(spec, situation, width, height) as sc:
         if ext == ".png":
-            panes = [_label(sc.sheet(t, target), [_caption(t, target)]) for t in throws]
+            panes = [label(sc.sheet(t, target), [_caption(t, target)]) for t in throws]
             img = np.concatenate(panes, axis=1)
-            _write_png(out, img)
+            write_png(out, img)
             frames = 1
         else:
             t_end = max(t["t_end"] for t in throws)
@@ -332,7 +332,7 @@ def render(path_in, out, index: int | None = None, backend: str = "both", near: 
                     img = sc.frame(r["q"][j], r["ball"][j], r["ball"][:j + 1],
                                    tr["landing_x"] if landed else np.nan, target)
                     lines = [f"t = {t:5.2f} s", _caption(tr, target) if landed else tr["backend"]]
-                    panes.append(_label(img, lines))
+                    panes.append(label(img, lines))
                 frames.append(np.concatenate(panes, axis=1))
             _write_video(out, frames)
             frames = len(frames)
@@ -381,7 +381,7 @@ def pick_motion(path_in, index: int | None = None, near: float | None = None, sp
     return th[index], w[index], index, target
 
 
-def _write_png(out, img):
+def write_png(out, img):
     from . import fileio
     import imageio.v3 as iio
 
@@ -407,7 +407,7 @@ def _write_video(out, frames):
 
 
 # ------------------------------------------------------------------------ CLI
-def _situation_of(args):
+def situation_of_args(args):
     """The situation to draw: --situation, else the one a search stored in the file (its walls, floor
     limit and solids), then any --behind-x-min / --front-x-max / --floor-min-height flags over it
     (None: nothing to draw)."""
@@ -433,7 +433,7 @@ def _situation_of(args):
 
 def cmd_render(args):
     fileio.check_output(args.out, inputs=[args.motions, path_of(args.situation) if args.situation else None])
-    situation = _situation_of(args)
+    situation = situation_of_args(args)
     s = render(args.motions, args.out, index=args.index, backend=args.backend, near=args.near,
                situation=situation, robot=args.robot)
     if args.json:
@@ -453,7 +453,7 @@ def add_motion_arguments(p):
 
 
 def add_situation_arguments(p):
-    """--situation and the wall / floor flags read by :func:`_situation_of` (render and view)."""
+    """--situation and the wall / floor flags read by :func:`situation_of_args` (render and view)."""
     p.add_argument("--situation", metavar="NAME|PATH",
                    help="draw this situation's walls, floor limit, boxes, basket and ceiling (MuJoCo's "
                         "ball bounces off the solids; default: the one stored by 'throwing search' in the "

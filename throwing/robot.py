@@ -2,7 +2,7 @@
 `throwing robot` command (tracking, torques, saturation and landing shift on dataset throws).
 
 See :mod:`throwing.servo` for the controller and the trial variation, and
-docs/reproduction.md "Servo robot" for the parameters and the measured numbers.
+docs/robot.md, "Model and controller" for the parameters and the measured numbers.
 """
 
 from __future__ import annotations
@@ -100,7 +100,7 @@ def measure(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, progress=False) 
     m = min(n, 64)
     h = spec.mj_timestep
     n_max = int(round((spec.duration + mujoco_backend.POST_T) / h))
-    qref = mujoco_backend._reference(theta_init[:m], weights[:m], spec, 0, n_max, h)
+    qref = mujoco_backend.reference(theta_init[:m], weights[:m], spec, 0, n_max, h)
     t0 = time.perf_counter()
     servo.feedforward(*servo.reference_steps(qref, h), spec)
     t_ff = (time.perf_counter() - t0) / (m * n_max)

@@ -113,9 +113,9 @@ def view(motions, index=None, near=None, situation=None, backend="mujoco", loop=
 
 
 def cmd_view(args):
-    from .render import _situation_of
+    from .render import situation_of_args
 
-    situation = _situation_of(args)
+    situation = situation_of_args(args)
     problem = display_problem()  # before any simulation: the one-line answer comes at once
     if problem:
         raise _no_viewer(args.motions, problem)
