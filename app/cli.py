@@ -259,7 +259,9 @@ def main(argv=None):
     except BrokenPipeError:
         # stdout closed by its reader (`throwing suite --list | head -1`): stop quietly, as Unix tools do
         try:
-            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, sys.stdout.fileno())
+            os.close(null)
         except OSError:
             pass
         return 141

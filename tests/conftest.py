@@ -1,6 +1,13 @@
+import contextlib
+import io
+import logging
 import os
+import signal
 import subprocess
 import sys
+import tempfile
+import traceback
+import warnings
 
 import numpy as np
 import pytest
@@ -10,20 +17,153 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")
 from throwing.spec import DEFAULT_SPEC  # noqa: E402
 
 
+# ---------------------------------------------------------------- the command line, two ways
 def run_cli(*args, check=None, timeout=300, env=None, cwd=None):
-    """Run `throwing ARGS...` in a subprocess (the one helper every test file uses); `env`: variables
-    added to this process's environment. Returns CompletedProcess (text)."""
+    """Run `throwing ARGS...` in a subprocess (``python -m throwing``); `env`: variables added to this
+    process's environment (None: removed from it). Returns CompletedProcess (text).
+
+    Only for what a real process proves: signals, the exit status of the interpreter, start-up
+    imports and time, closed pipes, variables read at import, process-wide state, runs in the
+    background. Everything else uses :func:`main_cli` (the same code without 1-2 s of imports)."""
+    if env is not None:
+        env = {k: str(v) for k, v in {**os.environ, **env}.items() if v is not None}
     proc = subprocess.run([sys.executable, "-m", "throwing", *map(str, args)], capture_output=True,
-                          text=True, timeout=timeout, cwd=cwd, env=None if env is None else {**os.environ, **env})
+                          text=True, timeout=timeout, cwd=cwd, env=env)
     if check is not None:
         assert proc.returncode == check, proc.stderr + proc.stdout
     return proc
 
 
-def bad_cli(args, leftover=None):
-    """Run `throwing ARGS...` and check the bad-input contract: exit status 2, a one-line error, and
-    (with `leftover`) no output file left behind. Returns the error line."""
-    r = run_cli(*args, timeout=180)
+_SIGNALS = tuple(s for s in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)) if s is not None)
+#: Python's own warnings filters at start-up (a subprocess's; pytest's differ).
+_STARTUP_FILTERS = (("default", DeprecationWarning, "__main__"), ("ignore", DeprecationWarning, None),
+                    ("ignore", PendingDeprecationWarning, None), ("ignore", ImportWarning, None),
+                    ("ignore", ResourceWarning, None))
+
+
+def _exit_status(code):
+    """The exit status of a process ending in ``sys.exit(code)``."""
+    if code is None:
+        return 0
+    return code % 256 if isinstance(code, int) else 1
+
+
+@contextlib.contextmanager
+def _fd_to(fd, f):
+    """File descriptor `fd` points at the file `f` meanwhile (what C code such as MuJoCo or OSMesa
+    prints is captured too, as a subprocess's pipe would)."""
+    saved = os.dup(fd)
+    try:
+        os.dup2(f.fileno(), fd)
+        yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+
+
+def _text_on_fd(fd, errors):
+    """An unbuffered text stream on `fd` (not a terminal, as a pipe is not)."""
+    return io.TextIOWrapper(open(fd, "wb", buffering=0, closefd=False), encoding="utf-8", errors=errors,
+                            write_through=True)
+
+
+def _print_warning(message, category, filename, lineno, file=None, line=None):
+    """Python's default warnings.showwarning: the warning on (the current) sys.stderr."""
+    (sys.stderr if file is None else file).write(warnings.formatwarning(message, category, filename, lineno, line))
+
+
+def _restore_environ(saved):
+    for k in [k for k in os.environ if k not in saved]:
+        del os.environ[k]
+    for k, v in saved.items():
+        if os.environ.get(k) != v:
+            os.environ[k] = v
+
+
+def main_cli(*args, check=None, env=None, cwd=None, timeout=None):
+    """Run `throwing ARGS...` in this process, as ``python -m throwing`` does (``sys.exit(app.cli.main(ARGS))``).
+    Returns subprocess.CompletedProcess (text) with the exit status a process would have (SystemExit's
+    code; an uncaught exception: its traceback on stderr and 1) and what was written to stdout and
+    stderr, Python's and C's (file descriptors 1 and 2; neither is a terminal); warnings print to
+    stderr under Python's start-up filters and WARNING log records reach stderr, as in a process
+    with no logging configured.
+
+    `env`: variables added to os.environ for the call (None: removed); `cwd`: the working directory for the call.
+    Afterwards os.environ (whatever the command set: MUJOCO_GL, say), the working directory, the
+    warnings filters and torch's thread count are as before. A command that leaves a signal handler
+    or a root logging handler behind fails the test (it would leak into anything run after it in
+    the same process). `timeout` is accepted, as run_cli takes it, and not enforced."""
+    from app import cli
+
+    argv = [str(a) for a in args]
+    saved_env, saved_cwd = dict(os.environ), os.getcwd()
+    saved_signals = {s: signal.getsignal(s) for s in _SIGNALS}
+    root = logging.getLogger()
+    saved_handlers = list(root.handlers)
+    torch = sys.modules.get("torch")
+    saved_threads = torch.get_num_threads() if torch is not None else None
+    code = None
+    sys.stdout.flush()
+    sys.stderr.flush()
+    with tempfile.TemporaryFile() as out_f, tempfile.TemporaryFile() as err_f:
+        out, err = _text_on_fd(1, "strict"), _text_on_fd(2, "backslashreplace")
+        last_resort = logging.StreamHandler(err)  # under pytest the root logger holds pytest's handlers
+        last_resort.setLevel(logging.WARNING)
+        try:
+            for k, v in (env or {}).items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = str(v)
+            if cwd is not None:
+                os.chdir(cwd)
+            with _fd_to(1, out_f), _fd_to(2, err_f), contextlib.redirect_stdout(out), \
+                    contextlib.redirect_stderr(err), warnings.catch_warnings():
+                warnings.resetwarnings()
+                for action, category, module in reversed(_STARTUP_FILTERS):
+                    warnings.filterwarnings(action, category=category, module=module or "")
+                warnings.showwarning = _print_warning
+                root.addHandler(last_resort)
+                try:
+                    code = cli.main(argv)
+                except SystemExit as e:
+                    code = e.code
+                except Exception:  # what the interpreter does with an uncaught exception
+                    traceback.print_exc(file=err)
+                    code = 1
+                finally:
+                    root.removeHandler(last_resort)
+                if code is not None and not isinstance(code, int):  # sys.exit("message")
+                    print(code, file=err)
+                out.flush()
+                err.flush()
+        finally:
+            os.chdir(saved_cwd)
+            _restore_environ(saved_env)
+            if saved_threads is not None:
+                torch.set_num_threads(saved_threads)
+            left_signals = {s.name: signal.getsignal(s) for s in _SIGNALS if signal.getsignal(s) != saved_signals[s]}
+            for s in _SIGNALS:
+                signal.signal(s, saved_signals[s])
+            left_handlers = [h for h in root.handlers if h not in saved_handlers]
+            for h in left_handlers:
+                root.removeHandler(h)
+        out_f.seek(0)
+        err_f.seek(0)
+        proc = subprocess.CompletedProcess(["throwing", *argv], _exit_status(code), out_f.read().decode("utf-8"),
+                                           err_f.read().decode("utf-8", "backslashreplace"))
+    assert not left_signals, f"`throwing {' '.join(argv)}` left signal handlers changed: {left_signals}"
+    assert not left_handlers, f"`throwing {' '.join(argv)}` left root logging handlers: {left_handlers}"
+    if check is not None:
+        assert proc.returncode == check, proc.stderr + proc.stdout
+    return proc
+
+
+def bad_cli(args, leftover=None, *, env=None, spawn=False):
+    """Run `throwing ARGS...` (in this process; with `spawn`, in a subprocess) and check the bad-input
+    contract: exit status 2, a one-line error, and (with `leftover`) no output file left behind.
+    Returns the error line."""
+    r = run_cli(*args, env=env, timeout=180) if spawn else main_cli(*args, env=env)
     assert r.returncode == 2, (r.returncode, r.stderr)
     assert r.stderr.strip().count("\n") == 0 and "error" in r.stderr, r.stderr
     if leftover is not None:
@@ -33,7 +173,8 @@ def bad_cli(args, leftover=None):
 
 @pytest.fixture
 def cli():
-    return run_cli
+    """The command line in this process (:func:`main_cli`)."""
+    return main_cli
 
 
 def random_motions(n, seed=0, weight_range=None, spec=DEFAULT_SPEC):

@@ -7,9 +7,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -41,9 +38,9 @@ def run(data, tmp_path_factory):
 
 
 def _cli(*args, cwd=None):
-    from conftest import run_cli
+    from conftest import main_cli
 
-    return run_cli(*args, env={"THROWING_THREADS": "1"}, cwd=cwd, timeout=120)
+    return main_cli(*args, env={"THROWING_THREADS": "1"}, cwd=cwd)
 
 
 # ---------------------------------------------------------------- losses

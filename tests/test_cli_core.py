@@ -4,7 +4,7 @@ import os
 import numpy as np
 import pytest
 
-from conftest import random_motions, run_cli
+from conftest import main_cli, random_motions, run_cli
 
 REQUIRED_KEYS = {"link_lengths", "shoulder_height", "gravity", "duration", "n_primitives", "dt",
                  "joint_min", "joint_max", "velocity_min", "velocity_max", "bowl_normal_offset",
@@ -12,7 +12,7 @@ REQUIRED_KEYS = {"link_lengths", "shoulder_height", "gravity", "duration", "n_pr
 
 
 def test_config_json():
-    d = json.loads(run_cli("config", "--json", check=0).stdout)
+    d = json.loads(main_cli("config", "--json", check=0).stdout)
     assert REQUIRED_KEYS <= set(d)
     assert sum(d["link_lengths"]) == pytest.approx(0.78)
     assert d["joint_max"][0] == pytest.approx(np.radians(105))
@@ -25,7 +25,7 @@ def test_simulate_round_trip(tmp_path, valid_motions):
     src = tmp_path / "m.npz"
     np.savez(src, theta_init=th[:10], weights=w[:10])
     out = tmp_path / "r.npz"
-    proc = run_cli("simulate", src, "--backend", "analytic", "--out", out, "--json", check=0)
+    proc = main_cli("simulate", src, "--backend", "analytic", "--out", out, "--json", check=0)
     summary = json.loads(proc.stdout)
     assert summary["n"] == 10 and summary["valid"] == 10
     r = np.load(out)
@@ -57,7 +57,7 @@ def test_simulate_bad_input(tmp_path, case, message):
     elif case == "garbage":
         src.write_bytes(b"not a zip file")
     out = tmp_path / "r.npz"
-    proc = run_cli("simulate", src, "--out", out)
+    proc = main_cli("simulate", src, "--out", out)
     assert proc.returncode == 2
     assert message in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
     assert not out.exists()
@@ -67,28 +67,29 @@ def test_unknown_backend_and_unwritable_output(tmp_path):
     th, w = random_motions(4)
     src = tmp_path / "m.npz"
     np.savez(src, theta_init=th, weights=w)
-    proc = run_cli("simulate", src, "--backend", "bullet", "--out", tmp_path / "r.npz")
+    proc = main_cli("simulate", src, "--backend", "bullet", "--out", tmp_path / "r.npz")
     assert proc.returncode == 2 and "invalid choice: 'bullet'" in proc.stderr
-    proc = run_cli("simulate", src, "--out", tmp_path / "nodir" / "r.npz")
+    proc = main_cli("simulate", src, "--out", tmp_path / "nodir" / "r.npz")
     assert proc.returncode == 2 and "does not exist" in proc.stderr
     ro = tmp_path / "ro"
     ro.mkdir()
     os.chmod(ro, 0o500)
     if os.access(ro, os.W_OK):  # root ignores permissions
         pytest.skip("running as a user that can write anywhere")
-    proc = run_cli("simulate", src, "--out", ro / "r.npz")
+    proc = main_cli("simulate", src, "--out", ro / "r.npz")
     assert proc.returncode == 2 and "not writable" in proc.stderr
 
 
 def test_data_bad_sizes(tmp_path):
     out = tmp_path / "d.npz"
-    proc = run_cli("data", "--size", "0", "--out", out)
+    proc = main_cli("data", "--size", "0", "--out", out)
     assert proc.returncode == 2 and "--size" in proc.stderr and not out.exists()
-    proc = run_cli("data", "--size", "10", "--bins", "24", "--out", out)
+    proc = main_cli("data", "--size", "10", "--bins", "24", "--out", out)
     assert proc.returncode == 2 and not out.exists()
 
 
 def test_help_lists_commands():
+    """`python -m throwing --help`, cold, in a process of its own: the entry point itself."""
     out = run_cli("--help", check=0).stdout
     for cmd in ("config", "simulate", "data", "bench"):
         assert cmd in out

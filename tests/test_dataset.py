@@ -5,7 +5,7 @@ from throwing import analytic
 from throwing.errors import UserError
 from training import dataset
 
-from conftest import run_cli
+from conftest import main_cli
 
 
 def small(**kw):
@@ -97,7 +97,7 @@ def test_load_dataset_rejects_bad_files(tmp_path):
 
 def test_data_cli_smoke(tmp_path):
     out = tmp_path / "d.npz"
-    proc = run_cli("data", "--size", "48", "--bins", "4", "--seed", "1", "--out", out, "--json", "--quiet", check=0)
+    proc = main_cli("data", "--size", "48", "--bins", "4", "--seed", "1", "--out", out, "--json", "--quiet", check=0)
     assert '"size": 48' in proc.stdout and out.exists()
 
 

@@ -14,7 +14,7 @@ from throwing import analytic, fileio
 from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC
 from training import cgan, corrector, flow, generators
-from conftest import bad_cli, run_cli
+from conftest import bad_cli, main_cli
 from training.dataset import DataConfig, generate as make_dataset
 
 TINY = dataclasses.replace(flow.CONFIGS["flow-quick"], name="tiny-flow", transforms=2, hidden=32, batch_size=64,
@@ -54,7 +54,7 @@ def corr_run(data, run, tmp_path_factory):
     return out, summary, cfg
 
 
-_cli, _bad = run_cli, bad_cli
+_cli, _bad = main_cli, bad_cli
 
 
 # ---------------------------------------------------------------- the interface, for every family

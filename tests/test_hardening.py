@@ -13,7 +13,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from conftest import random_motions, run_cli
+from conftest import main_cli, random_motions
 from throwing import fileio
 from throwing.errors import SEED_MAX, UserError
 
@@ -33,9 +33,7 @@ def _motions_file(path, n=6, seed=0, **extra):
 
 def _bad(*args, env=None, message=None):
     """The CLI exits 2 with one line on stderr (no traceback)."""
-    from conftest import run_cli
-
-    proc = run_cli(*args, env=env)
+    proc = main_cli(*args, env=env)
     assert proc.returncode == 2, proc.stderr + proc.stdout
     assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
     if message is not None:
@@ -199,7 +197,7 @@ def test_output_symlink_is_written_through(tmp_path):
     target.write_bytes(b"old")
     link = tmp_path / "link.npz"
     link.symlink_to(target)
-    run_cli("simulate", src, "--out", link, check=0)
+    main_cli("simulate", src, "--out", link, check=0)
     assert link.is_symlink() and len(np.load(target)["landing_x"]) == 6
     # a link to an input is an input
     link2 = tmp_path / "in.npz"
@@ -210,7 +208,7 @@ def test_output_symlink_is_written_through(tmp_path):
 def test_long_output_names(tmp_path):
     src = _motions_file(tmp_path / "m.npz")
     ok = tmp_path / ("a" * 250 + ".npz")  # legal name; its temporary name must still fit
-    run_cli("simulate", src, "--out", ok, check=0)
+    main_cli("simulate", src, "--out", ok, check=0)
     assert len(np.load(ok)["landing_x"]) == 6
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
     _bad("simulate", src, "--out", tmp_path / ("b" * 256 + ".npz"), message="too long")
@@ -333,6 +331,10 @@ def test_two_runs_cannot_share_an_output(tmp_path):
         assert lock.exists(), "no lock file beside the output"
         err = _bad("data", "--size", "48", "--bins", "2", "--workers", "1", "--out", out)
         assert str(a.pid) in err and "lock" in err
+        for _ in range(600):  # the refusal runs in-process in a moment: let the run save its progress once
+            if out.with_name(out.name + ".partial.npz").exists():
+                break
+            time.sleep(0.1)
     finally:
         # Ctrl-C, and a second one if the first has not stopped it within a minute.
         aerr = None
@@ -570,11 +572,11 @@ def _extreme_motions(path, n=20):
 
 def test_extreme_motions_are_quiet_and_json_is_strict(tmp_path):
     src = _extreme_motions(tmp_path / "x.npz")
-    proc = run_cli("simulate", src, "--out", tmp_path / "r.npz", "--json", check=0)
+    proc = main_cli("simulate", src, "--out", tmp_path / "r.npz", "--json", check=0)
     assert "Warning" not in proc.stderr and proc.stderr.strip() == "", proc.stderr
     s = _strict_json(proc.stdout)
     assert s["valid"] == 0
-    proc = run_cli("simulate", src, "--backend", "mujoco", "--out", tmp_path / "r.npz", check=0)
+    proc = main_cli("simulate", src, "--backend", "mujoco", "--out", tmp_path / "r.npz", check=0)
     assert "unstable" not in proc.stderr and "Warning" not in proc.stderr, proc.stderr
 
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import run_cli
+from conftest import main_cli
 from throwing import progress
 from app.cli import build_parser
 
@@ -65,9 +65,10 @@ def test_quiet_flag_wherever_a_bar_appears(command):
 
 def test_data_log_is_short(tmp_path):
     out = tmp_path / "d.npz"
-    proc = run_cli("data", "--size", "48", "--bins", "4", "--seed", "1", "--out", out, check=0)  # stderr: a pipe
+    proc = main_cli("data", "--size", "48", "--bins", "4", "--seed", "1", "--out", out, check=0)  # not a terminal
     assert "\r" not in proc.stderr
     lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("dataset")]
     assert 1 <= len(lines) <= 3 and "48/48" in lines[-1]
-    quiet = run_cli("data", "--size", "48", "--bins", "4", "--seed", "1", "--out", tmp_path / "q.npz", "--quiet", check=0)
+    quiet = main_cli("data", "--size", "48", "--bins", "4", "--seed", "1", "--out", tmp_path / "q.npz", "--quiet",
+                     check=0)
     assert quiet.stderr == ""

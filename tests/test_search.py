@@ -303,7 +303,7 @@ def test_cli_bad_input_exit_2_one_line_nothing_written(tmp_path, capsys, args, n
     assert not out.exists() and list(tmp_path.iterdir()) == [bad]
 
 
-def test_cli_subprocess_search(cli, tmp_path):
+def test_cli_search_reports_its_updates_on_stderr(cli, tmp_path):
     out = tmp_path / "m.npz"
     proc = cli("search", "--situation", "compare", "--target", "1.0", "--space", "action",
                "--max-updates", "2", "--out", out)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -13,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import main_cli, run_cli
 from search import baselines, engine, suite
 from throwing import situation as situations
 from throwing import fileio
@@ -25,15 +25,11 @@ METHODS = ["latent-flow", "action-centre", "dataset-refine3"]
 def dataset(tmp_path_factory):
     """A small training dataset for the witnesses, the lookup and the distances."""
     path = tmp_path_factory.mktemp("suite") / "data.npz"
-    subprocess.run([sys.executable, "-m", "throwing", "data", "--size", "1500", "--seed", "0", "--out", str(path),
-                    "--quiet"], check=True, capture_output=True, env={**os.environ, "THROWING_THREADS": "1"})
+    main_cli("data", "--size", 1500, "--seed", 0, "--out", path, "--quiet", env={"THROWING_THREADS": "1"}, check=0)
     return path
 
 
-def _cli(*args):
-    from conftest import run_cli
-
-    return run_cli(*args, timeout=600)
+_cli = main_cli
 
 
 def _suite(cli, out, data, *extra, seeds=2, budget=512, methods=METHODS):
@@ -85,23 +81,22 @@ def test_tiny_suite_pool_same_results(cli, tmp_path, dataset, reference):
     assert _runs(out) == _runs(reference[0])
 
 
-def test_tiny_suite_ray_same_results(cli, tmp_path, dataset, reference):
+def test_tiny_suite_ray_same_results(tmp_path, dataset, reference):
     pytest.importorskip("ray")
-    out = tmp_path / "ray"
-    r = _suite(cli, out, dataset, "--executor", "ray", "--workers", 2, "--no-verify")
+    out = tmp_path / "ray"  # a process of its own: Ray's local cluster and its state are process-wide
+    r = _suite(run_cli, out, dataset, "--executor", "ray", "--workers", 2, "--no-verify")
     assert r.returncode == 0, r.stderr
     assert _runs(out) == _runs(reference[0])
 
 
-def test_local_executor_without_ray(tmp_path, dataset):
+def test_local_executor_without_ray(tmp_path, dataset, monkeypatch):
     """The local path never imports Ray; --executor ray without it is a one-line error."""
-    code = ("import sys; sys.modules['ray'] = None; from app.cli import main; "
-            "sys.exit(main(sys.argv[1:]))")
-    base = [sys.executable, "-c", code, "suite", "--cells", "plain@0.82", "--methods", "action-centre", "--seeds", "1",
-            "--budget", "128", "--data", str(dataset), "--quiet", "--no-verify", "--workers", "1"]
-    r = subprocess.run(base + ["--out-dir", str(tmp_path / "a")], capture_output=True, text=True)
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` fails, as where it is not installed
+    base = ["suite", "--cells", "plain@0.82", "--methods", "action-centre", "--seeds", "1",
+            "--budget", "128", "--data", dataset, "--quiet", "--no-verify", "--workers", "1"]
+    r = main_cli(*base, "--out-dir", tmp_path / "a")
     assert r.returncode == 0, r.stderr
-    r = subprocess.run(base + ["--out-dir", str(tmp_path / "b"), "--executor", "ray"], capture_output=True, text=True)
+    r = main_cli(*base, "--out-dir", tmp_path / "b", "--executor", "ray")
     assert r.returncode == 2 and "Ray" in r.stderr and r.stderr.count("\n") == 1, r.stderr
     assert not (tmp_path / "b" / "suite.json").exists()
 
@@ -124,9 +119,11 @@ def test_bad_input_one_line(cli, tmp_path, dataset, args, needle):
 def test_resume_after_interrupt(tmp_path, dataset):
     """A suite killed mid-way keeps its finished runs; the rerun skips them and ends as a fresh one would."""
     out = tmp_path / "s"
-    cmd = [sys.executable, "-m", "throwing", "suite", "--cells", *CELLS, "--methods", "action-literal", "--seeds", "2",
-           "--data", str(dataset), "--out-dir", str(out), "--quiet", "--no-verify", "--workers", "1"]
-    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    args = ["suite", "--cells", *CELLS, "--methods", "action-literal", "--seeds", "2", "--data", str(dataset),
+            "--out-dir", str(out), "--quiet", "--no-verify", "--workers", "1"]
+    # the run that crashes: a process of its own, killed
+    p = subprocess.Popen([sys.executable, "-m", "throwing", *args], stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
     t0 = time.time()
     while time.time() - t0 < 120 and not list(out.rglob("runs/**/*.json")):
         time.sleep(0.02)
@@ -136,12 +133,12 @@ def test_resume_after_interrupt(tmp_path, dataset):
     assert 1 <= len(before) < 4, len(before)  # action-literal never solves: each run spends 6,400 evaluations
     for f in before:  # every run file there is complete
         json.loads(f.read_text())
-    r = subprocess.run(cmd, capture_output=True, text=True)
+    r = main_cli(*args)
     assert r.returncode == 0, r.stderr
     after = {f: f.stat().st_mtime_ns for f in out.rglob("runs/**/*.json")}
     assert len(after) == 4 and all(after[f] == t for f, t in before.items())
     fresh = tmp_path / "fresh"
-    assert subprocess.run([c if c != str(out) else str(fresh) for c in cmd], capture_output=True).returncode == 0
+    assert main_cli(*[c if c != str(out) else str(fresh) for c in args]).returncode == 0
     assert _runs(out) == _runs(fresh)
 
 
@@ -159,13 +156,11 @@ def test_a_retrained_generator_is_a_new_run(tmp_path, dataset, monkeypatch):
     cells = suite.resolve_cells(None, None, ["plain@0.82"])
     method_list = suite.resolve_methods(["latent-flow"])
     kw = dict(seeds=1, budget=128, out_dir=tmp_path / "s", data=dataset, workers=1, progress=False)
-    suite.run_suite(cells, method_list, **kw)
-    suite.run_suite(cells, method_list, **kw)
-    assert suite.run_suite.resumed == 1  # same weights: resumed
+    assert suite.run_suite(cells, method_list, **kw).resumed == 0
+    assert suite.run_suite(cells, method_list, **kw).resumed == 1  # same weights: resumed
     shutil.copy(other, ck)  # "retrained": other weights under the same name
     suite._CACHE.clear()
-    suite.run_suite(cells, method_list, **kw)
-    assert suite.run_suite.resumed == 0
+    assert suite.run_suite(cells, method_list, **kw).resumed == 0
 
 
 # ---------------------------------------------------------------------------- counting

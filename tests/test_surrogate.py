@@ -14,7 +14,7 @@ from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC
 from throwing.torchsim import LimitProjection, TorchSim
 from training import flow, generators, surrogate
-from conftest import bad_cli, run_cli
+from conftest import bad_cli, main_cli
 from training.dataset import DataConfig, generate as make_dataset, load_dataset
 
 TINY_FLOW = dataclasses.replace(flow.CONFIGS["flow-quick"], name="tiny-flow", transforms=2, hidden=32, batch_size=64,
@@ -46,7 +46,7 @@ def sur_run(data, base, tmp_path_factory):
     return out, summary, cfg
 
 
-_cli, _bad = run_cli, bad_cli
+_cli, _bad = main_cli, bad_cli
 
 
 def _sim(x):

@@ -72,8 +72,8 @@ def bar(total=None, *, desc=None, unit="it", initial=0, quiet=False, leave=True,
     from tqdm import tqdm
 
     stream = sys.stderr if file is None else file
-    if quiet:
-        return tqdm(total=total, initial=initial, disable=True, **kw)
+    if quiet:  # no monitor thread for a bar that never draws (tqdm starts one per process otherwise)
+        return type("QuietBar", (tqdm,), {"monitor_interval": 0})(total=total, initial=initial, disable=True, **kw)
     if is_terminal(stream):
         return tqdm(total=total, desc=desc, unit=unit, initial=initial, leave=leave, file=stream, **kw)
     for k in ("dynamic_ncols", "mininterval", "maxinterval", "miniters", "ncols", "ascii"):  # the log's own
