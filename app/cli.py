@@ -8,6 +8,7 @@ Subcommands live next to the code they drive; each module listed in
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import os
 import signal
@@ -243,7 +244,8 @@ def main(argv=None):
 
         with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
             rc = args.func(args) or 0
-        sys.stdout.flush()  # a closed pipe shows here, inside the handler below, not at exit
+        if sys.stdout is not None:  # None: started with stdout closed (`>&-`); print() writes nowhere
+            sys.stdout.flush()  # a closed pipe shows here, inside the handler below, not at exit
         return rc
     except UserError as e:
         from throwing.contract import FieldError
@@ -256,18 +258,34 @@ def main(argv=None):
             signal.signal(signal.SIGINT, signal.SIG_IGN)
         print(f"throwing {args.command}: interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:
-        # stdout closed by its reader (`throwing suite --list | head -1`): stop quietly, as Unix tools do
-        try:
-            null = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(null, sys.stdout.fileno())
-            os.close(null)
-        except OSError:
-            pass
-        return 141
+    except OSError as e:
+        if isinstance(e, BrokenPipeError):
+            return _broken_pipe()
+        if e.errno not in WRITE_ERRORS:
+            raise
+        # a full disk or a dead terminal under stdout (`> /dev/full`): files are written atomically, so
+        # nothing partial is left; say so in one line
+        print(f"throwing {args.command}: error: cannot write its output ({e.strerror})", file=sys.stderr)
+        return 2
     finally:
         for sig, handler in old.items():
             signal.signal(sig, handler)
+
+
+#: OSError numbers of a stream that cannot be written (answered in one line, exit 2).
+WRITE_ERRORS = {errno.ENOSPC, errno.EIO, errno.EBADF, errno.EROFS, errno.EDQUOT, errno.EFBIG}
+
+
+def _broken_pipe() -> int:
+    """stdout closed by its reader (`throwing suite --list | head -1`): stop quietly, as Unix tools do
+    (exit 141, as a shell reports SIGPIPE); later writes at exit go to /dev/null."""
+    try:
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, sys.stdout.fileno())
+        os.close(null)
+    except OSError:
+        pass
+    return 141
 
 
 if __name__ == "__main__":

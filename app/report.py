@@ -689,6 +689,10 @@ def diversity_sheet(out, target=1.1, n=6, seed=0, checkpoint=None, allow_extrapo
 
 
 def cmd_report(args):
+    inputs = Path(args.inputs)
+    if os.path.lexists(inputs) and not inputs.is_dir():  # a missing folder: every stage is marked "not run"
+        raise UserError(f"--inputs {args.inputs} is not a folder (the stage outputs: 'make report' writes "
+                        "out/report)")
     try:
         path = build(args.inputs, args.out, data=args.data, data_paper=args.data_paper, title_note=args.note or "",
                      figures=args.figures)

@@ -49,6 +49,9 @@ MAX_PLAN_RESTARTS = 4
 TIME_LIMIT = 10.0
 #: Frames per second of the trajectories in an answer.
 FPS = 60
+#: Seconds of a throw an answer's trajectory draws at most: a real throw lands within a few; a motion
+#: far outside the joint limits may fly for hours, which would be millions of frames.
+MAX_DRAWN_SECONDS = 10.0
 
 
 @dataclass(frozen=True)
@@ -96,19 +99,22 @@ class SimulateRequest(Request):
     trajectories: bool = param(True, "include the trajectories for drawing", "bool")
 
     def check(self):
-        from throwing.errors import check_real_array
+        from throwing.backends import check_robot_applies
+        from throwing.errors import check_motion_array
         from throwing.spec import DEFAULT_SPEC
 
+        # the simulators' own rule for a motion's numbers (real and finite)
         for name, shape in (("theta_init", (DEFAULT_SPEC.n_joints,)),
                             ("weights", (DEFAULT_SPEC.n_joints, DEFAULT_SPEC.n_primitives))):
             try:
-                a = check_real_array(getattr(self, name), "it")
+                check_motion_array(getattr(self, name), "it", shape)
             except UserError as e:
                 self.fail(name, str(e).removeprefix("it "))
-            if a.shape != shape:
-                self.fail(name, f"must have shape {list(shape)}, got {list(a.shape)}")
-            if not np.isfinite(a).all():
-                self.fail(name, "must be finite numbers")
+        try:  # as `throwing simulate --robot servo` without --backend mujoco: refused, not ignored
+            check_robot_applies(self.backend, self.robot)
+        except UserError:
+            self.fail("robot", f"'{self.robot}' applies to the mujoco backend; the analytic one has no robot "
+                               "(send backend \"mujoco\")")
         if self.situation is not None:
             check_situation_value(self.situation)
 
@@ -138,6 +144,19 @@ def situation_of(value):
 # ---------------------------------------------------------------- the planner (no HTTP in here)
 class Overloaded(Exception):
     """The queue is full."""
+
+
+def _numpy_quiet(method):
+    """Run a request's work with numpy's floating-point warnings off, as every command runs
+    (app.cli.main): a finite motion far outside the joint limits overflows on its way to "no valid
+    throw", and that is an answer, not a line in the server's log."""
+    import functools
+
+    @functools.wraps(method)
+    def quiet(*args, **kwargs):
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+            return method(*args, **kwargs)
+    return quiet
 
 
 class Planner:
@@ -219,6 +238,7 @@ class Planner:
     def close(self):
         self.pool.shutdown(wait=False, cancel_futures=True)
 
+    @_numpy_quiet
     def plan(self, req: PlanRequest) -> dict:
         from search import engine, requests
 
@@ -244,6 +264,7 @@ class Planner:
                                                       req.robot)
         return out
 
+    @_numpy_quiet
     def simulate(self, req: SimulateRequest) -> dict:
         from throwing import objective
         from throwing.backends import get_backend
@@ -297,13 +318,14 @@ def _worker_call(kind, req):
 def trajectory(theta_init, weights, backend="analytic", situation=None, robot="ideal", fps=FPS) -> dict:
     """The throw at `fps` frames/s for drawing: times, the joints' points [shoulder, elbow, wrist,
     tip] (K, 4, 2), the last link's absolute angle (K,) (the bowl's orientation), the ball's centre
-    (K, 2); and landing_x, release_time, t_land [s]. Numbers rounded to 0.1 mm / 0.1 ms."""
+    (K, 2); and landing_x, release_time, t_land [s]. Numbers rounded to 0.1 mm / 0.1 ms. At most
+    :data:`MAX_DRAWN_SECONDS` are drawn (t_land is the throw's own)."""
     from throwing import kinematics, render
     from throwing.spec import DEFAULT_SPEC as spec
 
     throw = render.throw_of(np.asarray(theta_init, float), np.asarray(weights, float), backend, spec, robot,
                             situation=situation if backend == "mujoco" else None)
-    frames = render.replay(throw, fps=fps)
+    frames = render.replay(throw, fps=fps, t_end=min(throw["t_end"], MAX_DRAWN_SECONDS))
     q = frames["q"]  # (K, 3)
     pts = kinematics.points(q, spec)  # (K, 3, 2)
     shoulder = np.broadcast_to(np.array([0.0, spec.shoulder_height]), (len(q), 1, 2))
@@ -334,14 +356,12 @@ def motion_npz(req: SimulateRequest) -> bytes:
 
 
 def situation_from_toml(text: str):
-    import tomllib
-
-    from throwing.situation import from_dict
+    from throwing.situation import from_dict, parse_toml
 
     try:
-        d = tomllib.loads(text)
-    except (tomllib.TOMLDecodeError, RecursionError) as e:
-        raise FieldError("toml", f"is not valid TOML ({str(e)[:120]})") from None
+        d = parse_toml(text, "the TOML")
+    except UserError as e:
+        raise FieldError("toml", str(e)[:200]) from None
     d.setdefault("name", "custom")
     try:
         return from_dict(d, where="situation")
@@ -423,6 +443,21 @@ def create_app(checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT, plan
         return JSONResponse(status_code=422, content={"detail": [{"loc": ["body"], "msg": str(e),
                                                                   "type": "value_error"}]})
 
+    from starlette.exceptions import HTTPException
+
+    @app.exception_handler(HTTPException)
+    async def http_error(request: HTTPRequest, e: HTTPException):
+        # A body that is not JSON answers 422 (as FastAPI answers malformed JSON), whatever broke the
+        # parser: bad UTF-8, nesting past the recursion limit, an integer of too many digits.
+        from fastapi.exception_handlers import http_exception_handler
+
+        cause = e.__cause__
+        if e.status_code == 400 and isinstance(cause, (ValueError, RecursionError)):
+            why = "too deeply nested" if isinstance(cause, RecursionError) else str(cause).split(";")[0][:120]
+            return JSONResponse(status_code=422, content={"detail": [
+                {"loc": ["body"], "msg": f"JSON decode error: {why}", "type": "json_invalid"}]})
+        return await http_exception_handler(request, e)
+
     @app.exception_handler(Overloaded)
     async def busy(request: HTTPRequest, e: Overloaded):
         return JSONResponse(status_code=503, headers={"Retry-After": "1"},
@@ -463,7 +498,7 @@ def create_app(checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT, plan
         return PlainTextResponse(s.to_toml(), headers={"Content-Disposition": f'attachment; filename="{s.name}.toml"'})
 
     @app.post("/import/situation", summary="a situation TOML file's text -> its keys (checked)")
-    async def import_situation(body: dict):
+    def import_situation(body: dict):  # a plain def: the parse runs on the threadpool, not the event loop
         text = body.get("toml")
         if not isinstance(text, str) or len(text) > 65536:
             raise FieldError("toml", "must be the text of a TOML file, at most 64 KiB")
@@ -509,13 +544,41 @@ def cmd_serve(args):
 
     if args.checkpoint is not None and args.checkpoint not in shipped_names():
         raise UserError(f"--checkpoint {args.checkpoint} is not a shipped generator ({', '.join(shipped_names())})")
-    import torch
+    sock = bind_socket(args.host, args.port)  # before the generator loads: a bad address fails at once
+    try:
+        import torch
 
-    torch.set_num_threads(1)  # searches run in parallel threads; torch's own would only compete
-    app = create_app(args.checkpoint, args.workers, args.queue, args.time_limit, processes=not args.threads)
-    print(f"throwing serve: generator {app.state.planner.info['generator']}; studio at http://{args.host}:{args.port}/ "
-          f"(API docs /docs); Ctrl-C stops", flush=True)
-    uvicorn.run(app, host=args.host, port=args.port, log_level="warning")
+        torch.set_num_threads(1)  # searches run in parallel threads; torch's own would only compete
+        app = create_app(args.checkpoint, args.workers, args.queue, args.time_limit, processes=not args.threads)
+        port = sock.getsockname()[1]  # the one bound (--port 0: a free one)
+        host = f"[{args.host}]" if ":" in args.host else args.host
+        print(f"throwing serve: generator {app.state.planner.info['generator']}; studio at http://{host}:{port}/ "
+              f"(API docs /docs); Ctrl-C stops", flush=True)
+        uvicorn.Server(uvicorn.Config(app, log_level="warning")).run(sockets=[sock])
+    finally:
+        sock.close()
+
+
+def bind_socket(host: str, port: int):
+    """A TCP socket bound to (host, port) for uvicorn to serve on: UserError naming ``--host`` where the
+    host does not resolve, ``--port`` where the address cannot be bound (in use, not this machine's, no
+    permission), instead of uvicorn's own error after the generator has loaded. The first address the
+    host resolves to is bound (as uvicorn binds a single address)."""
+    import socket
+
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM, proto=socket.IPPROTO_TCP)
+    except (socket.gaierror, UnicodeError, ValueError) as e:
+        raise UserError(f"--host {host!r} does not resolve ({getattr(e, 'strerror', None) or e})") from None
+    family, kind, proto, _, addr = infos[0]
+    sock = socket.socket(family, kind, proto)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as uvicorn: a restart may rebind at once
+        sock.bind(addr)
+    except OSError as e:
+        sock.close()
+        raise UserError(f"--port {port}: cannot listen on {host}:{port} ({e.strerror or e})") from None
+    return sock
 
 
 def register(sub):

@@ -94,9 +94,7 @@ def cmd_search_battery(args):
         from training.generators import checkpoint_files
 
         inputs = [args.checkpoint, *checkpoint_files(args.checkpoint)]
-        if args.situations is not None:  # every situation file it reads
-            folder = situations.named_folder(args.situations)
-            inputs += sorted(folder.glob("*.toml")) if folder.is_dir() else []
+        inputs += situations.situation_files(args.situations)  # every situation file it reads
         fileio.check_output(args.out, inputs=inputs, what="--out")
     result = run(args.checkpoint, args.refine_steps, args.seeds, args.cells, progress=not (args.quiet or args.json),
                  situations_dir=args.situations, targets=args.targets,

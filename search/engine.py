@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from throwing.contract import FieldError
-from throwing.errors import MAX_RESTARTS, UserError, check_integer, check_seed
+from throwing.errors import MAX_RESTARTS, UserError, check_integer, check_number, check_seed
 from throwing.objective import validity_term
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
@@ -408,6 +408,10 @@ def search(situation: Situation, target, space="latent", backend="analytic", see
                 check_integer(value, "it")
             except UserError as e:
                 raise FieldError(name, str(e).removeprefix("it ")) from None
+    try:  # one number (a 0-d array is one); its range is check_target's
+        target = check_number(target[()] if isinstance(target, np.ndarray) and target.ndim == 0 else target, "it")
+    except UserError as e:
+        raise FieldError("target", str(e).removeprefix("it ")) from None
     if method == "gradient" and space != "latent":
         raise FieldError("method", "gradient moves latent points: it needs space latent")
     if space == "latent":

@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import sys
 import time
@@ -278,22 +279,42 @@ def _run_path(out_dir, task):
     return Path(out_dir) / "runs" / task["method"]["name"] / task["cell"] / f"{task['seed']}.json"
 
 
+def _number(v, lo=-math.inf, hi=math.inf, integer=False) -> bool:
+    """A JSON number (not a bool), finite, in [lo, hi] (an integer where asked)."""
+    if isinstance(v, bool) or not isinstance(v, int if integer else (int, float)):
+        return False
+    return math.isfinite(v) and lo <= v <= hi
+
+
+def _run_file_ok(r, task) -> bool:
+    """Whether a run file holds a run of `task` of the shape :func:`run_one` writes: every field
+    present with its type and range, and consistent (a solved run is valid and landed)."""
+    if not isinstance(r, dict) or r.get("format") != RUN_FORMAT or r.get("key") != task["key"]:
+        return False
+    motion = r.get("motion")
+    ok = (all(isinstance(r.get(k), str) for k in ("method", "cell", "backend", "stop_reason"))
+          and all(isinstance(r.get(k), bool) for k in ("solved", "valid"))
+          and _number(r.get("seed"), 0, integer=True) and _number(r.get("budget"), 1, integer=True)
+          and _number(r.get("evaluations"), 0, task["budget"], integer=True)
+          and _number(r.get("updates"), 0, integer=True) and _number(r.get("restarts"), 0, integer=True)
+          and (r.get("objective") is None or _number(r.get("objective"), 0))
+          and (r.get("landing_x") is None or _number(r.get("landing_x")))
+          and "objective" in r and "landing_x" in r
+          and isinstance(motion, list) and len(motion) == DEFAULT_SPEC.motion_dim and all(map(_number, motion))
+          and _number(r.get("seconds"), 0))
+    return ok and (not r["solved"] or (r["valid"] and r["landing_x"] is not None and r["objective"] is not None))
+
+
 def _done(path, task):
     """The finished run at `path` for `task`, or None (missing, not a regular file, damaged, another
-    task's, or of a shape this version does not write: it is run again)."""
+    task's, or not of the shape this version writes, :func:`_run_file_ok`: it is run again)."""
     if not Path(path).is_file():
         return None
     try:
         r = fileio.load_json(path, "suite run file")
     except UserError:
         return None
-    ok = (isinstance(r, dict) and r.get("format") == RUN_FORMAT and r.get("key") == task["key"]
-          and isinstance(r.get("solved"), bool) and isinstance(r.get("evaluations"), int)
-          and 0 <= r["evaluations"] <= task["budget"] and isinstance(r.get("motion"), list)
-          and len(r["motion"]) == DEFAULT_SPEC.motion_dim
-          and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in r["motion"])
-          and isinstance(r.get("seconds"), (int, float)))
-    return r if ok else None
+    return r if _run_file_ok(r, task) else None
 
 
 def _pool_map(tasks, workers):
@@ -330,6 +351,11 @@ def _ray_map(tasks, workers):
     finally:
         if started:
             ray.shutdown()
+
+
+#: The files a suite writes in OUT_DIR besides runs/ (and, by default, its figures folder).
+RESULT_FILE, REPORT_FILE = "suite.json", "SUITE.md"
+OUT_FILES = (RESULT_FILE, REPORT_FILE)
 
 
 class SuiteRuns(list):
@@ -465,8 +491,13 @@ def cmd_suite(args):
         cells = resolve_cells(args.situations, args.targets, args.cells)
         method_list = resolve_methods(args.methods, args.generators)
     data = Path(args.data) if args.data else default_data()
-    if args.report:
-        fileio.check_output(args.report, inputs=[data], what="--report")
+    from throwing.cells import situation_files
+    from training.generators import checkpoint_files
+
+    # every file the suite reads: outputs are checked against these before any work
+    inputs = [data, *situation_files(args.situations if not args.preset else None)]
+    for g in args.generators or ():
+        inputs += [g, *checkpoint_files(g)]
     from throwing.errors import SEED_MAX
 
     if args.seed + args.seeds - 1 > SEED_MAX:  # the runs use seed .. seed + seeds - 1: refuse before any work
@@ -481,7 +512,11 @@ def cmd_suite(args):
     except OSError as e:
         raise UserError(f"--out-dir {out_dir} cannot be made: {e.strerror}") from None
     try:
-        fileio.check_output_dir(out_dir, inputs=[data, args.report], what="--out-dir")
+        fileio.check_output_dir(out_dir, inputs=[*inputs, args.report], what="--out-dir", names=OUT_FILES)
+        report = Path(args.report) if args.report else out_dir / REPORT_FILE
+        from . import suite_report
+
+        suite_report.check_report_outputs(report, args.figures, args.backend, inputs)
         with fileio.output_lock(out_dir):  # two suites on one OUT_DIR would both redo everything
             return _suite_and_report(args, cells, method_list, data)
     except BaseException:
@@ -507,8 +542,8 @@ def _suite_and_report(args, cells, method_list, data):
     result["search_seconds_total"] = float(sum(r["seconds"] for r in runs))
     result["command"] = "throwing suite " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["suite"] else None
     out_dir = Path(args.out_dir)
-    fileio.save_json(out_dir / "suite.json", result)
-    report = Path(args.report) if args.report else out_dir / "SUITE.md"
+    fileio.save_json(out_dir / RESULT_FILE, result)
+    report = Path(args.report) if args.report else out_dir / REPORT_FILE
     suite_report.write_markdown(result, runs, cells, report, figures=args.figures)
     print(json.dumps(result, indent=2) if args.json else suite_report.format_table(result))
     return 0

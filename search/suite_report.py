@@ -15,11 +15,13 @@ throws for a few cells side by side across methods.
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 import numpy as np
 
 from throwing import fileio
+from throwing.errors import UserError
 
 from .plots import pyplot, save_figure
 
@@ -382,11 +384,34 @@ def sheet_figure(result, runs, cells, path, spec=None):
     return True
 
 
+#: The figures of a report, in its figures folder.
+FIGURES = ("ecdf.png", "heatmap.png", "sheet.png")
+
+
+def figures_folder(report, figures, backend) -> tuple[Path, Path]:
+    """(the folder relative to the report, the folder) that a report's figures go to: `figures`
+    (relative to the report's folder), else figures/suite-BACKEND."""
+    rel = Path(figures) if figures else Path("figures") / f"suite-{backend}"
+    return rel, Path(report).parent / rel
+
+
+def check_report_outputs(report, figures, backend, inputs) -> None:
+    """Before any work: the report and its figures may be written (a figures folder that is a file,
+    or a figure that is one of the command's inputs, is a one-line UserError)."""
+    fileio.check_output(report, inputs=inputs, what="--report")
+    _, fig_dir = figures_folder(report, figures, backend)
+    existing = next((p for p in [fig_dir, *fig_dir.parents] if os.path.lexists(p)), None)
+    if existing is not None and not existing.is_dir():
+        raise UserError(f"--figures {figures or fig_dir}: {existing} is not a folder")
+    if fig_dir.is_dir():
+        for name in FIGURES:
+            fileio.check_output(fig_dir / name, inputs=inputs, what="--figures")
+
+
 def write_markdown(result, runs, cells, report, figures=None):
     """The report (markdown) at `report` with its figures in the folder `figures` beside it."""
     report = Path(report)
-    fig_rel = Path(figures) if figures else Path("figures") / f"suite-{result['backend']}"
-    fig_dir = report.parent / fig_rel
+    fig_rel, fig_dir = figures_folder(report, figures, result["backend"])
     fig_dir.mkdir(parents=True, exist_ok=True)
     ecdf_figure(result, runs, fig_dir / "ecdf.png")
     heatmap_figure(result, fig_dir / "heatmap.png")

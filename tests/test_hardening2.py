@@ -455,3 +455,136 @@ def test_an_unusable_display_or_gl_is_one_line_without_glfw_noise(tmp_path):
     assert r.returncode == 2 and "off-screen rendering is not available" in r.stderr, r.stderr
     assert r.stderr.strip().count("\n") == 0 and "GLFWError" not in r.stderr, r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.npz"]
+
+
+# ---------------------------------------------------------------- the acceptance re-check's cases
+def test_outputs_inside_a_run_or_suite_folder_never_replace_an_input(tmp_path, tiny_data):
+    """A dataset named RUN_DIR/config.json or OUT_DIR/suite.json, a situation file named as the report,
+    a figures folder that is a file: refused before any work, the input intact."""
+    import shutil
+
+    (tmp_path / "r").mkdir()
+    shutil.copy(tiny_data, tmp_path / "r" / "config.json")
+    assert "is also an input" in _bad("train", "--config", "flow-quick", "--data", tmp_path / "r" / "config.json",
+                                      "--out", tmp_path / "r", "--max-steps", 1)
+    situations = tmp_path / "S"
+    situations.mkdir()
+    shutil.copy(S.BUILTIN_DIR / "battery" / "plain.toml", situations)
+    suite = ["suite", "--situations", situations, "--targets", 1.0, "--methods", "action-centre", "--seeds", 1,
+             "--budget", 64, "--workers", 1, "--quiet", "--no-verify"]
+    assert "is also an input" in _bad(*suite, "--data", tiny_data, "--out-dir", tmp_path / "su",
+                                      "--report", situations / "plain.toml")
+    for name in ("suite.json", "SUITE.md"):
+        folder = tmp_path / f"su-{name}"
+        folder.mkdir()
+        shutil.copy(tiny_data, folder / name)
+        assert "is also an input" in _bad(*suite, "--data", folder / name, "--out-dir", folder)
+        assert (folder / name).read_bytes() == tiny_data.read_bytes()
+    (tmp_path / "su").mkdir()
+    (tmp_path / "su" / "x.npz").write_bytes(b"x")
+    assert "is not a folder" in _bad(*suite, "--data", tiny_data, "--out-dir", tmp_path / "su", "--figures", "x.npz")
+    assert (situations / "plain.toml").read_text().startswith("description")
+
+
+def test_fifos_devices_and_deep_keys_where_a_file_is_read_are_one_line(tmp_path):
+    """A FIFO as a checkpoint, a training state or a situation; /dev/zero as a situation; a small TOML
+    file with a key 20,000 levels deep (1.6 GB in tomllib): refused at once, in one line."""
+    from throwing import fileio
+
+    (tmp_path / "f").mkdir()
+    os.mkfifo(tmp_path / "f" / "generator.pt")
+    assert "not a regular file" in _bad("generate", "--checkpoint", tmp_path / "f", "--n", 3, "--target", 1.0,
+                                        "--out", tmp_path / "o.npz")
+    os.mkfifo(tmp_path / "state.pt")
+    with pytest.raises(UserError, match="not a regular file"):
+        fileio.load_torch(tmp_path / "state.pt", "training state")
+    os.mkfifo(tmp_path / "ff.toml")
+    deep = tmp_path / "k.toml"
+    deep.write_text("a" + ".a" * 20000 + " = 1\n")
+    for situation, words in ((tmp_path / "ff.toml", "not a regular file"), ("/dev/zero", "not a regular file"),
+                             (deep, "nested more than")):
+        assert words in _bad("search", "--situation", situation, "--target", 1.0, "--max-updates", 1,
+                             "--popsize", 8)
+    big = tmp_path / "big.toml"
+    big.write_text("# " + "x" * (S.MAX_TOML_BYTES + 10) + "\n")
+    with pytest.raises(UserError, match="more than a situation file can be"):
+        S.load(big)
+    with pytest.raises(UserError, match="landing_tolerance"):
+        S.from_dict({"name": "x", "landing_tolerance": 1e29}, where="t")
+
+
+def test_tampered_suite_run_files_of_every_field_are_run_again():
+    from search import suite
+
+    task = {"key": "k", "budget": 64}
+    good = {"format": suite.RUN_FORMAT, "key": "k", "method": "m", "cell": "c", "seed": 0, "backend": "analytic",
+            "budget": 64, "solved": True, "evaluations": 64, "updates": 1, "restarts": 0, "stop_reason": "solved",
+            "objective": 0.0, "landing_x": 1.0, "valid": True, "motion": [0.0] * 33, "seconds": 0.5}
+    assert suite._run_file_ok(good, task)
+    nan = float("nan")
+    for change in ({"seconds": True}, {"seconds": -5}, {"seconds": nan}, {"evaluations": True},
+                   {"motion": [nan] * 33}, {"objective": "0"}, {"landing_x": [1]}, {"valid": 1}, {"updates": -1},
+                   {"stop_reason": 3}, {"valid": False}, {"landing_x": None}):
+        assert not suite._run_file_ok({**good, **change}, task), change
+    for gone in ("landing_x", "objective", "valid", "seconds"):
+        assert not suite._run_file_ok({k: v for k, v in good.items() if k != gone}, task), gone
+
+
+def test_odd_environment_and_output_streams_are_one_line(tmp_path):
+    """MUJOCO_GL in upper case (dm_control then failed with a traceback); stdout closed (`>&-`) or
+    full (`> /dev/full`); a path longer than PATH_MAX; --inputs that is not a folder."""
+    from conftest import random_motions, run_cli
+
+    import numpy as np
+
+    th, w = random_motions(2)
+    np.savez(tmp_path / "m.npz", theta_init=th, weights=w)
+    r = run_cli("simulate", tmp_path / "m.npz", "--backend", "mujoco", "--out", tmp_path / "s.npz",
+                env={"MUJOCO_GL": "OSMESA"})
+    assert r.returncode == 2 and "lower case" in r.stderr and r.stderr.strip().count("\n") == 0, r.stderr
+    proc = subprocess.run(f"{sys.executable} -m throwing simulate {tmp_path / 'm.npz'} --out "
+                          f"{tmp_path / 's1.npz'} --json >&-", shell=True, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
+    if os.path.exists("/dev/full"):
+        proc = subprocess.run(f"{sys.executable} -m throwing simulate {tmp_path / 'm.npz'} --out "
+                              f"{tmp_path / 's2.npz'} --json > /dev/full", shell=True, capture_output=True,
+                              text=True, timeout=120)
+        assert proc.returncode == 2 and "cannot write its output" in proc.stderr, proc.stderr
+        assert proc.stderr.strip().count("\n") == 0
+    long = tmp_path.joinpath(*["d" * 140] * 30) / "x.npz"
+    assert "too long" in _bad("simulate", tmp_path / "m.npz", "--out", long)
+    assert "is not a folder" in _bad("report", "--inputs", tmp_path / "m.npz", "--out", tmp_path / "r.md")
+    assert not (tmp_path / "r.md").exists()
+
+
+def test_a_checkpoint_whose_data_box_is_inside_out_is_refused(tmp_path):
+    import torch
+
+    from training.generators import SHIPPED
+
+    obj = torch.load(SHIPPED["default"] / "generator.pt", weights_only=True)
+    sd = dict(obj["state_dict"], hi=obj["state_dict"]["lo"] - 1)
+    torch.save(dict(obj, state_dict=sd), tmp_path / "box.pt")
+    assert "not a box" in _bad("generate", "--checkpoint", tmp_path / "box.pt", "--n", 3, "--target", 1.0,
+                               "--out", tmp_path / "o.npz")
+
+
+def test_a_hang_up_of_the_whole_process_group_is_clean(tmp_path):
+    """A closed terminal hangs up the process group: the dataset's workers and multiprocessing's
+    resource tracker ignore it, the command saves its progress and says so in one line."""
+    import time
+
+    out = tmp_path / "big.npz"
+    proc = subprocess.Popen([sys.executable, "-m", "throwing", "data", "--size", "200000", "--workers", "2",
+                             "--quiet", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    partial = out.with_name(out.name + ".partial.npz")
+    for _ in range(600):
+        if partial.exists():
+            break
+        time.sleep(0.1)
+    os.killpg(proc.pid, signal.SIGHUP)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert err.strip().count("\n") == 0 and "progress saved" in err and "Traceback" not in err, err

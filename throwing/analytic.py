@@ -202,21 +202,22 @@ def is_valid(landing_x, contact_at_start, within_limits, spec: TaskSpec = DEFAUL
     return in_range & contact_at_start & within_limits
 
 
-def check_inputs(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC):
-    """theta_init (N, 3) and weights (N, 3, J) as contiguous float64 arrays; UserError (a ValueError)
-    naming the argument where either is not real numbers of those shapes."""
-    from .errors import UserError, check_real_array
+def check_inputs(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: bool = False):
+    """theta_init (N, 3) and weights (N, 3, J) as contiguous float64 arrays, the simulators' one check of
+    their arguments: UserError (a ValueError) naming the argument where `spec` is not a TaskSpec, either
+    array is not real finite numbers of those shapes, the counts differ, or N
+    motions would not fit in memory (checked before the arrays are copied)."""
+    from .backends import check_batch
+    from .errors import UserError, check_motion_array
 
-    out = []
-    for name, v, shape in (("theta_init", theta_init, (spec.n_joints,)),
-                           ("weights", weights, (spec.n_joints, spec.n_primitives))):
-        a = check_real_array(v, name)
-        if a.ndim != 1 + len(shape) or a.shape[1:] != shape:
-            raise UserError(f"{name} must have shape (N, {', '.join(map(str, shape))}), got {a.shape}")
-        out.append(a)
-    if len(out[0]) != len(out[1]):
-        raise UserError(f"theta_init and weights hold {len(out[0])} and {len(out[1])} motions")
-    return out
+    if not isinstance(spec, TaskSpec):
+        raise UserError(f"spec must be a TaskSpec, got {type(spec).__name__}")
+    rows = lambda n: check_batch(n, trajectories)  # noqa: E731
+    th = check_motion_array(theta_init, "theta_init", (None, spec.n_joints), rows)
+    w = check_motion_array(weights, "weights", (None, spec.n_joints, spec.n_primitives), rows)
+    if len(th) != len(w):
+        raise UserError(f"theta_init and weights hold {len(th)} and {len(w)} motions")
+    return th, w
 
 
 def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: bool = False,
@@ -224,21 +225,30 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
     """Simulate N motions with the paper's contact rule.
 
     Args:
-        theta_init: (N, 3) initial joint angles [rad]; weights: (N, 3, J) [rad].
+        theta_init: (N, 3) initial joint angles [rad]; weights: (N, 3, J) [rad]; finite, each
+            finite number (:func:`check_inputs`).
         trajectories: also return the full trajectories (see :func:`trajectories_of`).
-        threads: worker threads over blocks of motions (default: all cores).
+        threads: worker threads over blocks of motions, 1 to :data:`throwing.errors.MAX_THREADS`
+            (default: all cores).
     Returns:
         dict of arrays with the batch first: released (N, bool), release_index (N, int,
         -1 if none), release_time (N) [s], release_pos / release_vel (N, 2) [m, m/s],
         landing_x (N) [m], flight_time (N) [s], contact_at_start, within_limits,
         valid (N, bool). NaN where there is no throw.
     """
-    theta_init, weights = check_inputs(theta_init, weights, spec)
+    from .errors import check_threads
+
+    theta_init, weights = check_inputs(theta_init, weights, spec, trajectories)
+    threads = (os.cpu_count() or 1) if threads is None else check_threads(threads)
     n = len(theta_init)
-    threads = (os.cpu_count() or 1) if threads is None else threads
     basis = primitives.basis(spec)
     starts = range(0, n, BLOCK)
-    run = lambda i: _simulate_block(theta_init[i:i + BLOCK], weights[i:i + BLOCK], spec, basis)
+
+    def run(i):
+        # motions far outside the joint limits may fly nowhere (inf / NaN landings): no throw, no warning
+        with np.errstate(all="ignore"):
+            return _simulate_block(theta_init[i:i + BLOCK], weights[i:i + BLOCK], spec, basis)
+
     if threads > 1 and n > BLOCK:
         # numpy releases the GIL inside its kernels, so blocks run in parallel threads;
         # BLAS's own threads would only compete with them on these small products.
@@ -252,7 +262,8 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
         out = _simulate_block(np.zeros((0, 3)), np.zeros((0, 3, spec.n_primitives)), spec, basis)
     out["valid"] = is_valid(out["landing_x"], out["contact_at_start"], out["within_limits"], spec)
     if trajectories:
-        out.update(trajectories_of(theta_init, weights, out, spec))
+        with np.errstate(all="ignore"):
+            out.update(trajectories_of(theta_init, weights, out, spec))
     return out
 
 

@@ -11,9 +11,10 @@ import math
 from pathlib import Path
 
 from throwing.errors import UserError
-from throwing.situation import BATTERY_DIR, BUILTIN_DIR, CLUTTER_DIR, Situation, battery_names, builtin_names, load
+from throwing.situation import BUILTIN_DIR, CLUTTER_DIR, Situation, battery_names, builtin_names, load
 
-__all__ = ["WINDOW", "cell_situation", "cell_id", "battery_cells", "select_cells", "named_folder", "resolve_cells"]
+__all__ = ["WINDOW", "cell_situation", "cell_id", "battery_cells", "select_cells", "named_folder", "situation_files",
+           "resolve_cells"]
 
 
 #: A throw counts for a target D when it lands within this distance of D [m] (a cell without a
@@ -87,6 +88,15 @@ def named_folder(source) -> Path:
     return NAMED_FOLDERS.get(str(source), Path(source))
 
 
+def situation_files(source=None) -> list[Path]:
+    """Every situation file a --situations value reads (None / 'battery': the built-in and battery
+    files; a named or given folder: its .toml files): what a command's outputs are checked against."""
+    if source in (None, "battery"):
+        return [BUILTIN_DIR / f"{n}.toml" for n in builtin_names() + battery_names()]
+    d = named_folder(source)
+    return sorted(d.glob("*.toml")) if d.is_dir() else []
+
+
 def resolve_cells(source=None, targets=None, cells=None):
     """[(cell id, Situation, target)] from --situations (None / 'battery': the built-in and battery
     situation files; 'clutter': the clutter battery, ``throwing/situations/clutter/``; a folder of
@@ -97,14 +107,13 @@ def resolve_cells(source=None, targets=None, cells=None):
     from throwing.spec import DEFAULT_SPEC
 
     if source in (None, "battery"):
-        files = [BUILTIN_DIR / f"{n}.toml" for n in builtin_names() + battery_names()]
         sits = [load(n) for n in builtin_names() + battery_names()]
     else:
         d = named_folder(source)
         if not d.is_dir():
             raise UserError(f"--situations {source}: not a folder of situation TOML files "
                             f"(or {' / '.join(repr(n) for n in ('battery',) + tuple(NAMED_FOLDERS))})")
-        files = sorted(d.glob("*.toml"))
+        files = situation_files(source)
         if not files:
             raise UserError(f"--situations {source}: the folder holds no .toml files")
         sits = [load(f) for f in files]

@@ -54,13 +54,14 @@ def memory_limit() -> int | None:
 
 
 def mujoco_gl() -> str | None:
-    """MUJOCO_GL where set, checked against GL_BACKENDS."""
+    """MUJOCO_GL where set, checked against GL_BACKENDS (exactly: MuJoCo does not fold case)."""
     raw = os.environ.get("MUJOCO_GL")
     if raw is None:
         return None
-    if raw.lower() not in GL_BACKENDS:
-        raise UserError(f"MUJOCO_GL must be one of {', '.join(GL_BACKENDS)}, got {raw!r}")
-    return raw.lower()
+    if raw not in GL_BACKENDS:  # MuJoCo and dm_control read it in lower case only
+        hint = f" (lower case: MUJOCO_GL={raw.lower()})" if raw.lower() in GL_BACKENDS else ""
+        raise UserError(f"MUJOCO_GL must be one of {', '.join(GL_BACKENDS)}, got {raw!r}{hint}")
+    return raw
 
 
 #: Seconds `suite --executor ray` waits for RAY_ADDRESS to answer before it gives up.

@@ -81,17 +81,66 @@ def check_integer(value, what="value", lo=None, hi=None) -> int:
     return v
 
 
-def check_real_array(value, what="value"):
-    """`value` as a float64 numpy array; UserError naming `what` where it is None, complex or not
-    numbers (the Python API's shared check; shapes are the caller's)."""
+#: Most worker threads of one simulation call (``threads=``): far above any machine's cores.
+MAX_THREADS = 1024
+
+
+def check_real_array(value, what="value", shape=None, finite=False, within=None, rows=None):
+    """`value` as a contiguous float64 numpy array; UserError naming `what` where it is None, ragged,
+    not numbers, bool or complex (the Python API's shared check).
+
+    shape: the shape it must have, None entries any size (``(None, 3)``: (N, 3)); finite: refuse NaN and
+    infinity; within: (lo, hi), refuse values outside; rows: called with the leading size before the
+    float64 copy is made (a memory bound, e.g. :func:`throwing.backends.check_batch`); the copy itself
+    is bounded by the available memory."""
     import numpy as np
 
-    if value is None or np.iscomplexobj(value):
-        raise UserError(f"{what} must be real numbers, got {type(value).__name__}")
+    if value is None:
+        raise UserError(f"{what} must be real numbers, got None")
     try:
-        return np.ascontiguousarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
+        a = np.asarray(value)
+    except (TypeError, ValueError, OverflowError, RecursionError):  # ragged, or not array-like
+        raise UserError(f"{what} must be real numbers (an array of one shape)") from None
+    kind = a.dtype.kind
+    if kind in "bc" or kind not in "iufO":
+        got = {"b": "bool", "c": "complex numbers", "U": "text", "S": "text"}.get(kind, str(a.dtype))
+        raise UserError(f"{what} must be real numbers, got {got}")
+    if shape is not None and (a.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, a.shape))):
+        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+        raise UserError(f"{what} must have shape {want}, got {a.shape}")
+    if rows is not None and a.ndim:
+        rows(a.shape[0])
+    if a.dtype != np.float64 or not a.flags.c_contiguous:
+        from .fileio import check_memory
+
+        check_memory(a.size * 8, f"{what} of shape {a.shape}")
+    try:
+        with np.errstate(all="ignore"):  # float128 beyond float64 becomes inf, refused below if finite
+            out = np.ascontiguousarray(a, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):  # an object array of things that are not real numbers
         raise UserError(f"{what} must be real numbers") from None
+    if finite and not np.isfinite(out).all():
+        raise UserError(f"{what} must be finite numbers")
+    if within is not None:
+        lo, hi = within
+        with np.errstate(invalid="ignore"):
+            outside = (out < lo) | (out > hi)
+        if outside.any():
+            bad = out[outside].flat[0]
+            raise UserError(f"{what} must lie in [{lo:g}, {hi:g}], got {bad:g}")
+    return out
+
+
+def check_motion_array(value, what, shape, rows=None):
+    """A motion's numbers (theta_init (N, 3), weights (N, 3, J)) for a simulator: real and finite, of
+    `shape` (see :func:`check_real_array`). Any finite motion is simulated, however far outside the
+    joint limits (a search may wander there): the simulators compute it quietly, as no valid throw."""
+    return check_real_array(value, what, shape, finite=True, rows=rows)
+
+
+def check_threads(threads, what="threads") -> int:
+    """A thread count: an integer in [1, MAX_THREADS]."""
+    return check_integer(threads, what, 1, MAX_THREADS)
 
 
 def check_seed(seed, what="seed") -> int:

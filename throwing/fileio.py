@@ -109,9 +109,19 @@ def _same_file(a, b) -> bool:
         return False
 
 
+def _path_max() -> int:
+    try:
+        return os.pathconf("/", "PC_PATH_MAX")
+    except (OSError, ValueError, AttributeError):  # pragma: no cover - not POSIX
+        return 4096
+
+
 def _plain_path(path, what) -> Path:
     if "\0" in str(path) or not str(path):
         raise UserError(f"{what} path {str(path)!r} is not a usable file name")
+    if len(os.fsencode(os.path.abspath(str(path)))) >= _path_max():
+        raise UserError(f"{what} path {str(path)[:40]}... is too long ({len(os.fsencode(os.path.abspath(str(path))))} "
+                        f"bytes; the system allows {_path_max() - 1})")
     return Path(path)
 
 
@@ -284,27 +294,57 @@ def save_npz(path, meta: dict | None = None, **arrays):
 
 #: Largest JSON file the project reads (run files, reports' inputs, certificates) [bytes].
 MAX_JSON_BYTES = 256 * 1024 * 1024
+#: Largest torch file (checkpoint, training state) read: far beyond any this project writes.
+MAX_TORCH_BYTES = 4 * 1024 ** 3
+
+
+def read_regular(path, what="file", max_bytes=MAX_JSON_BYTES) -> bytes:
+    """The bytes of the regular file at `path`: the one check before reading any file a user names.
+    UserError (one line) where it is missing or unreadable, not a regular file (a FIFO would hang
+    the reader, /dev/zero would never end, a folder fails) or larger than `max_bytes`."""
+    path = Path(path)
+    try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            raise UserError(f"{what} {path} is not a regular file")
+        # O_NONBLOCK: a FIFO swapped in after the stat opens at once (and is refused below) instead of hanging
+        with open(path, "rb", opener=lambda p, flags: os.open(p, flags | os.O_NONBLOCK)) as f:
+            st = os.fstat(f.fileno())
+            if not stat.S_ISREG(st.st_mode):
+                raise UserError(f"{what} {path} is not a regular file")
+            if st.st_size > max_bytes:
+                raise UserError(f"{what} {path} is {human_bytes(st.st_size)}, more than a {what} can be "
+                                f"({human_bytes(max_bytes)})")
+            data = f.read(max_bytes + 1)
+    except OSError as e:
+        raise UserError(f"{what} {path} cannot be read: {e.strerror}") from None
+    if len(data) > max_bytes:  # it grew while being read
+        raise UserError(f"{what} {path} is more than a {what} can be ({human_bytes(max_bytes)})")
+    return data
 
 
 def load_json(path, what="JSON file"):
-    """The parsed JSON at `path`; UserError (one line) where it is not a regular file (a FIFO would
-    hang the reader, a folder fails), is larger than :data:`MAX_JSON_BYTES`, or is not JSON."""
-    path = Path(path)
+    """The parsed JSON at `path` (:func:`read_regular`, at most :data:`MAX_JSON_BYTES`); UserError
+    (one line) where it cannot be read or is not JSON."""
+    data = read_regular(path, what, MAX_JSON_BYTES)
     try:
-        st = os.stat(path)
-    except OSError as e:
-        raise UserError(f"{what} {path} cannot be read: {e.strerror}") from None
-    if not stat.S_ISREG(st.st_mode):
-        raise UserError(f"{what} {path} is not a regular file")
-    if st.st_size > MAX_JSON_BYTES:
-        raise UserError(f"{what} {path} is {human_bytes(st.st_size)}, more than a {what} can be")
-    try:
-        with open(path, "rb") as f:
-            return json.loads(f.read())
+        return json.loads(data)
     except (ValueError, UnicodeDecodeError, RecursionError) as e:
         raise UserError(f"{what} {path} is not valid JSON ({type(e).__name__})") from None
-    except OSError as e:
-        raise UserError(f"{what} {path} cannot be read: {e.strerror}") from None
+
+
+def load_torch(path, what="checkpoint"):
+    """A torch file read with ``weights_only=True`` (a pickle that would run code is refused) after
+    :func:`read_regular` (at most :data:`MAX_TORCH_BYTES`): the one way this project reads torch
+    files. UserError (one line) where it cannot be read or is not such a file."""
+    import io
+
+    import torch
+
+    data = read_regular(path, what, MAX_TORCH_BYTES)
+    try:
+        return torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is a user error here
+        raise UserError(f"{what} {path} is corrupt or unreadable ({e.__class__.__name__})") from None
 
 
 def save_json(path, obj):

@@ -313,11 +313,12 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
     """Simulate N motions in MuJoCo.
 
     Args:
-        theta_init: (N, 3) [rad]; weights: (N, 3, J) [rad].
+        theta_init: (N, 3) [rad]; weights: (N, 3, J) [rad]; checked as the analytic backend's
+            (:func:`throwing.analytic.check_inputs`: real and finite).
         trajectories: also return times (K,), q, qd (N, 3, K), points (N, 3, 2, K) and ball
             (N, 2, K) at the spec's sample times (ball on its parabola after it is clear of
             the arm, resting where it lands).
-        threads: rollout threads (default: all cores).
+        threads: rollout threads, 1 to :data:`throwing.errors.MAX_THREADS` (default: all cores).
         progress: show a tqdm progress bar.
         robot: 'ideal' (kinematic replay) or 'servo' (computed-torque control of a physical
             arm, :mod:`throwing.servo`).
@@ -342,13 +343,13 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
         ball_path (N, 2, K') the simulated ball centre at t = k dt up to where its flight was
         handed to the parabola (NaN after; K' covers T + CLUTTER_POST_T).
     """
-    theta_init = np.ascontiguousarray(theta_init, dtype=np.float64)
-    weights = np.ascontiguousarray(weights, dtype=np.float64)
-    n, j = len(theta_init), spec.n_joints
-    if theta_init.shape != (n, j) or weights.shape != (n, j, spec.n_primitives):
-        raise ValueError(f"simulate: theta_init (N, {j}) and weights (N, {j}, {spec.n_primitives}) expected, "
-                         f"got {theta_init.shape} and {weights.shape}")
-    threads = (os.cpu_count() or 1) if threads is None else max(1, threads)
+    from .analytic import check_inputs
+    from .errors import check_threads
+
+    # the analytic backend's check: UserError naming the argument (shapes, counts, real finite numbers,
+    # memory), before MuJoCo is touched
+    theta_init, weights = check_inputs(theta_init, weights, spec, trajectories)
+    threads = (os.cpu_count() or 1) if threads is None else check_threads(threads)
     rollout = _Rollout(theta_init, weights, spec, get_model(spec, robot, situation), robot,
                        trajectories, variation)
     bar = None
@@ -357,11 +358,14 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
 
         bar = progress_bar(total=len(theta_init), unit="throw", desc="mujoco", leave=False)
     try:
-        rollout.run(threads, bar)
+        # A finite motion far outside the joint limits overflows the reference's velocities: it is
+        # simulated quietly (MuJoCo reports it unstable, no valid throw) as on the analytic backend.
+        with np.errstate(over="ignore", invalid="ignore"):
+            rollout.run(threads, bar)
+            return rollout.result()
     finally:
         if bar is not None:
             bar.close()
-    return rollout.result()
 
 
 @dataclass

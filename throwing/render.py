@@ -371,7 +371,8 @@ def pick_motion(path_in, index: int | None = None, near: float | None = None, sp
     if index is None:
         index = 0
     if not -n <= index < n:
-        raise UserError(f"index {index} is out of range: {path_in} holds {n} motions (0..{n - 1})")
+        raise UserError(f"index {index} is out of range: {path_in} holds {n} motions (0..{n - 1}, or -{n}..-1 "
+                        "counted from the end)")
     index %= n
     target = None
     if tg is not None:
@@ -447,7 +448,7 @@ def add_motion_arguments(p):
     """MOTIONS.npz and --index | --near: which motion to show (render and view; see :func:`pick_motion`)."""
     p.add_argument("motions", help="MOTIONS.npz (theta_init, weights; optional target, landing_x)")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--index", type=int, help="motion index (default 0)")
+    g.add_argument("--index", type=int, help="motion index (default 0; negative counts from the end, -1 the last)")
     g.add_argument("--near", type=finite_float, metavar="X",
                    help="the motion nearest X m by the file's landing_x, else its target, else the analytic landing")
 

@@ -33,6 +33,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -317,8 +318,9 @@ def from_dict(d: dict, where: str = "situation") -> Situation:
             out[key] = _number(key, value, where)
     if "basket" in out and "landing_tolerance" in out:
         raise UserError(f"{where}: a basket replaces landing_tolerance; give one of them")
-    if out.get("landing_tolerance", 0.0) < 0:
-        raise UserError(f"{where}: key 'landing_tolerance' must be >= 0")
+    if not 0 <= out.get("landing_tolerance", 0.0) <= MAX_LANDING_TOLERANCE:
+        raise UserError(f"{where}: key 'landing_tolerance' must be in [0, {MAX_LANDING_TOLERANCE:.2g}] m (wider, any "
+                        "landing in the target range would count as on target)")
     if out.get("joint_angle_weight", 0.0) < 0:
         raise UserError(f"{where}: key 'joint_angle_weight' must be >= 0 (a negative weight rewards leaving "
                         "the joint limits)")
@@ -382,6 +384,34 @@ def path_of(name_or_path) -> Path:
     return BUILTIN_DIR / f"{s}.toml" if s in builtin_names() + battery_names() + clutter_names() else Path(s)
 
 
+#: Widest ``landing_tolerance`` [m]: half the task's target range (0.8-1.4 m); beyond it every
+#: landing in the range would count as on target.
+MAX_LANDING_TOLERANCE = (DEFAULT_SPEC.target_range[1] - DEFAULT_SPEC.target_range[0]) / 2
+#: Largest situation TOML read (a file or a service body): a situation is a few hundred bytes.
+MAX_TOML_BYTES = 64 * 1024
+#: Deepest dotted key a situation's TOML may hold (tomllib's memory grows with the square of the
+#: depth: a 40 KB file of one 20,000-level key takes 1.6 GB); its real keys have one or two levels.
+MAX_KEY_DEPTH = 16
+_DEEP_KEY = re.compile(r"""(?:(?:[A-Za-z0-9_-]+|"[^"\n]*"|'[^'\n]*')[ \t]*\.[ \t]*){%d,}""" % MAX_KEY_DEPTH)
+
+
+def parse_toml(text: str, where: str = "situation") -> dict:
+    """The TOML `text` of a situation as a dict, bounded before parsing (at most
+    :data:`MAX_TOML_BYTES`, keys at most :data:`MAX_KEY_DEPTH` levels deep); UserError naming
+    `where` otherwise, or where it is not valid TOML."""
+    if len(text.encode("utf-8", "surrogatepass")) > MAX_TOML_BYTES:
+        raise UserError(f"{where} is larger than a situation can be ({MAX_TOML_BYTES // 1024} KiB)")
+    if _DEEP_KEY.search(text):
+        raise UserError(f"{where} has a key nested more than {MAX_KEY_DEPTH} levels deep; a situation's keys "
+                        "have one or two")
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise UserError(f"{where} is not valid TOML: {e}") from None
+    except RecursionError:
+        raise UserError(f"{where} is nested too deeply to be a situation") from None
+
+
 def load(name_or_path) -> Situation:
     """A built-in situation by name (e.g. 'l1' or 'battery/front_040') or a TOML file by path."""
     s = str(name_or_path)
@@ -389,15 +419,14 @@ def load(name_or_path) -> Situation:
     if not path.exists():
         raise UserError(f"situation '{s}' is neither a built-in ({', '.join(builtin_names())}, "
                         f"battery/NAME, clutter/NAME) nor a file")
+    from . import fileio
+
+    data = fileio.read_regular(path, "situation file", MAX_TOML_BYTES)
     try:
-        with open(path, "rb") as f:
-            d = tomllib.load(f)
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
         raise UserError(f"situation file {path} is not valid TOML: {e}") from None
-    except RecursionError:
-        raise UserError(f"situation file {path} is nested too deeply to be a situation") from None
-    except OSError as e:
-        raise UserError(f"situation file {path} cannot be read: {e.strerror}") from None
+    d = parse_toml(text, f"situation file {path}")
     if "name" not in d:  # a file name may hold characters a name may not (a space): mapped to '_'
         stem = "".join(c if c in NAME_CHARS else "_" for c in path.stem)[:64].lstrip(".") or "custom"
         d["name"] = stem

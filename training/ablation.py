@@ -30,12 +30,10 @@ TABLE = "ABLATION.md"
 
 
 def _finished(run_dir: Path) -> bool:
-    import torch
-
     path = run_dir / GENERATOR_FILE
     if not path.exists():
         return False
-    obj = torch.load(path, map_location="cpu", weights_only=True)
+    obj = fileio.load_torch(path, "checkpoint")
     return obj.get("step") == obj.get("total_steps")
 
 
@@ -74,8 +72,8 @@ def critic_probe(run_dir: Path, data, n=4000, seed=0) -> dict:
 
     from .dataset import load_dataset
 
-    st = torch.load(run_dir / STATE_FILE, map_location="cpu", weights_only=True)
-    obj = torch.load(run_dir / GENERATOR_FILE, map_location="cpu", weights_only=True)
+    st = fileio.load_torch(run_dir / STATE_FILE, "training state")
+    obj = fileio.load_torch(run_dir / GENERATOR_FILE, "checkpoint")
     lo, hi = np.asarray(obj.get("norm_lo", obj["lo"])), np.asarray(obj.get("norm_hi", obj["hi"]))
     G, D = cgan.build_networks(obj["architecture"], lo, hi, obj["target_range"])
     G.load_state_dict(st["G"])

@@ -60,7 +60,9 @@ def cmd_train(args):
         from training.generators import resolve_checkpoint
 
         inputs.append(resolve_checkpoint(args.base).parent)
-    run_dir = fileio.check_output_dir(args.out, inputs=inputs, what="--out")
+    from training.runs import RUN_FILES
+
+    run_dir = fileio.check_output_dir(args.out, inputs=inputs, what="--out", names=RUN_FILES)
     if (run_dir / "generator.pt").exists() and not args.resume:
         raise UserError(f"--out {args.out} already holds a generator (generator.pt); choose a new folder, "
                         "or pass --resume to continue its run")

@@ -179,16 +179,19 @@ class Generator:
         """Motions for latent z (N, d) in [-1, 1] and target (N,) or scalar [m].
 
         Returns theta_init (N, 3) and weights (N, 3, J), float64 numpy; deterministic.
+        batch_size: rows per forward pass, an integer >= 1.
         """
-        try:
-            z = np.array(z, dtype=np.float64)  # a writable copy (torch warns on read-only arrays)
-            target = np.array(np.broadcast_to(np.asarray(target, dtype=np.float64), (len(z),)))
-        except (TypeError, ValueError):
-            raise UserError("z must be an (N, d) array of numbers and target a number or (N,) numbers") from None
-        if z.ndim != 2 or z.shape[1] != self.latent_dim:
-            raise UserError(f"z must have shape (N, {self.latent_dim}), got {z.shape}")
-        if not np.isfinite(z).all():
-            raise UserError("z must be finite")
+        from throwing.backends import check_batch
+        from throwing.errors import COUNT_MAX, check_integer, check_real_array
+
+        batch_size = check_integer(batch_size, "batch_size", 1, COUNT_MAX)
+        # N bounded (the motions' memory) before any copy; then a writable copy (torch warns on read-only arrays)
+        z = np.array(check_real_array(z, "z", (None, self.latent_dim), finite=True, within=(-1.0, 1.0),
+                                      rows=lambda n: check_batch(n, what="generating")))
+        target = check_real_array(target, "target")
+        if target.ndim > 1 or target.ndim == 1 and len(target) not in (1, len(z)):
+            raise UserError(f"target must be a number or ({len(z)},) numbers, got shape {target.shape}")
+        target = np.array(np.broadcast_to(target, (len(z),)))
         if not (np.isfinite(target).all() and ((target > 0) & (target < 10)).all()):
             raise UserError(f"target must be finite distances in (0, 10) m (trained on {self.target_range}), "
                             f"got {target.min() if len(target) else ''}..{target.max() if len(target) else ''}")
@@ -319,12 +322,10 @@ def pick_device(name):
 
 def load_checkpoint_dict(path, kind="throwing-generator") -> dict:
     """torch.load(weights_only=True) of a checkpoint dict, checked for its kind; UserError otherwise."""
-    import torch
-
     try:
-        obj = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # noqa: BLE001 - any unreadable file is a user error here
-        raise UserError(f"checkpoint {path} is corrupt or not a generator checkpoint ({e.__class__.__name__})") from None
+        obj = fileio.load_torch(path, "checkpoint")
+    except UserError as e:
+        raise UserError(str(e).replace("corrupt or unreadable", "corrupt or not a generator checkpoint")) from None
     if not isinstance(obj, dict) or obj.get("kind") != kind:
         raise UserError(f"checkpoint {path} is not a throwing generator checkpoint")
     check_checkpoint_fields(obj, path)
@@ -367,6 +368,20 @@ def check_checkpoint_fields(obj: dict, path, depth: int = 0):
                 walk(x, f"{where}[{i}]")
 
     walk(obj, "")
+    # The data box a generator maps its outputs into (top-level lo/hi, the cWGAN-GP's buffers): a box
+    # turned inside out would put motions outside the data, and the joint limits
+    sd = obj.get("state_dict") if isinstance(obj.get("state_dict"), dict) else {}
+    for where, box in (("lo/hi", (obj.get("lo"), obj.get("hi"))), ("norm_lo/norm_hi", (obj.get("norm_lo"),
+                       obj.get("norm_hi"))), ("state_dict lo/hi", (sd.get("lo"), sd.get("hi")))):
+        if box[0] is None or box[1] is None:
+            continue
+        try:
+            lo, hi = (np.asarray(torch.as_tensor(b, dtype=torch.float64)) for b in box)
+            ok = lo.shape == hi.shape and lo.ndim == 1 and bool((hi > lo).all())
+        except (TypeError, ValueError, RuntimeError):
+            ok = False
+        if not ok:
+            raise UserError(f"checkpoint {path}: '{where}' is not a box (each hi above its lo)")
 
 
 def from_dict(obj: dict, path, device="cpu", spec: TaskSpec = DEFAULT_SPEC, *, families=None,

@@ -30,6 +30,14 @@ import numpy as np
 from throwing import fileio
 from throwing.errors import Interrupted, UserError
 
+from .generators import GENERATOR_FILE, STATE_FILE
+
+
+#: Every file a training run writes in its RUN_DIR (checked against the command's inputs before any
+#: work: a dataset named RUN_DIR/config.json must not be replaced by the run's config).
+RUN_FILES = (GENERATOR_FILE, STATE_FILE, "config.json", "dataset_meta.json", "losses.csv", "losses.png", "base.pt",
+             "evaluation.json", "evaluation.png")
+
 
 #: The signals that stop a run at the next step with a checkpoint (SIGHUP: a closed terminal).
 STOP_SIGNALS = tuple(s for s in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)) if s is not None)
@@ -118,12 +126,7 @@ def atomic_torch_save(path, obj):
 def load_state(path):
     """A training state saved by :func:`atomic_torch_save`, with ``weights_only=True`` (a pickle
     that would run code is refused); UserError when unreadable."""
-    import torch
-
-    try:
-        st = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # noqa: BLE001 - any unreadable file is a user error here
-        raise UserError(f"training state {path} is corrupt or unreadable ({e.__class__.__name__})") from None
+    st = fileio.load_torch(path, "training state")
     if not isinstance(st, dict) or "step" not in st or "key" not in st:
         raise UserError(f"training state {path} is not a training state of this project")
     return st
@@ -269,10 +272,7 @@ def summary(run_dir, family, config, step, total, elapsed, evaluate_after, spec,
     out = {"run_dir": str(run_dir), "family": family, "config": config.name, "steps": step,
            "total_steps": total, "seconds": round(elapsed, 1), "done": step >= total}
     if step >= total and evaluate_after:
-        from pathlib import Path
-
         from .evaluation import evaluate
-        from .generators import GENERATOR_FILE
 
         # The checkpoint file, not RUN_DIR: RUN_DIR is the output folder (an input may not be one).
         out["evaluation"] = evaluate(Path(run_dir) / GENERATOR_FILE, n=1000, backend="analytic", seed=0,
@@ -438,8 +438,6 @@ class Run:
     """
 
     def __init__(self, run_dir, key: dict, fields, config):
-        from .generators import STATE_FILE
-
         self.dir = Path(run_dir)
         self.state_path = self.dir / STATE_FILE
         self.key, self.fields, self.config = key, tuple(fields), config
@@ -524,8 +522,6 @@ def train_loop(run: Run, loop: Loop, total: int, max_steps=None, progress=True, 
     one stops at once keeping the last checkpoint; a NaN/inf or too large loss stops the run
     keeping the last good checkpoint (UserError). See :func:`finish`."""
     from throwing.progress import bar as progress_bar
-
-    from .generators import GENERATOR_FILE
 
     config = run.config
     stop_at = total if max_steps is None else min(total, run.step + max_steps)

@@ -64,6 +64,8 @@ sub-environment i, seeded with ``seed + i``, gives exactly what ``Throw-v0`` see
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import gymnasium as gym
 from gymnasium import spaces
@@ -72,7 +74,7 @@ from gymnasium.vector.utils import batch_space
 
 from .. import objective
 from ..backends import BACKENDS, get_backend
-from ..errors import UserError, check_real_array
+from ..errors import UserError, check_integer, check_number, check_real_array
 from ..situation import Basket, Box, Situation, builtin_names
 from ..spec import DEFAULT_SPEC, TaskSpec
 
@@ -203,6 +205,9 @@ def _take(sim: dict, rows, n: int) -> dict:
 
 #: Most environments one vector environment holds (each step simulates all of them at once).
 MAX_ENVS = 1_000_000
+#: Largest rendered frame (width, height) [px]: the MJCF model's off-screen framebuffer
+#: (``<global offwidth offheight>``, :mod:`throwing.model`).
+MAX_RENDER_SIZE = (1280, 720)
 
 
 def _check_actions(actions, n, dim, what):
@@ -228,12 +233,18 @@ class Task:
         self.simulate = get_backend(backend)
         self._simulators: dict[int, object] = {}  # table index -> MuJoCo simulate with its solids
         names = DEFAULT_SITUATIONS if situations is None else situations
-        if isinstance(names, (str, Situation)):
+        if isinstance(names, (str, Path, Situation, dict)):
             names = [names]
+        if not isinstance(names, (list, tuple)):
+            raise UserError(f"situations must be a situation (a name, a TOML path, a dict or a Situation) "
+                            f"or a list of them, got {type(names).__name__}")
         self.table: list[Situation] = []  # index -> Situation; the draw list comes first
         self._index: dict[Situation, int] = {}
         for s in names:
-            self.situation_index(s)
+            try:
+                self.situation_index(s)
+            except UserError as e:
+                raise UserError(f"situations: {e}") from None
         if not self.table:
             raise UserError("situations must name at least one situation")
         self.n_draw = len(self.table)
@@ -242,9 +253,13 @@ class Task:
 
     @staticmethod
     def check_range(r, default):
-        lo, hi = (float(v) for v in (default if r is None else r))
-        if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
-            raise UserError(f"target_range must be two finite numbers lo <= hi [m], got {r}")
+        why = f"target_range must be two finite numbers lo <= hi [m], got {str(r)[:60]}"
+        try:
+            lo, hi = check_real_array(default if r is None else r, "target_range", (2,), finite=True).tolist()
+        except UserError:
+            raise UserError(why) from None
+        if not lo <= hi:
+            raise UserError(why)
         return lo, hi
 
     def situation_index(self, s) -> int:
@@ -259,9 +274,10 @@ class Task:
         return self._index[s]
 
     def check_target(self, t) -> float:
+        """A reset's ``options["target"]``: one finite number inside the target range."""
         lo, hi = self.target_range
-        t = float(t)
-        if not (np.isfinite(t) and lo - 1e-12 <= t <= hi + 1e-12):
+        t = check_number(t, "reset option 'target'")
+        if not lo - 1e-12 <= t <= hi + 1e-12:
             raise UserError(f"target {t} m is outside the target range [{lo}, {hi}] m")
         return t
 
@@ -399,6 +415,10 @@ def _vector_info(info: dict) -> dict:
 
 
 def _options(options):
+    from collections.abc import Mapping
+
+    if options is not None and not isinstance(options, Mapping):
+        raise UserError(f"reset options must be a dict (keys target, situation), got {type(options).__name__}")
     options = dict(options or {})
     unknown = set(options) - {"target", "situation"}
     if unknown:
@@ -415,7 +435,8 @@ class ThrowEnv(gym.Env):
             (default: the built-ins, :data:`DEFAULT_SITUATIONS`).
         target_range: (lo, hi) [m] a reset draws the target from (default: the spec's).
         render_mode: None or 'rgb_array' (a snapshot sheet of the last throw, :mod:`throwing.render`).
-        width, height: size of a rendered frame [px].
+        width, height: size of a rendered frame [px], integers up to :data:`MAX_RENDER_SIZE`
+            (checked here, whatever the render_mode).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 1}
@@ -424,12 +445,14 @@ class ThrowEnv(gym.Env):
                  width=480, height=272, spec: TaskSpec = DEFAULT_SPEC):
         if render_mode not in (None, "rgb_array"):
             raise UserError(f"unknown render_mode '{render_mode}' (None or 'rgb_array')")
+        self.width = check_integer(width, "width", 1, MAX_RENDER_SIZE[0])  # a frame's size: here, not at render
+        self.height = check_integer(height, "height", 1, MAX_RENDER_SIZE[1])
         self.decoder = self._make_decoder(spec)
-        self.task = Task(backend, situations, target_range or self.decoder.target_range, spec)
+        self.task = Task(backend, situations, self.decoder.target_range if target_range is None else target_range,
+                         spec)
         self.observation_space = observation_space(self.task.target_range)
         self.action_space = self.decoder.action_space
         self.render_mode = render_mode
-        self.width, self.height = int(width), int(height)
         self._scenes = {}
         self._context = None
         self._last = None
@@ -533,7 +556,10 @@ class ThrowVectorEnv(VectorEnv):
         options = _options(options)
         t, k = self._draw()
         if "target" in options:
-            t = np.array([self.task.check_target(v) for v in np.broadcast_to(options["target"], (n,))])
+            v = check_real_array(options["target"], "reset option 'target'")
+            if v.ndim > 1 or v.ndim == 1 and len(v) not in (1, n):
+                raise UserError(f"reset option 'target' needs 1 or {n} numbers, got shape {v.shape}")
+            t = np.array([self.task.check_target(x) for x in np.broadcast_to(v, (n,))])
         if "situation" in options:
             s = options["situation"]
             s = [s] * n if isinstance(s, (str, Situation, dict)) or not hasattr(s, "__len__") else list(s)
