@@ -251,6 +251,8 @@ def main(argv=None):
         from throwing.contract import FieldError
 
         message = e.for_cli() if isinstance(e, FieldError) else str(e)
+        # one line, whatever it quotes (a path with a newline in it)
+        message = message.replace("\r", "\\r").replace("\n", "\\n")
         print(f"throwing {args.command}: error: {message}", file=sys.stderr)
         return e.exit_code
     except KeyboardInterrupt:
@@ -261,6 +263,11 @@ def main(argv=None):
     except OSError as e:
         if isinstance(e, BrokenPipeError):
             return _broken_pipe()
+        if e.errno in PATH_ERRORS:  # a path the system cannot take (too long, a loop of links), wherever it is used
+            name = str(e.filename or "")
+            shown = (name[:60] + "...") if len(name) > 60 else name
+            print(f"throwing {args.command}: error: {e.strerror}: {shown!r}", file=sys.stderr)
+            return 2
         if e.errno not in WRITE_ERRORS:
             raise
         # a full disk or a dead terminal under stdout (`> /dev/full`): files are written atomically, so
@@ -272,6 +279,8 @@ def main(argv=None):
             signal.signal(sig, handler)
 
 
+#: OSError numbers of a path the system refuses (answered in one line, exit 2).
+PATH_ERRORS = {errno.ENAMETOOLONG, errno.ELOOP}
 #: OSError numbers of a stream that cannot be written (answered in one line, exit 2).
 WRITE_ERRORS = {errno.ENOSPC, errno.EIO, errno.EBADF, errno.EROFS, errno.EDQUOT, errno.EFBIG}
 

@@ -26,18 +26,22 @@ from throwing.spec import DEFAULT_SPEC
 
 #: The paper's two situations, searched with the default generator and the search's defaults.
 SEARCHES = ("l1", "l2")
+#: The commands of this demo, in order (what --dry-run --json prints).
+COMMANDS: list[str] = []
 
 
 def _run(cmd, log, dry_run):
     """Run one `throwing ...` command; returns (exit status, stdout)."""
     line = "throwing " + " ".join(shlex.quote(str(c)) for c in cmd)
-    print(f"$ {line}", flush=True)
+    COMMANDS.append(line)
+    # the commands are a dry run's output (stdout); a real run's progress, so stdout stays its summary
+    print(f"$ {line}", file=sys.stdout if dry_run else sys.stderr, flush=True)
     if dry_run:
         return 0, "{}"
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-m", "throwing", *map(str, cmd)], capture_output=True, text=True)
     log.write(f"$ {line}\n{proc.stderr}\n")
-    print(f"  ({time.perf_counter() - t0:.1f} s, exit {proc.returncode})", flush=True)
+    print(f"  ({time.perf_counter() - t0:.1f} s, exit {proc.returncode})", file=sys.stderr, flush=True)
     if proc.returncode not in (0, 1):
         raise UserError(f"step failed: {line}: {proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else ''}")
     return proc.returncode, proc.stdout
@@ -52,7 +56,7 @@ def run(out_dir="out/demo", target=1.0, seed=0, n_compare=200, video=True, dry_r
     if existing != out and not existing.is_dir():  # a file where a folder of the path must be
         raise UserError(f"--out-dir {out}: {existing} is not a directory")
     if out.parent.is_dir() or out.is_dir():
-        fileio.check_output_dir(out, what="--out-dir")
+        fileio.check_output_dir(out, what="--out-dir", names=("demo.log", "summary.json"))
     lo, hi = DEFAULT_SPEC.target_range  # the shipped generators' range: refused before any folder is made
     if not lo <= target <= hi:
         raise UserError(f"--target {target} m is outside the range the shipped generators were trained on "
@@ -128,6 +132,16 @@ def format_summary(s) -> str:
 
 
 def cmd_demo(args):
+    COMMANDS.clear()
+    if args.dry_run and args.json:  # the commands as JSON, nothing else on stdout
+        import contextlib
+        import io
+
+        with contextlib.redirect_stdout(io.StringIO()):
+            run(args.out_dir, target=args.target, seed=args.seed, n_compare=args.n_compare,
+                video=not args.no_video, dry_run=True, robot=args.robot)
+        print(fileio.json_text({"commands": list(COMMANDS)}))
+        return
     s = run(args.out_dir, target=args.target, seed=args.seed, n_compare=args.n_compare,
             video=not args.no_video, dry_run=args.dry_run, robot=args.robot)
     if not args.dry_run:

@@ -10,6 +10,7 @@ A missing input leaves its section marked "not run" instead of failing the repor
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -45,8 +46,8 @@ def _cm(x, digits=2):
 
 
 class _Doc:
-    def __init__(self, figures_dir: Path, rel: str):
-        self.lines, self.figures_dir, self.rel = [], figures_dir, rel
+    def __init__(self, figures_dir: Path, rel: str, inputs=()):
+        self.lines, self.figures_dir, self.rel, self.inputs = [], figures_dir, rel, list(inputs)
 
     def __call__(self, *lines):
         self.lines += lines
@@ -56,7 +57,8 @@ class _Doc:
         if not src.exists():
             self(f"*(figure {name} not produced: {src} missing)*", "")
             return
-        fileio.atomic_write(self.figures_dir / name, lambda tmp: shutil.copyfile(src, tmp), suffix=src.suffix)
+        dest = fileio.check_output(self.figures_dir / name, inputs=self.inputs, what="a report figure")
+        fileio.atomic_write(dest, lambda tmp: shutil.copyfile(src, tmp), suffix=src.suffix)
         self(f"![{caption}]({self.rel}/{name})", f"*{caption}*", "")
 
 
@@ -508,15 +510,38 @@ def _guarded(doc, what, fn, *args):
             doc(f"*{what}: could not read the inputs ({type(e).__name__}: {e}).*", "")
 
 
+#: Most files under --inputs that are checked against the outputs (a stage folder holds tens).
+MAX_STAGE_FILES = 10_000
+
+
+def stage_files(inputs) -> list[Path]:
+    """The files under the --inputs folder (what the report reads), at most :data:`MAX_STAGE_FILES`."""
+    out = []
+    for root, _, names in os.walk(inputs):
+        out += [Path(root) / n for n in names]
+        if len(out) >= MAX_STAGE_FILES:
+            break
+    return out[:MAX_STAGE_FILES]
+
+
 def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", data_paper=None,
           title_note="", figures="figures") -> Path:
     """Write the report from the stage outputs under `inputs`; returns its path."""
     inputs, out = Path(inputs), Path(out)
+    # every file it reads: the datasets and each stage output under --inputs (none may be replaced)
+    read = [data, data_paper, *stage_files(inputs)]
+    missing = [p for p in [out.parent, *out.parent.parents] if not os.path.lexists(p)]
     out.parent.mkdir(parents=True, exist_ok=True)
-    fileio.check_output(out, inputs=[data, data_paper], what="--out")
+    try:
+        fileio.check_output(out, inputs=read, what="--out")
+    except UserError:
+        for folder in missing:  # refused before any work: no folder left behind
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        raise
     fig_dir = out.parent / figures
     fig_dir.mkdir(parents=True, exist_ok=True)
-    doc = _Doc(fig_dir, figures)
+    doc = _Doc(fig_dir, figures, read)
     ev = _load_json(inputs / "evaluation.json")
     ev_mj = _load_json(inputs / "evaluation_mujoco.json")
     cmp = _load_json(inputs / "compare" / "compare.json")
@@ -696,6 +721,8 @@ def cmd_report(args):
     try:
         path = build(args.inputs, args.out, data=args.data, data_paper=args.data_paper, title_note=args.note or "",
                      figures=args.figures)
+    except UserError:
+        raise  # already one line naming its file (UserError is a ValueError: not one of the shapes below)
     except (KeyError, TypeError, IndexError, AttributeError, ValueError) as e:
         # A JSON input of the right syntax and the wrong shape (a list, a missing or mistyped field):
         # one line naming the folder (the report is written atomically, so nothing was replaced).

@@ -38,6 +38,7 @@ import numpy as np
 from search.requests import SearchRequest
 from throwing.contract import FieldError, Request, param
 from throwing.errors import UserError
+from throwing.situation import MAX_TOML_BYTES
 
 STUDIO_DIR = Path(__file__).with_name("studio")
 #: Largest budget (simulated motions) of one /plan; the time limit bounds it too.
@@ -395,11 +396,18 @@ def spec_for_drawing() -> dict:
 def _pydantic_model(cls, name):
     """A pydantic model of request class `cls` for FastAPI: types and docs only (the bounds are
     checked once, by ``cls.validated``, and answered as 422 naming the field)."""
-    from typing import Any, Literal, Optional, Union
+    from typing import Annotated, Any, Literal, Optional, Union
 
-    from pydantic import ConfigDict, Field, create_model
+    from pydantic import BeforeValidator, ConfigDict, Field, StrictBool, create_model
 
-    types = {"int": int, "float": float, "bool": bool, "str": str}
+    def not_bool(value):  # JSON true/false is no number (pydantic would read it as 1 / 0)
+        if isinstance(value, bool):
+            raise ValueError(f"must be a number, got {str(value).lower()}")
+        return value
+
+    # Numbers: never a bool; true/false: only JSON's true and false (pydantic's lax mode reads 1, "yes", ...)
+    types = {"int": Annotated[int, BeforeValidator(not_bool)], "float": Annotated[float, BeforeValidator(not_bool)],
+             "bool": StrictBool, "str": str}
     fields = {}
     for fname, (p, default) in cls.params().items():
         if p.kind == "choice":
@@ -458,6 +466,32 @@ def create_app(checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT, plan
                 {"loc": ["body"], "msg": f"JSON decode error: {why}", "type": "json_invalid"}]})
         return await http_exception_handler(request, e)
 
+    from fastapi.exceptions import RequestValidationError
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid_body(request: HTTPRequest, e: RequestValidationError):
+        # FastAPI's own answer, except that an input is echoed only as JSON can carry it: a body that
+        # was not sent as JSON arrives as bytes (any Content-Type but application/json), which
+        # FastAPI's encoder would decode as UTF-8 and fail on (a 500), and an error's context may
+        # hold an exception object.
+        from fastapi.encoders import jsonable_encoder
+
+        errors = []
+        for err in e.errors():
+            err = dict(err)
+            if isinstance(err.get("input"), (bytes, bytearray)):
+                err["input"] = bytes(err["input"][:200]).decode("utf-8", "replace")
+                if err.get("loc") == ("body",) or list(err.get("loc", ())) == ["body"]:
+                    err["msg"] = "the body must be a JSON object (send Content-Type: application/json)"
+            if isinstance(err.get("ctx"), dict):
+                err["ctx"] = {k: (str(v) if isinstance(v, BaseException) else v) for k, v in err["ctx"].items()}
+            errors.append(err)
+        try:
+            content = {"detail": jsonable_encoder(errors)}
+        except Exception:  # noqa: BLE001 -- an input no encoder takes: the errors without their inputs
+            content = {"detail": [{k: v for k, v in err.items() if k not in ("input", "ctx")} for err in errors]}
+        return JSONResponse(status_code=422, content=content)
+
     @app.exception_handler(Overloaded)
     async def busy(request: HTTPRequest, e: Overloaded):
         return JSONResponse(status_code=503, headers={"Retry-After": "1"},
@@ -495,13 +529,18 @@ def create_app(checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT, plan
         from fastapi.responses import PlainTextResponse
 
         s = situation_of(body.get("situation"))
-        return PlainTextResponse(s.to_toml(), headers={"Content-Disposition": f'attachment; filename="{s.name}.toml"'})
+        text = s.to_toml()
+        size = len(text.encode("utf-8", "surrogatepass"))
+        if size > MAX_TOML_BYTES:  # what /import/situation (and every situation file) takes: a round trip works
+            raise FieldError("situation", f"its TOML file would be {size:,} bytes, more than a situation file may be "
+                                          f"({MAX_TOML_BYTES // 1024} KiB); shorten its description")
+        return PlainTextResponse(text, headers={"Content-Disposition": f'attachment; filename="{s.name}.toml"'})
 
     @app.post("/import/situation", summary="a situation TOML file's text -> its keys (checked)")
     def import_situation(body: dict):  # a plain def: the parse runs on the threadpool, not the event loop
         text = body.get("toml")
-        if not isinstance(text, str) or len(text) > 65536:
-            raise FieldError("toml", "must be the text of a TOML file, at most 64 KiB")
+        if not isinstance(text, str) or len(text) > MAX_TOML_BYTES:
+            raise FieldError("toml", f"must be the text of a TOML file, at most {MAX_TOML_BYTES // 1024} KiB")
         return {"situation": situation_from_toml(text).to_toml_dict()}
 
     @app.get("/situations", summary="the built-in situations and the batteries")
@@ -554,9 +593,37 @@ def cmd_serve(args):
         host = f"[{args.host}]" if ":" in args.host else args.host
         print(f"throwing serve: generator {app.state.planner.info['generator']}; studio at http://{host}:{port}/ "
               f"(API docs /docs); Ctrl-C stops", flush=True)
-        uvicorn.Server(uvicorn.Config(app, log_level="warning")).run(sockets=[sock])
+        _server_class(uvicorn)(uvicorn.Config(app, log_level="warning")).run(sockets=[sock])
     finally:
         sock.close()
+
+
+def _server_class(uvicorn):
+    """uvicorn's Server, stopped by SIGHUP (a closed terminal) as gracefully as by SIGTERM and SIGINT.
+
+    uvicorn captures only SIGINT and SIGTERM while it serves; a SIGHUP reached app.cli's handler
+    instead, whose KeyboardInterrupt broke into the event loop (tracebacks of uvicorn's tasks). Here
+    SIGHUP is captured with them: the server shuts down, and afterwards uvicorn raises the captured
+    signal again under the handler of before, so the command ends as after a SIGTERM (app.cli:
+    "interrupted", exit status 130)."""
+    import contextlib
+    import signal
+
+    class Server(uvicorn.Server):
+        @contextlib.contextmanager
+        def capture_signals(self):
+            hup = getattr(signal, "SIGHUP", None)
+            with super().capture_signals():  # its exit re-raises the captured signals, SIGHUP among them
+                if hup is None or threading.current_thread() is not threading.main_thread():
+                    yield
+                    return
+                before = signal.signal(hup, self.handle_exit)
+                try:
+                    yield
+                finally:
+                    signal.signal(hup, before)
+
+    return Server
 
 
 def bind_socket(host: str, port: int):

@@ -39,6 +39,11 @@ ACTION_SIGMA0 = 0.2
 """Initial step size of the action-space search, in units of each coordinate's range
 (theta: the Table I range; w: the dataset's weight range). Chosen by a small sweep
 (docs/search.md, "Latent search")."""
+MAX_ACTION_SIGMA = 2.0
+"""Largest initial step size of the action-space search (``action_sigma``), in the same units: twice
+each coordinate's range with the centre start (2 rad with the zero start). Wider, nearly every
+candidate lies far outside the joint limits (the coordinates span [-0.5, 0.5] of their range), and a
+huge sigma overflows CMA-ES's own arithmetic."""
 POPSIZE = 64
 """Candidates per CMA-ES update (the paper's 64)."""
 MAX_UPDATES = 100
@@ -121,8 +126,7 @@ class ActionSpace:
             raise FieldError("action_start", f"must be centre or zero, got '{start}'")
         self.start = start
         self.evaluation_cost = 1
-        if not (np.isfinite(sigma0) and sigma0 > 0):
-            raise FieldError("action_sigma", f"must be positive, got {sigma0}")
+        sigma0 = check_action_sigma(sigma0)
         self.dim = spec.motion_dim
         self.x0 = np.zeros(self.dim)
         self.sigma0 = float(sigma0)
@@ -138,6 +142,14 @@ class ActionSpace:
         u = np.asarray(u, dtype=np.float64)
         th, w = unflatten(self.centre + self.scale * u, self.spec)
         return np.ascontiguousarray(th), np.ascontiguousarray(w), {"u": u}
+
+
+def check_action_sigma(value) -> float:
+    """An action-space sigma0: a number in (0, MAX_ACTION_SIGMA]; FieldError naming ``action_sigma``."""
+    try:
+        return check_number(value, "it", 0, MAX_ACTION_SIGMA, lo_open=True)
+    except UserError as e:
+        raise FieldError("action_sigma", str(e).removeprefix("it ")) from None
 
 
 # ---------------------------------------------------------------------------- evaluation
@@ -397,8 +409,22 @@ def search(situation: Situation, target, space="latent", backend="analytic", see
     robot: the MuJoCo robot ('ideal' or 'servo') where backend is 'mujoco'. method: 'cma' (CMA-ES, the
     paper) or 'gradient' (gradient-guided latent search, :mod:`search.gradient`; latent space only, its
     budget max_evaluations or max_updates x popsize)."""
-    if method not in ("cma", "gradient"):
-        raise FieldError("method", f"must be cma or gradient, got '{method}'")
+    if not isinstance(method, str) or method not in ("cma", "gradient"):
+        raise FieldError("method", f"must be cma or gradient, got {str(method)[:60]!r}")
+    if not isinstance(space, str) or space not in ("latent", "action"):
+        raise FieldError("space", f"must be latent or action, got {str(space)[:60]!r}")
+    if not isinstance(spec, TaskSpec):
+        raise UserError(f"spec must be a TaskSpec, got {type(spec).__name__}")
+    if progress is not None and not callable(progress):
+        raise UserError(f"progress must be a callable taking one line (or None), got {type(progress).__name__}")
+    if deadline is not None:
+        deadline = check_number(deadline, "deadline (a time.perf_counter() value)")
+    if action_sigma0 is not None:
+        action_sigma0 = check_action_sigma(action_sigma0)
+    if generator is not None and not (all(hasattr(generator, a) for a in ("latent_dim", "target_range"))
+                                      and callable(getattr(generator, "generate", None))):
+        raise UserError(f"generator must be a loaded generator (training.generators.load_generator: latent_dim, "
+                        f"target_range, generate) or None, got {type(generator).__name__}")
     situation = Situation.of(situation)
     if situation is None:
         raise UserError("situation is required (a name, a TOML path, a dict or a Situation)")

@@ -52,9 +52,10 @@ class SearchRequest(Request):
     action_start: str = param("centre", "action space only: centre (centre of the limits, zero weights, "
                                         "coordinates scaled by their ranges) or zero (raw x0 = 0, sigma 0.4 rad)",
                               "choice", choices=("centre", "zero"))
-    action_sigma: float | None = param(None, f"action space only: initial sigma (default {engine.ACTION_SIGMA0} "
-                                             "of each range; 0.4 rad with action_start zero)", "float", lo=0,
-                                       lo_open=True, optional=True)
+    action_sigma: float | None = param(None, f"action space only: initial sigma, at most {engine.MAX_ACTION_SIGMA:g} "
+                                             f"(default {engine.ACTION_SIGMA0} of each range; 0.4 rad with "
+                                             "action_start zero)", "float", lo=0, lo_open=True,
+                                       hi=engine.MAX_ACTION_SIGMA, optional=True)
     require_valid: bool = param(True, "count objective 0 as solved only for a valid throw (off: the paper's "
                                       "literal rule)", "bool")
     verify: bool = param(True, "re-simulate the found motion on the other backend (and, in clutter, count "

@@ -322,10 +322,13 @@ def _pool_map(tasks, workers):
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
+    from throwing.environment import children_ignore_hangup
+
     ctx = mp.get_context("spawn")  # no fork of a process holding torch / OpenMP threads
-    ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
-    try:
+    with children_ignore_hangup():  # a hang-up of the process group is this process's to answer
+        ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
         futs = {ex.submit(run_one, t): t for t in tasks}
+    try:
         for f in as_completed(futs):
             yield f.result()
     finally:
@@ -340,8 +343,13 @@ def _ray_map(tasks, workers):
         raise UserError("--executor ray needs Ray: pip install -e \".[cluster]\"") from None
     started = not ray.is_initialized()
     if started:
-        kw = {} if os.environ.get("RAY_ADDRESS") else {"num_cpus": workers, "include_dashboard": False}
-        ray.init(log_to_driver=False, **kw)
+        address = os.environ.get("RAY_ADDRESS", "").strip()
+        kw = {} if address else {"num_cpus": workers, "include_dashboard": False}
+        try:
+            ray.init(log_to_driver=False, **kw)
+        except ConnectionError as e:  # RAY_ADDRESS=auto finds a running cluster only; it starts none
+            raise UserError(f"RAY_ADDRESS={address}: no Ray cluster answers ({str(e).splitlines()[0][:100]}); "
+                            "start one with 'ray start --head', or unset RAY_ADDRESS for a local one") from None
     try:
         remote = ray.remote(num_cpus=1)(run_one)
         pending = [remote.remote(t) for t in tasks]
@@ -366,8 +374,9 @@ class SuiteRuns(list):
 
 
 def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, out_dir="out/suite", data=None,
-              executor="local", workers=None, seed=0, progress=True):
-    """Run every (method, cell, seed) not already in out_dir; returns the run results (:class:`SuiteRuns`)."""
+              executor="local", workers=None, seed=0, progress=True, inputs=()):
+    """Run every (method, cell, seed) not already in out_dir; returns the run results (:class:`SuiteRuns`).
+    inputs: files the command reads (the dataset is one), which no run file may replace."""
     from throwing.progress import bar as progress_bar
 
     from throwing.backends import get_backend
@@ -393,6 +402,7 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
     except (ImportError, KeyError, ValueError) as e:
         raise UserError(f"backend '{backend}' is not available ({e})") from None
     data = Path(data) if data is not None else default_data()
+    inputs = [data, *inputs]
     if any(m.kind.startswith("dataset") for m in method_list) and not data.exists():
         raise UserError(f"dataset {data} does not exist (make data, or pass --data)")
     if executor == "ray":
@@ -467,7 +477,9 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
     for r in it:
         path = _run_path(out_dir, by_key[r["key"]])
         path.parent.mkdir(parents=True, exist_ok=True)
-        fileio.save_json(path, r)
+        if os.path.islink(path):  # OUT_DIR/runs is the suite's own: a link there is replaced, never written through
+            os.unlink(path)
+        fileio.save_json(fileio.check_output(path, inputs=inputs, what="a suite run file"), r)
         results[r["key"]] = r
         bar.update(1)
     bar.close()
@@ -491,6 +503,8 @@ def cmd_suite(args):
         cells = resolve_cells(args.situations, args.targets, args.cells)
         method_list = resolve_methods(args.methods, args.generators)
     data = Path(args.data) if args.data else default_data()
+    if not data.is_file():  # the report ranks every cell's stored throws: refused before any run
+        raise UserError(f"dataset {data} does not exist or is not a file (make data, or pass --data)")
     from throwing.cells import situation_files
     from training.generators import checkpoint_files
 
@@ -518,7 +532,7 @@ def cmd_suite(args):
 
         suite_report.check_report_outputs(report, args.figures, args.backend, inputs)
         with fileio.output_lock(out_dir):  # two suites on one OUT_DIR would both redo everything
-            return _suite_and_report(args, cells, method_list, data)
+            return _suite_and_report(args, cells, method_list, data, inputs)
     except BaseException:
         for folder in made:  # an error before any result: no empty folders left behind
             try:
@@ -528,13 +542,13 @@ def cmd_suite(args):
         raise
 
 
-def _suite_and_report(args, cells, method_list, data):
+def _suite_and_report(args, cells, method_list, data, inputs=()):
     from . import suite_report
 
     t0 = time.perf_counter()
     runs = run_suite(cells, method_list, seeds=args.seeds, backend=args.backend, budget=args.budget,
                      out_dir=args.out_dir, data=data, executor=args.executor, workers=args.workers, seed=args.seed,
-                     progress=not (args.quiet or args.json))
+                     progress=not (args.quiet or args.json), inputs=inputs)
     result = suite_report.summarise(runs, cells, method_list, data=data, backend=args.backend, budget=args.budget,
                                     seeds=args.seeds, seed=args.seed, verify=not args.no_verify)
     result["seconds"] = time.perf_counter() - t0

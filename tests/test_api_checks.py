@@ -341,3 +341,257 @@ def test_a_finite_motion_far_outside_the_limits_is_answered_quietly(client, back
             r = client.post("/simulate", json={**MOTION, "theta_init": [1e308, 0.5, 0.5], "backend": backend,
                                                "trajectories": True})
             assert r.status_code == 422 and "unstable" in r.text, r.text
+
+
+# ---------------------------------------------------------------- action_sigma: one bound, three ways in
+def test_action_sigma_is_bounded_on_the_command_line_the_service_and_the_api(client):
+    from search import engine
+    from search.requests import SearchRequest
+
+    hi = engine.MAX_ACTION_SIGMA
+    assert SearchRequest.params()["action_sigma"][0].hi == hi  # the one declaration
+    err = bad_cli(["search", "--space", "action", "--action-sigma", "1e308", "--max-evaluations", "64",
+                   "--situation", "l1", "--target", "1"])
+    assert "--action-sigma" in err and f"<= {hi:g}" in err
+    body = {"situation": "l1", "target": 1.0, "space": "action", "popsize": 4, "max_updates": 1,
+            "trajectories": False}
+    for bad in (1e308, hi * 1.5, 0.0, -1.0):
+        r = client.post("/plan", json={**body, "action_sigma": bad})
+        assert r.status_code == 422, r.text
+        assert r.json()["detail"][0]["loc"] == ["body", "action_sigma"], r.text
+    assert client.post("/plan", json={**body, "action_sigma": hi}).status_code == 200
+    for bad, words in ((1e308, f"<= {hi:g}"), (float("nan"), "finite"), ("0.2", "number"), (0, "positive")):
+        _refused(lambda: engine.search("l1", 1.0, space="action", max_updates=1, popsize=4, action_sigma0=bad),
+                 "action_sigma", words)
+    res, _ = engine.search("l1", 1.0, space="action", max_updates=1, popsize=4, action_sigma0=hi)
+    assert res.evaluations == 4
+
+
+# ---------------------------------------------------------------- the service: bodies, bools, round trips
+@pytest.mark.parametrize("path", ["/plan", "/import/situation", "/simulate", "/export/situation"])
+@pytest.mark.parametrize("headers", [{"Content-Type": "text/plain"}, {}])
+def test_a_body_not_sent_as_json_is_422_whatever_its_bytes(client, path, headers):
+    for content in (b'{"toml": "\xff\xfe"}', b"\xff" * 10, b'{"situation": "l1", "target": 1.0}'):
+        r = client.post(path, content=content, headers=headers)
+        assert r.status_code == 422, r.text
+        assert r.json()["detail"][0]["loc"] == ["body"], r.text
+    assert client.get("/health").status_code == 200
+
+
+@pytest.mark.parametrize("field, value", [("target", True), ("target", False), ("seed", True), ("popsize", True),
+                                          ("temperature", True), ("verify", 1), ("trajectories", "yes")])
+def test_plan_refuses_a_bool_for_a_number_and_a_number_for_a_bool(client, field, value):
+    r = client.post("/plan", json={"situation": "l1", "target": 1.0, "trajectories": False, field: value})
+    assert r.status_code == 422, r.text
+    assert any(e["loc"] == ["body", field] for e in r.json()["detail"]), r.text
+
+
+def test_an_exported_situation_always_imports_again(client):
+    from throwing.situation import MAX_TOML_BYTES
+
+    r = client.post("/export/situation", json={"situation": {"name": "x", "description": "a" * 70000,
+                                                             "front_x_max": 2.0}})
+    assert r.status_code == 422, r.text
+    d = r.json()["detail"][0]
+    assert d["loc"] == ["body", "situation"] and "description" in d["msg"] and "KiB" in d["msg"]
+    for n in (MAX_TOML_BYTES - 200, 1000):  # the largest that exports imports again, unchanged
+        sit = {"name": "x", "description": "é" * (n // 2), "front_x_max": 2.0}
+        r = client.post("/export/situation", json={"situation": sit})
+        assert r.status_code == 200, r.text[:300]
+        back = client.post("/import/situation", json={"toml": r.text})
+        assert back.status_code == 200, back.text[:300]
+        assert back.json()["situation"]["description"] == sit["description"]
+
+
+# ---------------------------------------------------------------- throwing serve: SIGHUP as SIGTERM
+@pytest.mark.parametrize("sig", ["SIGHUP", "SIGTERM"])
+def test_serve_stops_cleanly_on_a_hangup(sig):
+    """A closed terminal (SIGHUP) stops the server as SIGTERM does: one line, exit status 130, no
+    uvicorn tracebacks (a KeyboardInterrupt broke into its event loop before)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    pytest.importorskip("fastapi")
+    pytest.importorskip("uvicorn")
+    if not hasattr(signal, sig):
+        pytest.skip(f"no {sig} here")
+    p = subprocess.Popen([sys.executable, "-m", "throwing", "serve", "--port", "0", "--threads", "--workers", "1"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "osmesa")})
+    try:
+        line = p.stdout.readline()  # printed once the generator is loaded, just before uvicorn serves
+        assert "studio at http://127.0.0.1:" in line, line + p.stderr.read()
+        port = int(line.split("http://127.0.0.1:")[1].split("/")[0])
+        import time
+
+        for _ in range(200):  # until uvicorn listens (and so has its signal handlers in place)
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                time.sleep(0.05)
+        time.sleep(0.2)
+        p.send_signal(getattr(signal, sig))
+        out, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
+    assert p.returncode == 130, err
+    assert "Traceback" not in err and "CancelledError" not in err, err
+    assert err.strip() == "throwing serve: interrupted", err
+
+
+# ---------------------------------------------------------------- Gymnasium environments: ranges, seeds, spec
+@pytest.mark.parametrize("target_range", [(-1e308, 1e308), (1e39, 1e39), (-1.0, 1.0), (0.0, 1.0), (1.0, 1.0),
+                                          (1.0, 10.0), (np.nan, 1.0), (True, 2.0), [1, "2"], np.zeros((2, 1))])
+def test_env_target_range_is_two_increasing_distances_in_0_10(target_range):
+    import gymnasium as gym
+
+    import throwing.envs  # noqa: F401
+
+    _refused(lambda: gym.make("throwing/Throw-v0", target_range=target_range), "target_range", "(0, 10) m")
+    _refused(lambda: gym.make_vec("throwing/Throw-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                                  target_range=target_range), "target_range")
+
+
+def test_the_env_and_the_generators_share_one_target_range_rule():
+    from throwing.errors import check_target_range
+
+    assert check_target_range([0.5, 9.5]) == (0.5, 9.5)
+    assert check_target_range(np.array([0.8, 1.4], np.float32)) == pytest.approx((0.8, 1.4))
+    _refused(lambda: check_target_range((2, 1), "checkpoint's target_range"), "checkpoint's target_range")
+
+
+def test_env_seeds_take_numpy_integers_and_refuse_the_rest():
+    import gymnasium as gym
+
+    import throwing.envs  # noqa: F401
+
+    e = gym.make("throwing/Throw-v0")
+    v = gym.make_vec("throwing/Throw-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    try:
+        assert e.reset(seed=np.int64(3))[0].tolist() == e.reset(seed=3)[0].tolist()
+        a = v.reset(seed=np.int64(3))[0]
+        np.testing.assert_array_equal(a, v.reset(seed=3)[0])
+        np.testing.assert_array_equal(a, v.reset(seed=[np.int32(3), 4])[0])
+        np.testing.assert_array_equal(a, v.reset(seed=np.array([3, 4]))[0])
+        for bad, words in ((1.5, "integer"), ("3", "integer"), (-1, ">= 0"), (True, "integer")):
+            _refused(lambda: e.reset(seed=bad), "seed", words)
+            _refused(lambda: v.reset(seed=bad), "seed", words)
+        _refused(lambda: v.reset(seed=[1, 2.5]), "seed", "integer")
+        _refused(lambda: v.reset(seed=[1, 2, 3]), "2 seeds")
+    finally:
+        e.close()
+        v.close()
+
+
+def test_env_spec_must_be_a_task_spec():
+    import gymnasium as gym
+
+    import throwing.envs  # noqa: F401
+
+    for bad in ("x", None, 5):
+        _refused(lambda: gym.make("throwing/Throw-v0", spec=bad), "spec", "TaskSpec")
+        _refused(lambda: gym.make_vec("throwing/Throw-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                                      spec=bad), "spec", "TaskSpec")
+    _refused(lambda: gym.make_vec("throwing/Throw-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                                  autoreset_mode="x"), "autoreset_mode")
+
+
+# ---------------------------------------------------------------- training.generators: registry, dicts, options
+@pytest.fixture
+def families(monkeypatch):
+    from training import generators
+
+    monkeypatch.setattr(generators, "FAMILIES", dict(generators.FAMILIES))
+    return generators
+
+
+@pytest.mark.parametrize("family, entry, words", [
+    ("x", None, ("entry point", "module:function")),
+    ("x", 5, ("entry point", "module:function")),
+    ("x", " : ", ("entry point", "module:function")),
+    ("x", "a b:c", ("entry point", "module:function")),
+    ("x", "a:b.c", ("entry point", "module:function")),
+    ("x", "1a:b", ("entry point", "module:function")),
+    ("", "a:b", ("family",)),
+    (5, "a:b", ("family",)),
+    (None, "a:b", ("family",)),
+    ("a/b", "a:b", ("family",)),
+    ("x" * 65, "a:b", ("family",)),
+])
+def test_register_family_checks_both_arguments(families, family, entry, words):
+    msg = _refused(lambda: families.register_family(family, entry), *words)
+    if words == ("family",):
+        assert "entry point" not in msg
+    assert family not in families.FAMILIES if isinstance(family, str) else True
+    with pytest.raises(ValueError):  # a ValueError too, as Python's own bad arguments
+        families.register_family(family, entry)
+
+
+def test_a_registered_family_that_does_not_load_names_it(families):
+    families.register_family("gone", "no_such_module_here.loader:from_checkpoint")
+    families.register_family("noattr", "training.flow:no_such_loader")
+    families.register_family("notcallable", "training.generators:DEFAULT_NAME")
+    families.register_family("dotted", "training.flow:from_checkpoint")
+    assert families.family_loader("dotted") is families.family_loader("flow")
+    obj = families.load_checkpoint_dict(families.resolve_checkpoint("flow"))
+    for fam, words in (("gone", "no_such_module_here"), ("noattr", "no_such_loader"), ("notcallable", "callable")):
+        _refused(lambda: families.family_loader(fam), fam, words)
+        _refused(lambda: families.from_dict({**obj, "family": fam}, "p"), fam, words)
+    _refused(lambda: families.family_loader(["flow"]), "unknown generator family")
+
+
+def test_from_dict_checks_what_it_is_given(families):
+    obj = families.load_checkpoint_dict(families.resolve_checkpoint("flow"))
+    for bad in ([1, 2], None, "x"):
+        _refused(lambda: families.from_dict(bad, "p"), "checkpoint p", "not a throwing generator checkpoint")
+    _refused(lambda: families.from_dict({**obj, "kind": "throwing-motions"}, "p"), "checkpoint p", "kind")
+    _refused(lambda: families.from_dict({**obj, "target_range": [2.0, 1.0]}, "p"), "target_range")
+    _refused(lambda: families.from_dict({**obj, "family": ["flow"]}, "p"), "unknown family")
+    _refused(lambda: families.from_dict(obj, "p", spec="x"), "spec", "TaskSpec")
+    _refused(lambda: families.from_dict(obj, "p", families=5), "families")
+    _refused(lambda: families.from_dict(obj, "p", families="cwgan-gp"), "allowed here: cwgan-gp")
+    assert families.from_dict(obj, "p", families="flow").family == "flow"  # a str is one family
+    _refused(lambda: families.from_dict(obj, "p", name=""), "name")
+
+
+@pytest.mark.parametrize("kw, words", [({"spec": "x"}, ("spec", "TaskSpec")), ({"families": 5}, ("families",)),
+                                       ({"checkpoint": 5}, ("checkpoint",)), ({"families": [1]}, ("families",))])
+def test_load_generator_names_its_bad_argument(kw, words):
+    from training.generators import load_generator
+
+    _refused(lambda: load_generator(**kw), *words)
+
+
+def test_load_generator_takes_one_family_as_a_string():
+    from training.generators import load_generator
+
+    assert load_generator("flow", families="flow").family == "flow"
+    _refused(lambda: load_generator("flow", families="cwgan-gp"), "allowed here: cwgan-gp")
+
+
+@pytest.mark.parametrize("kw, words", [
+    ({"generator": "x"}, ("generator",)),
+    ({"generator": 5}, ("generator",)),
+    ({"spec": "x", "space": "action"}, ("spec", "TaskSpec")),
+    ({"progress": 5, "space": "action"}, ("progress", "callable")),
+    ({"deadline": "x", "space": "action"}, ("deadline", "number")),
+    ({"deadline": float("nan"), "space": "action"}, ("deadline", "finite")),
+    ({"space": ["action"]}, ("space",)),
+    ({"method": None}, ("method",)),
+])
+def test_search_names_its_bad_argument(kw, words):
+    from search import engine
+
+    _refused(lambda: engine.search("l1", 1.0, max_updates=1, popsize=4, **kw), *words)
+
+
+def test_generator_replace_checks_its_options(gen):
+    for bad in (None, "", 5, "a\nb"):
+        _refused(lambda: gen.replace(name=bad), "name")
+    _refused(lambda: gen.replace(bogus=1), "unknown options", "bogus")
+    assert gen.replace(name="other").name == "other"

@@ -90,7 +90,7 @@ def test_options_are_constructor_arguments_and_immutable(gen):
             setattr(gen, option, getattr(gen, option))
     renamed = gen.replace(name="other", refine_steps=1)
     assert (renamed.name, renamed.refine_steps) == ("other", 1) and (gen.name, gen.refine_steps) == (gen.name, 0)
-    with pytest.raises(TypeError, match="unknown options"):
+    with pytest.raises(generators.UserError, match="unknown options"):
         gen.replace(latent_dim=3)
     z = np.random.default_rng(4).uniform(-1, 1, (6, gen.latent_dim))
     before = gen.generate(z, 1.1)[1]

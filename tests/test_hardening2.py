@@ -435,7 +435,10 @@ def test_demo_leaves_no_folder_on_a_refusal_a_dry_run_or_a_failed_step(tmp_path)
     r = run_cli("demo", "--out-dir", tmp_path / "dry", "--dry-run", check=0)
     assert "throwing search" in r.stdout
     r = run_cli("demo", "--out-dir", tmp_path / "new" / "demo", "--no-video", env={"MUJOCO_GL": "glfw", "DISPLAY": ""})
-    assert r.returncode == 2 and "step failed" in r.stderr and r.stderr.strip().count("\n") == 0, r.stderr
+    # stderr: the steps as they run (progress), then the one-line error
+    errors = [ln for ln in r.stderr.strip().splitlines() if "error" in ln]
+    assert r.returncode == 2 and len(errors) == 1 and "step failed" in errors[0], r.stderr
+    assert r.stderr.strip().splitlines()[-1] == errors[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 
@@ -588,3 +591,150 @@ def test_a_hang_up_of_the_whole_process_group_is_clean(tmp_path):
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert err.strip().count("\n") == 0 and "progress saved" in err and "Traceback" not in err, err
+
+
+# ---------------------------------------------------------------- the second re-check's cases
+def test_a_lock_path_that_is_somebodys_file_is_refused_not_truncated(tmp_path, tiny_data):
+    import shutil
+
+    shutil.copy(tiny_data, tmp_path / "run2.lock")  # a dataset that happens to be named like the lock
+    assert "not a lock file" in _bad("train", "--data", tmp_path / "run2.lock", "--out", tmp_path / "run2",
+                                     "--config", "quick", "--max-steps", 1)
+    assert (tmp_path / "run2.lock").read_bytes() == tiny_data.read_bytes()
+    shutil.copy(tiny_data, tmp_path / "d3.npz")
+    os.link(tmp_path / "d3.npz", tmp_path / "run3.lock")  # a hard link to an input
+    assert "not a lock file" in _bad("train", "--data", tmp_path / "d3.npz", "--out", tmp_path / "run3",
+                                     "--config", "quick", "--max-steps", 1)
+    assert (tmp_path / "d3.npz").read_bytes() == tiny_data.read_bytes()
+
+
+def test_links_in_output_folders_never_write_onto_an_input(tmp_path, tiny_data):
+    """coverage.png linked to the checkpoint, a suite run file linked to the dataset, a report figure
+    linked to a stage output, the report named as its own input: refused or replaced as links."""
+    import json
+    import shutil
+
+    from training.generators import SHIPPED
+
+    shutil.copytree(SHIPPED["default"], tmp_path / "ck")
+    before = (tmp_path / "ck" / "generator.pt").read_bytes()
+    (tmp_path / "cov").mkdir()
+    os.symlink(tmp_path / "ck" / "generator.pt", tmp_path / "cov" / "coverage.png")
+    assert "is also an input" in _bad("coverage", "--checkpoint", tmp_path / "ck", "--data", tiny_data, "--n", 20,
+                                      "--cells", "plain@0.82", "--out-dir", tmp_path / "cov", "--quiet")
+    assert (tmp_path / "ck" / "generator.pt").read_bytes() == before
+    data = tmp_path / "dS.npz"
+    shutil.copy(tiny_data, data)
+    run = tmp_path / "s2" / "runs" / "action-centre" / "l1@1.00" / "0.json"
+    run.parent.mkdir(parents=True)
+    os.symlink(data, run)
+    r = _tiny_suite(tmp_path / "s2", data)
+    assert r.returncode == 0, r.stderr
+    assert data.read_bytes() == tiny_data.read_bytes() and not run.is_symlink() and json.loads(run.read_text())
+    (tmp_path / "I").mkdir()
+    (tmp_path / "I" / "evaluation.json").write_text(json.dumps({"mean_error_pct": 1.0}))
+    assert "is also an input" in _bad("report", "--inputs", tmp_path / "I", "--out", tmp_path / "I" / "evaluation.json",
+                                      "--data", tiny_data)
+    out = tmp_path / "nd" / "sub" / "R.md"
+    assert "is also an input" in _bad("report", "--inputs", tmp_path / "I", "--out", out, "--data", out)
+    assert not (tmp_path / "nd").exists()  # refused before any folder is left behind
+
+
+def test_demo_log_that_is_a_fifo_or_a_folder_and_demo_json(tmp_path):
+    from conftest import main_cli
+
+    (tmp_path / "F").mkdir()
+    os.mkfifo(tmp_path / "F" / "demo.log")
+    assert "not a regular file" in _bad("demo", "--out-dir", tmp_path / "F", "--no-video")
+    (tmp_path / "D" / "demo.log").mkdir(parents=True)
+    assert "is a directory" in _bad("demo", "--out-dir", tmp_path / "D", "--no-video")
+    import json
+
+    r = main_cli("demo", "--dry-run", "--json", "--out-dir", tmp_path / "j", check=0)
+    assert json.loads(r.stdout)["commands"][0].startswith("throwing search")
+    assert not (tmp_path / "j").exists()
+
+
+def test_bounded_reads_allocate_what_the_file_holds(tmp_path):
+    """A generator loads under a 3 GB address-space limit (the read used to reserve its 4 GiB bound)."""
+    import resource
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_AS, (3 * 1024 ** 3, 3 * 1024 ** 3))
+
+    proc = subprocess.run([sys.executable, "-m", "throwing", "generate", "--n", "3", "--target", "1.0", "--out",
+                           str(tmp_path / "m.npz")], capture_output=True, text=True, timeout=180, preexec_fn=limit)
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_checkpoint_sizes_and_copies_are_checked_before_building(tmp_path):
+    import shutil
+
+    import torch
+
+    from training.generators import SHIPPED
+
+    obj = torch.load(SHIPPED["default"] / "generator.pt", weights_only=True)
+    torch.save(dict(obj, architecture=dict(obj["architecture"], depth=10 ** 6)), tmp_path / "deep.pt")
+    assert "architecture 'depth'" in _bad("generate", "--checkpoint", tmp_path / "deep.pt", "--n", 3, "--target",
+                                          1.0, "--out", tmp_path / "o.npz")
+    torch.save(dict(obj, architecture=dict(obj["architecture"], hidden=8000)), tmp_path / "wide.pt")
+    assert "implies about" in _bad("generate", "--checkpoint", tmp_path / "wide.pt", "--n", 3, "--target", 1.0,
+                                   "--out", tmp_path / "o.npz")
+    sd = dict(obj["state_dict"], target_range=torch.tensor([1.4, 0.8]))
+    torch.save(dict(obj, state_dict=sd), tmp_path / "range.pt")
+    assert "target_range differs" in _bad("generate", "--checkpoint", tmp_path / "range.pt", "--n", 3, "--target",
+                                          1.0, "--out", tmp_path / "o.npz")
+    shutil.copytree(SHIPPED["flow-surrogate"], tmp_path / "fs")
+    os.unlink(tmp_path / "fs" / "base.pt")
+    os.mkfifo(tmp_path / "fs" / "base.pt")
+    assert "not a regular file" in _bad("generate", "--checkpoint", tmp_path / "fs", "--n", 3, "--target", 1.0,
+                                        "--out", tmp_path / "o.npz")
+
+
+def test_paths_and_keys_the_system_or_the_parser_cannot_take_are_one_line(tmp_path, tiny_data):
+    esc = tmp_path / "esc.toml"
+    esc.write_text('name = "x"\n' + ".".join(['"\\""'] * 200) + " = 1\n")
+    assert "nested more than" in _bad("search", "--situation", esc, "--target", 1.0)
+    assert "too long" in _bad("simulate", tmp_path / ("b" * 300 + ".npz"), "--out", tmp_path / "s.npz")
+    assert "too long" in _bad("train", "--data", tiny_data, "--out", tmp_path / ("b" * 300), "--config", "quick")
+    (tmp_path / "rtb").mkdir()
+    (tmp_path / "rtb" / "tb").write_text("")
+    assert "not a directory" in _bad("train", "--data", tiny_data, "--out", tmp_path / "rtb", "--config", "quick",
+                                     "--max-steps", 1)
+    assert sorted(p.name for p in (tmp_path / "rtb").iterdir()) == ["tb"]
+    assert "\\n" in _bad("simulate", tmp_path / "no\nsuch.npz", "--out", tmp_path / "x.npz")  # one line
+    S.from_dict({"name": "x", "landing_tolerance": 0.3}, where="t")  # the bound itself is allowed
+    r = _bad("suite", "--methods", "action-centre", "--cells", "plain@0.82", "--seeds", 1, "--budget", 64,
+             "--out-dir", tmp_path / "sD", "--data", tmp_path / "none.npz", "--no-verify")
+    assert "does not exist" in r and not (tmp_path / "sD").exists()
+
+
+def test_a_hang_up_of_a_suites_process_group_is_clean(tmp_path, tiny_data):
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "throwing", "suite", "--methods", "action-centre", "--seeds",
+                             "10", "--budget", "3200", "--workers", "2", "--out-dir", str(tmp_path / "sh"),
+                             "--data", str(tiny_data), "--quiet", "--no-verify"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    for _ in range(900):
+        if list((tmp_path / "sh").rglob("*.json")):
+            break
+        time.sleep(0.1)
+    os.killpg(proc.pid, signal.SIGHUP)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert err.strip().count("\n") == 0 and "Traceback" not in err and "resource_tracker" not in err, err
+
+
+def test_robot_with_one_unstable_throw_draws_its_figure(tmp_path, tiny_data):
+    from conftest import main_cli
+
+    import numpy as np
+
+    d = np.load(tiny_data)
+    th, w = d["theta_init"][:5].copy(), d["weights"][:5].copy()
+    w[0] = 1e300  # finite: simulated, unstable on MuJoCo
+    np.savez(tmp_path / "ext.npz", theta_init=th, weights=w, landing_x=d["landing_x"][:5])
+    main_cli("robot", "--data", tmp_path / "ext.npz", "--n", 5, "--out-dir", tmp_path / "rb", "--json", check=0)
+    assert (tmp_path / "rb" / "robot.png").is_file()

@@ -15,6 +15,7 @@ line and exit 2 before any work, never a traceback or a crash half-way.
 from __future__ import annotations
 
 import math
+import contextlib
 import os
 
 from .errors import UserError
@@ -70,7 +71,8 @@ RAY_CONNECT_TIMEOUT = 5.0
 
 def ray_address() -> tuple[str, str, int] | None:
     """RAY_ADDRESS as (scheme, host, port), scheme "ray" for ``ray://HOST:PORT`` (Ray's client) or
-    "gcs" for ``HOST:PORT``; None where unset or ``auto`` / ``local`` (Ray finds or starts one)."""
+    "gcs" for ``HOST:PORT``; None where unset or ``auto`` / ``local`` (Ray finds a running cluster, or
+    for ``local`` starts one; a missing cluster is then a one-line error of ``suite --executor ray``)."""
     raw = os.environ.get("RAY_ADDRESS")
     if raw is None or raw.strip() in ("", "auto", "local"):
         return None
@@ -108,3 +110,23 @@ def check_all():
     threads()
     memory_limit()
     mujoco_gl()
+
+
+@contextlib.contextmanager
+def children_ignore_hangup():
+    """Processes started inside this block (workers, multiprocessing's resource tracker) start with
+    SIGHUP ignored: a process keeps an ignored signal across exec. A closed terminal hangs up the
+    whole process group, and only the command itself should answer it (it saves and stops, as for
+    SIGTERM); a worker or tracker killed by it would print tracebacks. Only in the main thread (where
+    signal handlers can be set); elsewhere a no-op."""
+    import signal
+    import threading
+
+    if not hasattr(signal, "SIGHUP") or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGHUP, old)

@@ -12,8 +12,9 @@ import argparse
 import math
 
 
-class UserError(Exception):
-    """Bad input: a missing or malformed file, an out-of-range argument, an unwritable path."""
+class UserError(ValueError):
+    """Bad input: a missing or malformed file, an out-of-range argument, an unwritable path. A
+    ValueError, as Python's own bad arguments are, so library callers may catch either."""
 
     exit_code = 2
 
@@ -196,3 +197,35 @@ refine_steps_arg = integer(0, MAX_REFINE_STEPS)
 MAX_TEMPERATURE = 10.0
 #: --temperature: a number in (0, MAX_TEMPERATURE].
 temperature_arg = number(0, MAX_TEMPERATURE, lo_open=True)
+
+
+#: Flying distances [m] a target range lies strictly inside: (0, MAX_TARGET_DISTANCE) (the generators'
+#: checkpoint rule and the environments' ``target_range``).
+MAX_TARGET_DISTANCE = 10.0
+
+
+def check_target_range(value, what="target_range") -> tuple[float, float]:
+    """(lo, hi) [m]: two finite increasing distances inside (0, MAX_TARGET_DISTANCE) (a list, a tuple or
+    an array of two real numbers); UserError naming `what` otherwise. The one rule of a target range:
+    a generator checkpoint's and a Gymnasium environment's."""
+    import numbers
+
+    try:
+        import numpy as np
+
+        if isinstance(value, np.ndarray):
+            value = value.tolist() if value.ndim == 1 else value
+    except ImportError:  # pragma: no cover
+        pass
+    ok = (isinstance(value, (list, tuple)) and len(value) == 2
+          and all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in value))
+    if ok:
+        try:
+            lo, hi = (float(v) for v in value)
+        except (OverflowError, TypeError, ValueError):
+            ok = False
+    if not ok or not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi < MAX_TARGET_DISTANCE):
+        shown = repr(value.tolist() if hasattr(value, "tolist") else value)
+        raise UserError(f"{what} must be two finite increasing distances in (0, {MAX_TARGET_DISTANCE:g}) m, "
+                        f"got {shown[:80]}")
+    return lo, hi

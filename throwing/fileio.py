@@ -22,6 +22,7 @@ import fcntl
 import json
 import math
 import os
+import re
 import stat
 import tempfile
 import zipfile
@@ -69,8 +70,17 @@ def available_memory() -> int:
         return 1 << 62
 
 
+#: Allocations up to this size are not checked against MemAvailable (reading /proc/meminfo for every
+#: population of 64 cost a search 8 % of its simulation time); THROWING_MEMORY_LIMIT still applies.
+UNCHECKED_BYTES = 16 * 1024 * 1024
+
+
 def check_memory(nbytes, what: str):
     """UserError (before allocating) when `what` would need more than the available memory."""
+    from .environment import memory_limit
+
+    if nbytes <= UNCHECKED_BYTES and memory_limit() is None:
+        return
     avail = available_memory()
     if nbytes > avail:
         raise UserError(f"{what} would need {human_bytes(nbytes)} of memory, more than the "
@@ -216,6 +226,11 @@ def atomic_write(path, write_fn, suffix=""):
     return Path(path)
 
 
+#: What a lock file may hold (a PID and a newline, or nothing yet) and its largest size.
+_LOCK_TEXT = re.compile(rb"\s*(\d{1,12}\s*)?")
+_LOCK_MAX_BYTES = 32
+
+
 @contextlib.contextmanager
 def output_lock(path):
     """Hold ``PATH.lock`` (an flock, with this process's PID in it) while a long job writes `path`;
@@ -228,9 +243,17 @@ def output_lock(path):
         except OSError as e:
             why = "it is a symlink" if e.errno == errno.ELOOP else e.strerror
             raise UserError(f"cannot use the lock file {lock}: {why}") from None
-        if not stat.S_ISREG(os.fstat(fd).st_mode):
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
             os.close(fd)
             raise UserError(f"the lock file {lock} exists and is not a regular file; remove it")
+        # A lock file holds a PID and nothing else, and has one name: anything else there is somebody's
+        # file (a dataset named run.lock, a hard link to an input), which truncating would destroy.
+        head = os.pread(fd, _LOCK_MAX_BYTES + 1, 0)
+        if st.st_nlink > 1 or len(head) > _LOCK_MAX_BYTES or not _LOCK_TEXT.fullmatch(head):
+            os.close(fd)
+            raise UserError(f"{lock} exists and is not a lock file of this project (it would be overwritten); "
+                            "move it away or choose another output")
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
@@ -314,10 +337,10 @@ def read_regular(path, what="file", max_bytes=MAX_JSON_BYTES) -> bytes:
             if st.st_size > max_bytes:
                 raise UserError(f"{what} {path} is {human_bytes(st.st_size)}, more than a {what} can be "
                                 f"({human_bytes(max_bytes)})")
-            data = f.read(max_bytes + 1)
+            data = f.read(min(st.st_size, max_bytes) + 1)  # what it holds, not the bound
     except OSError as e:
         raise UserError(f"{what} {path} cannot be read: {e.strerror}") from None
-    if len(data) > max_bytes:  # it grew while being read
+    if len(data) > max_bytes:  # it grew past the bound while being read
         raise UserError(f"{what} {path} is more than a {what} can be ({human_bytes(max_bytes)})")
     return data
 

@@ -167,9 +167,10 @@ def plot(m: dict, path, spec: TaskSpec = DEFAULT_SPEC):
 
     arr = m["_arrays"]
     fig, ax = plt.subplots(1, 3, figsize=(15, 4.2))
+    finite = lambda v: np.asarray(v, dtype=float)[np.isfinite(v)]  # an unstable throw has no finite numbers
     for j in range(3):
-        ax[0].hist(1000 * arr["track_rms"][:, j], bins=40, histtype="step", label=f"joint {j}")
-        ax[1].hist(arr["torque_demand_peak"][:, j] / m["torque_limit"][j], bins=40, histtype="step",
+        ax[0].hist(finite(1000 * arr["track_rms"][:, j]), bins=40, histtype="step", label=f"joint {j}")
+        ax[1].hist(finite(arr["torque_demand_peak"][:, j] / m["torque_limit"][j]), bins=40, histtype="step",
                    label=f"joint {j} (limit {m['torque_limit'][j]:g} N m)")
     ax[0].set_xlabel("tracking RMS |q - q*| [mrad]")
     ax[0].set_ylabel("throws")

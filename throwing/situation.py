@@ -386,13 +386,14 @@ def path_of(name_or_path) -> Path:
 
 #: Widest ``landing_tolerance`` [m]: half the task's target range (0.8-1.4 m); beyond it every
 #: landing in the range would count as on target.
-MAX_LANDING_TOLERANCE = (DEFAULT_SPEC.target_range[1] - DEFAULT_SPEC.target_range[0]) / 2
+MAX_LANDING_TOLERANCE = round((DEFAULT_SPEC.target_range[1] - DEFAULT_SPEC.target_range[0]) / 2, 9)
 #: Largest situation TOML read (a file or a service body): a situation is a few hundred bytes.
 MAX_TOML_BYTES = 64 * 1024
 #: Deepest dotted key a situation's TOML may hold (tomllib's memory grows with the square of the
 #: depth: a 40 KB file of one 20,000-level key takes 1.6 GB); its real keys have one or two levels.
 MAX_KEY_DEPTH = 16
-_DEEP_KEY = re.compile(r"""(?:(?:[A-Za-z0-9_-]+|"[^"\n]*"|'[^'\n]*')[ \t]*\.[ \t]*){%d,}""" % MAX_KEY_DEPTH)
+_DEEP_KEY = re.compile(r"""(?:(?:[A-Za-z0-9_-]+|"(?:[^"\\\n]|\\.)*"|'[^'\n]*')[ \t]*\.[ \t]*){%d,}"""
+                       % MAX_KEY_DEPTH)  # bare, "basic" (with escapes) and 'literal' key parts
 
 
 def parse_toml(text: str, where: str = "situation") -> dict:

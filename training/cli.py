@@ -69,6 +69,8 @@ def cmd_train(args):
     logdir = None
     if args.logdir is not None:
         logdir = fileio.check_output_dir(args.logdir, inputs=inputs, what="--logdir")
+    elif (run_dir / "tb").exists() or (run_dir / "tb").is_symlink():  # the default TensorBoard folder
+        fileio.check_output_dir(run_dir / "tb", inputs=inputs, what="RUN_DIR/tb")
     fresh = not run_dir.exists()
     with fileio.output_lock(run_dir):  # two runs on one RUN_DIR would mix their files
         try:

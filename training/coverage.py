@@ -397,7 +397,15 @@ def cmd_coverage(args):
     check_batch(args.n, trajectories=True, what="generating and judging")  # per cell, before any work
     out_dir = None if args.out_dir is None else Path(args.out_dir)
     if out_dir is not None:
-        fileio.check_output_dir(out_dir, inputs=[args.data], what="--out-dir", names=("coverage.json", "coverage.png"))
+        from throwing.cells import situation_files
+
+        from .generators import checkpoint_files
+
+        # every file it reads: the dataset, the situation files, each checkpoint and its base
+        inputs = [args.data, *situation_files(args.situations)]
+        for c in args.checkpoint or shipped_names():
+            inputs += [c, *checkpoint_files(c)]
+        fileio.check_output_dir(out_dir, inputs=inputs, what="--out-dir", names=("coverage.json", "coverage.png"))
     set_threads()
     from throwing.cells import resolve_cells
 

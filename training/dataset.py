@@ -132,23 +132,14 @@ class _Workers:
 
     def __init__(self, n, fn=screen_chunk):
         ctx = mp.get_context("spawn")
-        # The workers and multiprocessing's resource tracker start with SIGHUP ignored (a process keeps
-        # an ignored signal across exec): a closed terminal hangs up the whole process group, and only
-        # this process should answer it (it saves and stops, as for SIGTERM); a tracker killed by it
-        # would print tracebacks about leaked semaphores.
-        import threading
+        from throwing.environment import children_ignore_hangup
 
-        main = threading.current_thread() is threading.main_thread() and hasattr(signal, "SIGHUP")
-        old = signal.signal(signal.SIGHUP, signal.SIG_IGN) if main else None
-        try:
+        with children_ignore_hangup():  # a hang-up of the process group is this process's to answer
             self.tasks, self.results, self.buffer = ctx.Queue(), ctx.Queue(), {}
             self.procs = [ctx.Process(target=_worker_loop, args=(self.tasks, self.results, os.getpid(), fn),
                                       daemon=True) for _ in range(n)]
             for p in self.procs:
                 p.start()
-        finally:
-            if main:
-                signal.signal(signal.SIGHUP, old)
 
     def submit(self, c, args):
         self.tasks.put((c, args))

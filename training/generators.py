@@ -53,12 +53,34 @@ FAMILIES = {"cwgan-gp": "training.cgan:from_checkpoint", "flow": "training.flow:
             "corrected": "training.corrector:from_checkpoint", "surrogate": "training.surrogate:from_checkpoint"}
 
 
+#: A family's name: letters, digits, '.', '_' and '-', starting with a letter or digit (at most 64).
+_FAMILY_NAME = r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}"
+#: An entry point: a dotted module path of identifiers, a colon, an identifier.
+_ENTRY_POINT = r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*"
+
+
+def _check_family_name(family, what="family") -> str:
+    import re
+
+
+    if not isinstance(family, str) or not re.fullmatch(_FAMILY_NAME, family, re.ASCII):
+        shown = repr(family) if isinstance(family, str) else type(family).__name__
+        raise UserError(f"{what} must be a name of letters, digits, '.', '_' or '-' (at most 64), got {shown[:80]}")
+    return family
+
+
 def register_family(family: str, entry_point: str):
     """Register a generator family: checkpoints whose ``family`` field is `family` load through
-    `entry_point` (``"module:function"``, see :data:`FAMILIES`)."""
-    module, sep, attr = entry_point.partition(":")
-    if not (family and module and sep and attr):
-        raise ValueError(f"entry point must look like 'module:function', got {entry_point!r}")
+    `entry_point` (``"module:function"``, see :data:`FAMILIES`). UserError (a
+    ValueError) naming the argument where `family` is not a name (letters, digits, '.', '_', '-') or
+    `entry_point` is not a dotted module path, a colon and an identifier; nothing is imported here."""
+    import re
+
+    _check_family_name(family)
+    if not isinstance(entry_point, str) or not re.fullmatch(_ENTRY_POINT, entry_point, re.ASCII):
+        shown = repr(entry_point) if isinstance(entry_point, str) else type(entry_point).__name__
+        raise UserError(f"entry point must look like 'module:function' (a dotted module path, a colon, "
+                        f"a name), got {shown[:80]}")
     FAMILIES[family] = entry_point
 
 
@@ -71,10 +93,24 @@ def family_loader(family: str):
     """The loader function of a registered family (imported now); UserError for an unknown family."""
     import importlib
 
-    if family not in FAMILIES:
-        raise UserError(f"unknown generator family '{family}' (known: {', '.join(FAMILIES)})")
-    module, _, attr = FAMILIES[family].partition(":")
-    return getattr(importlib.import_module(module), attr)
+    if not isinstance(family, str) or family not in FAMILIES:
+        shown = family if isinstance(family, str) else type(family).__name__
+        raise UserError(f"unknown generator family '{str(shown)[:60]}' (known: {', '.join(FAMILIES)})")
+    entry = FAMILIES[family]
+    module, _, attr = entry.partition(":")
+    where = f"generator family '{family}': its entry point '{entry}'"
+    try:
+        loader = getattr(importlib.import_module(module), attr)
+    except ModuleNotFoundError as e:
+        raise UserError(f"{where} names a module that cannot be imported (no module named {e.name!r})") from None
+    except AttributeError:
+        raise UserError(f"{where} names nothing: module {module} has no attribute '{attr}'") from None
+    except Exception as e:  # noqa: BLE001 -- the family's module failed to import
+        why = (str(e).splitlines() or [""])[0][:160]
+        raise UserError(f"{where}: importing {module} failed ({e.__class__.__name__}: {why})") from None
+    if not callable(loader):
+        raise UserError(f"{where} is not callable ({type(loader).__name__})")
+    return loader
 
 
 def shipped_names(existing_only=True) -> list[str]:
@@ -151,10 +187,10 @@ class Generator:
 
         unknown = set(options) - set(self.OPTIONS)
         if unknown:
-            raise TypeError(f"replace() got unknown options {sorted(unknown)} (options: {', '.join(self.OPTIONS)})")
+            raise UserError(f"replace() got unknown options {sorted(unknown)} (options: {', '.join(self.OPTIONS)})")
         new = copy.copy(self)
         if "name" in options:
-            new._name = str(options["name"])
+            new._name = check_name(options["name"])
         if "refine_steps" in options:
             from throwing.errors import MAX_REFINE_STEPS, check_integer
 
@@ -231,6 +267,33 @@ class OnBase(Generator):
     def _with_temperature(self, temperature):
         if temperature is not None:
             self.base = self.base.replace(temperature=temperature)
+
+
+def check_name(value, what="name") -> str:
+    """A generator's name (how results name it): a non-empty one-line string of at most 1000
+    characters; UserError naming `what` otherwise."""
+    if not isinstance(value, str) or not value.strip() or len(value) > 1000 or "\n" in value or "\r" in value:
+        shown = repr(value)[:60] if isinstance(value, str) else type(value).__name__
+        raise UserError(f"{what} must be a non-empty one-line string (at most 1000 characters), got {shown}")
+    return value
+
+
+def check_families(families) -> list:
+    """The ``families`` argument: None (every registered one), one family's name or a list of them;
+    UserError naming ``families`` otherwise."""
+    if families is None:
+        return list(FAMILIES)
+    if isinstance(families, str):
+        families = [families]
+    elif not isinstance(families, (list, tuple, set, frozenset)):
+        raise UserError(f"families must be a family's name or a list of them, got {type(families).__name__}")
+    return [_check_family_name(f, "families") for f in families]
+
+
+def check_spec(spec, what="spec") -> TaskSpec:
+    if not isinstance(spec, TaskSpec):
+        raise UserError(f"{what} must be a TaskSpec, got {type(spec).__name__}")
+    return spec
 
 
 def check_temperature(value) -> float:
@@ -332,6 +395,38 @@ def load_checkpoint_dict(path, kind="throwing-generator") -> dict:
     return obj
 
 
+#: Bounds of a checkpoint's architecture, checked before any network is built from it: every size at
+#: most MAX_ARCH_SIZE, every count of layers at most MAX_ARCH_LAYERS, and the parameters it implies
+#: (about hidden^2 x depth x transforms) not far beyond the weights the file holds (a depth of 10^6 in a
+#: small file asked for 256 GB).
+MAX_ARCH_SIZE = 8192
+MAX_ARCH_LAYERS = 64
+_LAYER_KEYS = ("depth", "transforms", "passes", "bins")
+
+
+def check_architecture_size(obj: dict, path):
+    """UserError naming the field where a checkpoint's ``architecture`` asks for networks beyond
+    :data:`MAX_ARCH_SIZE` / :data:`MAX_ARCH_LAYERS` or far beyond the size of its own weights."""
+    import torch
+
+    arch = obj.get("architecture")
+    if not isinstance(arch, dict):
+        return
+    for k, v in arch.items():
+        if isinstance(v, bool) or not isinstance(v, int):
+            continue
+        hi = MAX_ARCH_LAYERS if k in _LAYER_KEYS else MAX_ARCH_SIZE
+        if not 0 <= v <= hi:
+            raise UserError(f"checkpoint {path}: architecture '{k}' = {v} is outside [0, {hi}]")
+    sd = obj.get("state_dict") if isinstance(obj.get("state_dict"), dict) else {}
+    held = sum(v.numel() for v in sd.values() if isinstance(v, torch.Tensor))
+    size = lambda k: arch[k] if isinstance(arch.get(k), int) and not isinstance(arch.get(k), bool) else 1
+    implied = size("hidden") ** 2 * max(1, size("depth")) * max(1, size("transforms"))
+    if implied > 4 * held + 1_000_000:
+        raise UserError(f"checkpoint {path}: its architecture implies about {implied:,} weights, its file holds "
+                        f"{held:,}")
+
+
 def check_checkpoint_fields(obj: dict, path, depth: int = 0):
     """The fields every checkpoint (and its base) must hold in shape: ``target_range`` two finite
     increasing numbers [m] inside (0, 10); ``architecture`` and ``config`` tables where present; every
@@ -352,6 +447,7 @@ def check_checkpoint_fields(obj: dict, path, depth: int = 0):
     for key in ("architecture", "config"):
         if key in obj and obj[key] is not None and not isinstance(obj[key], dict):
             raise UserError(f"checkpoint {path}: '{key}' must be a table, got {type(obj[key]).__name__}")
+    check_architecture_size(obj, path)
 
     def walk(v, where):
         if isinstance(v, torch.Tensor):
@@ -382,6 +478,14 @@ def check_checkpoint_fields(obj: dict, path, depth: int = 0):
             ok = False
         if not ok:
             raise UserError(f"checkpoint {path}: '{where}' is not a box (each hi above its lo)")
+    if "target_range" in sd:  # a copy of the field in the weights (the cWGAN-GP's buffer): the same range
+        try:
+            same = np.allclose(np.asarray(torch.as_tensor(sd["target_range"], dtype=torch.float64)).ravel(),
+                               np.asarray(tr, dtype=np.float64), rtol=0, atol=1e-6)
+        except (TypeError, ValueError, RuntimeError):
+            same = False
+        if not same:
+            raise UserError(f"checkpoint {path}: the weights' target_range differs from its 'target_range' {tr}")
 
 
 def from_dict(obj: dict, path, device="cpu", spec: TaskSpec = DEFAULT_SPEC, *, families=None,
@@ -391,12 +495,22 @@ def from_dict(obj: dict, path, device="cpu", spec: TaskSpec = DEFAULT_SPEC, *, f
 
     families: the families allowed here (default: every registered one); temperature: for families
     with a base distribution, the scale of its sample instead of the checkpoint's own (None keeps it).
-    UserError (one line) on an unknown or unallowed family or another spec.
+    UserError (one line) on a dict that is no generator checkpoint (its kind, its fields:
+    :func:`check_checkpoint_fields`), an unknown or unallowed family or another spec.
     """
+    spec = check_spec(spec)
+    allowed = check_families(families)
+    if name is not None:
+        name = check_name(name)
+    if not isinstance(obj, dict):
+        raise UserError(f"checkpoint {path} is not a throwing generator checkpoint (a dict), got {type(obj).__name__}")
+    if obj.get("kind") != "throwing-generator":
+        raise UserError(f"checkpoint {path} is not a throwing generator checkpoint "
+                        f"(kind {str(obj.get('kind'))[:60]!r}, not 'throwing-generator')")
+    check_checkpoint_fields(obj, path)
     family = obj.get("family", "cwgan-gp")
-    allowed = list(FAMILIES) if families is None else list(families)
-    if family not in FAMILIES:
-        raise UserError(f"checkpoint {path} has unknown family '{family}' (known: {', '.join(FAMILIES)})")
+    if not isinstance(family, str) or family not in FAMILIES:
+        raise UserError(f"checkpoint {path} has unknown family '{str(family)[:60]}' (known: {', '.join(FAMILIES)})")
     if family not in allowed:
         raise UserError(f"checkpoint {path} has family '{family}' (allowed here: {', '.join(allowed)})")
     if obj.get("spec_fingerprint") != spec.fingerprint():
@@ -421,9 +535,15 @@ def load_generator(checkpoint=None, device="cpu", spec: TaskSpec = DEFAULT_SPEC,
     """
     from throwing.errors import MAX_REFINE_STEPS, check_integer
 
+    spec = check_spec(spec)
+    check_families(families)
     refine_steps = check_integer(refine_steps, "refine_steps", 0, MAX_REFINE_STEPS)
     if temperature is not None:
         temperature = check_temperature(temperature)
+    from os import PathLike
+
+    if checkpoint is not None and not isinstance(checkpoint, (str, PathLike)):
+        raise UserError(f"checkpoint must be a shipped name or a path, got {type(checkpoint).__name__}")
     path = resolve_checkpoint(checkpoint)
     obj = load_checkpoint_dict(path)
     name = DEFAULT_NAME if checkpoint is None else str(checkpoint) if str(checkpoint) in SHIPPED else None

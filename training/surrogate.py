@@ -34,6 +34,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -288,9 +289,10 @@ def base_dict(obj: dict, path) -> dict:
     if ref["file"] != BASE_FILE:  # a plain name beside the checkpoint, never a path
         raise UserError(f"checkpoint {path}: its base must be the file {BASE_FILE} beside it")
     base_path = Path(path).parent / BASE_FILE
-    if not base_path.is_file():
+    if not os.path.lexists(base_path):
         raise UserError(f"checkpoint {path}: its base generator {base_path} is missing")
-    if hashlib.sha256(base_path.read_bytes()).hexdigest() != ref.get("sha256"):
+    data = fileio.read_regular(base_path, "base checkpoint", fileio.MAX_TORCH_BYTES)  # a FIFO, /dev/zero: refused
+    if hashlib.sha256(data).hexdigest() != ref.get("sha256"):
         raise UserError(f"checkpoint {path}: its base generator {base_path} is not the one it was trained on "
                         "(sha256 differs)")
     return load_checkpoint_dict(base_path)

@@ -74,7 +74,7 @@ from gymnasium.vector.utils import batch_space
 
 from .. import objective
 from ..backends import BACKENDS, get_backend
-from ..errors import UserError, check_integer, check_number, check_real_array
+from ..errors import UserError, check_integer, check_number, check_real_array, check_target_range
 from ..situation import Basket, Box, Situation, builtin_names
 from ..spec import DEFAULT_SPEC, TaskSpec
 
@@ -227,9 +227,9 @@ class Task:
     the action -> motion map and the evaluation of N throws in one backend call."""
 
     def __init__(self, backend="analytic", situations=None, target_range=None, spec: TaskSpec = DEFAULT_SPEC):
-        if backend not in BACKENDS:
-            raise UserError(f"unknown backend '{backend}' (choose from {', '.join(BACKENDS)})")
-        self.spec, self.backend = spec, backend
+        if not isinstance(backend, str) or backend not in BACKENDS:
+            raise UserError(f"unknown backend {backend!r} (choose from {', '.join(BACKENDS)})")
+        self.spec, self.backend = _check_spec(spec), backend
         self.simulate = get_backend(backend)
         self._simulators: dict[int, object] = {}  # table index -> MuJoCo simulate with its solids
         names = DEFAULT_SITUATIONS if situations is None else situations
@@ -253,14 +253,9 @@ class Task:
 
     @staticmethod
     def check_range(r, default):
-        why = f"target_range must be two finite numbers lo <= hi [m], got {str(r)[:60]}"
-        try:
-            lo, hi = check_real_array(default if r is None else r, "target_range", (2,), finite=True).tolist()
-        except UserError:
-            raise UserError(why) from None
-        if not lo <= hi:
-            raise UserError(why)
-        return lo, hi
+        """(lo, hi) [m]: two finite increasing distances in (0, 10) m, the generators' rule
+        (:func:`throwing.errors.check_target_range`); `default` where `r` is None."""
+        return check_target_range(default if r is None else r, "target_range")
 
     def situation_index(self, s) -> int:
         """Index of situation `s` (a name, a TOML path, a dict or a Situation) in the table."""
@@ -414,6 +409,18 @@ def _vector_info(info: dict) -> dict:
     return out
 
 
+def _check_seed(seed, what="seed"):
+    """A reset's seed: None or an integer >= 0 (a numpy integer too), as a Python int; UserError
+    naming `what` otherwise (Gymnasium's own check takes Python ints only)."""
+    return None if seed is None else check_integer(seed, what, 0)
+
+
+def _check_spec(spec) -> TaskSpec:
+    if not isinstance(spec, TaskSpec):
+        raise UserError(f"spec must be a TaskSpec, got {type(spec).__name__}")
+    return spec
+
+
 def _options(options):
     from collections.abc import Mapping
 
@@ -433,7 +440,8 @@ class ThrowEnv(gym.Env):
         backend: 'analytic' (default) or 'mujoco'.
         situations: names, TOML paths, dicts or Situations a reset draws from uniformly
             (default: the built-ins, :data:`DEFAULT_SITUATIONS`).
-        target_range: (lo, hi) [m] a reset draws the target from (default: the spec's).
+        target_range: (lo, hi) [m] a reset draws the target from (default: the spec's): two finite
+            increasing distances in (0, 10) m, the generators' rule (:func:`throwing.errors.check_target_range`).
         render_mode: None or 'rgb_array' (a snapshot sheet of the last throw, :mod:`throwing.render`).
         width, height: size of a rendered frame [px], integers up to :data:`MAX_RENDER_SIZE`
             (checked here, whatever the render_mode).
@@ -447,7 +455,7 @@ class ThrowEnv(gym.Env):
             raise UserError(f"unknown render_mode '{render_mode}' (None or 'rgb_array')")
         self.width = check_integer(width, "width", 1, MAX_RENDER_SIZE[0])  # a frame's size: here, not at render
         self.height = check_integer(height, "height", 1, MAX_RENDER_SIZE[1])
-        self.decoder = self._make_decoder(spec)
+        self.decoder = self._make_decoder(_check_spec(spec))
         self.task = Task(backend, situations, self.decoder.target_range if target_range is None else target_range,
                          spec)
         self.observation_space = observation_space(self.task.target_range)
@@ -462,7 +470,7 @@ class ThrowEnv(gym.Env):
 
     # -------------------------------------------------------------- gymnasium API
     def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
+        super().reset(seed=_check_seed(seed))
         options = _options(options)
         t, k = self.task.draw(self.np_random.random(2))
         t, k = float(t[0]), int(k[0])
@@ -523,7 +531,10 @@ class ThrowVectorEnv(VectorEnv):
             raise UserError(f"num_envs must be an integer from 1 to {MAX_ENVS:,}, got {num_envs!r}")
         if kwargs.get("render_mode") is not None:
             raise UserError("the vector environment does not render (use the single environment)")
-        mode = AutoresetMode(autoreset_mode) if not isinstance(autoreset_mode, AutoresetMode) else autoreset_mode
+        try:
+            mode = AutoresetMode(autoreset_mode) if not isinstance(autoreset_mode, AutoresetMode) else autoreset_mode
+        except (TypeError, ValueError):
+            raise UserError(f"autoreset_mode must be SAME_STEP or NEXT_STEP, got {autoreset_mode!r}"[:200]) from None
         if mode not in (AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP):
             raise UserError(f"autoreset_mode must be SAME_STEP or NEXT_STEP, got {mode}")
         self.env = self.single_env_class(**kwargs)  # spaces, task and decoder (never stepped itself)
@@ -549,7 +560,12 @@ class ThrowVectorEnv(VectorEnv):
 
         n = self.num_envs
         if seed is not None or self._rngs is None:
-            seeds = [None] * n if seed is None else ([seed + i for i in range(n)] if isinstance(seed, int) else list(seed))
+            if seed is None:
+                seeds = [None] * n
+            elif isinstance(seed, (list, tuple, np.ndarray)):
+                seeds = [_check_seed(s, "seed") for s in (seed.tolist() if isinstance(seed, np.ndarray) else seed)]
+            else:
+                seeds = [_check_seed(seed, "seed") + i for i in range(n)]
             if len(seeds) != n:
                 raise UserError(f"reset(seed=...) needs {n} seeds, got {len(seeds)}")
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
