@@ -374,9 +374,10 @@ class SuiteRuns(list):
 
 
 def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, out_dir="out/suite", data=None,
-              executor="local", workers=None, seed=0, progress=True, inputs=()):
+              executor="local", workers=None, seed=0, progress=True, inputs=(), require_data=False):
     """Run every (method, cell, seed) not already in out_dir; returns the run results (:class:`SuiteRuns`).
-    inputs: files the command reads (the dataset is one), which no run file may replace."""
+    inputs: files the command reads (the dataset is one), which no run file may replace; require_data:
+    the dataset must exist even where no method reads it (the report does)."""
     from throwing.progress import bar as progress_bar
 
     from throwing.backends import get_backend
@@ -413,6 +414,8 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
         from throwing.environment import check_ray_reachable
 
         check_ray_reachable()  # a bad RAY_ADDRESS: one line in seconds, not minutes of retries
+    if require_data and not data.is_file():  # the report ranks every cell's stored throws: before any run
+        raise UserError(f"dataset {data} does not exist or is not a file (make data, or pass --data)")
     weights = {}  # method -> its checkpoint's sha256: a retrained generator of the same name is a new run
     for m in method_list:  # a missing generator -> one line before any work
         if m.generator is not None:
@@ -503,8 +506,6 @@ def cmd_suite(args):
         cells = resolve_cells(args.situations, args.targets, args.cells)
         method_list = resolve_methods(args.methods, args.generators)
     data = Path(args.data) if args.data else default_data()
-    if not data.is_file():  # the report ranks every cell's stored throws: refused before any run
-        raise UserError(f"dataset {data} does not exist or is not a file (make data, or pass --data)")
     from throwing.cells import situation_files
     from training.generators import checkpoint_files
 
@@ -548,7 +549,7 @@ def _suite_and_report(args, cells, method_list, data, inputs=()):
     t0 = time.perf_counter()
     runs = run_suite(cells, method_list, seeds=args.seeds, backend=args.backend, budget=args.budget,
                      out_dir=args.out_dir, data=data, executor=args.executor, workers=args.workers, seed=args.seed,
-                     progress=not (args.quiet or args.json), inputs=inputs)
+                     progress=not (args.quiet or args.json), inputs=inputs, require_data=True)
     result = suite_report.summarise(runs, cells, method_list, data=data, backend=args.backend, budget=args.budget,
                                     seeds=args.seeds, seed=args.seed, verify=not args.no_verify)
     result["seconds"] = time.perf_counter() - t0
