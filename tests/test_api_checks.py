@@ -595,3 +595,10 @@ def test_generator_replace_checks_its_options(gen):
         _refused(lambda: gen.replace(name=bad), "name")
     _refused(lambda: gen.replace(bogus=1), "unknown options", "bogus")
     assert gen.replace(name="other").name == "other"
+
+
+def test_mujoco_variation_must_be_a_variation():
+    pytest.importorskip("mujoco")
+    from throwing import mujoco_backend
+
+    _refused(lambda: mujoco_backend.simulate(TH, W, variation="x"), "variation", "Variation")

@@ -144,7 +144,8 @@ def test_report_input_that_is_a_fifo_is_refused(tmp_path):
                                         ("THROWING_THREADS", "1.5"), ("THROWING_THREADS", "-1"),
                                         ("THROWING_THREADS", "100000"), ("THROWING_MEMORY_LIMIT", "1e400"),
                                         ("THROWING_MEMORY_LIMIT", "inf"), ("THROWING_MEMORY_LIMIT", "-1"),
-                                        ("MUJOCO_GL", "garbage")])
+                                        ("MUJOCO_GL", "garbage"), ("MUJOCO_GL", "OSMESA"),
+                                        ("THROWING_THREADS", "1_0"), ("THROWING_THREADS", "\u0661\u0662")])
 def test_bad_environment_variables_are_one_line_errors(monkeypatch, capsys, var, value):
     from app import cli
 

@@ -31,10 +31,11 @@ def threads() -> int:
     raw = os.environ.get("THROWING_THREADS")
     if raw is None:
         return 1
-    try:
-        n = int(raw.strip())
-    except ValueError:
-        raise UserError(f"THROWING_THREADS must be an integer from 1 to {MAX_THREADS}, got {raw!r}") from None
+    text = raw.strip()
+    # plain ASCII digits only: int() would also take '1_0' and other scripts' digits
+    if not (text.isascii() and text.isdigit()):
+        raise UserError(f"THROWING_THREADS must be an integer from 1 to {MAX_THREADS}, got {raw!r}")
+    n = int(text)
     if not 1 <= n <= MAX_THREADS:
         raise UserError(f"THROWING_THREADS must be an integer from 1 to {MAX_THREADS}, got {raw!r}")
     return n

@@ -344,12 +344,17 @@ def simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC, trajectories: b
         handed to the parabola (NaN after; K' covers T + CLUTTER_POST_T).
     """
     from .analytic import check_inputs
-    from .errors import check_threads
+    from .errors import UserError, check_threads
 
     # the analytic backend's check: UserError naming the argument (shapes, counts, real finite numbers,
     # memory), before MuJoCo is touched
     theta_init, weights = check_inputs(theta_init, weights, spec, trajectories)
     threads = (os.cpu_count() or 1) if threads is None else check_threads(threads)
+    if variation is not None:
+        from .servo import Variation
+
+        if not isinstance(variation, Variation):
+            raise UserError(f"variation must be a throwing.servo.Variation or None, got {type(variation).__name__}")
     rollout = _Rollout(theta_init, weights, spec, get_model(spec, robot, situation), robot,
                        trajectories, variation)
     bar = None
