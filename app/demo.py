@@ -3,8 +3,9 @@
 Latent search for the paper's situations l1 and l2 with the default generator (the one
 the coverage battery chose; docs/generators.md, "One default"), target 1.0 m, exactly as
 `throwing search --situation l1 --target 1.0` runs it, verification of the found throws on
-MuJoCo, snapshot sheets and videos of both, a small backend comparison, and a summary table with the paths of everything written. Each step is the public
-command a user would run, so the demo doubles as a walkthrough (`--dry-run` prints them).
+MuJoCo, snapshot sheets and videos of both, a small backend comparison, and a summary table
+with the paths of everything written. Each step is the public command a user would run, so the
+demo doubles as a walkthrough (`--dry-run` prints them; summary.json lists them).
 """
 
 from __future__ import annotations
@@ -26,14 +27,12 @@ from throwing.spec import DEFAULT_SPEC
 
 #: The paper's two situations, searched with the default generator and the search's defaults.
 SEARCHES = ("l1", "l2")
-#: The commands of this demo, in order (what --dry-run --json prints).
-COMMANDS: list[str] = []
 
 
-def _run(cmd, log, dry_run):
-    """Run one `throwing ...` command; returns (exit status, stdout)."""
+def _run(cmd, log, dry_run, commands):
+    """Run one `throwing ...` command, noted in `commands`; returns (exit status, stdout)."""
     line = "throwing " + " ".join(shlex.quote(str(c)) for c in cmd)
-    COMMANDS.append(line)
+    commands.append(line)
     # the commands are a dry run's output (stdout); a real run's progress, so stdout stays its summary
     print(f"$ {line}", file=sys.stdout if dry_run else sys.stderr, flush=True)
     if dry_run:
@@ -79,28 +78,28 @@ def run(out_dir="out/demo", target=1.0, seed=0, n_compare=200, video=True, dry_r
 
 
 def _steps(out, target, seed, n_compare, video, dry_run, robot, log) -> dict:
-    rows, files = [], []
+    rows, files, commands = [], [], []
     for sit in SEARCHES:
         motion = out / f"{sit}.npz"
         _, stdout = _run(["search", "--situation", sit, "--target", target, "--seed", seed,
                           "--out", motion, "--plot", out / f"{sit}_convergence.png", "--json",
-                          "--robot", robot], log, dry_run)
+                          "--robot", robot], log, dry_run, commands)
         res = json.loads(stdout)
         files += [motion, out / f"{sit}_convergence.png"]
         for ext in ("png", "mp4") if video else ("png",):
             path = out / f"{sit}.{ext}"
-            _run(["render", motion, "--backend", "both", "--out", path, "--robot", robot], log, dry_run)
+            _run(["render", motion, "--backend", "both", "--out", path, "--robot", robot], log, dry_run, commands)
             files.append(path)
         rows.append({"situation": sit, "generator": res.get("generator", "-"), **{k: res.get(k) for k in (
             "solved", "objective", "updates", "seconds", "landing_x_analytic", "landing_x_mujoco",
             "valid", "valid_other_backend")}})
     _, stdout = _run(["compare", "--n", n_compare, "--seed", seed, "--out-dir", out / "compare", "--json",
-                      "--robot", robot], log, dry_run)
+                      "--robot", robot], log, dry_run, commands)
     cmp = json.loads(stdout)
     files += [out / "compare" / "compare.png", out / "compare" / "compare.json"]
     summary = {"target": target, "seed": seed, "searches": rows, "compare": {k: cmp.get(k) for k in (
         "n", "released_both", "landing_abs_diff_median", "landing_abs_diff_p90", "valid_agree")},
-        "files": [str(f) for f in files]}
+        "files": [str(f) for f in files], "commands": commands}
     if not dry_run:
         fileio.save_json(out / "summary.json", summary)
     return summary
@@ -132,15 +131,14 @@ def format_summary(s) -> str:
 
 
 def cmd_demo(args):
-    COMMANDS.clear()
     if args.dry_run and args.json:  # the commands as JSON, nothing else on stdout
         import contextlib
         import io
 
         with contextlib.redirect_stdout(io.StringIO()):
-            run(args.out_dir, target=args.target, seed=args.seed, n_compare=args.n_compare,
-                video=not args.no_video, dry_run=True, robot=args.robot)
-        print(fileio.json_text({"commands": list(COMMANDS)}))
+            s = run(args.out_dir, target=args.target, seed=args.seed, n_compare=args.n_compare,
+                    video=not args.no_video, dry_run=True, robot=args.robot)
+        print(fileio.json_text({"commands": s["commands"]}))
         return
     s = run(args.out_dir, target=args.target, seed=args.seed, n_compare=args.n_compare,
             video=not args.no_video, dry_run=args.dry_run, robot=args.robot)

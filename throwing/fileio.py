@@ -355,15 +355,17 @@ def load_json(path, what="JSON file"):
         raise UserError(f"{what} {path} is not valid JSON ({type(e).__name__})") from None
 
 
-def load_torch(path, what="checkpoint"):
+def load_torch(path, what="checkpoint", data: bytes | None = None):
     """A torch file read with ``weights_only=True`` (a pickle that would run code is refused) after
     :func:`read_regular` (at most :data:`MAX_TORCH_BYTES`): the one way this project reads torch
-    files. UserError (one line) where it cannot be read or is not such a file."""
+    files. `data`: its bytes, already read that way (e.g. to check a hash first: what was checked is
+    what is loaded). UserError (one line) where it cannot be read or is not such a file."""
     import io
 
     import torch
 
-    data = read_regular(path, what, MAX_TORCH_BYTES)
+    if data is None:
+        data = read_regular(path, what, MAX_TORCH_BYTES)
     try:
         return torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
     except Exception as e:  # noqa: BLE001 - any unreadable file is a user error here

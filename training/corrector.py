@@ -38,8 +38,7 @@ from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 from . import runs
-from .generators import (Generator, OnBase, file_sha256, from_dict,
-                         load_checkpoint_dict, load_generator, pick_device, refine)
+from .generators import Generator, OnBase, from_dict, load_base, pick_device, refine
 
 FAMILY = "corrected"
 CHECKPOINT_FORMAT = 1
@@ -160,12 +159,6 @@ class Correction:
 BASE_FAMILIES = ("cwgan-gp", "flow")
 
 
-def load_base(base, device, spec, temperature):
-    """(base generator, its checkpoint dict, the checkpoint file's sha256), through the public loader."""
-    gen = load_generator(base, device, spec, temperature=temperature, families=BASE_FAMILIES)
-    return gen, load_checkpoint_dict(gen.checkpoint), file_sha256(gen.checkpoint)
-
-
 # ====================================================================== training
 def train(data_path, run_dir, config: CorrectorConfig, resume=False, device="cpu", spec: TaskSpec = DEFAULT_SPEC,
           progress=True, max_steps=None, evaluate_after=True, logdir=None):
@@ -184,7 +177,7 @@ def train(data_path, run_dir, config: CorrectorConfig, resume=False, device="cpu
     if n < config.batch_size:
         raise UserError(f"dataset {data_path} has {n} motions, fewer than the batch size {config.batch_size}")
     dev = pick_device(device)
-    base, base_obj, base_sha = load_base(config.base, dev, spec, config.base_temperature)
+    base, base_obj, base_sha = load_base(config.base, dev, spec, config.base_temperature, BASE_FAMILIES)
     key = {"config": dataclasses.asdict(config), "spec_fingerprint": spec.fingerprint(), "family": FAMILY,
            "base_sha256": base_sha, "dataset": {"size": n, "fingerprint": runs.data_fingerprint(x, landing)}}
     run = runs.Run(run_dir, key, CSV_FIELDS, config).open(resume)

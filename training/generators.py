@@ -228,8 +228,10 @@ class Generator:
         if target.ndim > 1 or target.ndim == 1 and len(target) not in (1, len(z)):
             raise UserError(f"target must be a number or ({len(z)},) numbers, got shape {target.shape}")
         target = np.array(np.broadcast_to(target, (len(z),)))
-        if not (np.isfinite(target).all() and ((target > 0) & (target < 10)).all()):
-            raise UserError(f"target must be finite distances in (0, 10) m (trained on {self.target_range}), "
+        from throwing.errors import MAX_TARGET_DISTANCE as far
+
+        if not (np.isfinite(target).all() and ((target > 0) & (target < far)).all()):
+            raise UserError(f"target must be finite distances in (0, {far:g}) m (trained on {self.target_range}), "
                             f"got {target.min() if len(target) else ''}..{target.max() if len(target) else ''}")
         parts = [self.motion_vectors(z[i:i + batch_size], target[i:i + batch_size])
                  for i in range(0, len(z), batch_size)]
@@ -383,10 +385,11 @@ def pick_device(name):
     return torch.device(name)
 
 
-def load_checkpoint_dict(path, kind="throwing-generator") -> dict:
-    """torch.load(weights_only=True) of a checkpoint dict, checked for its kind; UserError otherwise."""
+def load_checkpoint_dict(path, kind="throwing-generator", data: bytes | None = None) -> dict:
+    """torch.load(weights_only=True) of a checkpoint dict (from `data`, its bytes, where already read),
+    checked for its kind; UserError otherwise."""
     try:
-        obj = fileio.load_torch(path, "checkpoint")
+        obj = fileio.load_torch(path, "checkpoint", data)
     except UserError as e:
         raise UserError(str(e).replace("corrupt or unreadable", "corrupt or not a generator checkpoint")) from None
     if not isinstance(obj, dict) or obj.get("kind") != kind:
@@ -431,19 +434,14 @@ def check_checkpoint_fields(obj: dict, path, depth: int = 0):
     """The fields every checkpoint (and its base) must hold in shape: ``target_range`` two finite
     increasing numbers [m] inside (0, 10); ``architecture`` and ``config`` tables where present; every
     floating tensor finite (a NaN weight would make NaN motions). UserError naming the field."""
-    import math
-
     import torch
+
+    from throwing.errors import check_target_range
 
     if depth > 4:
         raise UserError(f"checkpoint {path} is nested too deeply")
     tr = obj.get("target_range")
-    ok = (isinstance(tr, (list, tuple)) and len(tr) == 2
-          and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in tr)
-          and 0 < tr[0] < tr[1] < 10)
-    if not ok:
-        raise UserError(f"checkpoint {path}: 'target_range' must be two finite increasing distances [m], "
-                        f"got {tr!r}"[:200])
+    check_target_range(tr, f"checkpoint {path}: 'target_range'")  # the one rule (the environments' too)
     for key in ("architecture", "config"):
         if key in obj and obj[key] is not None and not isinstance(obj[key], dict):
             raise UserError(f"checkpoint {path}: '{key}' must be a table, got {type(obj[key]).__name__}")
@@ -553,11 +551,17 @@ def load_generator(checkpoint=None, device="cpu", spec: TaskSpec = DEFAULT_SPEC,
                      refine_steps=refine_steps, temperature=temperature)
 
 
-def file_sha256(path) -> str:
-    """The short sha256 of a file (a base checkpoint's identity in a run's key)."""
+def load_base(checkpoint, device="cpu", spec: TaskSpec = DEFAULT_SPEC, temperature: float | None = None,
+              families=None) -> tuple:
+    """(generator, its checkpoint dict, the file's short sha256) of a frozen base generator (the
+    corrector's and the surrogate's), its file read once: the hash identifies the bytes loaded."""
     import hashlib
 
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+    path = resolve_checkpoint(checkpoint)
+    data = fileio.read_regular(path, "checkpoint", fileio.MAX_TORCH_BYTES)
+    obj = load_checkpoint_dict(path, data=data)
+    gen = from_dict(obj, path, pick_device(device), spec, families=families, temperature=temperature)
+    return gen, obj, hashlib.sha256(data).hexdigest()[:16]
 
 
 def sample_inputs(n, latent_dim, target=None, target_range=None, seed=0):

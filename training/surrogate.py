@@ -45,8 +45,8 @@ from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 from . import runs
-from .generators import (Generator, OnBase, file_sha256, from_dict, landing_steps,
-                         load_checkpoint_dict, load_generator, pick_device)
+from .generators import (Generator, OnBase, from_dict, landing_steps, load_base, load_checkpoint_dict,
+                         pick_device)
 
 FAMILY = "surrogate"
 CHECKPOINT_FORMAT = 1
@@ -213,8 +213,7 @@ def train(data_path, run_dir, config: SurrogateConfig, resume=False, device="cpu
     x_data = fileio.flatten(th, w)
     n = len(x_data)
     dev = pick_device(device)
-    base = load_generator(config.base, dev, spec)
-    base_obj, base_sha = load_checkpoint_dict(base.checkpoint), file_sha256(base.checkpoint)
+    base, base_obj, base_sha = load_base(config.base, dev, spec)
     if base.temperature is None:
         raise UserError(f"the surrogate family needs a base with a base distribution (flow), not {base.family}")
     key = {"config": dataclasses.asdict(config), "spec_fingerprint": spec.fingerprint(), "family": FAMILY,
@@ -295,7 +294,7 @@ def base_dict(obj: dict, path) -> dict:
     if hashlib.sha256(data).hexdigest() != ref.get("sha256"):
         raise UserError(f"checkpoint {path}: its base generator {base_path} is not the one it was trained on "
                         "(sha256 differs)")
-    return load_checkpoint_dict(base_path)
+    return load_checkpoint_dict(base_path, data=data)  # the bytes whose hash was checked
 
 
 def save_generator(path, model: Landing, arch, base_ref, target_range, lo, hi, spec, config, step, total):
