@@ -14,7 +14,7 @@ export MUJOCO_GL ?= osmesa
 
 STAMP := $(VENV)/.installed
 
-.PHONY: install sysdeps test load serve ablation data-wide demo robot-experiments data data-paper data-heldout coverage primitives train train-diverse train-flow train-flow-corrected train-flow-surrogate evaluate search suite suite-mujoco suite-clutter suite-clutter-mujoco clutter-table compare render bench report reproduce sweep model clean help
+.PHONY: install sysdeps test load serve ablation data-wide demo robot-experiments data data-paper data-heldout coverage primitives train train-diverse train-flow train-flow-corrected train-flow-surrogate evaluate search suite suite-mujoco suite-clutter suite-clutter-mujoco rooms suite-rooms tune rooms-gap clutter-table compare render bench report reproduce sweep model clean help
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | column -t -s "$$(printf '\t')"
@@ -209,6 +209,33 @@ suite-clutter-mujoco: install $(OUT)/data_paper.npz  ## the same with MuJoCo (so
 	$(THROWING) suite --situations clutter --seeds $(SUITE_MUJOCO_SEEDS) --backend mujoco --data $(OUT)/data_paper.npz \
 	  --generators $(DEFAULT_GENERATOR) --methods $(CLUTTER_MUJOCO_METHODS) --out-dir $(OUT)/suite-clutter-mujoco \
 	  --report reports/SUITE_clutter_mujoco.md --figures figures/suite-clutter-mujoco $(SUITE_ARGS)
+
+# Random rooms (throwing rooms; docs/rooms.md): the shipped splits, certified by the offline solver.
+ROOM_WORKERS ?= 2
+rooms: install $(OUT)/data_paper.npz  ## certify rooms-dev and rooms-test (resumable; hours on 2 cores) and install them in throwing/situations/
+	$(THROWING) rooms certify --split rooms-dev --out-dir $(OUT)/rooms --workers $(ROOM_WORKERS) --install
+	$(THROWING) rooms certify --split rooms-test --out-dir $(OUT)/rooms --workers $(ROOM_WORKERS) --install
+
+# The methods on the rooms: the default planner, the paper's latent CMA-ES and every baseline.
+ROOM_METHODS ?= plan-{default} latent-{default} latent-{default}-refine3 random-{default} action-centre \
+  dataset-refine3 dataset-cma
+ROOM_MUJOCO_METHODS ?= plan-{default} latent-{default} action-centre dataset-cma
+#: The rooms of rooms-test that the MuJoCo suite runs on: the first 40 (names sorted).
+ROOM_MUJOCO_CELLS = $$(ls throwing/situations/rooms-test/*.toml | head -40 | xargs -n1 basename | sed 's/\.toml$$//')
+
+suite-rooms: install $(OUT)/data_paper.npz  ## every method on rooms-test: 20 seeds on analytic, 3 on MuJoCo (40 rooms; resumable) -> reports/SUITE_rooms.md
+	$(THROWING) suite --situations rooms-test --seeds $(SUITE_SEEDS) --backend analytic --data $(OUT)/data_paper.npz \
+	  --generators $(DEFAULT_GENERATOR) --methods $(ROOM_METHODS) --out-dir $(OUT)/suite-rooms \
+	  --report reports/SUITE_rooms.md --figures figures/suite-rooms-analytic $(SUITE_ARGS)
+	$(THROWING) suite --situations rooms-test --cells $(ROOM_MUJOCO_CELLS) --seeds $(SUITE_MUJOCO_SEEDS) --backend mujoco \
+	  --data $(OUT)/data_paper.npz --generators $(DEFAULT_GENERATOR) --methods $(ROOM_MUJOCO_METHODS) \
+	  --out-dir $(OUT)/suite-rooms-mujoco --report reports/SUITE_rooms_mujoco.md --figures figures/suite-rooms-mujoco $(SUITE_ARGS)
+
+tune: install $(OUT)/data_paper.npz  ## the planner's variants on rooms-dev (never rooms-test), 3 seeds (resumable) -> out/tune
+	$(PY) -m search.tune --seeds 3 --out-dir $(OUT)/tune
+
+rooms-gap: install $(OUT)/data_paper.npz  ## the analytic-vs-MuJoCo gap on throws in rooms, term by term (docs/rooms.md)
+	$(THROWING) rooms gap --split rooms-dev --rooms 40 --per-room 50 --data $(OUT)/data_paper.npz
 
 clutter-table: install $(OUT)/data_paper.npz  ## witness counts of the clutter battery's cells on the stored throws (docs/clutter.md)
 	$(PY) -m search.clutter table --data $(OUT)/data_paper.npz

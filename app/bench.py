@@ -218,6 +218,7 @@ EXTRA = {
     "envs": "app.bench:bench_vector_env",
     "servo": "app.bench:bench_servo",
     "search": "search.bench:bench_search",
+    "planner": "search.bench:bench_planner",
     "cold": "app.bench:bench_cold",
     "service": "app.bench:bench_service",
 }

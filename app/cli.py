@@ -46,6 +46,8 @@ COMMANDS = {
     "demo": ("app.demo", "run the main job end to end on the shipped generator"),
     "report": ("app.report", "assemble reports/REPORT.md from the stage outputs"),
     "diversity-sheet": ("app.report", "render several latent samples for one target"),
+    "archive": ("app.commands.archive", "the planner's archive of plans: list, export, prune, seed"),
+    "rooms": ("app.commands.rooms", "random rooms: draw, certify, list the splits, the simulators' gap"),
     "serve": ("app.service", "the planning service (HTTP JSON API) and the studio in the browser"),
     "load": ("app.load", "concurrent clients against a local planning service (latency, errors, memory)"),
 }

@@ -1,8 +1,8 @@
 """`throwing demo`: the main job end to end, on the shipped generator.
 
-Latent search for the paper's situations l1 and l2 with the default generator (the one
+The paper's latent search for its situations l1 and l2 with the default generator (the one
 the coverage battery chose; docs/generators.md, "One default"), target 1.0 m, exactly as
-`throwing search --situation l1 --target 1.0` runs it, verification of the found throws on
+`throwing search --situation l1 --target 1.0 --method cma` runs it, verification of the found throws on
 MuJoCo, snapshot sheets and videos of both, a small backend comparison, and a summary table
 with the paths of everything written. Each step is the public command a user would run, so the
 demo doubles as a walkthrough (`--dry-run` prints them; summary.json lists them).
@@ -81,7 +81,7 @@ def _steps(out, target, seed, n_compare, video, dry_run, robot, log) -> dict:
     rows, files, commands = [], [], []
     for sit in SEARCHES:
         motion = out / f"{sit}.npz"
-        _, stdout = _run(["search", "--situation", sit, "--target", target, "--seed", seed,
+        _, stdout = _run(["search", "--situation", sit, "--target", target, "--seed", seed, "--method", "cma",
                           "--out", motion, "--plot", out / f"{sit}_convergence.png", "--json",
                           "--robot", robot], log, dry_run, commands)
         res = json.loads(stdout)

@@ -524,9 +524,29 @@ def stage_files(inputs) -> list[Path]:
     return out[:MAX_STAGE_FILES]
 
 
+def check_figures(figures, report_dir=None) -> str:
+    """`figures` (--figures: the figure folder, relative to the report's folder) when it stays inside
+    that folder: a relative path without '..' (``../../x`` wrote the figures elsewhere, and the
+    report's links pointed out of it), and, where `report_dir` is given, one that does not leave it
+    through a symlink either. UserError (one line) otherwise."""
+    text = str(figures)
+    p = Path(text)
+    if "\0" in text or p.is_absolute() or ".." in p.parts:
+        raise UserError(f"--figures {text!r} leaves the report's folder; give a folder name inside it "
+                        "(default figures)")
+    if report_dir is not None:
+        base = os.path.realpath(report_dir)
+        real = os.path.realpath(os.path.join(base, text))
+        if os.path.commonpath([base, real]) != base:
+            raise UserError(f"--figures {text!r} leaves the report's folder {report_dir} (through a symlink, "
+                            f"to {real}); give a folder inside it")
+    return text
+
+
 def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", data_paper=None,
           title_note="", figures="figures") -> Path:
     """Write the report from the stage outputs under `inputs`; returns its path."""
+    figures = check_figures(figures)  # before any folder is made
     inputs, out = Path(inputs), Path(out)
     # every file it reads: the datasets and each stage output under --inputs (none may be replaced)
     read = [data, data_paper, *stage_files(inputs)]
@@ -534,6 +554,7 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
         fileio.check_output(out, inputs=read, what="--out")
+        check_figures(figures, out.parent)
     except UserError:
         for folder in missing:  # refused before any work: no folder left behind
             with contextlib.suppress(OSError):
@@ -706,10 +727,8 @@ def diversity_sheet(out, target=1.1, n=6, seed=0, checkpoint=None, allow_extrapo
     rows = [np.concatenate(frames[i:i + 2], axis=1) for i in range(0, n - n % 2, 2)]
     sheet = np.concatenate(rows, axis=0)
 
-    def write(tmp):
-        iio.imwrite(tmp, sheet, format="png")
-
-    fileio.atomic_write(out, write, suffix=".png")
+    # encoded in memory, then written atomically: a write error is one line and the old sheet stays
+    fileio.write_bytes(out, iio.imwrite("<bytes>", sheet, format="png"), suffix=".png")
     return out
 
 

@@ -45,17 +45,10 @@ def kinematic_objective(theta_init, weights, situation, spec: TaskSpec = DEFAULT
     for i in range(0, len(theta_init), RANK_CHUNK):
         th, w = theta_init[i:i + RANK_CHUNK], weights[i:i + RANK_CHUNK]
         if situation.has_clutter:
-            sit = situation if situation.landing_tolerance is None else _without_landing(situation)
-            out[i:i + RANK_CHUNK] = objective.evaluate(th, w, sit, spec)[0]
+            out[i:i + RANK_CHUNK] = objective.evaluate(th, w, situation.without_landing(), spec)[0]
         else:
             out[i:i + RANK_CHUNK] = sum(objective.kinematic_terms(th, w, situation, spec).values())
     return np.where(np.isnan(out), np.inf, out)
-
-
-def _without_landing(situation):
-    import dataclasses
-
-    return dataclasses.replace(situation, landing_tolerance=None)
 
 
 def rank_dataset(theta_init, weights, landing_x, situation, target, spec: TaskSpec = DEFAULT_SPEC):

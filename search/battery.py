@@ -23,7 +23,7 @@ from . import engine
 
 
 def run(checkpoint=None, refine_steps=None, seeds=20, cells=None, progress=True, temperature=None,
-        situations_dir=None, targets=None) -> dict:
+        situations_dir=None, targets=None, method="plan") -> dict:
     """Search every battery cell (or those named in `cells`) for `seeds` seeds; `situations_dir` (a
     folder of situation TOML files) and `targets` replace the battery's cells as in ``throwing suite``
     (:func:`throwing.cells.resolve_cells`).
@@ -55,7 +55,7 @@ def run(checkpoint=None, refine_steps=None, seeds=20, cells=None, progress=True,
                   else geometry.basket_inside(csit.basket))
         for seed in range(seeds):
             t0 = time.perf_counter()
-            res, _ = engine.search(sit, target, generator=gen, seed=seed)
+            res, _ = engine.search(sit, target, generator=gen, seed=seed, method=method)
             wall = time.perf_counter() - t0
             if res.solved:
                 solved += 1
@@ -98,7 +98,7 @@ def cmd_search_battery(args):
         fileio.check_output(args.out, inputs=inputs, what="--out")
     result = run(args.checkpoint, args.refine_steps, args.seeds, args.cells, progress=not (args.quiet or args.json),
                  situations_dir=args.situations, targets=args.targets,
-                 temperature=args.temperature)
+                 temperature=args.temperature, method=args.method)
     if args.out is not None:
         fileio.save_json(args.out, result)
     print(fileio.json_text(result) if args.json else format_table(result))
@@ -117,9 +117,13 @@ def register(sub):
     p.add_argument("--temperature", type=temperature_arg, default=None,
                    help="flow only: scale of the base sample instead of the checkpoint's own")
     p.add_argument("--seeds", type=integer(1, SEED_MAX + 1), default=20, help="seeds 0..N-1 per cell (default 20)")
-    p.add_argument("--situations", default=None, metavar="DIR|battery|clutter",
+    p.add_argument("--method", choices=engine.METHODS, default=engine.METHODS[0],
+                   help="plan: the default planner (as 'throwing search'); cma: the paper's latent CMA-ES on the "
+                        "generator alone; gradient: gradient-guided latent search (default plan)")
+    p.add_argument("--situations", default=None, metavar="DIR|battery|clutter|rooms-dev|rooms-test",
                    help="situation TOML files with a 'targets' key (default: the coverage battery; "
-                        "clutter: the clutter battery, throwing/situations/clutter)")
+                        "clutter: the clutter battery, throwing/situations/clutter; rooms-dev, rooms-test: the "
+                        "certified random rooms, 'throwing rooms list')")
     p.add_argument("--targets", type=float, nargs="+", default=None, metavar="D",
                    help="targets [m] for every situation (replace the files' own)")
     p.add_argument("--cells", nargs="+", default=None, help="only these cells: situation names or cell ids NAME@D (e.g. front_040@0.85)")

@@ -28,8 +28,8 @@ def bench_search(quick=False, checkpoint=None):
         rows.append({"name": "latent search (compare)", "error": str(e)})
         gen = None
     if gen is not None:
-        engine.search(sit, 1.0, generator=gen, seed=999)  # warm up (imports, first torch call)
-        res = [engine.search(sit, 1.0, generator=gen, seed=s)[0] for s in range(n)]
+        engine.search(sit, 1.0, generator=gen, seed=999, method="cma")  # warm up (imports, first torch call)
+        res = [engine.search(sit, 1.0, generator=gen, seed=s, method="cma")[0] for s in range(n)]
         solved = [r for r in res if r.solved]
         med = float(np.median([r.seconds_to_solve for r in solved])) if solved else float("inf")
         rows.append({"name": "latent search (compare)", "unit": "solves/s (1 / median s)",
@@ -38,13 +38,48 @@ def bench_search(quick=False, checkpoint=None):
                      "median_updates": float(np.median([r.updates_to_solve for r in solved])) if solved else None})
     rows.append(bench_flow_sampling(quick))
     m = 3 if quick else 10
-    res = [engine.search(sit, 1.0, space="action", seed=s)[0] for s in range(m)]
+    res = [engine.search(sit, 1.0, space="action", seed=s, method="cma")[0] for s in range(m)]
     med = float(np.median([r.seconds for r in res]))
     rows.append({"name": "action search (compare)", "unit": "searches/s (1 / median s)",
                  "rate": 1.0 / med, "baseline": 1.0 / 796.0, "baseline_name": "paper, 796 s",
                  "goal": None, "median_seconds": med, "solved": sum(r.solved for r in res), "runs": m,
                  "budget_updates": engine.MAX_UPDATES})
     return rows
+
+
+def bench_planner(quick=False, split="rooms-test"):
+    """Wall seconds of a warm plan (one process, archive and generator loaded, one core) on the rooms
+    of a split: the default planner beside the paper's latent CMA-ES on the same rooms and seeds.
+    Rate = 1 / median seconds; goal: a median of 50 ms (issue 28)."""
+    import time
+
+    from throwing.cells import cell_situation, resolve_cells
+    from training.generators import load_generator
+
+    from . import archive as archive_mod
+
+    try:
+        cells = resolve_cells(split)
+    except UserError as e:
+        return [{"name": f"warm plan ({split})", "error": str(e)}]
+    cells = cells[:: max(1, len(cells) // (8 if quick else 40))]
+    gen = load_generator(None)
+    archive_mod.default()
+    rows = []
+    for method in ("plan", "cma"):
+        secs = []
+        engine.search(cells[0][1], cells[0][2], generator=gen, seed=999, method=method)  # warm up
+        for cid, sit, target in cells:
+            t0 = time.perf_counter()
+            engine.search(cell_situation(sit), target, generator=gen, seed=0, method=method)
+            secs.append(time.perf_counter() - t0)
+        rows.append(secs)
+    plan, cma = (np.asarray(r) for r in rows)
+    med, base = float(np.median(plan)), float(np.median(cma))
+    return [{"name": f"warm plan ({split}, {len(cells)} rooms)", "unit": "plans/s (1 / median s)", "rate": 1 / med,
+             "baseline": 1 / base, "baseline_name": "the paper's latent CMA-ES, same rooms", "goal": 1 / 0.05,
+             "median_seconds": med, "p95_seconds": float(np.percentile(plan, 95)),
+             "baseline_median_seconds": base, "rooms": len(cells)}]
 
 
 def bench_flow_sampling(quick=False, name="flow"):

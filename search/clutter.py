@@ -84,7 +84,7 @@ def candidates(landing_x, situation, target, spec: TaskSpec = DEFAULT_SPEC):
     if csit.basket is not None:
         lo, hi = geometry.basket_inside(csit.basket, spec)
         return np.flatnonzero((landing_x >= lo - 1e-9) & (landing_x <= hi + 1e-9))
-    return np.flatnonzero(np.abs(landing_x - target) <= csit.landing_tolerance + 1e-9)
+    return np.flatnonzero(np.abs(landing_x - target) <= csit.tolerance + 1e-9)
 
 
 def witness_counts(cells, data, spec: TaskSpec = DEFAULT_SPEC) -> list[dict]:

@@ -170,6 +170,7 @@ class Evaluator:
         th = np.where(finite[:, None], theta_init, 0.0)
         w = np.where(finite[:, None, None], weights, 0.0)
         sim = self.simulate(th, w, self.spec)
+        self.last_sim = sim  # the backend's result of the last batch (the planner's release terms read it)
         landing = np.where(finite, sim["landing_x"], np.nan)
         with np.errstate(invalid="ignore", over="ignore"):
             total, terms = objective_mod.evaluate(th, w, self.situation, self.spec,
@@ -203,6 +204,10 @@ class SearchResult:
     stop_reason: str
     history: dict = field(default_factory=dict)
     landing_x_first_solved: float | None = None
+    judged: dict | None = None
+    """What the search's judge said of the returned motion (the planner: its MuJoCo verdict), or None."""
+    judge_evaluations: int = 0
+    """Simulated motions the judge spent (part of ``evaluations``)."""
 
 
 def _fmt(v):
@@ -258,8 +263,25 @@ def run_search(space, evaluator: Evaluator, **kw) -> SearchResult:
         return _run_search(space, evaluator, **kw)
 
 
+@dataclass
+class Judgement:
+    """What a search's judge (:func:`_run_search`'s ``judge``) says of a population's solved candidates.
+
+    accepted: the motion to return -- one of the population's or a new one (a polish) -- as a dict of
+    f, terms, th (1, 3), w (1, 3, J), extra, landing, valid (its values on the search backend), or None
+    to go on searching; penalty: (N,) added
+    to the population's fitness before CMA-ES sees it (candidates the judge refused rank below the
+    rest); evaluations: simulated motions the judge spent (counted in the budget)."""
+
+    accepted: tuple | None
+    penalty: np.ndarray
+    evaluations: int = 0
+    info: dict = field(default_factory=dict)
+
+
 def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, popsize=POPSIZE,
-                max_evaluations=None, restarts=0, require_valid=True, progress=None, deadline=None) -> SearchResult:
+                max_evaluations=None, restarts=0, require_valid=True, progress=None, deadline=None,
+                judge=None, x0=None, stds=None) -> SearchResult:
     """CMA-ES (pycma, plain ask/tell) over `space` until solved or out of budget.
 
     max_evaluations: the budget in simulated motions (default max_updates * popsize); a
@@ -272,6 +294,13 @@ def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, po
     motion so far is returned, stop_reason "time limit"; the planning service's per-request limit).
     Among the solved candidates of the solving update the one landing closest to the
     target is returned (all have objective 0); ``landing_x_first_solved`` is the first.
+    judge: callable(th, w, landing, order, remaining) -> :class:`Judgement`, asked about every update
+    holding solved candidates (`order`: their indices, closest landing first; `remaining`: simulated
+    motions the budget has left for it) before CMA-ES is told; the
+    search ends when it accepts one, and goes on otherwise (the planner's MuJoCo verification,
+    :mod:`search.planner`). Where it never accepts, the first solved candidate is returned.
+    x0: the start of the CMA-ES mean (default ``space.x0``). stds: per-coordinate factors of the
+    initial step size (pycma's ``CMA_stds``; a warm start's spread, :mod:`search.planner`).
     """
     cma = import_cma()
 
@@ -302,6 +331,7 @@ def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, po
     solved_at = None
     stop_reason = "budget"
     pop = int(popsize)
+    judged = 0  # simulated motions the judge spent
 
     def keep(i, f, terms, th, w, extra, landing, valid):
         best.update(f=float(f[i]), terms={k: float(v[i]) for k, v in terms.items()},
@@ -317,7 +347,9 @@ def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, po
         rng = np.random.RandomState(seed * 1000 + restart + 1)
         opts = {"popsize": pop, "randn": rng.randn, "verbose": -9,
                 "verb_log": 0, "verb_disp": 0, "maxiter": np.inf}
-        es = cma.CMAEvolutionStrategy(space.x0, space.sigma0, opts)
+        if stds is not None:
+            opts["CMA_stds"] = np.asarray(stds, dtype=np.float64)
+        es = cma.CMAEvolutionStrategy(space.x0 if x0 is None else x0, space.sigma0, opts)
         while True:
             if evaluations + cost * pop > budget or (restarts == 0 and updates >= max_updates):
                 break
@@ -333,10 +365,18 @@ def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, po
             # below valid ones instead of flattening the fitness landscape.
             fit = f + np.where(np.isfinite(f), vterm, 0.0) if require_valid else f
             fit = np.where(np.isnan(fit), np.inf, fit)
+            ok = (f <= 0) & (valid if require_valid else True)
+            verdict = None
+            if judge is not None and ok.any():
+                idx = np.flatnonzero(ok)
+                err = np.abs(np.where(np.isfinite(landing[idx]), landing[idx], np.inf) - evaluator.target)
+                verdict = judge(th, w, landing, idx[np.argsort(err, kind="stable")],
+                                budget - evaluations - cost * len(X))
+                fit = fit + verdict.penalty
+                judged += verdict.evaluations
             es.tell(list(X), [float(v) for v in fit])
             updates += 1
-            evaluations += cost * len(X)
-            ok = (f <= 0) & (valid if require_valid else True)
+            evaluations += cost * len(X) + (verdict.evaluations if verdict is not None else 0)
             i = int(np.argmin(fit))
             if fit[i] < best["fit"] and not best.get("solved"):
                 keep(i, f, terms, th, w, extra, landing, valid)
@@ -353,10 +393,24 @@ def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, po
             if progress is not None:
                 progress(f"update {updates:4d}  evals {evaluations:6d}  best {_fmt(f[i]):>9}  "
                          f"median {_fmt(med):>9}  sigma {es.sigma:.3g}" + (f"  restart {restart}" if restart else ""))
-            if ok.any():
+            if ok.any() and verdict is not None and verdict.accepted is None:
+                if "fallback" not in best:  # solved here, refused by the judge: returned if nothing is accepted
+                    idx = np.flatnonzero(ok)
+                    err = np.abs(np.where(np.isfinite(landing[idx]), landing[idx], np.inf) - evaluator.target)
+                    j = int(idx[np.argmin(err)])
+                    best["fallback"] = dict(f=float(f[j]), terms={k: float(v[j]) for k, v in terms.items()},
+                                            th=th[j:j + 1].copy(), w=w[j:j + 1].copy(),
+                                            extra={k: v[j].copy() for k, v in extra.items()},
+                                            landing=float(landing[j]), valid=bool(valid[j]),
+                                            first=float(landing[idx[0]]),
+                                            at=(updates, time.perf_counter() - t0), info=verdict.info)
+            elif ok.any():
                 idx = np.flatnonzero(ok)
                 err = np.abs(np.where(np.isfinite(landing[idx]), landing[idx], np.inf) - evaluator.target)
                 keep(int(idx[np.argmin(err)]), f, terms, th, w, extra, landing, valid)
+                if verdict is not None:
+                    best.update(verdict.accepted)
+                    best["judged"] = verdict.info
                 best["solved"] = True
                 best["first"] = float(landing[idx[0]])
                 solved_at = (updates, time.perf_counter() - t0)
@@ -374,6 +428,11 @@ def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, po
     if solved_at is None and stop_reason != "time limit" and (
             evaluations + cost * pop > budget or (restarts == 0 and updates >= max_updates)):
         stop_reason = "budget"
+    if solved_at is None and "fallback" in best:  # solved, but the judge accepted none: the first solved one
+        fb = best.pop("fallback")
+        solved_at = fb.pop("at")
+        best.update(fb, judged=fb.pop("info"), solved=True)
+        stop_reason = f"solved; the judge accepted none ({stop_reason})"
     seconds = time.perf_counter() - t0
     if "th" not in best:  # every candidate was inf: return the last population's first one
         keep(0, f, terms, th, w, extra, landing, valid)
@@ -385,7 +444,7 @@ def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, po
         seconds_to_solve=None if solved_at is None else solved_at[1],
         updates_to_solve=None if solved_at is None else solved_at[0], restarts=restart,
         stop_reason=stop_reason, history={k: np.asarray(v) for k, v in hist.items()},
-        landing_x_first_solved=best.get("first"))
+        landing_x_first_solved=best.get("first"), judged=best.get("judged"), judge_evaluations=judged)
 
 
 def check_target(target, space_name, generator=None, spec: TaskSpec = DEFAULT_SPEC):
@@ -400,17 +459,54 @@ def check_target(target, space_name, generator=None, spec: TaskSpec = DEFAULT_SP
     return t
 
 
+#: The search methods of :func:`search` (the first is the default).
+METHODS = ("plan", "cma", "gradient")
+
+
+def with_target_role(situation: Situation, role=None) -> Situation:
+    """`situation` with its ``target_role`` set to `role` (None: as it is). ``"condition"`` drops its
+    ``landing_tolerance`` (the paper's literal objective has no landing term); a basket refuses it
+    (its walls are a window)."""
+    import dataclasses
+
+    from throwing.situation import TARGET_ROLES
+
+    if role is None or role == situation.target_role:
+        return situation
+    if role not in TARGET_ROLES:
+        raise FieldError("target_role", f"must be one of {', '.join(TARGET_ROLES)}, got {str(role)[:60]!r}")
+    if role == "condition" and situation.basket is not None:
+        raise FieldError("target_role", "condition has no landing window, but a basket is one: leave the basket "
+                                        "out or keep target_role window")
+    return dataclasses.replace(situation, target_role=role,
+                               landing_tolerance=None if role == "condition" else situation.landing_tolerance)
+
+
+def check_room(situation: Situation, target, spec: TaskSpec = DEFAULT_SPEC):
+    """FieldError naming ``target`` where the room is malformed at that target (a landing window
+    wholly under solids: :func:`throwing.situation.room_problem`)."""
+    from throwing.situation import room_problem
+
+    why = room_problem(situation, target, spec)
+    if why is not None:
+        raise FieldError("target", why.removeprefix("the target "))
+
+
 def search(situation: Situation, target, space="latent", backend="analytic", seed=0,
            max_updates=MAX_UPDATES, popsize=POPSIZE, generator=None, checkpoint=None,
            max_evaluations=None, restarts=0, require_valid=True, action_sigma0=None,
-           action_start="centre", progress=None, spec: TaskSpec = DEFAULT_SPEC, robot="ideal", method="cma",
-           deadline=None):
+           action_start="centre", progress=None, spec: TaskSpec = DEFAULT_SPEC, robot="ideal", method="plan",
+           deadline=None, target_role=None, planner_settings=None, archive=None):
     """One search; returns (SearchResult, space object). Loads the generator if needed.
-    robot: the MuJoCo robot ('ideal' or 'servo') where backend is 'mujoco'. method: 'cma' (CMA-ES, the
-    paper) or 'gradient' (gradient-guided latent search, :mod:`search.gradient`; latent space only, its
-    budget max_evaluations or max_updates x popsize)."""
-    if not isinstance(method, str) or method not in ("cma", "gradient"):
-        raise FieldError("method", f"must be cma or gradient, got {str(method)[:60]!r}")
+    robot: the MuJoCo robot ('ideal' or 'servo') where backend is 'mujoco'. method: 'plan' (the room
+    planner, :mod:`search.planner`: CMA-ES with clearance margins and a MuJoCo judge; the result's
+    ``judged`` says whether it is clean on MuJoCo), 'cma' (CMA-ES alone, the paper) or 'gradient'
+    (gradient-guided latent search, :mod:`search.gradient`; latent space only, its budget
+    max_evaluations or max_updates x popsize). target_role: 'window' or 'condition' overrides the
+    situation's own (:func:`with_target_role`). archive: the planner's :class:`search.archive.Archive`
+    (None: the shipped seed throws)."""
+    if not isinstance(method, str) or method not in METHODS:
+        raise FieldError("method", f"must be {', '.join(METHODS[:-1])} or {METHODS[-1]}, got {str(method)[:60]!r}")
     if not isinstance(space, str) or space not in ("latent", "action"):
         raise FieldError("space", f"must be latent or action, got {str(space)[:60]!r}")
     if not isinstance(spec, TaskSpec):
@@ -428,6 +524,11 @@ def search(situation: Situation, target, space="latent", backend="analytic", see
     situation = Situation.of(situation)
     if situation is None:
         raise UserError("situation is required (a name, a TOML path, a dict or a Situation)")
+    situation = with_target_role(situation, target_role)
+    try:  # every method's (the planner may answer before any CMA-ES run would check it)
+        seed = check_seed(seed, "it")
+    except UserError as e:
+        raise FieldError("seed", str(e).removeprefix("it ")) from None
     for name, value in (("max_updates", max_updates), ("popsize", popsize), ("budget", max_evaluations)):
         if value is not None:
             try:
@@ -440,11 +541,12 @@ def search(situation: Situation, target, space="latent", backend="analytic", see
         raise FieldError("target", str(e).removeprefix("it ")) from None
     if method == "gradient" and space != "latent":
         raise FieldError("method", "gradient moves latent points: it needs space latent")
+    check_room(situation, target, spec)
     if space == "latent":
         if generator is None:
-            from training.generators import load_generator
+            from training.generators import lazy_generator, load_generator
 
-            generator = load_generator(checkpoint, device="cpu")
+            generator = (lazy_generator if method == "plan" else load_generator)(checkpoint, device="cpu")
         target = check_target(target, space, generator, spec)
         sp = LatentSpace(generator, target)
     elif space == "action":
@@ -458,6 +560,14 @@ def search(situation: Situation, target, space="latent", backend="analytic", see
 
         budget = int(max_evaluations) if max_evaluations is not None else int(max_updates) * int(popsize)
         return gradient_search(sp.generator, ev, seed=seed, max_evaluations=budget, progress=progress, spec=spec), sp
+    if method == "plan":
+        from . import planner
+
+        budget = int(max_evaluations) if max_evaluations is not None else int(max_updates) * int(popsize)
+        check_population(popsize, max(int(restarts), 6), budget)
+        return planner.plan(sp, situation, target, backend, seed=seed, budget=budget, popsize=popsize, spec=spec,
+                            robot=robot, progress=progress, deadline=deadline, restarts=restarts,
+                            settings=planner_settings or planner.SETTINGS, archive=archive), sp
     res = run_search(sp, ev, seed=seed, max_updates=max_updates, popsize=popsize,
                      max_evaluations=max_evaluations, restarts=restarts, require_valid=require_valid,
                      progress=progress, deadline=deadline)

@@ -40,6 +40,9 @@ def convergence(histories, labels, path, title=""):
         med = np.clip(np.where(np.isfinite(h["median"]), h["median"], np.nan), floor, None)
         line, = ax.plot(n, best, "o-", ms=3, label=f"{lab}: best so far", lw=1.5)
         ax.plot(n, med, ls=":", color=line.get_color(), lw=1, label=f"{lab}: median")
+    if not any(len(h["best"]) for h in histories):  # the planner answered from its archive
+        ax.text(0.5, 0.5, "answered from the archive: no CMA-ES update", ha="center", va="center",
+                transform=ax.transAxes)
     ax.set_yscale("log")
     ax.set_xlabel("CMA-ES update")
     ax.set_ylabel(f"objective (values <= {floor:g} drawn at {floor:g}; 0 = solved)")

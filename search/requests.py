@@ -18,7 +18,8 @@ from throwing.errors import COUNT_MAX, MAX_REFINE_STEPS, MAX_RESTARTS, MAX_TEMPE
 from . import engine
 
 SPACES = ("latent", "action")
-METHODS = ("cma", "gradient")
+METHODS = ("plan", "cma", "gradient")
+TARGET_ROLES = ("window", "condition")  # throwing.situation.TARGET_ROLES (test_requests holds them equal)
 BACKENDS = ("analytic", "mujoco")
 ROBOTS = ("ideal", "servo")  # throwing.backends.ROBOTS (test_requests holds them equal)
 
@@ -34,10 +35,17 @@ class SearchRequest(Request):
                                        "its centre)", "float", optional=True)
     space: str = param("latent", "where CMA-ES searches: latent (the generator's z, the paper) or action "
                                  "(the 33 numbers of a motion)", "choice", choices=SPACES)
-    method: str = param("cma", "cma: CMA-ES (the paper); gradient: gradient-guided latent search (beyond the "
-                               "paper: a population of latent points moved by Adam through the generator, "
-                               "the differentiable simulator and the situation's terms; latent space only)",
-                        "choice", choices=METHODS)
+    method: str = param("plan", "plan: the room planner (CMA-ES with a clearance from the solids, every "
+                                "solution judged on MuJoCo before it is answered, a short polish on both simulators "
+                                "where MuJoCo refuses; docs/rooms.md); cma: the paper's CMA-ES alone; gradient: "
+                                "gradient-guided latent search (beyond the paper: latent points moved by Adam "
+                                "through the generator, the differentiable simulator and the situation's terms; "
+                                "latent space only)", "choice", choices=METHODS)
+    target_role: str | None = param(None, "window: the landing must lie within the situation's landing_tolerance "
+                                          "(3 cm by default) of the target, or inside its basket; condition: the "
+                                          "paper's literal objective, the target only conditions the generator "
+                                          "(default: the situation's own target_role)", "choice",
+                                    choices=TARGET_ROLES, optional=True)
     backend: str = param("analytic", "where throws are simulated", "choice", choices=BACKENDS)
     robot: str = param("ideal", "MuJoCo robot: ideal (kinematic replay) or servo (a physical arm under "
                                 "computed-torque control with torque limits)", "choice", choices=ROBOTS)
@@ -49,10 +57,11 @@ class SearchRequest(Request):
     popsize: int = param(engine.POPSIZE, "candidates per update", "int", lo=2, hi=COUNT_MAX)
     restarts: int = param(0, "IPOP restarts (popsize doubled) when CMA-ES stops early", "int", lo=0,
                           hi=MAX_RESTARTS)
-    action_start: str = param("centre", "action space only: centre (centre of the limits, zero weights, "
+    action_start: str = param("centre", "method cma in the action space only: centre (centre of the limits, zero weights, "
                                         "coordinates scaled by their ranges) or zero (raw x0 = 0, sigma 0.4 rad)",
                               "choice", choices=("centre", "zero"))
-    action_sigma: float | None = param(None, f"action space only: initial sigma, at most {engine.MAX_ACTION_SIGMA:g} "
+    action_sigma: float | None = param(None, f"method cma in the action space only: initial sigma, at most "
+                                             f"{engine.MAX_ACTION_SIGMA:g} "
                                              f"(default {engine.ACTION_SIGMA0} of each range; 0.4 rad with "
                                              "action_start zero)", "float", lo=0, lo_open=True,
                                        hi=engine.MAX_ACTION_SIGMA, optional=True)
@@ -73,6 +82,8 @@ class SearchRequest(Request):
             self.fail("situation", "is required")
         if self.method == "gradient" and self.space != "latent":
             self.fail("method", "gradient moves latent points: it needs space latent")
+        if self.method != "cma" and self.action_sigma is not None:
+            self.fail("action_sigma", "applies to method cma (the planner sets its own steps)")
         if self.space != "latent":
             for name in ("checkpoint", "temperature"):
                 if getattr(self, name) is not None:
@@ -102,9 +113,8 @@ def summary_of(res, situation, target, args_like, other):
         "robot": args_like.get("robot", "ideal"),
         "situation": situation.name,
         "target": target,
-        "target_role": ", ".join(filter(None, [
-            "generator condition" if args_like["space"] == "latent" else None,
-            "landing_tolerance term" if situation.landing_tolerance is not None else None])) or "none (reported only)",
+        "target_role": situation.target_role,
+        "window": situation.window_dict(target),
         "seed": args_like["seed"],
         "popsize": args_like["popsize"],
         "max_updates": args_like["max_updates"],
@@ -148,31 +158,73 @@ def resolve_target(req: SearchRequest, situation) -> float:
     return float(situation.default_target)
 
 
-def run(req: SearchRequest, situation, target: float, generator=None, progress=None, deadline=None):
+def run(req: SearchRequest, situation, target: float, generator=None, progress=None, deadline=None, archive=None):
     """Search, then verify; returns (SearchResult, summary dict). `generator`: the loaded generator of
-    a latent search (the caller loads it once; the service keeps it)."""
+    a latent search (the caller loads it once; the service keeps it).
+
+    The summary's ``clean_on_mujoco`` is MuJoCo's verdict on the returned motion with the room's
+    solids as geoms (a valid throw, no contact, the landing in the window): the planner's judge
+    gives it; for the other methods it is simulated here where ``verify`` is on (None where not
+    judged)."""
+    from .engine import with_target_role
+
+    situation = with_target_role(situation, req.target_role)
     engine.check_population(req.popsize, req.restarts, req.budget or req.max_updates * req.popsize)
     res, _ = engine.search(situation, target, space=req.space, backend=req.backend, seed=req.seed,
                            max_updates=req.max_updates, popsize=req.popsize, generator=generator,
                            max_evaluations=req.budget, restarts=req.restarts, require_valid=req.require_valid,
                            action_start=req.action_start, action_sigma0=req.action_sigma, progress=progress,
-                           robot=req.robot, method=req.method, deadline=deadline)
-    if req.verify:
-        other = engine.other_backend_landing(res.theta_init, res.weights, req.backend, robot=req.robot,
-                                             situation=situation, with_contacts=True)
-    else:
-        other = ("mujoco" if req.backend == "analytic" else "analytic", None, None, "skipped (verify off)", None)
-    if situation.has_clutter and req.backend == "mujoco" and req.verify:
-        # The search ran on MuJoCo: its contacts are the judge's (the other backend has none).
+                           robot=req.robot, method=req.method, deadline=deadline, archive=archive)
+    judged = res.judged if req.method == "plan" else None
+    verdict = (judged or {}).get("mujoco")
+    if req.backend == "analytic" and verdict is None and req.verify:
         try:
             v = engine.mujoco_verdict(res.theta_init, res.weights, situation, target, robot=req.robot)
-            other = other[:4] + ({k: v[k] for k in ("arm_obstacle_contacts", "ball_obstacle_contact")},)
-        except Exception:  # noqa: BLE001 -- verification must never lose a finished search
-            pass
+            verdict = {k: (None if isinstance(x, float) and not np.isfinite(x) else x) for k, x in v.items()}
+        except Exception as e:  # noqa: BLE001 -- verification must never lose a finished search
+            verdict = {"error": f"{e.__class__.__name__}: {e}"}
+    if req.backend == "analytic":
+        other = ("mujoco", None, None, "skipped (verify off)", None) if verdict is None else (
+            "mujoco", verdict.get("landing_x"), verdict.get("valid"), verdict.get("error"),
+            None if "error" in verdict else {k: verdict[k] for k in ("arm_obstacle_contacts", "ball_obstacle_contact")})
+    elif req.verify:
+        other = engine.other_backend_landing(res.theta_init, res.weights, req.backend, robot=req.robot,
+                                             situation=situation, with_contacts=True)
+        if situation.has_clutter:  # the search ran on MuJoCo: its contacts are the judge's
+            try:
+                v = engine.mujoco_verdict(res.theta_init, res.weights, situation, target, robot=req.robot)
+                other = other[:4] + ({k: v[k] for k in ("arm_obstacle_contacts", "ball_obstacle_contact")},)
+            except Exception:  # noqa: BLE001 -- verification must never lose a finished search
+                pass
+    else:
+        other = ("analytic", None, None, "skipped (verify off)", None)
     like = {"space": req.space, "backend": req.backend, "robot": req.robot, "seed": req.seed,
             "popsize": req.popsize, "max_updates": req.max_updates}
     summary = summary_of(res, situation, target, like, other)
     summary["method"] = req.method
+    if req.backend == "mujoco":
+        clean = bool(res.solved)
+    elif verdict is None or "error" in verdict:
+        clean = None
+    else:
+        clean = bool(verdict.get("solved"))
+    summary["clean_on_mujoco"] = clean
+    summary["mujoco"] = verdict if req.backend == "analytic" else None
+    summary["verdict"] = verdict_text(res.solved, clean, req.backend)
+    if judged is not None:
+        summary["planner"] = {k: judged.get(k) for k in ("attempt", "source", "margin", "polished", "verified",
+                                                         "polishes")}
     if generator is not None:
         summary.update(generator=generator.name, family=generator.family, refine_steps=generator.refine_steps)
     return res, summary
+
+
+def verdict_text(solved: bool, clean, backend="analytic") -> str:
+    """The answer in words: never "solved" for a plan MuJoCo refuses without saying so."""
+    if not solved:
+        return "not solved"
+    if backend == "mujoco":
+        return "solved on MuJoCo"
+    if clean is None:
+        return "solved on analytic (not judged on MuJoCo)"
+    return "solved, clean on MuJoCo" if clean else "solved on analytic, not clean on MuJoCo"

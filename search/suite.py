@@ -42,6 +42,7 @@ from throwing import cells as situations
 from throwing import situation as situation_mod
 
 from . import engine
+from .executors import EXECUTORS
 from throwing.cells import cell_situation, resolve_cells  # noqa: F401 (resolve_cells: re-exported)
 
 #: The default evaluation budget per run (simulated motions): the paper's 100 updates x 64.
@@ -73,12 +74,16 @@ def default_data() -> Path:
 @dataclasses.dataclass(frozen=True)
 class Method:
     name: str
-    kind: str  # latent, gradient, random, action, dataset, dataset-cma
+    kind: str  # plan, latent, gradient, random, action, dataset, dataset-cma
     description: str
     generator: str | None = None
     refine_steps: int = 0
     start: str = "centre"
     restarts: int = 0
+    options: str = ""
+    """The planner's settings as JSON text ({"settings": {...}, "schedule": [[space, start, margins,
+    share], ...]}: :class:`search.planner.PlannerSettings` and :class:`search.planner.Attempt`); empty:
+    its defaults (how the tuning on rooms-dev runs variants, ``search/tune.py``)."""
 
 
 def methods(generators=None) -> dict[str, Method]:
@@ -103,6 +108,10 @@ def methods(generators=None) -> dict[str, Method]:
             f"{REFINE_STEPS} Gauss-Newton steps towards the target", generator=g, refine_steps=REFINE_STEPS)
     dflt = DEFAULT_NAME if DEFAULT_NAME in gens else gens[0]
     lab = generator_label(dflt)
+    out[f"plan-{lab}"] = Method(f"plan-{lab}", "plan", f"the room planner on '{lab}' (the default of throwing "
+                                "search: latent CMA-ES with clearance margins, every solution judged on MuJoCo and "
+                                "polished on both simulators where MuJoCo refuses; MuJoCo's throws counted)",
+                                generator=dflt)
     out[f"gradient-{lab}"] = Method(f"gradient-{lab}", "gradient", f"gradient-guided latent search on '{lab}' "
                                     "(beyond the paper: 16 latent points moved by Adam through the generator, the "
                                     "differentiable simulator and the situation's terms; 3 simulated motions per "
@@ -193,15 +202,17 @@ def dataset_candidates(path, situation, target, n):
     return fileio.flatten(th[order], w[order])
 
 
-def _ranked_candidates(out_dir, data, situation, target, n):
-    """:func:`dataset_candidates`, kept in OUT_DIR/ranking/ for the next invocation (ranking a cell
-    with solids evaluates every stored throw: tens of seconds). Keyed by the dataset file (path, size,
-    modification time), the cell's situation and target and n; a damaged or foreign file is redone."""
+def _ranking_path(out_dir, data, situation, target, n):
     st = Path(data).stat()
     key = json.dumps({"data": str(Path(data).resolve()), "size": st.st_size, "mtime": st.st_mtime_ns,
                       "situation": situation.to_dict(), "target": float(target), "n": int(n), "format": RUN_FORMAT},
                      sort_keys=True)
-    path = Path(out_dir) / "ranking" / f"{hashlib.sha256(key.encode()).hexdigest()[:24]}.npz"
+    return Path(out_dir) / "ranking" / f"{hashlib.sha256(key.encode()).hexdigest()[:24]}.npz", key
+
+
+def _cached_ranking(out_dir, data, situation, target, n):
+    """The cached :func:`dataset_candidates` of a cell, or None (missing, damaged or foreign)."""
+    path, key = _ranking_path(out_dir, data, situation, target, n)
     if path.is_file():
         try:
             got = fileio.load_npz(path, "ranking cache")
@@ -209,10 +220,19 @@ def _ranked_candidates(out_dir, data, situation, target, n):
                 return np.asarray(got["candidates"], dtype=np.float64)
         except (UserError, KeyError, AttributeError, ValueError):
             pass
-    out = dataset_candidates(data, situation, target, n)
+    return None
+
+
+def rank_task(task: dict) -> dict:
+    """One cell's ranking of the stored throws (JSON-able in and out: it runs on the executors); written
+    to OUT_DIR/ranking/ (ranking a cell with solids evaluates up to every stored throw: tens of
+    seconds), keyed by the dataset file (path, size, modification time), the cell and n."""
+    sit = situation_mod.from_dict(task["situation"])
+    out = dataset_candidates(task["data"], sit, task["target"], task["n"])
+    path, key = _ranking_path(task["out_dir"], task["data"], sit, task["target"], task["n"])
     path.parent.mkdir(parents=True, exist_ok=True)
     fileio.save_npz(path, meta={"key": key}, candidates=out)
-    return out
+    return {"cell": task["cell"]}
 
 
 def run_one(task: dict) -> dict:
@@ -243,6 +263,15 @@ def run_one(task: dict) -> dict:
         gen = _generator(m.generator, m.refine_steps)
         res = engine.run_search(engine.LatentSpace(gen, target), ev, seed=seed, max_evaluations=budget,
                                 max_updates=budget)
+    elif m.kind == "plan":
+        from .planner import plan
+
+        from .planner import options_of
+
+        gen = _generator(m.generator, m.refine_steps)
+        settings, schedule = options_of(m.options)
+        res = plan(engine.LatentSpace(gen, target), sit, target, backend, seed=seed, budget=budget, settings=settings,
+                   schedule=schedule)
     elif m.kind == "gradient":
         from .gradient import gradient_search
 
@@ -271,7 +300,8 @@ def run_one(task: dict) -> dict:
             "updates": int(res.updates), "restarts": int(res.restarts), "stop_reason": res.stop_reason,
             "objective": float(res.objective) if np.isfinite(res.objective) else None,
             "landing_x": landing, "valid": bool(res.valid),
-            "motion": fileio.flatten(res.theta_init, res.weights)[0].tolist(), "seconds": wall}
+            "motion": fileio.flatten(res.theta_init, res.weights)[0].tolist(), "seconds": wall,
+            "clean_on_mujoco": (res.judged or {}).get("clean_on_mujoco") if m.kind == "plan" else None}
 
 
 # ---------------------------------------------------------------------------- executors
@@ -317,50 +347,6 @@ def _done(path, task):
     return r if _run_file_ok(r, task) else None
 
 
-def _pool_map(tasks, workers):
-    """Yield run_one(task) for every task from a process pool of `workers` (closed and joined on exit)."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    from throwing.environment import children_ignore_hangup
-
-    ctx = mp.get_context("spawn")  # no fork of a process holding torch / OpenMP threads
-    with children_ignore_hangup():  # a hang-up of the process group is this process's to answer
-        ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
-        futs = {ex.submit(run_one, t): t for t in tasks}
-    try:
-        for f in as_completed(futs):
-            yield f.result()
-    finally:
-        ex.shutdown(wait=True, cancel_futures=True)
-
-
-def _ray_map(tasks, workers):
-    """Yield run_one(task) for every task as Ray tasks on RAY_ADDRESS (a local instance when unset)."""
-    try:
-        import ray
-    except ImportError:
-        raise UserError("--executor ray needs Ray: pip install -e \".[cluster]\"") from None
-    started = not ray.is_initialized()
-    if started:
-        address = os.environ.get("RAY_ADDRESS", "").strip()
-        kw = {} if address else {"num_cpus": workers, "include_dashboard": False}
-        try:
-            ray.init(log_to_driver=False, **kw)
-        except ConnectionError as e:  # RAY_ADDRESS=auto finds a running cluster only; it starts none
-            raise UserError(f"RAY_ADDRESS={address}: no Ray cluster answers ({str(e).splitlines()[0][:100]}); "
-                            "start one with 'ray start --head', or unset RAY_ADDRESS for a local one") from None
-    try:
-        remote = ray.remote(num_cpus=1)(run_one)
-        pending = [remote.remote(t) for t in tasks]
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            yield ray.get(ready[0])
-    finally:
-        if started:
-            ray.shutdown()
-
-
 #: The files a suite writes in OUT_DIR besides runs/ (and, by default, its figures folder).
 RESULT_FILE, REPORT_FILE = "suite.json", "SUITE.md"
 OUT_FILES = (RESULT_FILE, REPORT_FILE)
@@ -393,8 +379,10 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
         if budget < need:
             raise UserError(f"--budget {budget} is less than one population of {m.name} "
                             f"({engine.POPSIZE} candidates x {need // engine.POPSIZE} simulated motions = {need})")
-    if executor not in ("local", "ray"):
-        raise UserError(f"unknown --executor '{executor}' (choose local or ray)")
+    from .executors import check_executor, map_tasks
+
+    if executor not in EXECUTORS:
+        raise UserError(f"unknown --executor '{executor}' (choose {' or '.join(EXECUTORS)})")
     workers = (os.cpu_count() or 1) if workers is None else int(workers)
     if workers < 1:
         raise UserError(f"--workers must be at least 1, got {workers}")
@@ -407,13 +395,7 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
     if any(m.kind.startswith("dataset") for m in method_list) and not data.exists():
         raise UserError(f"dataset {data} does not exist (make data, or pass --data)")
     if executor == "ray":
-        try:
-            import ray  # noqa: F401
-        except ImportError:
-            raise UserError("--executor ray needs Ray: pip install -e \".[cluster]\"") from None
-        from throwing.environment import check_ray_reachable
-
-        check_ray_reachable()  # a bad RAY_ADDRESS: one line in seconds, not minutes of retries
+        check_executor(executor, workers)  # Ray installed and RAY_ADDRESS answering: before any work
     if require_data and not data.is_file():  # the report ranks every cell's stored throws: before any run
         raise UserError(f"dataset {data} does not exist or is not a file (make data, or pass --data)")
     weights = {}  # method -> its checkpoint's sha256: a retrained generator of the same name is a new run
@@ -456,12 +438,18 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
                 budget // (engine.POPSIZE * (1 + REFINE_STEP_EVALUATIONS * m.refine_steps)) + 1)
             need[t["cell"]] = max(need.get(t["cell"], 0), n)
     cands = {}
-    ranking = progress_bar(total=len([c for c in cells if c[0] in need]), desc="ranking the dataset per cell",
+    ranked = [c for c in cells if c[0] in need]
+    missing = [{"cell": cid, "situation": cell_situation(sit).to_toml_dict(), "target": target, "n": need[cid],
+                "data": str(data), "out_dir": str(out_dir)}
+               for cid, sit, target in ranked if _cached_ranking(out_dir, data, cell_situation(sit), target,
+                                                                 need[cid]) is None]
+    ranking = progress_bar(total=len(ranked), initial=len(ranked) - len(missing), desc="ranking the dataset per cell",
                            unit="cell", quiet=not progress or not need)
-    for cid, sit, target in [c for c in cells if c[0] in need]:
-        cands[cid] = _ranked_candidates(out_dir, data, cell_situation(sit), target, need[cid])
+    for _ in map_tasks(rank_task, missing, executor, workers):  # on the executors: the cells in parallel
         ranking.update(1)
     ranking.close()
+    for cid, sit, target in ranked:
+        cands[cid] = _cached_ranking(out_dir, data, cell_situation(sit), target, need[cid])
     for t in todo:
         if Method(**t["method"]).kind.startswith("dataset"):
             n = 1 if t["method"]["kind"] == "dataset-cma" else need[t["cell"]]
@@ -469,15 +457,7 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
     bar = progress_bar(total=len(tasks), initial=len(tasks) - len(todo), desc=f"suite ({backend})", unit="run",
                        quiet=not progress)
     by_key = {t["key"]: t for t in tasks}
-    if not todo:
-        it = iter(())
-    elif executor == "ray":
-        it = _ray_map(todo, workers)
-    elif workers == 1 or len(todo) == 1:
-        it = map(run_one, todo)
-    else:
-        it = _pool_map(todo, min(workers, len(todo)))
-    for r in it:
+    for r in map_tasks(run_one, todo, executor, workers):
         path = _run_path(out_dir, by_key[r["key"]])
         path.parent.mkdir(parents=True, exist_ok=True)
         if os.path.islink(path):  # OUT_DIR/runs is the suite's own: a link there is replaced, never written through
@@ -576,8 +556,9 @@ def register(sub):
                      f"and lands within the situation's landing tolerance (else {WINDOW * 100:g} cm) of the target. "
                      "Writes OUT_DIR/runs/METHOD/CELL/SEED.json per run (a rerun skips finished runs), "
                      "OUT_DIR/suite.json and the markdown report with its figures."))
-    p.add_argument("--situations", default=None, metavar="DIR|battery",
-                   help="situation TOML files with a 'targets' key (default: the coverage battery)")
+    p.add_argument("--situations", default=None, metavar="DIR|battery|clutter|rooms-dev|rooms-test",
+                   help="situation TOML files with a 'targets' key (default: the coverage battery; clutter: the "
+                        "clutter battery; rooms-dev, rooms-test: the certified random rooms)")
     p.add_argument("--targets", type=float, nargs="+", default=None, metavar="D",
                    help="targets [m] for every situation instead of each file's own")
     p.add_argument("--cells", nargs="+", default=None, help="only these cells: ids NAME@D or situation names")

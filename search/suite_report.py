@@ -192,12 +192,16 @@ def _ert(rows):
 
 def ert_split_table(result) -> list[str]:
     """ERT per method over the witnessed cells, the cells no stored throw solves, and all cells."""
+    other = result.get("other_backend") or "the other backend"
     lines = ["| method | solved, all cells | ERT all cells | solved, witnessed | ERT witnessed | "
-             "solved, no witness | ERT no witness |", "|---|---|---|---|---|---|---|"]
+             f"solved, no witness | ERT no witness | solved plans clean on {other} |", "|---|---|---|---|---|---|---|---|"]
     for name, t in result["totals"].items():
+        clean = t.get("solved_other_all")
+        clean_text = "-" if clean is None else (f"{clean}/{t['solved_all']}" + (
+            f" ({100 * clean / t['solved_all']:.1f} %)" if t["solved_all"] else ""))
         lines.append(f"| `{name}` | {t['solved_all']}/{t['runs_all']} | {_f(t['ert_all'])} | "
                      f"{t['witnessed_solved']}/{t['witnessed_runs']} | {_f(t['ert_witnessed'])} | "
-                     f"{t['no_witness_solved']}/{t['no_witness_runs']} | {_f(t['ert_no_witness'])} |")
+                     f"{t['no_witness_solved']}/{t['no_witness_runs']} | {_f(t['ert_no_witness'])} | {clean_text} |")
     return lines
 
 
@@ -219,6 +223,8 @@ def _totals(m, rows, runs, cell_info):
             "landing_error_cm_median": _q([r["landing_error_cm"] for r in solved], 50),
             "solved_other": (None if any(r.get("solved_other") is None for r in solved)
                              else sum(r["solved_other"] for r in solved)),
+            "solved_other_all": (None if any(r["solved_other"] is None for r in rows)
+                                 else sum(r["solved_other"] for r in rows)),
             "dataset_distance_median": _q([r["dataset_distance"] for r in solved], 50)}
 
 
@@ -248,7 +254,33 @@ def totals_table(result) -> list[str]:
     return lines
 
 
+#: Beyond this many cells the report's per-cell section is one compact table (the random rooms).
+COMPACT_CELLS = 40
+
+
+def compact_cell_table(result) -> list[str]:
+    """One row per cell: its witnesses and each method's solved runs (clean on the other backend)."""
+    names = list(result["totals"])
+    rows = {(r["method"], r["cell"]): r for r in result["rows"]}
+    out = ["| cell | witnesses | " + " | ".join(f"`{n}`" for n in names) + " |",
+           "|---|---:|" + "---|" * len(names)]
+    for c in result["cells"]:
+        cells = []
+        for n in names:
+            r = rows.get((n, c["cell"]))
+            if r is None:
+                cells.append("-")
+                continue
+            so = "" if r["solved_other"] is None else f" ({r['solved_other']})"
+            cells.append(f"{r['solved']}/{r['runs']}{so}")
+        out.append(f"| `{c['cell']}` | {c['witnesses']} | " + " | ".join(cells) + " |")
+    out += ["", "*Solved runs per method (in brackets: of those, clean when re-simulated on the other backend).*", ""]
+    return out
+
+
 def cell_tables(result) -> list[str]:
+    if len(result["cells"]) > COMPACT_CELLS:
+        return compact_cell_table(result)
     out = []
     cells = result["cells"]
     for c in cells:
@@ -281,10 +313,11 @@ def format_table(result) -> str:
 
 
 # ---------------------------------------------------------------------------- figures
-def ecdf_figure(result, runs, path):
-    """Share of runs on witnessed cells solved within x evaluations, per method (log x)."""
+def ecdf_figure(result, runs, path, witnessed=True):
+    """Share of runs on witnessed cells (`witnessed` False: on the cells without a witness) solved
+    within x evaluations, per method (log x)."""
     plt = pyplot()
-    feas = {c["cell"] for c in result["cells"] if c["feasible"]}
+    feas = {c["cell"] for c in result["cells"] if c["feasible"] == witnessed}
     fig, ax = plt.subplots(figsize=(7.5, 4.6))
     budget = result["budget"]
     lo = 16
@@ -303,8 +336,8 @@ def ecdf_figure(result, runs, path):
     ax.set_ylim(0, 1.02)
     ax.set_xlabel("simulated motions (evaluations)")
     ax.set_ylabel("share of runs solved")
-    ax.set_title(f"Runtime distribution over {len(feas)} witnessed cells x {result['seeds']} seeds "
-                 f"({result['backend']} backend)", fontsize=10)
+    ax.set_title(f"Runtime distribution over {len(feas)} {'witnessed cells' if witnessed else 'cells without a witness'}"
+                 f" x {result['seeds']} seeds ({result['backend']} backend)", fontsize=10)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     save_figure(fig, path)
@@ -318,16 +351,26 @@ def heatmap_figure(result, path):
     share = np.full((len(names), len(cells)), np.nan)
     for r in result["rows"]:
         share[names.index(r["method"]), cells.index(r["cell"])] = r["share"]
-    fig, ax = plt.subplots(figsize=(max(6, 0.42 * len(cells) + 3), 0.42 * len(names) + 2))
-    im = ax.imshow(share, vmin=0, vmax=1, cmap="viridis", aspect="auto")
-    ax.set_xticks(range(len(cells)))
-    ax.set_xticklabels([c + ("" if result["cells"][j]["feasible"] else " (no witness)") for j, c in enumerate(cells)],
-                       rotation=70, ha="right", fontsize=7)
+    many = len(cells) > COMPACT_CELLS  # the random rooms: no labels per cell, witnessed ones first
+    if many:
+        order = sorted(range(len(cells)), key=lambda j: (not result["cells"][j]["feasible"], cells[j]))
+        share, cells = share[:, order], [cells[j] for j in order]
+    fig, ax = plt.subplots(figsize=(min(max(6, 0.42 * len(cells) + 3), 16), 0.42 * len(names) + 2))
+    im = ax.imshow(share, vmin=0, vmax=1, cmap="viridis", aspect="auto", interpolation="nearest")
+    if many:
+        n_w = sum(c["feasible"] for c in result["cells"])
+        ax.axvline(n_w - 0.5, color="w", lw=1.5)
+        ax.set_xticks([n_w / 2, n_w + (len(cells) - n_w) / 2])
+        ax.set_xticklabels([f"{n_w} witnessed cells", f"{len(cells) - n_w} without a witness"], fontsize=8)
+    else:
+        ax.set_xticks(range(len(cells)))
+        ax.set_xticklabels([c + ("" if result["cells"][j]["feasible"] else " (no witness)")
+                            for j, c in enumerate(cells)], rotation=70, ha="right", fontsize=7)
     ax.set_yticks(range(len(names)))
     ax.set_yticklabels(names, fontsize=7)
     for i in range(len(names)):
         for j in range(len(cells)):
-            if np.isfinite(share[i, j]):
+            if np.isfinite(share[i, j]) and not many:
                 ax.text(j, i, f"{share[i, j] * 100:.0f}", ha="center", va="center", fontsize=6,
                         color="w" if share[i, j] < 0.6 else "k")
     fig.colorbar(im, ax=ax, label="share of seeds solved")
@@ -385,7 +428,7 @@ def sheet_figure(result, runs, cells, path, spec=None):
 
 
 #: The figures of a report, in its figures folder.
-FIGURES = ("ecdf.png", "heatmap.png", "sheet.png")
+FIGURES = ("ecdf.png", "ecdf_no_witness.png", "heatmap.png", "sheet.png")
 
 
 def figures_folder(report, figures, backend) -> tuple[Path, Path]:
@@ -414,6 +457,9 @@ def write_markdown(result, runs, cells, report, figures=None):
     fig_rel, fig_dir = figures_folder(report, figures, result["backend"])
     fig_dir.mkdir(parents=True, exist_ok=True)
     ecdf_figure(result, runs, fig_dir / "ecdf.png")
+    has_no_witness = any(not c["feasible"] for c in result["cells"])
+    if has_no_witness:
+        ecdf_figure(result, runs, fig_dir / "ecdf_no_witness.png", witnessed=False)
     heatmap_figure(result, fig_dir / "heatmap.png")
     has_sheet = sheet_figure(result, runs, cells, fig_dir / "sheet.png")
     n_feas = sum(c["feasible"] for c in result["cells"])
@@ -438,7 +484,8 @@ def write_markdown(result, runs, cells, report, figures=None):
            "cells (every evaluation spent / every run solved):", "", *ert_split_table(result), "",
            "![Runtime distribution](" + str(fig_rel / "ecdf.png") + ")", "",
            "*The share of runs on witnessed cells solved within x simulated motions (COCO's runtime distribution).*",
-           "", "![Solved share by cell](" + str(fig_rel / "heatmap.png") + ")", ""]
+           "", *(["![Runtime distribution, no witness](" + str(fig_rel / "ecdf_no_witness.png") + ")", "",
+                  "*The same over the cells that no stored throw solves.*", ""] if has_no_witness else []), "![Solved share by cell](" + str(fig_rel / "heatmap.png") + ")", ""]
     if has_sheet:
         md += ["![Found throws](" + str(fig_rel / "sheet.png") + ")", "",
                "*Found throws of a few cells across methods (arm frames light to dark, ball dashed, limits "

@@ -340,7 +340,9 @@ def test_a_finite_motion_far_outside_the_limits_is_answered_quietly(client, back
         if backend == "mujoco":
             r = client.post("/simulate", json={**MOTION, "theta_init": [1e308, 0.5, 0.5], "backend": backend,
                                                "trajectories": True})
-            assert r.status_code == 422 and "unstable" in r.text, r.text
+            # the simulation is answered; its drawing is not (nothing to draw), and the answer says why
+            assert r.status_code == 200 and r.json()["trajectory"] is None, r.text
+            assert "unstable" in r.json()["trajectory_problem"], r.text
 
 
 # ---------------------------------------------------------------- action_sigma: one bound, three ways in
@@ -350,10 +352,10 @@ def test_action_sigma_is_bounded_on_the_command_line_the_service_and_the_api(cli
 
     hi = engine.MAX_ACTION_SIGMA
     assert SearchRequest.params()["action_sigma"][0].hi == hi  # the one declaration
-    err = bad_cli(["search", "--space", "action", "--action-sigma", "1e308", "--max-evaluations", "64",
-                   "--situation", "l1", "--target", "1"])
+    err = bad_cli(["search", "--space", "action", "--method", "cma", "--action-sigma", "1e308",
+                   "--max-evaluations", "64", "--situation", "l1", "--target", "1"])
     assert "--action-sigma" in err and f"<= {hi:g}" in err
-    body = {"situation": "l1", "target": 1.0, "space": "action", "popsize": 4, "max_updates": 1,
+    body = {"situation": "l1", "target": 1.0, "space": "action", "method": "cma", "popsize": 4, "max_updates": 1,
             "trajectories": False}
     for bad in (1e308, hi * 1.5, 0.0, -1.0):
         r = client.post("/plan", json={**body, "action_sigma": bad})
@@ -361,9 +363,9 @@ def test_action_sigma_is_bounded_on_the_command_line_the_service_and_the_api(cli
         assert r.json()["detail"][0]["loc"] == ["body", "action_sigma"], r.text
     assert client.post("/plan", json={**body, "action_sigma": hi}).status_code == 200
     for bad, words in ((1e308, f"<= {hi:g}"), (float("nan"), "finite"), ("0.2", "number"), (0, "positive")):
-        _refused(lambda: engine.search("l1", 1.0, space="action", max_updates=1, popsize=4, action_sigma0=bad),
-                 "action_sigma", words)
-    res, _ = engine.search("l1", 1.0, space="action", max_updates=1, popsize=4, action_sigma0=hi)
+        _refused(lambda: engine.search("l1", 1.0, space="action", max_updates=1, popsize=4, action_sigma0=bad,
+                                       method="cma"), "action_sigma", words)
+    res, _ = engine.search("l1", 1.0, space="action", max_updates=1, popsize=4, action_sigma0=hi, method="cma")
     assert res.evaluations == 4
 
 
@@ -387,15 +389,16 @@ def test_plan_refuses_a_bool_for_a_number_and_a_number_for_a_bool(client, field,
 
 
 def test_an_exported_situation_always_imports_again(client):
-    from throwing.situation import MAX_TOML_BYTES
+    from app.service import MAX_DESCRIPTION
 
     r = client.post("/export/situation", json={"situation": {"name": "x", "description": "a" * 70000,
                                                              "front_x_max": 2.0}})
     assert r.status_code == 422, r.text
     d = r.json()["detail"][0]
-    assert d["loc"] == ["body", "situation"] and "description" in d["msg"] and "KiB" in d["msg"]
-    for n in (MAX_TOML_BYTES - 200, 1000):  # the largest that exports imports again, unchanged
-        sit = {"name": "x", "description": "é" * (n // 2), "front_x_max": 2.0}
+    assert d["loc"] == ["body", "situation"] and "description" in d["msg"] and "2,000" in d["msg"]
+    assert len(r.text) < 2000  # the refused description is not echoed
+    for n in (MAX_DESCRIPTION, 1000):  # the longest description the service takes exports and imports again, unchanged
+        sit = {"name": "x", "description": "é" * n, "front_x_max": 2.0}
         r = client.post("/export/situation", json={"situation": sit})
         assert r.status_code == 200, r.text[:300]
         back = client.post("/import/situation", json={"toml": r.text})

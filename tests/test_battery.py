@@ -26,7 +26,8 @@ def test_battery_runs_the_default_search_per_cell(cli, tmp_path):
 def test_battery_counts_solutions_off_target(cli):
     # l1 has no landing term: the search trusts the generator for the landing. The paper config's
     # generator (30 % mean error) solves l1 but lands its solutions centimetres off the target.
-    r = cli("search-battery", "--checkpoint", "paper", "--seeds", 4, "--cells", "l1@1.10", "--quiet", "--json")
+    r = cli("search-battery", "--checkpoint", "paper", "--method", "cma", "--seeds", 4, "--cells", "l1@1.10", "--quiet",
+            "--json")
     assert r.returncode == 0, r.stderr
     c = json.loads(r.stdout)["cells"][0]
     assert c["solved"] == 4 and c["on_target"] < c["solved"]
@@ -71,5 +72,5 @@ def test_unsolvable_cell_is_reported_unsolved(monkeypatch):
     gen = StandInGenerator(th, w, np.array([1.0]), latent_dim=2)
     gen.name, gen.family = "still", "standin"
     monkeypatch.setattr("training.generators.load_generator", lambda *a, **k: gen)
-    res = battery.run(None, refine_steps=0, seeds=1, cells=["plain@0.82"], progress=False)
+    res = battery.run(None, refine_steps=0, seeds=1, cells=["plain@0.82"], progress=False, method="cma")
     assert res["cells"][0]["solved"] == 0 and not res["all_solved"]

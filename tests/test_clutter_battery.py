@@ -48,7 +48,9 @@ def test_battery_has_enough_cells_and_they_load():
 
 def test_package_data_ships_the_clutter_battery():
     pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
-    assert "situations/clutter/*" in pyproject["tool"]["setuptools"]["package-data"]["throwing"]
+    data = pyproject["tool"]["setuptools"]["package-data"]
+    assert "*" in data["throwing.situations.clutter"]
+    assert {"rooms-dev/*", "rooms-test/*"} <= set(data["throwing.situations"])  # the rooms splits too
 
 
 def test_doc_table_covers_the_battery():

@@ -17,7 +17,7 @@ from throwing.situation import Basket, Box, Situation
 from throwing.spec import DEFAULT_SPEC as S
 
 #: The issue's fence: low enough that many throws pass over it, in the way of the short ones.
-FENCE = Situation(name="fence", box=(Box(0.85, 0.90, 0.0, 0.75),))
+FENCE = Situation(name="fence", box=(Box(0.85, 0.90, 0.0, 0.75),), target_role="condition")
 #: A fence no throw clears (beyond the arm's reach, above every apex).
 TALL = Situation(name="tall", box=(Box(0.95, 1.0, 0.0, 2.0),))
 MIX = Situation(name="mix", box=(Box(0.95, 1.0, 0.0, 0.5), Box(-0.45, -0.3, 1.2, 1.35)),
@@ -144,7 +144,7 @@ def test_arm_sweeping_through_a_box_is_counted_not_pushed(throws, monkeypatch):
     h = S.mj_timestep
     for t_box in (0.1, 0.95):  # before the release, and after the ball has left the batch
         for i in rows:
-            sit = Situation(box=(_box_on_link2(th[i], w[i], t_box),))
+            sit = Situation(box=(_box_on_link2(th[i], w[i], t_box),), target_role="condition")
             r = mb.simulate(th[i:i + 1], w[i:i + 1], situation=sit)
             assert r["arm_obstacle_contacts"][0] > 0
             # Inactive contacts: the arm follows its reference as without the box.
@@ -203,7 +203,7 @@ def test_verdict_and_other_backend_landing(throws):
     v = engine.mujoco_verdict(th[i], w[i], TALL, 1.2)
     assert v["ball_obstacle_contact"] and not v["solved"] and v["objective"] >= 1
     assert set(v) == {"landing_x", "valid", "arm_obstacle_contacts", "ball_obstacle_contact", "objective", "solved"}
-    free = engine.mujoco_verdict(th[i], w[i], Situation(), 1.2)
+    free = engine.mujoco_verdict(th[i], w[i], Situation(target_role="condition"), 1.2)
     assert free["solved"] == bool(plain["valid"][i[0]]) and not free["ball_obstacle_contact"]
     four = engine.other_backend_landing(th[i], w[i], "analytic")
     assert len(four) == 4 and four[1] == pytest.approx(plain["landing_x"][i[0]])

@@ -64,6 +64,8 @@ def test_module_prefix_make():
 
 @pytest.mark.parametrize("situation", ["l1", "l2", "compare"])
 def test_reward_is_minus_objective(situation):
+    from throwing.cells import cell_situation
+
     env = gym.make("throwing/Throw-v0").unwrapped
     rng = np.random.default_rng(3)
     for _ in range(5):
@@ -71,7 +73,7 @@ def test_reward_is_minus_objective(situation):
         a = rng.uniform(-0.3, 0.3, 33).astype(np.float32)
         _, reward, terminated, truncated, info = env.step(a)
         th, w = env.decoder(a[None], None)
-        sit = load(situation)
+        sit = cell_situation(load(situation))  # an episode asks for its target: the cell's window
         ev = engine.Evaluator(sit, 1.05)
         total, terms, landing, valid, vterm = ev(th, w)
         direct, _ = objective.evaluate(th, w, sit, landing_x=landing, target=1.05)
@@ -91,8 +93,10 @@ def test_action_map_and_observation_encoding():
     assert np.allclose(th[2], th[1]) and np.allclose(w[2], w[1])  # clipped to the box
     assert np.allclose(w[0], DEFAULT_SPEC.weight_range[0]) and np.allclose(w[1], DEFAULT_SPEC.weight_range[1])
     assert np.allclose(env.decoder.encode(th[:2], w[:2]), [-np.ones(33), np.ones(33)])
+    from throwing.cells import cell_situation
+
     for name in ("l1", "l2", "compare"):
-        s = load(name)
+        s = cell_situation(load(name))  # an episode asks for its target: the cell's window
         obs, _ = env.reset(options={"situation": name, "target": 0.9})
         t, back = envs_throw.decode_observation(obs)
         assert t == pytest.approx(0.9)
@@ -112,8 +116,10 @@ def test_bad_options_are_one_line_errors():
         env.reset(options={"wall": 1})
     with pytest.raises(UserError, match="neither a built-in"):
         env.reset(options={"situation": "no_such"})
-    with pytest.raises(UserError, match="observation's bounds"):
+    with pytest.raises(UserError, match="outside the workspace"):  # the situation's own rule
         env.reset(options={"situation": Situation(front_x_max=50.0)})
+    with pytest.raises(UserError, match="observation's bounds"):  # a well-formed situation the observation cannot hold
+        env.reset(options={"situation": Situation(joint_angle_weight=1e4)})
     with pytest.raises(UserError, match="unknown backend"):
         gym.make("throwing/Throw-v0", backend="bullet")
 
@@ -286,9 +292,9 @@ def test_clutter_beyond_the_observation_is_refused():
     with pytest.raises(UserError, match="has 5 boxes; .* at most OBS_BOXES = 4") as e:
         env.reset(options={"situation": {"box": [_box_dict(i) for i in range(5)]}})
     assert "\n" not in str(e.value)
-    with pytest.raises(UserError, match="situation 'far': box .* outside the observation's bounds"):
+    with pytest.raises(UserError, match="box.x0 = 20 m is outside the workspace"):
         gym.make("throwing/Throw-v0", situations=[{"name": "far", "box": [{"x": [20.0, 21.0], "z": [0.0, 1.0]}]}])
-    with pytest.raises(UserError, match="ceiling_z = 12.0 is outside"):
+    with pytest.raises(UserError, match="ceiling_z' = 12 m is outside the workspace"):
         env.reset(options={"situation": {"ceiling_z": 12.0}})
 
 

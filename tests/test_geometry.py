@@ -13,7 +13,7 @@ from throwing import situation as S
 from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC
 
-FENCE = {"name": "fence", "box": [{"x": [0.85, 0.90], "z": [0.0, 0.75]}]}
+FENCE = {"name": "fence", "box": [{"x": [0.85, 0.90], "z": [0.0, 0.75]}], "target_role": "condition"}
 
 
 # ---------------------------------------------------------------------------- distances
@@ -54,9 +54,9 @@ def _static(theta):
 def test_arm_box_term_is_zero_when_clear_and_positive_when_touching():
     th, w = _static([0.0, 0.0, 0.0])  # the arm stretched forward at the shoulder's height (z = 0.9)
     reach = DEFAULT_SPEC.reach
-    far = S.from_dict({"box": [{"x": [reach + 0.1, reach + 0.2], "z": [0.8, 1.0]}]})
-    touch = S.from_dict({"box": [{"x": [0.40, 0.45], "z": [0.9 + DEFAULT_SPEC.link_radius - 0.002, 1.2]}]})
-    just = S.from_dict({"box": [{"x": [0.40, 0.45], "z": [0.9 + DEFAULT_SPEC.link_radius + 0.002, 1.2]}]})
+    far = S.from_dict({"target_role": "condition", "box": [{"x": [reach + 0.1, reach + 0.2], "z": [0.8, 1.0]}]})
+    touch = S.from_dict({"target_role": "condition", "box": [{"x": [0.40, 0.45], "z": [0.9 + DEFAULT_SPEC.link_radius - 0.002, 1.2]}]})
+    just = S.from_dict({"target_role": "condition", "box": [{"x": [0.40, 0.45], "z": [0.9 + DEFAULT_SPEC.link_radius + 0.002, 1.2]}]})
     k = DEFAULT_SPEC.n_samples - 1
     assert objective.evaluate(th, w, far)[1]["box"][0] == 0
     assert objective.evaluate(th, w, just)[1]["box"][0] == 0
@@ -69,8 +69,8 @@ def test_arm_ceiling_term():
     q = th[:, :, None]
     a, b, rad, _ = geometry.arm_capsules(q, None)
     top = float((np.maximum(a[:, :, 1], b[:, :, 1]) + rad[None, :, None]).max())
-    high = S.from_dict({"ceiling_z": top + 0.001})
-    low = S.from_dict({"ceiling_z": top - 0.01})
+    high = S.from_dict({"target_role": "condition", "ceiling_z": top + 0.001})
+    low = S.from_dict({"target_role": "condition", "ceiling_z": top - 0.01})
     assert objective.evaluate(th, w, high)[1]["ceiling"][0] == 0
     assert objective.evaluate(th, w, low)[1]["ceiling"][0] > 0
 

@@ -460,8 +460,12 @@ def test_largest_seed_works_for_search(tmp_path):
     from throwing import situation
 
     res, _ = engine.search(situation.load("l1"), 1.0, space="action", seed=SEED_MAX, max_updates=1,
-                           popsize=4, restarts=0)
+                           popsize=4, restarts=0, method="cma")
     assert res.updates == 1
+    # the planner's sub-searches stay inside the seeds CMA-ES takes (a room the archive does not solve)
+    fence = situation.from_dict({"name": "f", "box": [{"x": [0.85, 0.9], "z": [0.0, 0.9]}]})
+    res, _ = engine.search(fence, 1.0, space="action", seed=SEED_MAX, max_updates=3, popsize=8)
+    assert res.evaluations <= 24
     with pytest.raises(UserError, match="seed"):
         engine.search(situation.load("l1"), 1.0, space="action", seed=SEED_MAX + 1, max_updates=1, popsize=4)
 

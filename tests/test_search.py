@@ -173,7 +173,7 @@ def test_latent_search_solves_an_easy_situation_in_a_few_updates(standin):
     # the motion returned is exactly the one scored
     r = analytic.simulate(res.theta_init, res.weights)
     assert r["landing_x"][0] == pytest.approx(res.landing_x) and r["valid"][0]
-    tot, _ = objective.evaluate(res.theta_init, res.weights, EASY)
+    tot, _ = objective.evaluate(res.theta_init, res.weights, EASY, landing_x=r["landing_x"], target=1.0)
     assert tot[0] == 0
 
 
@@ -201,7 +201,7 @@ def test_nan_objective_counts_as_inf_and_search_goes_on(standin):
             th[z[:, 0] > 0] = np.nan  # half of the candidates break
             return th, w
 
-    res, _ = engine.search(EASY, 1.0, space="latent", generator=Flaky(), seed=5, max_updates=30)
+    res, _ = engine.search(EASY, 1.0, space="latent", generator=Flaky(), seed=5, max_updates=30, method="cma")
     assert res.solved and np.isfinite(res.theta_init).all()
     assert np.isinf(res.history["median"]).any() or np.isinf(res.history["best"]).sum() == 0
     ev = engine.Evaluator(EASY, 1.0)
@@ -211,15 +211,19 @@ def test_nan_objective_counts_as_inf_and_search_goes_on(standin):
 
 
 def test_same_seed_same_result(standin):
-    a, _ = engine.search(situations.load("compare"), 1.0, space="action", seed=7, max_updates=6)
-    b, _ = engine.search(situations.load("compare"), 1.0, space="action", seed=7, max_updates=6)
+    a, _ = engine.search(situations.load("compare"), 1.0, space="action", seed=7, max_updates=6, method="cma")
+    b, _ = engine.search(situations.load("compare"), 1.0, space="action", seed=7, max_updates=6, method="cma")
     np.testing.assert_array_equal(a.weights, b.weights)
     np.testing.assert_array_equal(a.history["best"], b.history["best"])
-    c, _ = engine.search(situations.load("compare"), 1.0, space="action", seed=8, max_updates=6)
+    c, _ = engine.search(situations.load("compare"), 1.0, space="action", seed=8, max_updates=6, method="cma")
     assert not np.array_equal(a.history["best"], c.history["best"])
-    d1, _ = engine.search(EASY, 1.2, space="latent", generator=standin, seed=2, max_updates=6)
-    d2, _ = engine.search(EASY, 1.2, space="latent", generator=standin, seed=2, max_updates=6)
+    d1, _ = engine.search(EASY, 1.2, space="latent", generator=standin, seed=2, max_updates=6, method="cma")
+    d2, _ = engine.search(EASY, 1.2, space="latent", generator=standin, seed=2, max_updates=6, method="cma")
     np.testing.assert_array_equal(d1.extra["y"], d2.extra["y"])
+    p1, _ = engine.search(EASY, 1.2, space="latent", generator=standin, seed=2, max_updates=6)  # the planner
+    p2, _ = engine.search(EASY, 1.2, space="latent", generator=standin, seed=2, max_updates=6)
+    np.testing.assert_array_equal(p1.weights, p2.weights)
+    assert p1.evaluations == p2.evaluations and p1.judged == p2.judged
 
 
 def test_target_outside_generator_range(standin):
@@ -234,7 +238,7 @@ def test_cli_budget_exhausted_exit_1_writes_best(tmp_path, capsys):
     sit = tmp_path / "hard.toml"
     sit.write_text("floor_min_height = 1.19\n")  # the elbow reaches 1.2 m at most: hard, not impossible on its face
     out = tmp_path / "m.npz"
-    rc = cli.main(["search", "--situation", str(sit), "--target", "1.0", "--space", "action",
+    rc = cli.main(["search", "--situation", str(sit), "--target", "1.0", "--space", "action", "--method", "cma",
                    "--max-updates", "3", "--out", str(out), "--json", "--quiet"])
     assert rc == 1
     s = json.loads(capsys.readouterr().out)
@@ -252,7 +256,7 @@ def test_cli_solved_exit_0_and_deterministic(tmp_path, capsys):
     outs = []
     for i in range(2):
         out = tmp_path / f"m{i}.npz"
-        rc = cli.main(["search", "--situation", str(sit), "--target", "1.0", "--space", "action",
+        rc = cli.main(["search", "--situation", str(sit), "--target", "1.0", "--space", "action", "--method", "cma",
                        "--seed", "4", "--max-updates", "60", "--out", str(out), "--json", "--quiet",
                        "--plot", str(tmp_path / f"c{i}.png")])
         assert rc == 0
@@ -305,7 +309,7 @@ def test_cli_bad_input_exit_2_one_line_nothing_written(tmp_path, capsys, args, n
 
 def test_cli_search_reports_its_updates_on_stderr(cli, tmp_path):
     out = tmp_path / "m.npz"
-    proc = cli("search", "--situation", "compare", "--target", "1.0", "--space", "action",
+    proc = cli("search", "--situation", "compare", "--target", "1.0", "--space", "action", "--method", "cma",
                "--max-updates", "2", "--out", out)
     assert proc.returncode in (0, 1)
     assert "update    1" in proc.stderr and "sigma" in proc.stderr

@@ -72,7 +72,10 @@ def test_plan_answers_motion_terms_and_trajectories(client):
     assert d["solved"] and d["objective"] == 0 and abs(d["landing_x"] - 1.0) < 0.05
     assert np.asarray(d["theta_init"]).shape == (3,) and np.asarray(d["weights"]).shape == (3, 10)
     assert set(d["terms"]) >= {"joint_angle", "velocity", "front"}
-    assert d["evaluations"] >= 64 and d["seconds"] > 0 and d["mujoco"] is None
+    assert d["evaluations"] >= 1 and d["seconds"] >= 0 and "trajectory_mujoco" not in d
+    # MuJoCo's verdict is in every answer; l1 is the paper's situation: no landing window
+    assert d["mujoco"]["solved"] == d["clean_on_mujoco"] and d["verdict"].startswith("solved")
+    assert d["target_role"] == "condition" and d["window"]["kind"] == "none"
     tr = d["trajectory"]
     k = len(tr["times"])
     assert np.asarray(tr["joints"]).shape == (k, 4, 2) and np.asarray(tr["ball"]).shape == (k, 2)

@@ -179,7 +179,7 @@ class _FixedGenerator:
 
 
 UNSOLVABLE = situations.Situation(name="never", front_x_max=-5.0)  # every arm point is in front of x = -5
-ANYWHERE = situations.Situation(name="anywhere", landing_tolerance=10.0)
+ANYWHERE = situations.Situation(name="anywhere", target_role="condition")  # no landing term
 
 
 def test_counting_latent_cma_with_refinement(valid_motions):
@@ -254,14 +254,13 @@ def test_the_ranking_is_kept_for_the_next_invocation(tmp_path, dataset, monkeypa
     from throwing import situation as S
 
     sit = suite.cell_situation(S.from_dict({"name": "fence", "box": [{"x": [0.85, 0.9], "z": [0, 0.75]}]}))
-    first = suite._ranked_candidates(tmp_path, dataset, sit, 1.0, 5)
+    task = {"cell": "fence@1.00", "situation": sit.to_toml_dict(), "target": 1.0, "n": 5, "data": str(dataset),
+            "out_dir": str(tmp_path)}
+    assert suite._cached_ranking(tmp_path, dataset, sit, 1.0, 5) is None
+    assert suite.rank_task(task) == {"cell": "fence@1.00"}
+    first = suite._cached_ranking(tmp_path, dataset, sit, 1.0, 5)
     assert first.shape == (5, 33) and len(list((tmp_path / "ranking").glob("*.npz"))) == 1
-
-    def boom(*a, **k):
-        raise AssertionError("ranked again")
-
-    monkeypatch.setattr(suite, "dataset_candidates", boom)
-    np.testing.assert_array_equal(suite._ranked_candidates(tmp_path, dataset, sit, 1.0, 5), first)
+    np.testing.assert_array_equal(first, suite.dataset_candidates(dataset, sit, 1.0, 5))
+    assert suite._cached_ranking(tmp_path, dataset, sit, 1.1, 5) is None  # another cell: not this cache
     (next((tmp_path / "ranking").glob("*.npz"))).write_bytes(b"garbage")  # a damaged cache is redone
-    monkeypatch.undo()
-    np.testing.assert_array_equal(suite._ranked_candidates(tmp_path, dataset, sit, 1.0, 5), first)
+    assert suite._cached_ranking(tmp_path, dataset, sit, 1.0, 5) is None

@@ -11,24 +11,29 @@ import math
 from pathlib import Path
 
 from throwing.errors import UserError
-from throwing.situation import BUILTIN_DIR, CLUTTER_DIR, Situation, battery_names, builtin_names, load
+from throwing.situation import (BUILTIN_DIR, CLUTTER_DIR, DEFAULT_LANDING_TOLERANCE, Situation, battery_names,
+                                builtin_names, load)
 
 __all__ = ["WINDOW", "cell_situation", "cell_id", "battery_cells", "select_cells", "named_folder", "situation_files",
            "resolve_cells"]
 
 
 #: A throw counts for a target D when it lands within this distance of D [m] (a cell without a
-#: landing tolerance of its own asks for this one: the coverage battery and the suite).
-WINDOW = 0.03
+#: landing tolerance of its own asks for this one: the coverage battery and the suite). The same
+#: number as every situation's default window (:data:`throwing.situation.DEFAULT_LANDING_TOLERANCE`).
+WINDOW = DEFAULT_LANDING_TOLERANCE
 
 
 def cell_situation(situation, tolerance=None):
-    """The situation a suite cell asks for: its own landing tolerance, else the coverage window."""
+    """The situation a suite cell asks for: its own window (its landing tolerance or its basket), else
+    the coverage window; a cell always asks for a landing window, also of a situation whose
+    ``target_role`` is ``"condition"`` (the paper's l1 and l2 as suite cells)."""
     import dataclasses
 
     if situation.landing_tolerance is not None or situation.basket is not None:
         return situation  # its own window (a basket is one)
-    return dataclasses.replace(situation, landing_tolerance=float(WINDOW if tolerance is None else tolerance))
+    return dataclasses.replace(situation, landing_tolerance=float(WINDOW if tolerance is None else tolerance),
+                               target_role="window")
 
 
 def cell_id(situation: Situation, target) -> str:
@@ -79,8 +84,9 @@ def select_cells(cells=None):
     return out
 
 
-#: Names --situations accepts beside 'battery' and a folder: the clutter battery's folder.
-NAMED_FOLDERS = {"clutter": CLUTTER_DIR}
+#: Names --situations accepts beside 'battery' and a folder: the clutter battery's folder and the
+#: shipped splits of random rooms (``throwing rooms``).
+NAMED_FOLDERS = {"clutter": CLUTTER_DIR, "rooms-dev": BUILTIN_DIR / "rooms-dev", "rooms-test": BUILTIN_DIR / "rooms-test"}
 
 
 def named_folder(source) -> Path:

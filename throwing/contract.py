@@ -125,6 +125,47 @@ class Request:
     def to_dict(self) -> dict:
         return {name: getattr(self, name) for name in self.params()}
 
+    @classmethod
+    def json_schema(cls) -> dict:
+        """The JSON Schema (draft 2020-12, as OpenAPI 3.1 takes it) of a request body, from the
+        declarations alone: each field's type, bounds, choices, whether null is allowed, its default
+        and doc (:func:`param_schema`); ``required`` lists the fields :meth:`validated` refuses to
+        miss (declared without a default and not optional); unknown keys are not allowed. ``any``
+        fields are left open ({} with their doc) and the cross-field rules of :meth:`check` are not
+        in it: the class's user states them (the planning service does, for its OpenAPI schema)."""
+        props, required = {}, []
+        for name, (p, default) in cls.params().items():
+            props[name] = param_schema(p, default)
+            if default is None and not p.optional:
+                required.append(name)
+        out = {"type": "object", "properties": props, "additionalProperties": False}
+        if required:
+            out["required"] = required
+        return out
+
+
+def param_schema(p: Param, default=None) -> dict:
+    """The JSON Schema of one declared field: what :func:`check_value` takes. ``int`` is an integer,
+    ``float`` a number, within ``lo`` / ``hi`` (``exclusiveMinimum`` where ``lo_open``); ``bool`` true
+    or false; ``str`` a string; ``choice`` one of its strings; ``any`` is left open. An optional field
+    also takes null (``anyOf`` the type and null). The doc is its ``description``; a default other
+    than None its ``default``."""
+    kinds = {"int": {"type": "integer"}, "float": {"type": "number"}, "bool": {"type": "boolean"},
+             "str": {"type": "string"}, "any": {}}
+    base = {"type": "string", "enum": list(p.choices)} if p.kind == "choice" else dict(kinds[p.kind])
+    if p.kind in ("int", "float"):
+        if p.lo is not None:
+            base["exclusiveMinimum" if p.lo_open else "minimum"] = p.lo
+        if p.hi is not None:
+            base["maximum"] = p.hi
+    out = {"anyOf": [base, {"type": "null"}]} if p.optional and p.kind != "any" else base
+    out["description"] = p.doc
+    if default is not None:
+        out["default"] = default
+    elif p.optional:
+        out["default"] = None
+    return out
+
 
 def flag_of(name: str, p: Param) -> str:
     return p.flag or "--" + name.replace("_", "-")

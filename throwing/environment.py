@@ -5,6 +5,8 @@
   oversubscribed threads slow a shared machine down).
 - ``THROWING_MEMORY_LIMIT``: bytes a command may use (the size checks before allocating), a finite
   number in [1, :data:`MAX_MEMORY`] (default: the memory available).
+- ``THROWING_CACHE``: the folder of computed caches (the planner's archive features), a path; ``off``
+  turns caching off (default ``$XDG_CACHE_HOME/throwing-cgan``, else ``~/.cache/throwing-cgan``).
 - ``MUJOCO_GL``: MuJoCo's OpenGL back end for rendering, one of :data:`GL_BACKENDS` (the project sets
   ``osmesa`` where it is unset and there is no display).
 
@@ -106,10 +108,27 @@ def check_ray_reachable():
                         f"({e.strerror or e.__class__.__name__}); start Ray there or unset RAY_ADDRESS") from None
 
 
+def cache_dir():
+    """THROWING_CACHE as a Path, None where it is ``off`` (caching off)."""
+    from pathlib import Path
+
+    raw = os.environ.get("THROWING_CACHE")
+    if raw is not None:
+        raw = raw.strip()
+        if raw.lower() == "off":
+            return None
+        if not raw or "\0" in raw or len(raw) > 4096:
+            raise UserError(f"THROWING_CACHE must be a folder's path or 'off', got {raw[:60]!r}")
+        return Path(raw)
+    base = os.environ.get("XDG_CACHE_HOME", "").strip()
+    return (Path(base) if base else Path.home() / ".cache") / "throwing-cgan"
+
+
 def check_all():
     """Parse every variable above; UserError (one line naming it) at the first bad one."""
     threads()
     memory_limit()
+    cache_dir()
     mujoco_gl()
 
 

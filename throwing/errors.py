@@ -98,6 +98,8 @@ def check_real_array(value, what="value", shape=None, finite=False, within=None,
 
     if value is None:
         raise UserError(f"{what} must be real numbers, got None")
+    if hasattr(value, "detach") and hasattr(value, "cpu"):  # a torch tensor (with requires_grad too): its values
+        value = value.detach().cpu().numpy()
     try:
         a = np.asarray(value)
     except (TypeError, ValueError, OverflowError, RecursionError):  # ragged, or not array-like

@@ -11,12 +11,16 @@ socket, a directory), a name longer than the file system allows, or in a directo
 be written. An output that is a symlink is written *through*: its regular target is replaced
 atomically and the link stays. :func:`atomic_write` writes to a temporary name beside the
 target and renames it into place; on any error or interrupt (SIGINT, and SIGTERM, which the CLI
-turns into an interrupt) the temporary file is removed.
+turns into an interrupt) the temporary file is removed. :func:`write_bytes` writes bytes made in
+memory that way (what a library would otherwise write, and fail to report, itself). Inside
+:func:`outputs_together` every atomic write is staged and the outputs land together, at the end,
+or not at all.
 """
 
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import errno
 import fcntl
 import json
@@ -207,8 +211,10 @@ def _umask() -> int:
 def atomic_write(path, write_fn, suffix=""):
     """Call write_fn(tmp_path) and move the result into place; never leaves a partial or a
     temporary file. A symlink is written through (its target is replaced). OSError (disk full,
-    read-only) becomes a one-line UserError."""
+    read-only, a file-size limit) becomes a one-line UserError. Inside :func:`outputs_together`
+    the finished temporary file is staged and moved into place when the block ends."""
     real = check_output(path)
+    stage = _STAGE.get()
     tmp = None
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{real.name[:_TMP_NAME_KEEP]}.", suffix=".tmp" + suffix,
@@ -216,7 +222,10 @@ def atomic_write(path, write_fn, suffix=""):
         os.close(fd)
         write_fn(tmp)
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600; give the file normal permissions
-        os.replace(tmp, real)
+        if stage is not None:
+            stage.add(tmp, real, path)
+        else:
+            os.replace(tmp, real)
         tmp = None
     except OSError as e:
         raise UserError(f"cannot write {path}: {e.strerror or e}") from None
@@ -224,6 +233,103 @@ def atomic_write(path, write_fn, suffix=""):
         if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
     return Path(path)
+
+
+def write_all(path, data: bytes):
+    """Write `data` to a new file at `path`, unbuffered, every byte or an OSError (EFBIG under a
+    file-size limit, ENOSPC, EIO): no buffer is left to fail later in a destructor, where Python can
+    only print "Exception ignored"."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    try:
+        view = memoryview(data)
+        while view:
+            n = os.write(fd, view)
+            if n <= 0:  # pragma: no cover - a regular file writes at least a byte or raises
+                raise OSError(errno.EIO, "short write")
+            view = view[n:]
+    finally:
+        os.close(fd)
+
+
+def write_bytes(path, data: bytes, suffix=""):
+    """Write bytes made in memory (an encoded image, a serialised checkpoint) to `path` atomically
+    (:func:`atomic_write`, :func:`write_all`): a write error is a one-line UserError, the old file
+    stays."""
+    return atomic_write(path, lambda tmp: write_all(tmp, data), suffix=suffix)
+
+
+class _Staged:
+    """The outputs of an :func:`outputs_together` block: finished temporary files and their targets."""
+
+    def __init__(self):
+        self.items = {}  # real target -> (temporary file, the path as the caller named it)
+
+    def add(self, tmp, real, shown):
+        old = self.items.pop(str(real), None)
+        if old is not None:  # the same output written twice in the block: the later one lands
+            with contextlib.suppress(OSError):
+                os.unlink(old[0])
+        self.items[str(real)] = (tmp, shown)
+
+    def discard(self):
+        for tmp, _ in self.items.values():
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+        self.items.clear()
+
+    def commit(self):
+        try:
+            while self.items:
+                real, (tmp, shown) = next(iter(self.items.items()))
+                try:
+                    os.replace(tmp, real)
+                except OSError as e:
+                    raise UserError(f"cannot write {shown}: {e.strerror or e}") from None
+                del self.items[real]
+        finally:
+            self.discard()
+
+
+_STAGE: contextvars.ContextVar = contextvars.ContextVar("throwing_staged_outputs", default=None)
+
+
+@contextlib.contextmanager
+def outputs_together():
+    """Several outputs that land together or not at all: every :func:`atomic_write` (and so
+    :func:`save_npz`, :func:`save_json`, :func:`save_text`, :func:`write_bytes`) inside the block
+    writes its temporary file as usual, and all of them are moved into place when the block ends
+    without an error; on an error or an interrupt every temporary file is removed and every old
+    output stays as it was. (A file written in the block is not in place until the block ends; an
+    inner block joins the outer one.)
+
+        with fileio.outputs_together():
+            fileio.save_npz(out, ...)
+            plots.convergence(..., plot)
+    """
+    outer = _STAGE.get()
+    if outer is not None:
+        yield outer
+        return
+    stage = _Staged()
+    token = _STAGE.set(stage)
+    try:
+        yield stage
+    except BaseException:
+        _STAGE.reset(token)
+        stage.discard()
+        raise
+    _STAGE.reset(token)
+    stage.commit()
+
+
+def check_parent_folder(path, what="output"):
+    """UserError (one line) where the folder that should hold `path` cannot: its nearest existing
+    ancestor is a file (``d.npz/sub``: "d.npz is not a directory", rather than "does not exist")."""
+    for p in Path(path).parents:  # as the caller named them (d.npz, not /abs/d.npz)
+        if os.path.lexists(p):
+            if not p.is_dir():
+                raise UserError(f"{what} {path}: {p} is not a directory")
+            return
 
 
 #: What a lock file may hold (a PID and a newline, or nothing yet) and its largest size.
@@ -303,14 +409,14 @@ def json_text(obj, indent=2) -> str:
     return json.dumps(plain(obj), indent=indent, allow_nan=False)
 
 
-def save_npz(path, meta: dict | None = None, **arrays):
-    """Atomically write arrays (and a JSON `meta` dict) to an .npz file."""
+def save_npz(path, meta: dict | None = None, compress: bool = False, **arrays):
+    """Atomically write arrays (and a JSON `meta` dict) to an .npz file (zip-deflated with `compress`)."""
     if meta is not None:
         arrays["meta"] = np.array(json_text(meta, indent=None))
 
     def write(tmp):
         with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
+            (np.savez_compressed if compress else np.savez)(f, **arrays)
 
     return atomic_write(path, write)
 
@@ -373,10 +479,14 @@ def load_torch(path, what="checkpoint", data: bytes | None = None):
 
 
 def save_json(path, obj):
-    text = json_text(obj) + "\n"
+    return save_text(path, json_text(obj) + "\n")
+
+
+def save_text(path, text: str):
+    """Write `text` (UTF-8) to `path` atomically (:func:`atomic_write`)."""
 
     def write(tmp):
-        with open(tmp, "w") as f:
+        with open(tmp, "w", encoding="utf-8") as f:
             f.write(text)
 
     return atomic_write(path, write)

@@ -25,7 +25,8 @@ from .spec import DEFAULT_SPEC, TaskSpec
 __all__ = ["FLIGHT_DT", "CEILING_THICKNESS", "SCENE_X", "bowl_segments", "bowl_half_width", "bowl_extent",
            "bowl_euler", "tip_reach", "arm_capsules", "joint_points", "point_box_distance", "segment_box_distance", "segment_distance",
            "solid_boxes", "basket_walls", "basket_inside", "ceiling_box", "arm_box_penetration",
-           "arm_ceiling_excess", "arm_can_reach", "flight_box_penetration", "flight_apex", "ops_for"]
+           "arm_ceiling_excess", "arm_can_reach", "flight_box_penetration", "flight_apex", "ops_for",
+           "capsule_ends", "capsule_reach", "capsule_box_penetration", "flight_box_penetration_numpy"]
 
 #: Time step of the ball's flight samples for the box terms [s] (the issue asks for 1 ms or finer).
 FLIGHT_DT = 0.001
@@ -38,6 +39,9 @@ SCENE_X = (-1.0, 2.5)
 _TINY = 1e-18
 #: Stands for +-infinity in the slab clipping (finite, so that torch's gradients stay finite).
 _BIG = 1e9
+#: Elements per block of the numpy-only exact measures (:func:`capsule_box_penetration`): a block's
+#: temporaries stay in the core's cache, which makes the same arithmetic 2-3x faster than on whole arrays.
+_BLOCK = 16384
 
 
 # ---------------------------------------------------------------------------- array namespaces
@@ -235,6 +239,62 @@ def arm_capsules(q, qd=None, spec: TaskSpec = DEFAULT_SPEC):
     return a, bb, np.array(rad), speed
 
 
+def capsule_ends(q0, q1, q2, spec: TaskSpec = DEFAULT_SPEC, x: bool = True):
+    """:func:`arm_capsules` of single poses, numpy only, one contiguous row per capsule (the screened
+    clutter terms measure poses picked from many motions, where the stacked (N, G, 2, S) layout
+    costs more than the arithmetic).
+
+    Args: q0, q1, q2: (M,) the joint angles of M poses [rad]; x: False for the heights only (what
+    the ceiling needs: half the cosines and sines, which are most of the cost). Returns: (ax, az,
+    bx, bz) each (G, M) (ax, bx None without x) and radius (G,): the capsules of
+    ``arm_capsules(q[:, :, None])``, by the same arithmetic, so the same values to the last bit (a
+    term summed from many capsules would otherwise move by many roundings of the coordinates, more
+    than the terms' own rounding).
+    """
+    L = spec.link_lengths
+    a0 = q0
+    a1 = a0 + q1
+    a2 = a1 + q2  # np.cumsum's sums, in its order
+    psi = a2 + spec.bowl_normal_offset  # the opening normal n_e's angle
+    bxa = a2 - bowl_euler(spec)  # the bowl frame's x axis angle
+    d3 = spec.ball_radius + spec.bowl_wall + spec.link_radius
+    bowl = []  # each bowl segment's mid-line ends (lx, lz) in the bowl frame, and its radius
+    for (px, _, pz), b, (hx, _, hz) in bowl_segments(spec):
+        bowl.append([(px + sgn * hx * math.cos(b), pz - sgn * hx * math.sin(b)) for sgn in (-1.0, 1.0)] + [hz])
+    g = 3 + len(bowl)
+    out = []
+    for trig, base in (((np.cos, 0.0),) if x else ()) + ((np.sin, spec.shoulder_height),):
+        # x from the cosines, z from the sines (and the shoulder's height): the same expressions
+        start, end = np.empty((g, len(a0))), np.empty((g, len(a0)))
+        e = base + L[0] * trig(a0) if base else L[0] * trig(a0)
+        w = e + L[1] * trig(a1)
+        t = w + L[2] * trig(a2)
+        n_e, b_x = trig(psi), trig(bxa)
+        start[0], end[0] = base, e
+        start[1], end[1] = e, w
+        start[2], end[2] = w, t - d3 * n_e
+        for k, ((lx0, lz0), (lx1, lz1), _) in enumerate(bowl, start=3):
+            start[k], end[k] = t + lx0 * b_x + lz0 * n_e, t + lx1 * b_x + lz1 * n_e
+        out += [start, end]
+    rad = np.array([spec.link_radius] * 3 + [hz for _, _, hz in bowl])
+    if not x:
+        return None, out[0], None, out[1], rad
+    return out[0], out[2], out[1], out[3], rad
+
+
+def capsule_reach(spec: TaskSpec = DEFAULT_SPEC):
+    """How far the capsules of :func:`arm_capsules` reach beyond the arm's joint segments [m], for
+    bounding tests, as (link 1, link 2, link 3, bowl): links 1 and 2 (shoulder to elbow, elbow to
+    wrist) by their radius; link 3 (wrist to tip) by its radius and its end's inset under the bowl;
+    the bowl's capsules from the tip. Every capsule of a group lies within its reach of its segment."""
+    d3 = spec.ball_radius + spec.bowl_wall + spec.link_radius
+    bowl = 0.0
+    for (px, _, pz), b, (hx, _, hz) in bowl_segments(spec):
+        for sgn in (-1.0, 1.0):  # the mid-line's ends in the bowl frame, whose origin is the tip
+            bowl = max(bowl, math.hypot(px + sgn * hx * math.cos(b), pz - sgn * hx * math.sin(b)) + hz)
+    return spec.link_radius, spec.link_radius, d3 + spec.link_radius, bowl
+
+
 def joint_points(q, spec: TaskSpec = DEFAULT_SPEC):
     """Elbow, wrist and tip positions (N, 3, 2, S) [m] of joint angles q (N, 3, S), numpy or torch
     (:func:`throwing.kinematics.points`, whose numpy code it equals)."""
@@ -309,6 +369,87 @@ def segment_box_distance(ax, az, bx, bz, box):
     return xp.where(hit, inner, d)
 
 
+def _box_distance_from_offsets(ex0, ex1, ez0, ez1):
+    """:func:`point_box_distance` of points p from (x0 - px, x1 - px, z0 - pz, z1 - pz), numpy, by
+    the same arithmetic (of its ``outside + min(max(dx, dz), 0)`` one term is 0, so the sum is the
+    other exactly)."""
+    dx = np.maximum(ex0, -ex1)
+    dz = np.maximum(ez0, -ez1)
+    m = np.maximum(dx, dz)
+    np.maximum(dx, 0.0, out=dx)
+    np.maximum(dz, 0.0, out=dz)
+    dx *= dx
+    dz *= dz
+    dx += dz
+    dx += _TINY
+    np.sqrt(dx, out=dx)
+    return np.where(m > 0, dx, m)
+
+
+def _slab_numpy(e0, e1, d, inside):
+    """:func:`_slab` from (lo - a, hi - a), numpy, where `inside` says lo <= a <= hi."""
+    flat = np.abs(d) < 1e-12
+    safe = np.where(flat, 1.0, d)
+    t1, t2 = e0 / safe, e1 / safe
+    t_lo, t_hi = np.minimum(t1, t2), np.maximum(t1, t2)
+    if flat.any():
+        t_lo[flat] = np.where(inside[flat], -_BIG, _BIG)
+        t_hi[flat] = np.where(inside[flat], _BIG, -_BIG)
+    return t_lo, t_hi
+
+
+def _segment_box_distance_numpy(ax, az, bx, bz, box):
+    """:func:`segment_box_distance` of 1-d numpy arrays, the same values bit for bit, in about half
+    the operations: the offsets to the box's sides are shared by the end points, the corners and the
+    slabs, and each of its two cases is measured only where it applies (the corners cannot be the
+    least where the segment crosses the box: they are >= 0 there and the result is <= 0; the middle
+    of the inner part counts only where it crosses)."""
+    x0, x1, z0, z1 = box
+    ex0, ex1, ez0, ez1 = x0 - ax, x1 - ax, z0 - az, z1 - az
+    dx, dz = bx - ax, bz - az
+    d = _box_distance_from_offsets(ex0, ex1, ez0, ez1)
+    np.minimum(d, _box_distance_from_offsets(x0 - bx, x1 - bx, z0 - bz, z1 - bz), out=d)
+    t0, t1 = _slab_numpy(ex0, ex1, dx, (ax >= x0) & (ax <= x1))
+    tz0, tz1 = _slab_numpy(ez0, ez1, dz, (az >= z0) & (az <= z1))
+    np.maximum(t0, tz0, out=t0)
+    np.maximum(t0, 0.0, out=t0)
+    np.minimum(t1, tz1, out=t1)
+    np.minimum(t1, 1.0, out=t1)
+    hit = t0 <= t1
+    out = d.copy()
+    h = np.flatnonzero(hit)
+    if len(h):
+        tm = 0.5 * (t0[h] + t1[h])
+        np.clip(tm, 0.0, 1.0, out=tm)
+        px, pz = ax[h] + tm * dx[h], az[h] + tm * dz[h]
+        inner = _box_distance_from_offsets(x0 - px, x1 - px, z0 - pz, z1 - pz)
+        np.minimum(inner, d[h], out=inner)
+        np.minimum(inner, 0.0, out=inner)
+        out[h] = inner
+    o = np.flatnonzero(~hit)
+    if len(o):
+        # the corners' distances to the segment (:func:`segment_distance`, its arithmetic)
+        sx, sz = dx[o], dz[o]
+        L2 = np.maximum(sx * sx + sz * sz, 1e-12)
+        cx, cz = (ex0[o], ex1[o]), (ez0[o], ez1[o])
+        px, pz = (cx[0] * sx, cx[1] * sx), (cz[0] * sz, cz[1] * sz)
+        best = out[o]
+        for a in (0, 1):
+            for b in (0, 1):
+                u = px[a] + pz[b]
+                u /= L2
+                np.clip(u, 0.0, 1.0, out=u)
+                vx, vz = cx[a] - u * sx, cz[b] - u * sz
+                vx *= vx
+                vz *= vz
+                vx += vz
+                vx += _TINY
+                np.sqrt(vx, out=vx)
+                np.minimum(best, vx, out=best)
+        out[o] = best
+    return out
+
+
 # ---------------------------------------------------------------------------- the situation's solids
 def basket_walls(basket, spec: TaskSpec = DEFAULT_SPEC):
     """The basket's two walls as boxes [(x0, x1, z0, z1)] (near, far), ``basket_wall`` thick."""
@@ -354,6 +495,19 @@ def arm_box_penetration(a, b, radius, boxes):
         d = segment_box_distance(a[:, :, 0], a[:, :, 1], b[:, :, 0], b[:, :, 1], box)
         total = total + xp.relu(r - d).sum(1)
     return total
+
+
+def capsule_box_penetration(ax, az, bx, bz, radius, box):
+    """relu(radius - signed distance) of capsules to `box`, numpy only: ax, az, bx, bz, radius 1-d
+    arrays of one length (each capsule its own radius). The terms of :func:`arm_box_penetration`,
+    the same values, measured block by block (:data:`_BLOCK`) for the screened clutter terms."""
+    out = np.empty(len(ax))
+    for s in range(0, len(ax), _BLOCK):
+        e = slice(s, s + _BLOCK)
+        d = _segment_box_distance_numpy(ax[e], az[e], bx[e], bz[e], box)
+        np.subtract(radius[e], d, out=d)
+        np.maximum(d, 0.0, out=out[e])
+    return out
 
 
 def arm_ceiling_excess(a, b, radius, ceiling_z):
@@ -429,6 +583,15 @@ def flight_box_penetration(p0, v0, flight_time, box, radius, gravity, n_samples=
     keep = keep | (last & has[:, None] & (steps > 0))
     px = p0[:, :1] + v0[:, :1] * t
     pz = p0[:, 1:] + v0[:, 1:] * t - 0.5 * gravity * t * t
+    pen = _flight_sample_penetration(px, pz, box, radius, xp)
+    return xp.where(keep, pen, 0.0 * pen).sum(1)
+
+
+def _flight_sample_penetration(px, pz, box, radius, xp):
+    """The ball's penetration term at flight samples (px, pz) (:func:`flight_box_penetration`): its
+    depth p = relu(radius - signed distance) plus min(p / radius, 1) times the height it lacks to
+    pass the box. Exactly 0 wherever the ball is `radius` or more from the box."""
+    x0, x1, z0, z1 = box
     pen = xp.relu(radius - point_box_distance(px, pz, box))
     # Where it touches, also how far the ball would have to rise over the box (or, for a box off
     # the floor, sink under it), whichever is less: the signed distance alone points at the nearest
@@ -436,8 +599,55 @@ def flight_box_penetration(p0, v0, flight_time, box, radius, gravity, n_samples=
     over = xp.relu(z1 + radius - pz)
     escape = over if z0 <= 0 else xp.minimum(over, xp.relu(pz - (z0 - radius)))
     # (weighted by the depth up to a radius, so that the term stays continuous where contact begins)
-    pen = pen + escape * xp.minimum(pen / radius, 1.0)
-    return xp.where(keep, pen, 0.0 * pen).sum(1)
+    return pen + escape * xp.minimum(pen / radius, 1.0)
+
+
+#: Margin of :func:`flight_box_penetration_numpy`'s choice of samples, in samples on each side of
+#: the stretch where the parabola is high enough to touch (a root's rounding is far below 1 ms).
+_FLIGHT_SAMPLE_MARGIN = 2
+#: Height margin of the same choice [m]: samples this far below the box's inflated bottom are clear.
+_FLIGHT_HEIGHT_MARGIN = 1e-6
+
+
+def flight_box_penetration_numpy(p0, v0, flight_time, box, radius, gravity):
+    """:func:`flight_box_penetration`, numpy only, measuring only its samples that can touch: those
+    where the parabola is no lower than `radius` (and a margin) under the box, one stretch of the
+    window (a parabola is above a height on one interval), with every other sample exactly 0. The
+    samples are the same times (ta + k FLIGHT_DT where before tb, and tb), so the same values, summed
+    in another order (equal to rounding); the work follows the touching part of each flight instead
+    of the batch's longest window, which for a box off the floor is mostly spent under it.
+
+    Args: as :func:`flight_box_penetration` (p0, v0 (N, 2), flight_time (N,), box, radius, gravity).
+    """
+    x0, x1, z0, z1 = box
+    n = len(p0)
+    tf = np.maximum(np.where(flight_time == flight_time, flight_time, 0.0), 0.0)  # NaN -> no flight
+    ta, tb = _slab(p0[:, 0], v0[:, 0], x0 - radius, x1 + radius, _NumpyOps)
+    ta, tb = np.maximum(ta, 0.0), np.minimum(tb, tf)
+    ta, tb = _below(p0, v0, ta, tb, z1 + radius, gravity, _NumpyOps)
+    zp, vz = p0[:, 1], v0[:, 1]
+    disc = vz * vz - 2.0 * gravity * (z0 - radius - _FLIGHT_HEIGHT_MARGIN - zp)
+    root = np.sqrt(np.maximum(disc, 0.0))
+    lo = np.maximum(ta, (vz - root) / gravity)  # within [t_up, t_down] the ball is high enough
+    hi = np.minimum(tb, (vz + root) / gravity)
+    live = np.flatnonzero((ta < tb) & (disc >= 0) & (lo <= hi))
+    if not len(live):
+        return np.zeros(n)
+    ta, tb, lo, hi = ta[live], tb[live], lo[live], hi[live]
+    k_lo = np.maximum(np.floor((lo - ta) / FLIGHT_DT) - _FLIGHT_SAMPLE_MARGIN, 0.0)
+    k_hi = np.ceil((hi - ta) / FLIGHT_DT) + _FLIGHT_SAMPLE_MARGIN
+    count = (k_hi - k_lo).astype(np.int64) + 1
+    row = np.repeat(np.arange(len(live)), count)
+    start = np.cumsum(count) - count
+    k = k_lo[row] + (np.arange(len(row)) - start[row])
+    t = ta[row] + k * FLIGHT_DT
+    kept = np.flatnonzero(t < tb[row])
+    row = np.concatenate([row[kept], np.arange(len(live))])  # the samples before tb, then tb itself
+    t = np.concatenate([t[kept], tb])
+    rows = live[row]
+    px = p0[rows, 0] + v0[rows, 0] * t
+    pz = p0[rows, 1] + v0[rows, 1] * t - 0.5 * gravity * t * t
+    return np.bincount(rows, weights=_flight_sample_penetration(px, pz, box, radius, _NumpyOps), minlength=n)
 
 
 def arm_can_reach(box, spec: TaskSpec = DEFAULT_SPEC) -> bool:

@@ -6,9 +6,11 @@ of the task is typed twice: ``python -m throwing.model`` rewrites them, and
 ``python -m throwing.model --check`` (and the tests) verify that the files on disk match
 :data:`DEFAULT_SPEC`.
 
-At run time :func:`build` composes the scene with ``dm_control.mjcf``: it loads the scene
-(without its ``<include>``), attaches the robot from ``arm.xml`` (names gain the prefix
-``arm/``), adds the backend's contact sensors and, when given, a situation's geoms: its flat limits
+At run time :func:`build` makes the scene: ``dm_control.mjcf`` loads the scene (without its
+``<include>``), attaches the robot from ``arm.xml`` (names gain the prefix ``arm/``) and adds the
+backend's contact sensors -- the *base scene*, composed once per inputs and kept in memory and in
+the cache folder (:func:`base_scene`) -- and MuJoCo's ``MjSpec`` adds to it, when given, a
+situation's geoms (see :func:`build` for why and how it stays the same model): its flat limits
 (walls, floor limit) as translucent visual slabs (they bind the arm only, never the ball's
 flight), and its clutter -- boxes, basket walls, ceiling -- as world-fixed *collision* boxes
 (:func:`_add_solids`): the ball collides with them as with the floor, and contact sensors
@@ -30,10 +32,14 @@ Model (x-z plane, y is the hinge axis, see docs/simulators.md, "MuJoCo backend")
 
 from __future__ import annotations
 
+import copy
+import functools
+import hashlib
 import io
 import math
 import os
 import sys
+import threading
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -373,7 +379,17 @@ class Model:
     robot: str = "ideal"
     bowl_body: int = -1
     camera: int = -1
-    xml: str = ""
+    #: the MJCF text of the scene, or a function making it (:attr:`xml` calls it on first use)
+    xml_source: object = field(default="", repr=False)
+
+    @property
+    def xml(self) -> str:
+        """The scene's MJCF text, dm_control's (one file, no includes: it compiles to :attr:`model`
+        exactly). A scene with a situation composes it on first use (~0.2 s with dm_control's
+        import: nothing that simulates or renders reads it)."""
+        if callable(self.xml_source):
+            self.xml_source = self.xml_source()
+        return self.xml_source
 
 
 def _load_xml(path: Path, what: str):
@@ -408,7 +424,8 @@ def _mjcf_from_text(text: str, model_dir, what: str):
 
 
 def build(spec: TaskSpec = DEFAULT_SPEC, situation=None, model_dir=MODELS_DIR, robot: str = "ideal") -> Model:
-    """Compose and compile the scene with dm_control.mjcf.
+    """Compile the scene: the base scene (:func:`base_scene`: arm, floor, ball, sensors; composed by
+    dm_control.mjcf once and kept) plus, when given, a situation's geoms added with MuJoCo's MjSpec.
 
     Args:
         spec: the task specification. With ``model_dir`` given, the files there are used
@@ -420,52 +437,47 @@ def build(spec: TaskSpec = DEFAULT_SPEC, situation=None, model_dir=MODELS_DIR, r
             collision geoms (:func:`_add_solids`). Without clutter the compiled model is the
             one without a situation plus visual geoms.
         robot: 'ideal' (arm.xml) or 'servo' (arm_servo.xml), see :data:`ROBOTS`.
-    Returns: a :class:`Model`. Raises UserError for missing / broken / mismatched files.
-    """
-    import mujoco
+    Returns: a :class:`Model` (its ``model`` is the caller's own copy). Raises UserError for
+    missing / broken / mismatched files.
 
+    Why in two steps (measured on a loaded 2-core machine): composing with dm_control.mjcf costs
+    its import (~0.2 s after MuJoCo's, ~1.3 s with it in a cold process) and 0.15-0.5 s per scene,
+    and every new room (situation) paid it again. The part that does not depend on the situation
+    -- the robot attached to the scene, the ball's explicit pairs, the five sensors -- is composed
+    once per inputs and kept as its XML text, in this process and in the cache folder
+    (:func:`base_scene`), with its compiled model (a scene without geoms of a situation is a copy of
+    it). A situation's materials, geoms, pairs and sensors are added to a copy of an ``MjSpec`` of
+    that text (:func:`_spec_add_situation`, :func:`_spec_add_solids`): the same elements, names,
+    values and order as :func:`_add_situation` / :func:`_add_solids` add through dm_control, so
+    the compiled model is the same array by array and simulations are bit-identical
+    (tests/test_model_build.py compares every array with :func:`_build_mjcf`, the dm_control
+    composition, and simulates both). Compiling the skybox's builtin gradient would be most of a
+    compile (~30 ms): the copied MjSpec holds the base model's compiled pixels instead
+    (:meth:`_Base.template`). A new room then builds in ~20-40 ms, a plain scene in ~10 ms, and a
+    cold process whose base scene is in the cache folder does not import dm_control.
+    """
     check_robot(robot)
-    if model_dir is not None:
-        model_dir = Path(model_dir)
-        arm_root = _load_xml(model_dir / ROBOT_FILES[robot], "robot")
-        scene_root = _load_xml(model_dir / SCENE_FILE, "scene")
-        bad = check_model_files(spec, model_dir)
-        arm_text = ET.tostring(arm_root, encoding="unicode")
-        scene_el = scene_root
-        if bad:
-            raise UserError(f"MJCF file(s) {', '.join(bad)} do not match the task specification "
-                            f"(regenerate with 'python -m throwing.model')")
-    else:
-        arm_text = arm_xml(spec, robot)
-        scene_el = ET.fromstring(scene_xml(spec))
-    for inc in scene_el.findall("include"):
-        scene_el.remove(inc)
-    arm = _mjcf_from_text(arm_text, model_dir, "robot")
-    scene = _mjcf_from_text(ET.tostring(scene_el, encoding="unicode"), model_dir, "scene")
-    arm.model = PREFIX.rstrip("/")
-    scene.attach(arm)
-    ball = scene.find("body", "ball")
-    bowl = arm.find("body", "bowl")
-    base = arm.find("body", "base")
-    if ball is None or bowl is None or base is None:
-        raise UserError("MJCF is missing the 'ball', 'bowl' or 'base' body")
-    _explicit_pairs(scene, arm, spec)
-    scene.sensor.add("contact", name="ball_bowl", body1=ball, subtree2=bowl, data="found",
-                     reduce="mindist", num=1)
-    scene.sensor.add("contact", name="ball_arm", body1=ball, subtree2=base, data="found",
-                     reduce="mindist", num=1)
-    for i in range(3):
-        scene.sensor.add("actuatorfrc", name=f"torque{i + 1}",
-                         actuator=arm.find("actuator", f"joint{i + 1}"))
+    base = _base(spec, model_dir, robot)
     situation = Situation.of(situation)
-    _add_situation(scene, situation, spec)
-    solids = _add_solids(scene, arm, situation, spec)
-    xml = scene.to_xml_string()
+    if situation is None or not (situation.constraint_lines() or situation.has_clutter):
+        return _indexed(copy.copy(base.plain()), spec, robot, base.xml, [])
     try:
-        m = mujoco.MjModel.from_xml_string(xml, scene.get_assets())
+        ms, solids = base.scene_spec(situation, spec)
+        m = ms.compile()
+    except UserError:
+        raise
     except Exception as e:
         raise UserError(f"MJCF does not compile: {str(e).strip().splitlines()[0]}") from None
-    out = Model(model=m, spec=spec, xml=xml, robot=robot)
+    # Model.xml: the text dm_control writes for the whole scene, as before (it compiles to this very
+    # model: MjSpec.to_xml rounds numbers to fewer digits), composed on first use only.
+    return _indexed(m, spec, robot, lambda: _build_mjcf(spec, situation, model_dir, robot).xml, solids)
+
+
+def _indexed(m, spec: TaskSpec, robot: str, xml, solids) -> Model:
+    """The :class:`Model` of the compiled scene `m`: its joint, sensor, body and camera indices."""
+    import mujoco
+
+    out = Model(model=m, spec=spec, xml_source=xml, robot=robot)
     jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{PREFIX}joint{i + 1}") for i in range(3)]
     bid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in ("ball_x", "ball_z")]
     if min(jid + bid) < 0:
@@ -489,6 +501,268 @@ def build(spec: TaskSpec = DEFAULT_SPEC, situation=None, model_dir=MODELS_DIR, r
     if m.nu != 3:
         raise UserError(f"MJCF must have 3 actuators, has {m.nu}")
     return out
+
+
+# ---------------------------------------------------------------------------- the base scene
+#: Version of the base scene's composition (:func:`_compose`) and of its cache file; a file of
+#: another version is not read (its key differs).
+BASE_FORMAT = 1
+#: The base scenes of this process: key (:func:`_inputs`) -> :class:`_Base`, the most recently used
+#: last; at most _MAX_BASES (each holds ~10 MB: two copies of the skybox's pixels).
+_BASES: dict = {}
+_MAX_BASES = 8
+_BASES_LOCK = threading.Lock()
+
+
+class _Base:
+    """A composed base scene (its MJCF text and assets) and what :func:`build` derives from it, made
+    once on first use: its compiled model, and the MjSpec a situation's scene starts from."""
+
+    def __init__(self, xml: str, assets: dict):
+        self.xml, self.assets = xml, assets
+        self._lock = threading.Lock()  # the planning service builds from threads
+        self._plain = self._template = None
+
+    def plain(self):
+        """The compiled base scene (share it: :func:`build` returns copies)."""
+        import mujoco
+
+        with self._lock:
+            if self._plain is None:
+                try:
+                    self._plain = mujoco.MjModel.from_xml_string(self.xml, self.assets)
+                except Exception as e:
+                    raise UserError(f"MJCF does not compile: {str(e).strip().splitlines()[0]}") from None
+            return self._plain
+
+    def _parse(self):
+        """A fresh MjSpec of the base scene without the robot's materials, and those materials
+        (:func:`_detach_materials`: a situation's materials go between the scene's and the robot's,
+        where dm_control puts them)."""
+        import mujoco
+
+        ms = mujoco.MjSpec.from_string(self.xml, assets=self.assets or None)
+        return ms, _detach_materials(ms, PREFIX)
+
+    def template(self):
+        """(MjSpec, robot's materials) a situation's scene starts from: a copy of :meth:`_parse`'s,
+        its builtin textures replaced by their pixels in :meth:`plain` (MuJoCo computes the 512 x
+        512 x 6 gradient skybox in ~30 ms of every compile; copying the spec with the pixels and
+        compiling them is ~10 ms less than that). The compiled textures are the same -- checked
+        here once, else the builtin textures are kept."""
+        base = self.plain()
+        with self._lock:
+            if self._template is None:
+                ms, tail = self._parse()
+                if _bake_textures(ms, base):
+                    baked = ms.copy()
+                    _restore_materials(baked, tail)
+                    try:
+                        same = _same_textures(baked.compile(), base)
+                    except Exception:  # a MuJoCo that takes no such pixels
+                        same = False
+                    if not same:
+                        ms, tail = self._parse()
+                self._template = ms, tail
+            ms, tail = self._template
+            return ms.copy(), tail
+
+    def scene_spec(self, s: Situation, spec: TaskSpec):
+        """(MjSpec of the scene with the situation `s`, its solids as :func:`_add_solids` returns
+        them): :meth:`template`'s with :func:`_spec_add_situation` and :func:`_spec_add_solids`."""
+        ms, tail = self.template()
+        _spec_add_situation(ms, s, spec)
+        solids = _spec_add_solids(ms, s, spec)
+        _restore_materials(ms, tail)
+        return ms, solids
+
+
+def _bake_textures(ms, m) -> bool:
+    """Replace the builtin textures of the MjSpec `ms` by their pixels in the compiled model `m`;
+    whether any was."""
+    import mujoco
+
+    done = False
+    for t in ms.textures:
+        i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXTURE, t.name) if t.name else -1
+        if t.builtin == mujoco.mjtBuiltin.mjBUILTIN_NONE or i < 0:
+            continue
+        w, h, nc, adr = (int(x) for x in (m.tex_width[i], m.tex_height[i], m.tex_nchannel[i], m.tex_adr[i]))
+        t.builtin = mujoco.mjtBuiltin.mjBUILTIN_NONE
+        t.width, t.height, t.nchannel = w, h, nc
+        t.data = m.tex_data[adr:adr + w * h * nc].tobytes()
+        done = True
+    return done
+
+
+def _same_textures(a, b) -> bool:
+    """Whether the compiled models `a` and `b` have the same textures."""
+    names = ("tex_type", "tex_colorspace", "tex_height", "tex_width", "tex_nchannel", "tex_adr",
+             "tex_pathadr", "tex_data")
+    return a.ntex == b.ntex and all(np.array_equal(getattr(a, n), getattr(b, n)) for n in names)
+
+
+def _inputs(spec: TaskSpec, model_dir, robot: str):
+    """(robot MJCF text, scene element without its include, cache key) of a build's inputs. The
+    files' checks (missing, not XML, not matching `spec`) raise UserError."""
+    if model_dir is not None:
+        model_dir = Path(model_dir)
+        arm_path, scene_path = model_dir / ROBOT_FILES[robot], model_dir / SCENE_FILE
+        arm_root = _load_xml(arm_path, "robot")
+        scene_el = _load_xml(scene_path, "scene")
+        bad = check_model_files(spec, model_dir)
+        if bad:
+            raise UserError(f"MJCF file(s) {', '.join(bad)} do not match the task specification "
+                            f"(regenerate with 'python -m throwing.model')")
+        arm_text = ET.tostring(arm_root, encoding="unicode")
+        raw = [arm_path.read_bytes(), scene_path.read_bytes()]
+    else:
+        arm_text, scene_text = arm_xml(spec, robot), scene_xml(spec)
+        scene_el = ET.fromstring(scene_text)
+        raw = [arm_text.encode(), scene_text.encode()]
+    for inc in scene_el.findall("include"):
+        scene_el.remove(inc)
+    head = f"throwing base scene {BASE_FORMAT} {robot} files={model_dir is not None} {PREFIX}"
+    key = hashlib.sha256(b"\0".join([head.encode(), spec.fingerprint().encode(), repr(spec).encode(),
+                                     _composer_version().encode(), *raw])).hexdigest()[:32]
+    return arm_text, scene_el, key
+
+
+@functools.lru_cache(maxsize=1)
+def _composer_version() -> str:
+    """dm_control's and MuJoCo's versions (a composition cached by others is composed again)."""
+    import mujoco
+
+    try:
+        import importlib.metadata
+
+        dm = importlib.metadata.version("dm_control")
+    except Exception:  # not installed (composing then fails with one line), or odd metadata
+        dm = ""
+    return f"dm_control {dm} mujoco {mujoco.__version__}"
+
+
+def base_scene(spec: TaskSpec = DEFAULT_SPEC, model_dir=MODELS_DIR, robot: str = "ideal"):
+    """The base scene of (`spec`, `model_dir`, `robot`) as (MJCF text, assets): the scene with the
+    robot attached, the ball's explicit contact pairs and the five sensors (:func:`_compose`), what
+    :func:`build` compiles without a situation. Raises UserError as :func:`build`."""
+    b = _base(spec, model_dir, robot)
+    return b.xml, b.assets
+
+
+def _base(spec: TaskSpec, model_dir, robot: str) -> _Base:
+    """The :class:`_Base` of the inputs, composed by dm_control once and kept: in this process, and
+    in the cache folder (``THROWING_CACHE``, :func:`throwing.environment.cache_dir`) as
+    ``mujoco-scene-KEY.xml``, KEY the sha256 of the input MJCF files' bytes (the generated texts
+    with ``model_dir=None``), the spec, the robot, dm_control's and MuJoCo's versions and
+    :data:`BASE_FORMAT`. A damaged cache file (its first line holds the key and the sha256 of the
+    text) is composed again and rewritten; a cache that cannot be read or written is skipped."""
+    check_robot(robot)
+    arm_text, scene_el, key = _inputs(spec, model_dir, robot)
+    with _BASES_LOCK:
+        hit = _BASES.pop(key, None)
+        if hit is not None:
+            _BASES[key] = hit  # now the most recently used
+            return hit
+    path = _cache_path(key)
+    xml = _read_cached(path, key) if path is not None else None
+    assets = {}
+    if xml is None:
+        scene, _ = _compose(spec, arm_text, scene_el, model_dir)
+        xml, assets = scene.to_xml_string(), scene.get_assets()
+        if path is not None and not assets:  # (the generated files have builtin textures only)
+            _write_cached(path, key, xml)
+    with _BASES_LOCK:
+        base = _BASES.setdefault(key, _Base(xml, assets))
+        while len(_BASES) > _MAX_BASES:
+            del _BASES[next(iter(_BASES))]
+    return base
+
+
+#: First line of a cache file: its key and the sha256 of the XML text after the line.
+_CACHE_HEAD = "<!-- throwing base scene {key} {digest} -->\n"
+
+
+def _cache_path(key: str):
+    from .environment import cache_dir
+
+    try:
+        folder = cache_dir()
+    except UserError:
+        return None  # a bad THROWING_CACHE is the commands' one-line error (check_all); here: no cache
+    return None if folder is None else folder / f"mujoco-scene-{key}.xml"
+
+
+def _read_cached(path: Path, key: str):
+    """The XML text of the cache file `path` where it is whole and of `key`, else None."""
+    try:
+        with open(path, encoding="utf-8", newline="") as f:
+            text = f.read()
+    except (OSError, UnicodeError, ValueError):
+        return None
+    head, sep, xml = text.partition("\n")
+    if not sep or head + sep != _CACHE_HEAD.format(key=key, digest=_digest(xml)):
+        return None
+    return xml
+
+
+def _write_cached(path: Path, key: str, xml: str):
+    from .fileio import save_text
+
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_text(path, _CACHE_HEAD.format(key=key, digest=_digest(xml)) + xml)
+    except (UserError, OSError):
+        pass  # a read-only home: no cache, the model is the same
+
+
+def _digest(text: str) -> str:
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def _compose(spec: TaskSpec, arm_text: str, scene_el, model_dir):
+    """(scene, robot): the base scene composed with dm_control.mjcf -- the scene (without its
+    ``<include>``) with the robot of `arm_text` attached (names gain the prefix ``arm/``), the
+    ball's explicit contact pairs (:func:`_explicit_pairs`) and the sensors ``ball_bowl``,
+    ``ball_arm`` and ``torque1``-``torque3``."""
+    arm = _mjcf_from_text(arm_text, model_dir, "robot")
+    scene = _mjcf_from_text(ET.tostring(scene_el, encoding="unicode"), model_dir, "scene")
+    arm.model = PREFIX.rstrip("/")
+    scene.attach(arm)
+    ball = scene.find("body", "ball")
+    bowl = arm.find("body", "bowl")
+    base = arm.find("body", "base")
+    if ball is None or bowl is None or base is None:
+        raise UserError("MJCF is missing the 'ball', 'bowl' or 'base' body")
+    _explicit_pairs(scene, arm, spec)
+    scene.sensor.add("contact", name="ball_bowl", body1=ball, subtree2=bowl, data="found",
+                     reduce="mindist", num=1)
+    scene.sensor.add("contact", name="ball_arm", body1=ball, subtree2=base, data="found",
+                     reduce="mindist", num=1)
+    for i in range(3):
+        scene.sensor.add("actuatorfrc", name=f"torque{i + 1}",
+                         actuator=arm.find("actuator", f"joint{i + 1}"))
+    return scene, arm
+
+
+def _build_mjcf(spec: TaskSpec = DEFAULT_SPEC, situation=None, model_dir=MODELS_DIR,
+                robot: str = "ideal") -> Model:
+    """:func:`build` the former way, all with dm_control.mjcf and afresh, situation included: the
+    reference tests/test_model_build.py compares :func:`build` with (not used otherwise)."""
+    import mujoco
+
+    check_robot(robot)
+    arm_text, scene_el, _ = _inputs(spec, model_dir, robot)
+    scene, arm = _compose(spec, arm_text, scene_el, model_dir)
+    situation = Situation.of(situation)
+    _add_situation(scene, situation, spec)
+    solids = _add_solids(scene, arm, situation, spec)
+    xml = scene.to_xml_string()
+    try:
+        m = mujoco.MjModel.from_xml_string(xml, scene.get_assets())
+    except Exception as e:
+        raise UserError(f"MJCF does not compile: {str(e).strip().splitlines()[0]}") from None
+    return _indexed(m, spec, robot, xml, solids)
 
 
 def _explicit_pairs(scene, robot, spec: TaskSpec):
@@ -524,6 +798,48 @@ def _arm_collision_geoms(robot) -> list:
     return out
 
 
+# ---------------------------------------------------------------------------- a situation's geoms
+def _solid_boxes(s: Situation | None, spec: TaskSpec) -> list:
+    """A situation's solids as [(geom name, material kind, (x0, x1, z0, z1))]; [] without clutter."""
+    if s is None or not s.has_clutter:
+        return []
+    named = [(f"obstacle{k}", "obstacle", b) for k, b in enumerate(solid_boxes(s, spec, basket=False))]
+    if s.basket is not None:
+        near, far = basket_walls(s.basket, spec)
+        named += [("basket_near", "basket", near), ("basket_far", "basket", far)]
+    if s.ceiling_z is not None:
+        named.append(("ceiling", "ceiling", ceiling_box(s.ceiling_z)))
+    return named
+
+
+def _box_geom(box) -> dict:
+    """pos and size of the solid `box` (x0, x1, z0, z1), SOLID_HALF_DEPTH deep across the plane."""
+    x0, x1, z0, z1 = box
+    return dict(pos=[(x0 + x1) / 2, 0, (z0 + z1) / 2], size=[(x1 - x0) / 2, SOLID_HALF_DEPTH, (z1 - z0) / 2])
+
+
+def _slabs(s: Situation | None, spec: TaskSpec) -> list:
+    """A situation's walls and floor limit as visual slabs: [(geom name, pos, size)]."""
+    if s is None or not s.constraint_lines():
+        return []
+    th, depth, top = 0.005, 0.3, spec.shoulder_height + spec.reach
+    out = []
+    if s.behind_x_min is not None:
+        out.append(("wall_behind", [s.behind_x_min - th, 0, top / 2], [th, depth, top / 2]))
+    if s.front_x_max is not None:
+        out.append(("wall_front", [s.front_x_max + th, 0, top / 2], [th, depth, top / 2]))
+    if s.floor_min_height is not None:
+        x0 = -spec.reach if s.behind_x_min is None else s.behind_x_min
+        x1 = spec.reach if s.front_x_max is None else s.front_x_max
+        out.append(("floor_limit", [(x0 + x1) / 2, 0, s.floor_min_height / 2],
+                    [(x1 - x0) / 2, depth, s.floor_min_height / 2]))
+    return out
+
+
+#: Material of the visual slabs of a situation's walls and floor limit.
+CONSTRAINT_RGBA = "0.85 0.1 0.1 0.25"
+
+
 def _add_solids(scene, robot, s: Situation | None, spec: TaskSpec) -> list:
     """A situation's boxes (``obstacle0``, ...), basket walls (``basket_near``, ``basket_far``) and
     ceiling slab (``ceiling``, :func:`throwing.geometry.ceiling_box`) as world-fixed collision
@@ -534,15 +850,13 @@ def _add_solids(scene, robot, s: Situation | None, spec: TaskSpec) -> list:
     only: :data:`ARM_SOLID_GAP`). Contact
     sensors ``ball_solid`` (the ball touches any solid) and ``arm_solid`` (any arm geom touches any
     solid). Returns [(name, (x0, x1, z0, z1))]; [] (and nothing added) without clutter.
+
+    This is the dm_control.mjcf form (of :func:`_build_mjcf`); :func:`build` adds the same with
+    :func:`_spec_add_solids`.
     """
-    if s is None or not s.has_clutter:
+    named = _solid_boxes(s, spec)
+    if not named:
         return []
-    named = [(f"obstacle{k}", "obstacle", b) for k, b in enumerate(solid_boxes(s, spec, basket=False))]
-    if s.basket is not None:
-        near, far = basket_walls(s.basket, spec)
-        named += [("basket_near", "basket", near), ("basket_far", "basket", far)]
-    if s.ceiling_z is not None:
-        named.append(("ceiling", "ceiling", ceiling_box(s.ceiling_z)))
     for mat in dict.fromkeys(kind for _, kind, _ in named):
         scene.asset.add("material", name=f"solid_{mat}", rgba=SOLID_RGBA[mat])
     body = scene.worldbody.add("body", name="solids")
@@ -550,10 +864,9 @@ def _add_solids(scene, robot, s: Situation | None, spec: TaskSpec) -> list:
     arm_geoms = _arm_collision_geoms(robot)
     kw = _ball_contact(spec)
     geoms = []
-    for name, kind, (x0, x1, z0, z1) in named:
+    for name, kind, box in named:
         geoms.append(body.add("geom", name=name, type="box", contype=0, conaffinity=0, group=1,
-                              material=f"solid_{kind}", pos=[(x0 + x1) / 2, 0, (z0 + z1) / 2],
-                              size=[(x1 - x0) / 2, SOLID_HALF_DEPTH, (z1 - z0) / 2]))
+                              material=f"solid_{kind}", **_box_geom(box)))
     for g in geoms:
         scene.contact.add("pair", geom1=ball, geom2=g, **kw)
     for g, (_, _, box) in zip(geoms, named):
@@ -569,24 +882,140 @@ def _add_solids(scene, robot, s: Situation | None, spec: TaskSpec) -> list:
 
 
 def _add_situation(scene, s: Situation | None, spec: TaskSpec):
-    """Translucent visual slabs for a situation's walls and floor limit."""
-    if s is None or not s.constraint_lines():
+    """Translucent visual slabs for a situation's walls and floor limit (dm_control.mjcf form, of
+    :func:`_build_mjcf`; :func:`build` adds the same with :func:`_spec_add_situation`)."""
+    slabs = _slabs(s, spec)
+    if not slabs:
         return
-    scene.asset.add("material", name="constraint", rgba="0.85 0.1 0.1 0.25")
-    th, depth, top = 0.005, 0.3, spec.shoulder_height + spec.reach
+    scene.asset.add("material", name="constraint", rgba=CONSTRAINT_RGBA)
     kw = dict(type="box", contype=0, conaffinity=0, group=1, material="constraint")
-    if s.behind_x_min is not None:
-        scene.worldbody.add("geom", name="wall_behind", pos=[s.behind_x_min - th, 0, top / 2],
-                            size=[th, depth, top / 2], **kw)
-    if s.front_x_max is not None:
-        scene.worldbody.add("geom", name="wall_front", pos=[s.front_x_max + th, 0, top / 2],
-                            size=[th, depth, top / 2], **kw)
-    if s.floor_min_height is not None:
-        x0 = -spec.reach if s.behind_x_min is None else s.behind_x_min
-        x1 = spec.reach if s.front_x_max is None else s.front_x_max
-        scene.worldbody.add("geom", name="floor_limit",
-                            pos=[(x0 + x1) / 2, 0, s.floor_min_height / 2],
-                            size=[(x1 - x0) / 2, depth, s.floor_min_height / 2], **kw)
+    for name, pos, size in slabs:
+        scene.worldbody.add("geom", name=name, pos=pos, size=size, **kw)
+
+
+# ------------------------------------------------------------------ ... added with MuJoCo's MjSpec
+# The same elements as _add_situation / _add_solids add through dm_control, in the same order and
+# with the same values, so that the compiled model is the same array by array. What dm_control's
+# XML shows and these reproduce: the elements it adds to the scene take the scene's default class
+# "/" (which sets nothing); an unnamed pair is named "//unnamed_contact_K", K counting the pairs;
+# the robot's names carry the prefix "arm/" and its assets come after all of the scene's (hence
+# _detach_materials / _restore_materials around the additions: material ids are kept too).
+
+def _rgba(text: str) -> list:
+    return [float(x) for x in text.split()]
+
+
+def _top_default(ms):
+    """The scene's own default class "/" (dm_control's name for it), else the top one."""
+    d = ms.find_default("/")
+    return ms.default if d is None else d
+
+
+def _spec_add_situation(ms, s: Situation | None, spec: TaskSpec):
+    """:func:`_add_situation` on the MjSpec `ms`."""
+    import mujoco
+
+    slabs = _slabs(s, spec)
+    if not slabs:
+        return
+    top = _top_default(ms)
+    ms.add_material(default=top, name="constraint", rgba=_rgba(CONSTRAINT_RGBA))
+    for name, pos, size in slabs:
+        ms.worldbody.add_geom(default=top, name=name, type=mujoco.mjtGeom.mjGEOM_BOX, contype=0,
+                              conaffinity=0, group=1, material="constraint", pos=pos, size=size)
+
+
+def _spec_add_solids(ms, s: Situation | None, spec: TaskSpec) -> list:
+    """:func:`_add_solids` on the MjSpec `ms` (the base scene's): same geoms, pairs, sensors."""
+    import mujoco
+
+    named = _solid_boxes(s, spec)
+    if not named:
+        return []
+    top = _top_default(ms)
+    for mat in dict.fromkeys(kind for _, kind, _ in named):
+        ms.add_material(default=top, name=f"solid_{mat}", rgba=_rgba(SOLID_RGBA[mat]))
+    body = ms.worldbody.add_body(name="solids")
+    for name, kind, box in named:
+        body.add_geom(default=top, name=name, type=mujoco.mjtGeom.mjGEOM_BOX, contype=0, conaffinity=0,
+                      group=1, material=f"solid_{kind}", **_box_geom(box))
+    arm_geoms = _spec_arm_collision_geoms(ms)
+    k = len(ms.pairs)
+    kw = _ball_contact(spec)
+
+    def pair(g1, g2, **kw):
+        nonlocal k
+        _set(ms.add_pair(default=top, name=f"//unnamed_contact_{k}", geomname1=g1, geomname2=g2), **kw)
+        k += 1
+
+    for name, _, _ in named:
+        pair("ball", name, **kw)
+    for name, _, box in named:
+        if arm_can_reach(box, spec):
+            for a in arm_geoms:
+                pair(a, name, condim=1, margin=-ARM_SOLID_GAP, gap=ARM_SOLID_GAP)
+    found = dict(type=mujoco.mjtSensor.mjSENS_CONTACT, intprm=_CONTACT_FOUND_MINDIST_1)
+    ms.add_sensor(name="ball_solid", objtype=mujoco.mjtObj.mjOBJ_BODY, objname="ball",  # body1=ball
+                  reftype=mujoco.mjtObj.mjOBJ_BODY, refname="solids", **found)  # body2=solids
+    ms.add_sensor(name="arm_solid", objtype=mujoco.mjtObj.mjOBJ_XBODY, objname=f"{PREFIX}base",  # subtree1
+                  reftype=mujoco.mjtObj.mjOBJ_BODY, refname="solids", **found)
+    return [(name, box) for name, _, box in named]
+
+
+def _set(el, **kw):
+    """Set the fields of the MjSpec element `el` as the MJCF attributes `kw`: a shorter list than the
+    field sets its first values, the others keep their defaults (as the XML parser reads
+    ``solimp="0.95 0.99 0.001"`` of a 5-number solimp)."""
+    for k, v in kw.items():
+        cur = getattr(el, k)
+        if isinstance(cur, np.ndarray):
+            new = cur.copy()
+            new[:len(v)] = v
+            v = new
+        setattr(el, k, v)
+
+
+#: A contact sensor's intprm for data="found" reduce="mindist" num="1": (data bits, reduce, num).
+_CONTACT_FOUND_MINDIST_1 = [1, 1, 1]
+
+
+def _spec_arm_collision_geoms(ms) -> list:
+    """Names of the robot's collision geoms (links and bowl) in the MjSpec `ms`, in file order."""
+    cls = {f"{PREFIX}collision", f"{PREFIX}bowl"}
+    return [g.name for g in ms.geoms if g.classname is not None and g.classname.name in cls]
+
+
+#: The settable fields of a material copied by _detach_materials (all but its identity).
+_MATERIAL_SKIP = ("id", "signature", "compiler", "classname", "info")
+
+
+def _detach_materials(ms, prefix: str) -> list:
+    """Remove the materials whose names start with `prefix` from `ms`; returns them as
+    [(default class name, {field: value})] for :func:`_restore_materials` (geoms name their material,
+    resolved at compile time, so they may be missing meanwhile)."""
+    out = []
+    for mat in [m for m in ms.materials if m.name.startswith(prefix)]:
+        fields = {}
+        for a in dir(mat):
+            if a.startswith("_") or a in _MATERIAL_SKIP:
+                continue
+            v = getattr(mat, a)
+            if callable(v):
+                continue
+            fields[a] = list(v) if a == "textures" else (v.copy() if isinstance(v, np.ndarray) else v)
+        out.append((mat.classname.name if mat.classname is not None else "", fields))
+        ms.delete(mat)
+    return out
+
+
+def _restore_materials(ms, detached: list):
+    """Add the materials of :func:`_detach_materials` back to `ms` (it, or a copy of it), after all
+    others."""
+    for cls, fields in detached:
+        default = ms.find_default(cls) if cls else None
+        mat = ms.add_material(default=ms.default if default is None else default)
+        for a, v in fields.items():
+            setattr(mat, a, v)
 
 
 def main(argv=None):

@@ -74,6 +74,32 @@ class _QuietUnstable(logging.Filter):
 
 logging.getLogger("absl").addFilter(_QuietUnstable())
 
+
+def _warning(message: bytes):
+    """MuJoCo's warnings, as dm_control relays them (to the logger, whose filter drops the "unstable"
+    ones): installed by :func:`get_model`, so the same holds where dm_control is never imported (the
+    scene's cached XML, throwing/model.py)."""
+    text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
+    logging.getLogger("absl").warning(text)
+
+
+_WARNING_CALLBACK = None
+
+
+def _install_warning_callback():
+    global _WARNING_CALLBACK
+    if _WARNING_CALLBACK is not None:
+        return
+    import ctypes
+
+    import mujoco
+
+    if mujoco.get_mju_user_warning() is not None:  # dm_control (or a caller) already set one
+        _WARNING_CALLBACK = True
+        return
+    _WARNING_CALLBACK = ctypes.CFUNCTYPE(None, ctypes.c_char_p)(_warning)  # kept: C calls it later
+    mujoco.set_mju_user_warning(_WARNING_CALLBACK)
+
 #: Steps per rollout call; finished motions leave the batch between calls.
 CHUNK = 50
 #: Motions per rollout batch (bounds memory: BATCH x CHUNK x nstate doubles).
@@ -148,6 +174,7 @@ def get_model(spec: TaskSpec = DEFAULT_SPEC, robot: str = "ideal", situation=Non
     Cached per (spec, robot, solids): a search builds its model once."""
     from . import model
 
+    _install_warning_callback()
     model.check_robot(robot)
     d = model.model_dir_for(spec)
     return _cached_model(spec, None if d is None else str(d), robot, clutter_of(situation))

@@ -62,16 +62,19 @@ def penalty_terms(q, qd, pts, situation: Situation, spec: TaskSpec = DEFAULT_SPE
 
 
 def landing_term(landing_x, target, situation: Situation):
-    """max(|landing - target| - tolerance, 0), (N,); a motion without a throw counts as landing at x = 0."""
+    """max(|landing - target| - tolerance, 0), (N,), with the situation's window
+    (:attr:`throwing.situation.Situation.tolerance`: its ``landing_tolerance``, else 3 cm; none for
+    ``target_role = "condition"`` or a basket, whose term is its own); a motion without a throw counts
+    as landing at x = 0."""
     xp = geometry.ops_for(landing_x)
-    if situation.landing_tolerance is None:
+    if situation.tolerance is None:
         return 0.0 * landing_x if xp is not geometry._NumpyOps else np.zeros(np.shape(landing_x))
     if xp is geometry._NumpyOps:
         landing_x = np.asarray(landing_x, dtype=np.float64)
         x = np.where(np.isfinite(landing_x), landing_x, 0.0)
     else:
         x = landing_x
-    return _hinge(xp.abs(x - target) - situation.landing_tolerance)
+    return _hinge(xp.abs(x - target) - situation.tolerance)
 
 
 def kinematic_terms(theta_init, weights, situation: Situation, spec: TaskSpec = DEFAULT_SPEC) -> dict:
@@ -111,46 +114,128 @@ def clutter_term_names(situation: Situation) -> tuple[str, ...]:
     return tuple(n for n in CLUTTER_TERMS if n in names)
 
 
+#: Margin of the screens of the numpy clutter terms [m]: a shape that a bounding test keeps this far
+#: from a solid is clear of it whatever the rounding of the exact measure.
+_SCREEN_MARGIN = 1e-6
+#: Motions per block of the screened numpy arm terms: a block's temporaries (its samples' bounds, the
+#: capsules of its pairs near a solid) stay in the core's cache, where whole-batch arrays would not.
+_ARM_BLOCK = 32
+
+
+def _near_box(lo_x, hi_x, lo_z, hi_z, box):
+    """Where the bounds [lo_x, hi_x] x [lo_z, hi_z] (broadcast together) overlap box (x0, x1, z0, z1)."""
+    x0, x1, z0, z1 = box
+    return (lo_x <= x1) & (hi_x >= x0) & (lo_z <= z1) & (hi_z >= z0)
+
+
+def _capsule_bounds(lo, hi, spec):
+    """Bounds (lo_x, hi_x, lo_z, hi_z), each (N, 4, K), of the arm's capsules where its joint points
+    (elbow, wrist, tip) lie within [lo, hi] (each (N, 3, 2, K); lo = hi = the joint points at the
+    samples), in the groups of :func:`throwing.geometry.capsule_reach`: link 1 (shoulder to elbow),
+    link 2 (elbow to wrist), link 3 (wrist to tip) and the bowl (at the tip), each segment widened
+    by its group's reach and :data:`_SCREEN_MARGIN` (kinematics' joint points and the capsules' own
+    end points may differ in the last bits)."""
+    n, _, _, k = lo.shape
+    pad = np.asarray(geometry.capsule_reach(spec))[None, :, None] + _SCREEN_MARGIN
+    out = []
+    for c, base in ((0, 0.0), (1, spec.shoulder_height)):  # x, z; the shoulder's coordinate
+        for v, fn, sign in ((lo[:, :, c], np.minimum, -1.0), (hi[:, :, c], np.maximum, 1.0)):
+            b = np.empty((n, 4, k))
+            fn(v[:, 0], base, out=b[:, 0])
+            fn(v[:, :2], v[:, 1:], out=b[:, 1:3])
+            b[:, 3] = v[:, 2]
+            b += sign * pad
+            out.append(b)
+    return out[0], out[1], out[2], out[3]
+
+
+def _near_any(lo_x, hi_x, lo_z, hi_z, boxes, ceiling):
+    """For each box, then the ceiling (if any), where the bounds (each (N, 4, K), :func:`_capsule_bounds`)
+    come near it: [(N, 4, K) bool]."""
+    near = [_near_box(lo_x, hi_x, lo_z, hi_z, box) for box in boxes]
+    if ceiling is not None:
+        near.append(hi_z >= ceiling)
+    return near
+
+
+def _arm_block(q, pts, boxes, ceiling, spec):
+    """The screened numpy arm terms (box (N,), ceiling (N,); None where the situation has none) of one
+    block of motions: q (N, 3, K), pts (N, 3, 2, K).
+
+    Each (motion, sample, capsule group) is first bounded (:func:`_capsule_bounds`); the capsules of
+    the pairs whose bounds come near a box or the ceiling are computed (once, for all of them), and
+    each group's capsules are measured exactly only against the boxes that group's bounds overlap.
+    Whatever a bound keeps apart penetrates by exactly 0, so the sums are those of
+    :func:`throwing.geometry.arm_box_penetration` and :func:`~throwing.geometry.arm_ceiling_excess`
+    (added in another order: equal to rounding).
+    """
+    n, _, k = q.shape
+    box_total = np.zeros(n) if boxes else None
+    ceiling_total = None if ceiling is None else np.zeros(n)
+    near = _near_any(*_capsule_bounds(pts, pts, spec), boxes, ceiling)  # each (N, 4, K)
+    i, j = np.nonzero(np.logical_or.reduce([h.any(1) for h in near]))
+    m = len(i)
+    if not m:
+        return box_total, ceiling_total
+    at = i * (3 * k) + j  # the pairs' joint 0 in q's flat layout (joint g: + g K)
+    ax, az, bx, bz, rad = geometry.capsule_ends(*(q.ravel()[at + g * k] for g in range(3)), spec=spec,
+                                                x=bool(boxes))  # each (G, M)
+    group = np.minimum(np.arange(len(rad)), 3)  # the bounds' group of each capsule
+    at = (i * (4 * k) + j)[None, :] + (group * k)[:, None]  # each capsule's group in the bounds' layout
+    for box, hit in zip(boxes, near):
+        if not hit.any():
+            continue
+        cap, pair = np.nonzero(hit.ravel()[at])  # (G, M) -> the capsules near the box
+        if not len(cap):
+            continue
+        flat = cap * m + pair
+        v = geometry.capsule_box_penetration(ax.ravel()[flat], az.ravel()[flat], bx.ravel()[flat],
+                                             bz.ravel()[flat], rad[cap], box)
+        box_total += np.bincount(i[pair], weights=v, minlength=n)
+    if ceiling is not None:
+        if boxes:  # the pairs near the ceiling, of those near anything
+            p = np.flatnonzero(near[-1].any(1).ravel()[i * k + j])
+            az, bz, i = az[:, p], bz[:, p], i[p]
+        top = np.maximum(az, bz) + rad[:, None]
+        ceiling_total += np.bincount(i, weights=np.maximum(top - ceiling, 0.0).sum(0), minlength=n)
+    return box_total, ceiling_total
+
+
 def _arm_terms(q, situation, spec, screen=True, pts=None):
     """(box (N,), ceiling (N,)) of the arm at the samples of q (N, 3, K) (pts: its joint points, if
     already computed)."""
     boxes = geometry.solid_boxes(situation, spec)
-    n, _, k = q.shape
+    n = q.shape[0]
     out = {}
     xp = geometry.ops_for(q)
+    ceiling = situation.ceiling_z
     if xp is not geometry._NumpyOps or not screen:
         a, b, rad, _ = geometry.arm_capsules(q, None, spec)
         if boxes:
             out["box"] = geometry.arm_box_penetration(a, b, rad, boxes).sum(1)
-        if situation.ceiling_z is not None:
-            out["ceiling"] = geometry.arm_ceiling_excess(a, b, rad, situation.ceiling_z).sum(1)
+        if ceiling is not None:
+            out["ceiling"] = geometry.arm_ceiling_excess(a, b, rad, ceiling).sum(1)
         return out
-    # numpy: only the (motion, sample) pairs whose bounding box comes near a solid or the ceiling
-    # are measured exactly (the rest are clear: every capsule lies within `pad` of the shoulder,
-    # the joints and the tip).
+    # numpy: only what a bounding test leaves near a solid or the ceiling is measured exactly: the
+    # motions whose joints' range over all samples comes near one, a block at a time (:func:`_arm_block`).
+    if not boxes and ceiling is None:
+        return out
     pts = kinematics.points(q, spec) if pts is None else pts  # (N, 3, 2, K)
-    pad = geometry.tip_reach(spec) + 1e-6
-    xs, zs = pts[:, :, 0], pts[:, :, 1]  # elbow, wrist, tip; the shoulder is (0, shoulder_height)
-    lo_x, hi_x = np.minimum(xs.min(1), 0.0) - pad, np.maximum(xs.max(1), 0.0) + pad
-    lo_z = np.minimum(zs.min(1), spec.shoulder_height) - pad
-    hi_z = np.maximum(zs.max(1), spec.shoulder_height) + pad
-    for name, hits in (("box", [(lo_x <= x1) & (hi_x >= x0) & (lo_z <= z1) & (hi_z >= z0)
-                                for x0, x1, z0, z1 in boxes] if boxes else None),
-                       ("ceiling", None if situation.ceiling_z is None else [hi_z >= situation.ceiling_z])):
-        if hits is None:
-            continue
-        total = np.zeros(n)
-        near = np.logical_or.reduce(hits)
-        i, j = np.nonzero(near)
-        if len(i):
-            qs = q[i, :, j][:, :, None]  # (M, 3, 1)
-            a, b, rad, _ = geometry.arm_capsules(qs, None, spec)
-            if name == "box":
-                v = geometry.arm_box_penetration(a, b, rad, boxes)[:, 0]
-            else:
-                v = geometry.arm_ceiling_excess(a, b, rad, situation.ceiling_z)[:, 0]
-            np.add.at(total, i, v)
-        out[name] = total
+    bounds = _capsule_bounds(pts.min(3, keepdims=True), pts.max(3, keepdims=True), spec)  # each (N, 4, 1)
+    near = _near_any(*bounds, boxes, ceiling)
+    sel = np.flatnonzero(np.logical_or.reduce([h.any(axis=(1, 2)) for h in near]))
+    box_total, ceiling_total = np.zeros(n), np.zeros(n)
+    for s in range(0, len(sel), _ARM_BLOCK):
+        rows = sel[s:s + _ARM_BLOCK]
+        b, c = _arm_block(q[rows], pts[rows], boxes, ceiling, spec)
+        if boxes:
+            box_total[rows] = b
+        if ceiling is not None:
+            ceiling_total[rows] = c
+    if boxes:
+        out["box"] = box_total
+    if ceiling is not None:
+        out["ceiling"] = ceiling_total
     return out
 
 
@@ -181,15 +266,20 @@ def _ball_terms(tip, release_index, p0, v0, landing_x, situation, spec, screen=T
     tf = (vz + xp.sqrt(vz * vz + 2.0 * g * z0 + geometry._TINY)) / g
     tf = xp.where(released, tf, 0.0 * tf)
     out = {}
+    screened = xp is geometry._NumpyOps and screen
+    if screened and (situation.box or situation.basket is not None):
+        # numpy: each motion's range of the tip, to pick the motions whose ball comes near a box
+        tip_x, tip_z = np.ascontiguousarray(tip[:, 0]), np.ascontiguousarray(tip[:, 1])
+        lo_x, hi_x, lo_z, hi_z = tip_x.min(1), tip_x.max(1), tip_z.min(1), tip_z.max(1)
 
     def carried(box):
-        if xp is geometry._NumpyOps and screen:  # only the samples near the box
+        if screened:  # only the samples near the box, of the motions whose tip comes near it
             x0, x1, z0, z1 = box
-            i, j = np.nonzero(carry & (tip[:, 0] > x0 - r) & (tip[:, 0] < x1 + r)
-                              & (tip[:, 1] > z0 - r) & (tip[:, 1] < z1 + r))
-            out = np.zeros(n)
-            np.add.at(out, i, np.maximum(r - geometry.point_box_distance(tip[i, 0, j], tip[i, 1, j], box), 0.0))
-            return out
+            rows = np.flatnonzero((hi_x > x0 - r) & (lo_x < x1 + r) & (hi_z > z0 - r) & (lo_z < z1 + r))
+            tx, tz = tip_x[rows], tip_z[rows]
+            i, j = np.nonzero(carry[rows] & (tx > x0 - r) & (tx < x1 + r) & (tz > z0 - r) & (tz < z1 + r))
+            pen = np.maximum(r - geometry.point_box_distance(tx[i, j], tz[i, j], box), 0.0)
+            return np.bincount(rows[i], weights=pen, minlength=n)
         pen = xp.relu(r - geometry.point_box_distance(tip[:, 0], tip[:, 1], box))
         return xp.where(carry, pen, 0.0 * pen).sum(1)
 
@@ -197,12 +287,8 @@ def _ball_terms(tip, release_index, p0, v0, landing_x, situation, spec, screen=T
         total = 0.0 * tf
         for box in boxes:
             total = total + carried(box)
-            if xp is geometry._NumpyOps and screen:
-                rows = np.flatnonzero(geometry.flight_may_touch(p0, v0, tf, box, r, g))
-                part = np.zeros(n)
-                if len(rows):
-                    part[rows] = geometry.flight_box_penetration(p0[rows], v0[rows], tf[rows], box, r, g)
-                total = total + part
+            if screened:  # only the flight samples that can touch
+                total = total + geometry.flight_box_penetration_numpy(p0, v0, tf, box, r, g)
             else:
                 total = total + geometry.flight_box_penetration(p0, v0, tf, box, r, g)
         return total
@@ -248,7 +334,7 @@ def torch_terms(out: dict, situation: Situation, target=None, spec: TaskSpec = D
     pts = geometry.joint_points(q, spec)
     terms = penalty_terms(q, qd, pts, situation, spec)
     terms.update(clutter_terms(q, pts[:, 2], out, out["landing_x"], situation, spec, screen=False))
-    if situation.landing_tolerance is not None:
+    if situation.tolerance is not None:
         terms["landing"] = landing_term(out["landing_x"], target, situation)
     return terms
 
@@ -276,9 +362,10 @@ def evaluate(theta_init, weights, situation: Situation, spec: TaskSpec = DEFAULT
             landing_x = sim["landing_x"]
         terms.update(clutter_terms(q, pts[:, 2], sim, np.asarray(landing_x, dtype=np.float64), situation, spec,
                                    pts=pts))
-    if situation.landing_tolerance is not None:
+    if situation.tolerance is not None:
         if landing_x is None or target is None:
-            raise ValueError("this situation's landing term needs landing_x and target")
+            raise ValueError("this situation's landing window (its landing_tolerance, 3 cm by default; none for target_role "
+                             "'condition') needs landing_x and target")
         terms["landing"] = landing_term(landing_x, target, situation)
     total = sum(terms.values())
     total = np.where(np.isnan(total), np.inf, total)

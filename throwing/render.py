@@ -15,6 +15,7 @@ the default here; ``MUJOCO_GL=egl`` where an EGL driver exists).
 
 from __future__ import annotations
 
+import contextlib
 import os
 
 if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
@@ -383,28 +384,94 @@ def pick_motion(path_in, index: int | None = None, near: float | None = None, sp
 
 
 def write_png(out, img):
-    from . import fileio
+    """Write the image (H, W, 3) uint8 to `out` as PNG: encoded in memory, then written atomically
+    (:func:`throwing.fileio.write_bytes`: a write error is one line and the old file stays)."""
     import imageio.v3 as iio
 
-    fileio.atomic_write(out, lambda tmp: iio.imwrite(tmp, img, extension=".png"), suffix=".png")
+    fileio.write_bytes(out, iio.imwrite("<bytes>", img, extension=".png"), suffix=".png")
 
 
 def _write_video(out, frames):
-    from . import fileio
-    import imageio.v2 as iio2
-
+    """Write the frames to `out` (.mp4 or .gif) atomically: a GIF is encoded in memory and written
+    by :func:`throwing.fileio.write_bytes`; an MP4 is encoded by ffmpeg into the temporary file
+    (:func:`_encode_mp4`, its exit status checked). Either way the file is moved into place only
+    when complete; a write error is a one-line UserError and the old file stays."""
     ext = Path(out).suffix.lower()
+    if ext == ".gif":
+        import imageio.v2 as iio2
 
-    def write(tmp):
-        if ext == ".gif":
-            iio2.mimsave(tmp, frames, format="GIF", duration=1000.0 / FPS, loop=0)
-        else:
-            with iio2.get_writer(tmp, format="FFMPEG", fps=FPS, codec="libx264", quality=7,
-                                 macro_block_size=8) as wr:
+        data = iio2.mimwrite("<bytes>", frames, format="GIF", duration=1000.0 / FPS, loop=0)
+        fileio.write_bytes(out, data, suffix=ext)
+    else:
+        fileio.atomic_write(out, lambda tmp: _encode_mp4(tmp, frames, out), suffix=ext)
+
+
+#: H.264 quality of the videos: ffmpeg's -crf (imageio's quality 7 of 10, what they were written with).
+MP4_CRF = 15
+
+
+def _ffmpeg_failure(returncode, log) -> str:
+    """Why ffmpeg failed, in a few words: the signal that killed it or its last line of errors."""
+    import signal
+
+    if returncode < 0:
+        try:
+            name = signal.Signals(-returncode).name
+        except ValueError:
+            name = f"signal {-returncode}"
+        if name == "SIGXFSZ":
+            return "the file size limit (ulimit -f) was reached"
+        return f"ffmpeg was killed by {name}"
+    try:  # `log`: the file ffmpeg's stderr went to
+        log.seek(max(0, os.fstat(log.fileno()).st_size - 4096))
+        lines = [ln.strip() for ln in log.read().decode(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        lines = []
+    last = lines[-1][:200] if lines else ""
+    return f"ffmpeg exited with status {returncode}" + (f": {last}" if last else "")
+
+
+def _encode_mp4(path, frames, shown):
+    """Encode the frames (H, W, 3) uint8 as H.264 into the file `path` by piping them to imageio's
+    ffmpeg (the command imageio's writer runs), and check that ffmpeg succeeded: imageio's writer
+    ignores ffmpeg's exit status, so a full disk or a file-size limit left a truncated video.
+    `shown`: the output's name in the error."""
+    import subprocess
+    import tempfile
+
+    try:
+        import imageio_ffmpeg
+
+        exe = imageio_ffmpeg.get_ffmpeg_exe()
+    except (ImportError, RuntimeError) as e:
+        raise UserError(f"cannot write {shown}: ffmpeg is not available ({str(e).splitlines()[0] if str(e) else e})"
+                        ) from None
+    h, w = frames[0].shape[:2]
+    cmd = [exe, "-y", "-f", "rawvideo", "-vcodec", "rawvideo", "-s", f"{w}x{h}", "-pix_fmt", "rgb24",
+           "-r", str(FPS), "-i", "-", "-an", "-vcodec", "libx264", "-pix_fmt", "yuv420p", "-crf", str(MP4_CRF)]
+    if w % 8 or h % 8:  # as imageio's writer (macro_block_size=8): pad the size up to a multiple of 8
+        cmd += ["-vf", f"scale={-(-w // 8) * 8}:{-(-h // 8) * 8}"]
+    cmd += ["-v", "error", str(path)]
+    with tempfile.TemporaryFile() as log:
+        proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=log)
+        try:
+            try:
                 for f in frames:
-                    wr.append_data(f)
-
-    fileio.atomic_write(out, write, suffix=ext)
+                    proc.stdin.write(np.ascontiguousarray(f, dtype=np.uint8).tobytes())
+                proc.stdin.close()
+            except BrokenPipeError:  # ffmpeg stopped reading: it failed; its status says why
+                pass
+            returncode = proc.wait()
+        finally:
+            if proc.poll() is None:  # an interrupt while it runs: stop it (the temporary file is removed)
+                proc.kill()
+                proc.wait()
+            with contextlib.suppress(OSError):
+                proc.stdin.close()
+        if returncode != 0:
+            raise UserError(f"cannot write {shown}: {_ffmpeg_failure(returncode, log)}")
+    if os.path.getsize(path) == 0:
+        raise UserError(f"cannot write {shown}: ffmpeg wrote an empty file")
 
 
 # ------------------------------------------------------------------------ CLI

@@ -53,14 +53,46 @@ BATTERY_DIR = BUILTIN_DIR / "battery"
 CLUTTER_DIR = BUILTIN_DIR / "clutter"
 
 
+#: Every coordinate of a room (boxes, basket, ceiling) lies within this distance of the origin [m]
+#: (the shoulder is at (0, 0.9) m, the targets at most 1.4 m away): both simulators model every
+#: accepted room (MuJoCo's geoms, the renderer's picture, the flight's time window).
+WORKSPACE = 10.0
+#: The thinnest a box (or a basket's inside) may be in x and in z [m].
+MIN_SOLID_SIZE = 0.001
+
+
+def _finite(name, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise UserError(f"{name} must be a number, got {type(value).__name__}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise UserError(f"{name} must be finite, got {value}")
+    return v
+
+
+def _in_workspace(name, value) -> float:
+    v = _finite(name, value)
+    if abs(v) > WORKSPACE:
+        raise UserError(f"{name} = {v:g} m is outside the workspace (within {WORKSPACE:g} m of the origin)")
+    return v
+
+
 @dataclass(frozen=True)
 class Box:
-    """A solid axis-aligned box in the arm's x-z plane [m]: x0 < x1, z0 < z1."""
+    """A solid axis-aligned box in the arm's x-z plane [m]: x0 < x1, z0 < z1, each side at least
+    :data:`MIN_SOLID_SIZE`, inside :data:`WORKSPACE` (checked on construction: UserError)."""
 
     x0: float
     x1: float
     z0: float
     z1: float
+
+    def __post_init__(self):
+        for k in ("x0", "x1", "z0", "z1"):
+            object.__setattr__(self, k, _in_workspace(f"box.{k}", getattr(self, k)))
+        if self.x1 - self.x0 < MIN_SOLID_SIZE or self.z1 - self.z0 < MIN_SOLID_SIZE:
+            raise UserError(f"a box must be at least {MIN_SOLID_SIZE * 1000:g} mm in x and z, got x = [{self.x0}, "
+                            f"{self.x1}], z = [{self.z0}, {self.z1}]")
 
     def to_dict(self) -> dict:
         return {"x": [self.x0, self.x1], "z": [self.z0, self.z1]}
@@ -71,11 +103,19 @@ class Box:
 
 @dataclass(frozen=True)
 class Basket:
-    """Two thin walls centred at x0 and x1 [m], ``height`` tall, standing on the floor."""
+    """Two thin walls centred at x0 and x1 [m], ``height`` tall, standing on the floor (x0 < x1,
+    height > 0, inside :data:`WORKSPACE`; checked on construction)."""
 
     x0: float
     x1: float
     height: float
+
+    def __post_init__(self):
+        for k in ("x0", "x1", "height"):
+            object.__setattr__(self, k, _in_workspace(f"basket.{k}", getattr(self, k)))
+        if self.x1 - self.x0 < MIN_SOLID_SIZE or self.height < MIN_SOLID_SIZE:
+            raise UserError(f"a basket's walls must stand apart and be at least {MIN_SOLID_SIZE * 1000:g} mm tall, "
+                            f"got x = [{self.x0}, {self.x1}], height {self.height}")
 
     @property
     def centre(self) -> float:
@@ -104,7 +144,13 @@ class Situation:
     front_x_max: float | None = None
     """l_lim2: penalty on elbow, wrist or tip with x above this [m] (an obstacle in front)."""
     landing_tolerance: float | None = None
-    """Adds max(|landing - target| - tolerance, 0) once per motion [m]."""
+    """The landing window's half-width [m]: adds max(|landing - target| - tolerance, 0) once per motion.
+    Unset, the window is :data:`DEFAULT_LANDING_TOLERANCE` (3 cm) wide on each side, unless
+    ``target_role`` is ``"condition"``."""
+    target_role: str = "window"
+    """What the target is: ``"window"`` (the default: the landing must lie within ``landing_tolerance``
+    of the target, or inside the basket) or ``"condition"`` (the paper's literal objective: no landing
+    term, the target only conditions the generator; the paper's l1 and l2 say so)."""
     targets: tuple[float, ...] | None = None
     """The targets [m] the coverage battery tries this situation at; search ignores it."""
     box: tuple[Box, ...] = ()
@@ -125,6 +171,36 @@ class Situation:
         for key in ("velocity_max", "targets"):
             if isinstance(getattr(self, key), list):
                 object.__setattr__(self, key, tuple(getattr(self, key)))
+        self._check()
+
+    def _check(self):
+        """The rules of the file readers (:func:`from_dict`) that a Situation built directly must keep too:
+        types, finite values, a file-name-safe name, non-negative weights and tolerances, positive speed
+        limits, the workspace, the target role. (Whether a situation is impossible on its face is
+        :func:`from_dict`'s and the search's question.)"""
+        if not isinstance(self.name, str):
+            raise UserError(f"situation name must be a string, got {type(self.name).__name__}")
+        check_name(self.name)
+        if not isinstance(self.description, str):
+            raise UserError(f"situation description must be a string, got {type(self.description).__name__}")
+        if _finite("joint_angle_weight", self.joint_angle_weight) < 0:
+            raise UserError("joint_angle_weight must be >= 0 (a negative weight rewards leaving the joint limits)")
+        for key in ("floor_min_height", "behind_x_min", "front_x_max", "ceiling_z"):
+            if getattr(self, key) is not None:
+                object.__setattr__(self, key, _in_workspace(key, getattr(self, key)))
+        if self.velocity_max is not None:
+            if len(self.velocity_max) != 3 or min(_finite("velocity_max", v) for v in self.velocity_max) <= 0:
+                raise UserError("velocity_max must be 3 positive numbers [rad/s]")
+        if self.landing_tolerance is not None and not (
+                0 <= _finite("landing_tolerance", self.landing_tolerance) <= MAX_LANDING_TOLERANCE):
+            raise UserError(f"landing_tolerance must be in [0, {MAX_LANDING_TOLERANCE:.2g}] m, got {self.landing_tolerance}")
+        if self.target_role not in TARGET_ROLES:
+            raise UserError(f"target_role must be one of {', '.join(TARGET_ROLES)}, got {self.target_role!r}")
+        if self.targets is not None:
+            for t in self.targets:
+                _finite("targets", t)
+        if len(self.box) > MAX_BOXES:
+            raise UserError(f"{len(self.box)} boxes; a situation holds at most {MAX_BOXES}")
 
     def to_dict(self) -> dict:
         """Every field, TOML / JSON shaped (None where unset; ``box`` a list of tables): what
@@ -143,7 +219,8 @@ class Situation:
 
     def to_toml_dict(self) -> dict:
         """:meth:`to_dict` without the unset keys: a TOML file's (or a service body's) contents."""
-        return {k: v for k, v in self.to_dict().items() if v is not None and v != []}
+        return {k: v for k, v in self.to_dict().items()
+                if v is not None and v != [] and not (k == "target_role" and v == "window")}
 
     def to_toml(self) -> str:
         """The situation as a TOML file that :func:`load` reads back to an equal Situation."""
@@ -153,6 +230,38 @@ class Situation:
     def has_clutter(self) -> bool:
         """Whether it has solids or a ceiling (terms on the ball's flight, MuJoCo geoms)."""
         return bool(self.box) or self.ceiling_z is not None or self.basket is not None
+
+    @property
+    def tolerance(self) -> float | None:
+        """The half-width [m] of the landing term, or None where there is none (a basket's window is
+        its inside; ``target_role = "condition"`` has no window)."""
+        if self.target_role == "condition" or self.basket is not None:
+            return None
+        return DEFAULT_LANDING_TOLERANCE if self.landing_tolerance is None else float(self.landing_tolerance)
+
+    def window(self, target, spec=DEFAULT_SPEC) -> tuple[float, float] | None:
+        """The landing window [m] asked for at `target`: (lo, hi), or None for the paper's literal
+        objective (``target_role = "condition"``). A basket's window is its inside."""
+        if self.basket is not None:
+            from .geometry import basket_inside
+
+            return basket_inside(self.basket, spec)
+        tol = self.tolerance
+        return None if tol is None else (float(target) - tol, float(target) + tol)
+
+    def window_dict(self, target, spec=DEFAULT_SPEC) -> dict:
+        """The window as JSON for answers and reports: {role, kind, tolerance, lo, hi}; kind is
+        ``tolerance``, ``basket`` or ``none``."""
+        w = self.window(target, spec)
+        kind = "basket" if self.basket is not None else "none" if w is None else "tolerance"
+        return {"role": self.target_role, "kind": kind, "tolerance": self.tolerance,
+                "lo": None if w is None else round(w[0], 9), "hi": None if w is None else round(w[1], 9)}
+
+    def without_landing(self) -> "Situation":
+        """The same situation without its landing term (what stored throws are ranked by before their
+        landing is looked at); a basket keeps its walls and its window."""
+        return dataclasses.replace(self, landing_tolerance=None, target_role="condition") if self.basket is None \
+            else self
 
     @property
     def default_target(self) -> float | None:
@@ -223,7 +332,10 @@ def _box(value, i, where, spec=DEFAULT_SPEC) -> Box:
         raise UserError(f"{where}: {key} lies below the floor (z1 = {z1} m)")
     if x0 <= 0 <= x1 and z0 <= spec.shoulder_height <= z1:
         raise UserError(f"{where}: {key} contains the shoulder (0, {spec.shoulder_height}) m")
-    return Box(x0, x1, z0, z1)
+    try:
+        return Box(x0, x1, z0, z1)
+    except UserError as e:
+        raise UserError(f"{where}: {key}: {e}") from None
 
 
 def _basket(value, where, spec=DEFAULT_SPEC) -> Basket:
@@ -238,7 +350,10 @@ def _basket(value, where, spec=DEFAULT_SPEC) -> Basket:
                         f"(its inside must be wider than {spec.basket_wall + 2 * spec.ball_radius:.3g} m)")
     if x0 <= spec.basket_wall / 2:
         raise UserError(f"{where}: the basket's near wall (x0 = {x0} m) must stand in front of the shoulder")
-    return Basket(x0, x1, h)
+    try:
+        return Basket(x0, x1, h)
+    except UserError as e:
+        raise UserError(f"{where}: {e}") from None
 
 
 def impossibility(s: Situation, spec=DEFAULT_SPEC) -> str | None:
@@ -272,6 +387,36 @@ def impossibility(s: Situation, spec=DEFAULT_SPEC) -> str | None:
     return None
 
 
+def room_problem(s: Situation, target=None, spec=DEFAULT_SPEC) -> str | None:
+    """Why a room is malformed (None when it is well formed): a basket under or inside a box, a
+    basket above the ceiling, and, with a `target` [m], a landing window (the target itself for
+    ``target_role = "condition"``) wholly under solids the ball cannot land beside. A well-formed room
+    may still have no feasible throw; a search answers that with "not solved", never with an error."""
+    r = spec.ball_radius
+    if s.basket is not None:
+        bk, half = s.basket, spec.basket_wall / 2
+        for i, b in enumerate(s.box):
+            if b.x0 < bk.x1 + half and b.x1 > bk.x0 - half and b.z0 < bk.height + 2 * r:
+                return (f"box[{i}] (x = [{b.x0}, {b.x1}], z = [{b.z0}, {b.z1}]) covers the basket "
+                        f"(walls at {bk.x0} and {bk.x1} m, {bk.height} m high): no ball can drop in")
+        if s.ceiling_z is not None and s.ceiling_z < bk.height + 2 * r:
+            return f"the ceiling ({s.ceiling_z} m) is below the basket's rim ({bk.height} m) and a ball"
+    if target is None:
+        return None
+    t = float(target)
+    w = s.window(t, spec) or (t, t)
+    # the floor intervals [x0 - r, x1 + r] where a ball's centre cannot come down (a box reaching the floor)
+    blocked = sorted((b.x0 - r, b.x1 + r) for b in s.box if b.z0 < 2 * r)
+    lo, hi = w
+    for a, b in blocked:  # is [lo, hi] covered by the union of the blocked intervals?
+        if a <= lo + 1e-12 and b > lo:
+            lo = b
+    if (lo >= hi) if hi > w[0] else (lo > w[0]):
+        where = f"its landing window [{w[0]:.4g}, {w[1]:.4g}] m is" if hi > w[0] else "it is"
+        return f"the target {t} m lies inside a solid: {where} covered by boxes on the floor"
+    return None
+
+
 def from_dict(d: dict, where: str = "situation") -> Situation:
     """Build a Situation from a flat dict, checking keys, types, values and that it is not
     impossible on its face (:func:`impossibility`)."""
@@ -298,6 +443,10 @@ def from_dict(d: dict, where: str = "situation") -> Situation:
             out[key] = tuple(_box(b, i, where) for i, b in enumerate(value))
         elif key == "basket":
             out[key] = _basket(value, where)
+        elif key == "target_role":
+            if value not in TARGET_ROLES:
+                raise UserError(f"{where}: key 'target_role' must be one of {', '.join(TARGET_ROLES)}, got {value!r}")
+            out[key] = value
         elif key == "velocity_max":
             if not isinstance(value, list) or len(value) != 3:
                 raise UserError(f"{where}: key 'velocity_max' must be a list of 3 numbers")
@@ -316,16 +465,27 @@ def from_dict(d: dict, where: str = "situation") -> Situation:
             out[key] = vals
         else:
             out[key] = _number(key, value, where)
+            if key in ("floor_min_height", "behind_x_min", "front_x_max", "ceiling_z") and abs(out[key]) > WORKSPACE:
+                raise UserError(f"{where}: key '{key}' = {out[key]:g} m is outside the workspace (within "
+                                f"{WORKSPACE:g} m of the origin)")
     if "basket" in out and "landing_tolerance" in out:
         raise UserError(f"{where}: a basket replaces landing_tolerance; give one of them")
+    if "basket" in out and out.get("ceiling_z") is not None and out["ceiling_z"] <= out["basket"].height:
+        pass  # room_problem names it (a ceiling below the basket's rim)
+    if out.get("target_role") == "condition" and ("landing_tolerance" in out or "basket" in out):
+        raise UserError(f"{where}: target_role 'condition' has no landing window; leave out "
+                        + ("landing_tolerance" if "landing_tolerance" in out else "the basket (its walls are a window)"))
     if not 0 <= out.get("landing_tolerance", 0.0) <= MAX_LANDING_TOLERANCE:
         raise UserError(f"{where}: key 'landing_tolerance' must be in [0, {MAX_LANDING_TOLERANCE:.2g}] m (wider, any "
                         "landing in the target range would count as on target)")
     if out.get("joint_angle_weight", 0.0) < 0:
         raise UserError(f"{where}: key 'joint_angle_weight' must be >= 0 (a negative weight rewards leaving "
                         "the joint limits)")
-    s = Situation(**out)
-    why = impossibility(s)
+    try:
+        s = Situation(**out)
+    except UserError as e:
+        raise UserError(f"{where}: {e}") from None
+    why = impossibility(s) or room_problem(s)
     if why is not None:
         raise UserError(f"{where} is impossible: {why}")
     return s
@@ -377,13 +537,38 @@ def clutter_names() -> list[str]:
     return sorted(f"{CLUTTER_DIR.name}/{p.stem}" for p in CLUTTER_DIR.glob("*.toml"))
 
 
+#: The shipped splits of random rooms (``throwing rooms``), loaded as ``rooms-dev/NAME``, ``rooms-test/NAME``.
+ROOM_SPLITS = ("rooms-dev", "rooms-test")
+
+
+def room_names(split=None) -> list[str]:
+    """The rooms of a shipped split (None: both) as load names, ``rooms-test/NAME``, sorted (empty where
+    the split is not shipped)."""
+    splits = ROOM_SPLITS if split is None else (split,)
+    return [f"{sp}/{p.stem}" for sp in splits for p in sorted((BUILTIN_DIR / sp).glob("*.toml"))]
+
+
+def named() -> list[str]:
+    """Every situation that loads by name: the built-ins, both batteries and the shipped room splits."""
+    return builtin_names() + battery_names() + clutter_names() + room_names()
+
+
 def path_of(name_or_path) -> Path:
-    """The TOML file of a built-in name (e.g. 'l1', 'battery/front_040' or 'clutter/NAME'), else the
-    path itself."""
+    """The TOML file of a built-in name (e.g. 'l1', 'battery/front_040', 'clutter/NAME' or
+    'rooms-test/NAME'), else the path itself."""
     s = str(name_or_path)
-    return BUILTIN_DIR / f"{s}.toml" if s in builtin_names() + battery_names() + clutter_names() else Path(s)
+    if s in builtin_names() or (s.count("/") == 1 and s.split("/")[0] in ("battery", "clutter") + ROOM_SPLITS
+                                and s in named()):
+        return BUILTIN_DIR / f"{s}.toml"
+    return Path(s)
 
 
+#: The landing window's half-width [m] where a situation gives no ``landing_tolerance``: the coverage
+#: battery's and the suite's window (``throwing.cells.WINDOW``).
+DEFAULT_LANDING_TOLERANCE = 0.03
+#: The values of ``target_role``: the target as a landing window (the default) or only as the
+#: generator's condition (the paper's literal objective).
+TARGET_ROLES = ("window", "condition")
 #: Widest ``landing_tolerance`` [m]: half the task's target range (0.8-1.4 m); beyond it every
 #: landing in the range would count as on target.
 MAX_LANDING_TOLERANCE = round((DEFAULT_SPEC.target_range[1] - DEFAULT_SPEC.target_range[0]) / 2, 9)
@@ -419,7 +604,7 @@ def load(name_or_path) -> Situation:
     path = path_of(s)
     if not path.exists():
         raise UserError(f"situation '{s}' is neither a built-in ({', '.join(builtin_names())}, "
-                        f"battery/NAME, clutter/NAME) nor a file")
+                        f"battery/NAME, clutter/NAME, rooms-dev/NAME, rooms-test/NAME) nor a file")
     from . import fileio
 
     data = fileio.read_regular(path, "situation file", MAX_TOML_BYTES)

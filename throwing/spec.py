@@ -23,6 +23,10 @@ import numpy as np
 
 #: Bumped whenever a field is added/removed or a meaning changes; files record it.
 SPEC_VERSION = 1
+#: Bounds of a TaskSpec's sizes (beyond them the simulators' arrays would not fit in memory).
+MAX_DURATION = 60.0
+MAX_PRIMITIVES = 1000
+MAX_SAMPLES = 100_000
 
 
 def _deg(values):
@@ -189,6 +193,30 @@ class TaskSpec:
         return dataclasses.replace(self, **changes)
 
     def __post_init__(self):
+        from .errors import UserError
+
+        def positive(name, hi=None):
+            v = getattr(self, name)
+            vals = v if isinstance(v, tuple) else (v,)
+            for x in vals:
+                if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or x <= 0 \
+                        or (hi is not None and x > hi):
+                    raise UserError(f"TaskSpec.{name} must be " + ("a positive finite number" if hi is None else
+                                    f"in (0, {hi:g}]") + f", got {v!r}")
+
+        for name, hi in (("link_lengths", 10.0), ("shoulder_height", 20.0), ("gravity", 1e3), ("duration", MAX_DURATION),
+                         ("dt", 1.0), ("ball_radius", 1.0), ("ball_mass", 1e3), ("bowl_radius", 1.0),
+                         ("mj_timestep", 1.0), ("link_radius", 1.0), ("basket_wall", 1.0)):
+            positive(name, hi)
+        if isinstance(self.n_primitives, bool) or not isinstance(self.n_primitives, int) or not \
+                1 <= self.n_primitives <= MAX_PRIMITIVES:
+            raise UserError(f"TaskSpec.n_primitives must be an integer in [1, {MAX_PRIMITIVES}], got {self.n_primitives!r}")
+        if self.duration / self.dt > MAX_SAMPLES:
+            raise UserError(f"TaskSpec: duration / dt = {self.duration / self.dt:.3g} samples, more than {MAX_SAMPLES:,}")
+        for name in ("joint_min", "joint_max", "velocity_min", "velocity_max", "target_range", "weight_range"):
+            v = getattr(self, name)
+            if not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v):
+                raise UserError(f"TaskSpec.{name} must be finite numbers, got {v!r}")
         if self.shoulder_height <= self.reach:
             # The analytic landing solve assumes the tip never goes below the floor.
             raise ValueError("shoulder_height must exceed the arm's reach")

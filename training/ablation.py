@@ -8,7 +8,12 @@ a run that was interrupted, skipping one that is finished), then measures it:
 - ``throwing coverage --n N`` against held-out throws: smallest ratio, cells covered, recall.
 
 Every result is written to ``OUT_DIR/ablation.json`` as soon as it is measured (atomically), and
-the ranked table to ``OUT_DIR/ABLATION.md``. ``make ablation`` runs the whole ablation.
+the ranked table to ``OUT_DIR/ABLATION.md``. ``make ablation`` runs the whole ablation. Before any
+training the run folders and every file written (each RUN_DIR's files, ablation.json, ABLATION.md)
+are checked against the inputs (--data, --heldout, --wide-data), and an existing ablation.json must
+hold rows of the shape this command writes: a damaged one is a one-line error (it is never
+silently rebuilt: the rows of variants not asked for this time would be lost). An interrupted run
+is resumed by the same ``throwing ablation`` command.
 """
 
 from __future__ import annotations
@@ -34,7 +39,85 @@ def _finished(run_dir: Path) -> bool:
     if not path.exists():
         return False
     obj = fileio.load_torch(path, "checkpoint")
+    if not isinstance(obj, dict):
+        raise UserError(f"checkpoint {path} is not a checkpoint of this project")
     return obj.get("step") == obj.get("total_steps")
+
+
+#: The fields of a row of ablation.json that the table and the summary line read: numbers, and
+#: numbers or null (measurements that may be missing).
+_NUMBERS = ("mean_error_pct", "valid_pct", "drop_pct", "train_seconds")
+_NUMBERS_OR_NULL = ("valid_error_pct", "landing_std_cm_fixed_target", "min_ratio", "recall", "cells_covered",
+                    "cells_with_data")
+_OPTIONAL_NUMBERS = ("condition_corr", "condition_slope", "critic_gap_generated", "critic_gap_condition",
+                     "critic_gap_noise3")
+
+
+def check_results(results, path) -> dict:
+    """`results` (the parsed ablation.json at `path`) when it has the shape :func:`run` writes: a
+    table of rows by variant name, each with its config, its changes and the numbers the table
+    shows. UserError (one line, naming the first problem) otherwise."""
+    import numbers
+
+    def bad(why):
+        raise UserError(f"{path} is damaged ({why}); restore it, or remove it and rerun to measure the "
+                        "variants again (finished runs are not retrained)")
+
+    def is_number(v):
+        return isinstance(v, numbers.Real) and not isinstance(v, bool)
+
+    if not isinstance(results, dict):
+        bad(f"not a table of variants ({type(results).__name__})")
+    for name, row in results.items():
+        if not isinstance(row, dict):
+            bad(f"'{name}' is not a row ({type(row).__name__})")
+        if row.get("config") != name:
+            bad(f"'{name}' has config {row.get('config')!r}")
+        if not isinstance(row.get("changes"), dict):
+            bad(f"'{name}' has no table of changes")
+        for key in _NUMBERS:
+            if not is_number(row.get(key)):
+                bad(f"'{name}': {key} is {row.get(key)!r}, not a number")
+        for key in _NUMBERS_OR_NULL:
+            if key not in row or not (row[key] is None or is_number(row[key])):
+                bad(f"'{name}': {key} is {row.get(key)!r}, not a number or null")
+        for key in _OPTIONAL_NUMBERS:
+            if not (row.get(key) is None or is_number(row[key])):
+                bad(f"'{name}': {key} is {row[key]!r}, not a number or null")
+    try:
+        table(results)
+    except (KeyError, TypeError, ValueError, AttributeError) as e:  # pragma: no cover - the checks above
+        bad(f"{type(e).__name__}: {e}")
+    return results
+
+
+def load_results(out_dir) -> dict:
+    """The results so far (OUT_DIR/ablation.json, checked: :func:`check_results`), {} where none."""
+    import os
+
+    path = Path(out_dir) / RESULTS
+    if not os.path.lexists(path):
+        return {}
+    return check_results(fileio.load_json(path, "ablation results"), path)
+
+
+def check_outputs(variants, out_dir, inputs):
+    """Every folder and file the ablation writes in OUT_DIR, checked against its `inputs` before any
+    work (as ``train --out`` is): OUT_DIR itself with ablation.json and ABLATION.md, and each
+    variant's run folder OUT_DIR/NAME with every file a run writes (:data:`training.runs.RUN_FILES`)
+    and its TensorBoard folder. A dataset inside a run folder under a run file's name is refused,
+    not replaced."""
+    from .runs import RUN_FILES
+
+    fileio.check_parent_folder(out_dir, "--out-dir")
+    out_dir = fileio.check_output_dir(out_dir, inputs=inputs, what="--out-dir", names=(RESULTS, TABLE))
+    if not out_dir.is_dir():
+        return
+    for name in variants:
+        run_dir = out_dir / name
+        fileio.check_output_dir(run_dir, inputs=inputs, what="--out-dir", names=RUN_FILES)
+        if run_dir.is_dir() and ((run_dir / "tb").exists() or (run_dir / "tb").is_symlink()):
+            fileio.check_output_dir(run_dir / "tb", inputs=inputs, what="--out-dir")
 
 
 def measure(run_dir: Path, heldout, n_eval=1000, n_coverage=4000, seed=0) -> dict:
@@ -115,18 +198,24 @@ def conditioning(gen, n=1000, seed=0) -> dict:
 
 def run(variants, data, heldout, out_dir, wide_data=None, seed=0, max_steps=None, n_eval=1000,
         n_coverage=4000, progress=True, device="cpu") -> dict:
+    from .runs import run_words
+
     out_dir = Path(out_dir)
+    check_outputs(variants, out_dir, [data, heldout, wide_data])
+    results = load_results(out_dir)  # a damaged one: refused before any training
     out_dir.mkdir(exist_ok=True)
     results_path = out_dir / RESULTS
-    results = fileio.load_json(results_path) if results_path.exists() else {}
     for name in variants:
         run_dir = out_dir / name
         config = dataclasses.replace(cgan.CONFIGS[name], seed=seed)
         source = wide_data if name in WIDE else data
         t0 = time.perf_counter()
         if not _finished(run_dir):
-            summary = cgan.train(source, run_dir, config, resume=(run_dir / STATE_FILE).exists(), device=device,
-                                 progress=progress, max_steps=max_steps, evaluate_after=False)
+            # this command resumes its runs itself: an interrupted one says to rerun it, not `train --resume`
+            with run_words("--out-dir", "", f"the same 'throwing ablation' command (with --out-dir {out_dir} it "
+                                            f"resumes {run_dir})"):
+                summary = cgan.train(source, run_dir, config, resume=(run_dir / STATE_FILE).exists(),
+                                     device=device, progress=progress, max_steps=max_steps, evaluate_after=False)
             if not summary["done"]:
                 print(f"{name}: {summary['steps']}/{summary['total_steps']} steps (resumable), not measured")
                 continue
@@ -147,11 +236,12 @@ def _data_size(run_dir: Path) -> int:
 
 
 def _train_seconds(run_dir: Path) -> float:
-    import csv
+    from .runs import read_losses_csv
 
-    with open(run_dir / "losses.csv") as f:
-        rows = list(csv.DictReader(f))
-    return float(rows[-1]["seconds"]) if rows else 0.0
+    fields, rows = read_losses_csv(run_dir / "losses.csv")
+    if "seconds" not in fields:
+        raise UserError(f"losses file {run_dir / 'losses.csv'} has no 'seconds' column")
+    return float(rows[-1][fields.index("seconds")]) if rows else 0.0
 
 
 def _fmt(v, digits=3):
@@ -192,7 +282,8 @@ def cmd_ablation(args):
     for path in inputs:
         if path is not None and not Path(path).is_file():
             raise UserError(f"dataset {path} does not exist")
-    fileio.check_output_dir(args.out_dir, inputs=inputs, what="--out-dir", names=(RESULTS, TABLE))
+    check_outputs(names, args.out_dir, inputs)  # every run folder and file, before any work
+    load_results(args.out_dir)  # a damaged ablation.json: one line now, not after training
     from .coverage import load_reference
     from .runs import set_threads
 

@@ -62,12 +62,14 @@ def cmd_train(args):
         inputs.append(resolve_checkpoint(args.base).parent)
     from training.runs import RUN_FILES
 
+    fileio.check_parent_folder(args.out, "--out")  # d.npz/run: "d.npz is not a directory"
     run_dir = fileio.check_output_dir(args.out, inputs=inputs, what="--out", names=RUN_FILES)
     if (run_dir / "generator.pt").exists() and not args.resume:
         raise UserError(f"--out {args.out} already holds a generator (generator.pt); choose a new folder, "
                         "or pass --resume to continue its run")
     logdir = None
     if args.logdir is not None:
+        fileio.check_parent_folder(args.logdir, "--logdir")
         logdir = fileio.check_output_dir(args.logdir, inputs=inputs, what="--logdir")
     elif (run_dir / "tb").exists() or (run_dir / "tb").is_symlink():  # the default TensorBoard folder
         fileio.check_output_dir(run_dir / "tb", inputs=inputs, what="RUN_DIR/tb")
@@ -95,30 +97,37 @@ def cmd_train(args):
 
 def cmd_losses(args):
     """The losses figure of runs, from their TensorBoard event files."""
+    import os
     import tempfile
     from pathlib import Path
 
     from . import runs
-    from .generators import resolve_checkpoint
+    from .generators import checkpoint_files, resolve_checkpoint
 
     if not runs.tensorboard_available():
         raise UserError("throwing losses needs the optional package tensorboard (pip install 'throwing-cgan[tensorboard]')")
-    out = fileio.check_output(args.out, what="--out")
-    if not str(out).lower().endswith(".png"):
+    if not str(args.out).lower().endswith(".png"):
         raise UserError(f"--out {args.out} must end in .png")
+    found, inputs = [], []
+    for run in args.run:
+        run_dir = resolve_checkpoint(run).parent
+        label = Path(run).name  # (a trailing slash is dropped by Path)
+        logdir = run_dir / "tb"
+        tb = logdir.is_dir()
+        if not tb and not os.path.lexists(run_dir / "losses.csv"):  # (one that is no regular file: read_losses_csv)
+            raise UserError(f"{run}: no TensorBoard files (tb/) and no losses.csv")
+        found.append((run, label, run_dir, logdir if tb else None))
+        inputs += [run_dir / "losses.csv", *checkpoint_files(run), *(runs.event_files(logdir) if tb else [])]
+    out = fileio.check_output(args.out, inputs=inputs, what="--out")  # the figure never replaces what it reads
     scalars = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for run in args.run:
-            run_dir = resolve_checkpoint(run).parent
-            label = Path(run).name  # (a trailing slash is dropped by Path)
-            logdir = run_dir / "tb"
-            if not logdir.is_dir():  # trained before the event files: converted from its losses.csv
-                if not (run_dir / "losses.csv").is_file():
-                    raise UserError(f"{run}: no TensorBoard files (tb/) and no losses.csv")
-                with open(run_dir / "losses.csv") as f:
-                    fields = f.readline().strip().split(",")
-                logdir = runs.csv_to_tensorboard(run_dir / "losses.csv", Path(tmp) / label, fields)
-            scalars[label] = runs.read_scalars(logdir)
+        for i, (run, label, run_dir, logdir) in enumerate(found):
+            if logdir is None:  # trained before the event files: converted from its losses.csv
+                if not any(r[0] % runs.TB_EVERY == 0 for r in runs.read_losses_csv(run_dir / "losses.csv")[1]):
+                    raise UserError(f"{run}: its losses.csv has no row at a multiple of {runs.TB_EVERY} steps "
+                                    "to draw (no TensorBoard files either)")
+                logdir = runs.csv_to_tensorboard(run_dir / "losses.csv", Path(tmp) / str(i))
+            scalars[label] = runs.read_scalars(logdir, what=run)
         runs.losses_figure(scalars, out)
     print(f"wrote {out}")
 

@@ -4,8 +4,8 @@ A *cell* is a situation s and a target D [m]: every target of every situation fi
 ``targets`` key (:func:`throwing.cells.battery_cells`). Per cell:
 
 - **dataset share**: among the reference dataset's throws landing within :data:`WINDOW` of D,
-  the share whose objective for s (kinematic terms, plus the landing term with target D when s
-  has ``landing_tolerance``) is exactly 0; the count of those *witness* throws beside it.
+  the share whose objective for s (kinematic terms, plus its landing term with target D: its
+  ``landing_tolerance`` or the default 3 cm, none where ``target_role`` is ``"condition"``) is exactly 0; the count of those *witness* throws beside it.
   Dataset throws are valid by construction, their landing is the dataset's ``landing_x``.
 - **generator share**: of n motions G(z, D), z ~ U[-1, 1]^d (seeded), the share that are valid
   on the analytic backend, land within :data:`WINDOW` of D and have objective exactly 0.
@@ -102,10 +102,12 @@ def generator_share(generated, situation, target, spec: TaskSpec = DEFAULT_SPEC)
     th, w, x, valid = generated
     with np.errstate(invalid="ignore"):
         on = valid & (np.abs(x - target) <= WINDOW)
-    ok = satisfies(th, w, situation, np.where(np.isfinite(x), x, 0.0), target, spec)
+    x = np.where(np.isfinite(x), x, 0.0)
+    ok = satisfies(th, w, situation, x, target, spec)
+    anywhere = satisfies(th, w, situation.without_landing(), x, target, spec) if situation.tolerance else ok
     k, n = int((ok & on).sum()), len(th)
     return {"n": n, "on_target": int(on.sum()), "satisfying": k, "share": k / n if n else 0.0,
-            "any_landing_share": float(ok.mean()) if n else 0.0}
+            "any_landing_share": float(anywhere.mean()) if n else 0.0}
 
 
 # ---------------------------------------------------------------------------- prdc
@@ -458,9 +460,10 @@ def register(sub):
                    help=f"reference (held-out) dataset (default {DEFAULT_DATA}, from 'make data-heldout')")
     p.add_argument("--n", type=positive_int, default=N_SAMPLES, help=f"generated motions per cell (default {N_SAMPLES})")
     p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
-    p.add_argument("--situations", default=None, metavar="DIR|battery|clutter",
+    p.add_argument("--situations", default=None, metavar="DIR|battery|clutter|rooms-dev|rooms-test",
                    help="situation TOML files with a 'targets' key (default: the coverage battery; "
-                        "clutter: the clutter battery, throwing/situations/clutter)")
+                        "clutter: the clutter battery, throwing/situations/clutter; rooms-dev, rooms-test: the "
+                        "certified random rooms, 'throwing rooms list')")
     p.add_argument("--targets", type=float, nargs="+", default=None, metavar="D",
                    help="targets [m] for every situation (replace the files' own)")
     p.add_argument("--cells", nargs="+", default=None, metavar="CELL",

@@ -360,9 +360,14 @@ def resolve_checkpoint(checkpoint) -> Path:
     """A shipped name, a RUN_DIR or a generator.pt -> the generator.pt path (UserError if absent)."""
     name = DEFAULT_NAME if checkpoint is None else str(checkpoint)
     path = SHIPPED[name] if name in SHIPPED else Path(name)
-    if path.is_dir():
-        path = path / GENERATOR_FILE
-    if not path.exists():
+    try:
+        if path.is_dir():
+            path = path / GENERATOR_FILE
+        exists = path.exists()
+    except OSError as e:  # a name too long, a loop of links: the system's answer, in one line
+        shown = (name[:60] + "...") if len(name) > 60 else name
+        raise UserError(f"checkpoint {shown!r}: {e.strerror or e}") from None
+    if not exists:
         if name in SHIPPED:
             raise UserError(f"the shipped generator '{name}' ({path}) is not there "
                             f"(shipped: {', '.join(shipped_names()) or 'none'})")
@@ -549,6 +554,59 @@ def load_generator(checkpoint=None, device="cpu", spec: TaskSpec = DEFAULT_SPEC,
         name = f"{name or obj.get('name') or path}@T{temperature:g}"
     return from_dict(obj, path, pick_device(device), spec, families=families, name=name,
                      refine_steps=refine_steps, temperature=temperature)
+
+
+#: The families whose latent space is the motion's own dimension (a flow, or layers on one).
+FLOW_FAMILIES = ("flow", "corrected", "surrogate")
+
+
+class LazyGenerator:
+    """A generator loaded on first use: the planner answers from its archive without one (no torch
+    import, no checkpoint read), and loads it only when a latent attempt runs. ``latent_dim``,
+    ``target_range``, ``name`` and ``family`` come from the checkpoint's ``config.json`` (JSON; for a
+    flow family the latent dimension is the spec's motion dimension); everything else from the loaded
+    generator (:func:`load_generator` with the same arguments)."""
+
+    def __init__(self, checkpoint=None, device="cpu", spec: TaskSpec = DEFAULT_SPEC, refine_steps: int = 0,
+                 temperature: float | None = None):
+        self._args = (checkpoint, device, spec, refine_steps, temperature)
+        self._loaded = None
+        path = resolve_checkpoint(checkpoint)
+        config = fileio.load_json(path.parent / "config.json", "checkpoint config")
+        family = config.get("family") if isinstance(config, dict) else None
+        if family not in FLOW_FAMILIES:
+            raise UserError(f"a lazy generator needs a flow family's checkpoint, got family {family!r}")
+        self.family = family
+        self.latent_dim = int(spec.motion_dim)
+        self.target_range = tuple(spec.target_range)
+        self.refine_steps = int(refine_steps)
+        self.name = DEFAULT_NAME if checkpoint is None else str(checkpoint)
+
+    @property
+    def loaded(self):
+        """The generator itself (loaded now if it was not)."""
+        if self._loaded is None:
+            checkpoint, device, spec, refine_steps, temperature = self._args
+            self._loaded = load_generator(checkpoint, device, spec, refine_steps, temperature)
+            self.target_range = tuple(self._loaded.target_range)
+        return self._loaded
+
+    def generate(self, z, target):
+        return self.loaded.generate(z, target)
+
+    def __getattr__(self, name):  # every other attribute is the loaded generator's
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return getattr(self.loaded, name)
+
+
+def lazy_generator(checkpoint=None, device="cpu", spec: TaskSpec = DEFAULT_SPEC, refine_steps: int = 0,
+                   temperature: float | None = None):
+    """A :class:`LazyGenerator` where the checkpoint is a flow family's, else the loaded generator."""
+    try:
+        return LazyGenerator(checkpoint, device, spec, refine_steps, temperature)
+    except UserError:
+        return load_generator(checkpoint, device, spec, refine_steps, temperature)
 
 
 def load_base(checkpoint, device="cpu", spec: TaskSpec = DEFAULT_SPEC, temperature: float | None = None,

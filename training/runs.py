@@ -9,11 +9,15 @@ family supplies its loss and its state as a :class:`Loop` (zuko-style compositio
 A RUN_DIR holds ``state.pt`` (the full training state, for ``--resume``; tensors, plain
 containers and numbers only, loaded with ``weights_only=True``), ``generator.pt`` (what
 :func:`training.generators.load_generator` reads), ``config.json``, ``dataset_meta.json``,
-``losses.csv`` and ``losses.png``. Every file is written atomically.
+``losses.csv`` and ``losses.png``. Every file is made in memory and written atomically
+(:func:`throwing.fileio.write_bytes`): a write error (a full disk, a file-size limit) is a one-line
+UserError and the file it would have replaced, the last checkpoint included, stays as it was.
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import csv
 import dataclasses
 import hashlib
@@ -37,6 +41,25 @@ from .generators import GENERATOR_FILE, STATE_FILE
 #: work: a dataset named RUN_DIR/config.json must not be replaced by the run's config).
 RUN_FILES = (GENERATOR_FILE, STATE_FILE, "config.json", "dataset_meta.json", "losses.csv", "losses.png", "base.pt",
              "evaluation.json", "evaluation.png")
+
+
+#: How the messages of a run name its folder and its resumption: (the RUN_DIR flag, the resume
+#: flag, what continues an interrupted run), as ``throwing train`` has them. ``throwing ablation``,
+#: which trains into OUT_DIR/NAME and resumes by itself, sets its own with :func:`run_words`.
+_WORDS = contextvars.ContextVar("throwing_run_words",
+                                default=("--out", "--resume: ", "'throwing train --resume' and the same arguments"))
+
+
+@contextlib.contextmanager
+def run_words(out_flag: str, resume_prefix: str, resume_hint: str):
+    """Meanwhile a run's messages name its folder `out_flag` (e.g. '--out-dir'), refusals of a resume
+    start with `resume_prefix` ('' where the command resumes by itself) and an interrupted run says
+    to continue with `resume_hint`."""
+    token = _WORDS.set((out_flag, resume_prefix, resume_hint))
+    try:
+        yield
+    finally:
+        _WORDS.reset(token)
 
 
 #: The signals that stop a run at the next step with a checkpoint (SIGHUP: a closed terminal).
@@ -118,9 +141,16 @@ def interrupted_hard(state_path) -> str:
 
 
 def atomic_torch_save(path, obj):
+    """torch.save `obj` to `path` atomically: serialised in memory, then written by
+    :func:`throwing.fileio.write_bytes` (torch's own file writer turns a write error into a
+    RuntimeError traceback); a write error is one line and the old file stays."""
+    import io
+
     import torch
 
-    fileio.atomic_write(path, lambda tmp: torch.save(obj, tmp))
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    fileio.write_bytes(path, buf.getbuffer())
 
 
 def load_state(path):
@@ -146,7 +176,7 @@ def restore(path, st, n_fields, noise, **targets):
 
     def bad(why):
         raise UserError(f"training state {path} is damaged or not this run's ({why}); "
-                        "start a new run (another --out) or restore the file")
+                        f"start a new run (another {_WORDS.get()[0]}) or restore the file")
 
     for key in (*targets, "noise", "step", "elapsed", "rows"):
         if key not in st:
@@ -205,13 +235,14 @@ def check_run_dir(run_dir, state_path, resume):
     """A RUN_DIR can be (re)used: a directory (or absent) in an existing folder, holding a state
     exactly when resuming. One-line UserError otherwise, before any work."""
     if run_dir.exists() and not run_dir.is_dir():
-        raise UserError(f"--out {run_dir} exists and is not a directory")
+        raise UserError(f"{_WORDS.get()[0]} {run_dir} exists and is not a directory")
     if not run_dir.parent.is_dir():
         raise UserError(f"output directory {run_dir.parent} does not exist")
     if resume and not state_path.exists():
         raise UserError(f"--resume: {run_dir} holds no checkpoint ({state_path.name}); start without --resume")
     if not resume and state_path.exists():
-        raise UserError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out")
+        raise UserError(f"{run_dir} already holds a run; pass --resume to continue it or choose another "
+                        f"{_WORDS.get()[0]}")
 
 
 def generator_checkpoint(family, fmt, spec, arch, module, config, step, total, **fields) -> dict:
@@ -245,10 +276,16 @@ def save_figure(path, fig):
     """Grid on every axis, write the PNG atomically, close the figure."""
     import matplotlib.pyplot as plt
 
+    import io
+
     for ax in fig.axes:
         ax.grid(alpha=0.3)
-    fileio.atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
-    plt.close(fig)
+    buf = io.BytesIO()
+    try:
+        fig.savefig(buf, dpi=110, format="png")
+    finally:
+        plt.close(fig)
+    fileio.write_bytes(path, buf.getbuffer(), suffix=".png")
 
 
 def finish(run_dir, state_path, rows, fields, stopped, interrupted, step, total, save, plot):
@@ -263,7 +300,7 @@ def finish(run_dir, state_path, rows, fields, stopped, interrupted, step, total,
     plot()
     if interrupted:
         raise Interrupted(f"interrupted at step {step}/{total}; checkpoint saved, continue with "
-                          f"'throwing train --resume' and the same arguments")
+                          f"{_WORDS.get()[2]}")
 
 
 def summary(run_dir, family, config, step, total, elapsed, evaluate_after, spec, device) -> dict:
@@ -282,13 +319,14 @@ def summary(run_dir, family, config, step, total, elapsed, evaluate_after, spec,
 
 
 def write_csv(path, rows, fields):
-    def write(tmp):
-        with open(tmp, "w", newline="") as f:
-            wr = csv.writer(f)
-            wr.writerow(fields)
-            wr.writerows(rows)
+    """losses.csv: the header `fields` and the rows, atomically (:func:`throwing.fileio.write_bytes`)."""
+    import io
 
-    fileio.atomic_write(path, write)
+    text = io.StringIO(newline="")
+    wr = csv.writer(text)
+    wr.writerow(fields)
+    wr.writerows(rows)
+    fileio.write_bytes(path, text.getvalue().encode())
 
 
 # ---------------------------------------------------------------- TensorBoard logs
@@ -373,27 +411,130 @@ class HeldOut:
         return step % HELDOUT_EVERY == 0 or step == stop_at
 
 
-def read_scalars(logdir) -> dict:
-    """{tag: (steps (k,), values (k,))} of every scalar in a TensorBoard log folder."""
+#: Largest TensorBoard event file read (a run of the paper's budget writes a few MB of them).
+MAX_EVENT_BYTES = 256 * 1024 * 1024
+#: Most event files read from one log folder, and their largest total size.
+MAX_EVENT_FILES = 1000
+MAX_EVENT_TOTAL_BYTES = 1024 ** 3
+
+
+def event_files(logdir) -> list[Path]:
+    """The TensorBoard event files of a log folder (the names TensorBoard reads: holding 'tfevents'),
+    sorted; at most :data:`MAX_EVENT_FILES` (a one-line UserError beyond)."""
+    logdir = Path(logdir)
+    try:
+        names = sorted(n for n in os.listdir(logdir) if "tfevents" in n)
+    except OSError as e:
+        raise UserError(f"TensorBoard folder {logdir} cannot be read: {e.strerror}") from None
+    if len(names) > MAX_EVENT_FILES:
+        raise UserError(f"TensorBoard folder {logdir} holds {len(names)} event files, more than "
+                        f"{MAX_EVENT_FILES}")
+    return [logdir / n for n in names]
+
+
+def _complete_records(data: bytes, path) -> int:
+    """The length of the complete TFRecords at the start of an event file's bytes. Each record is a
+    length (8 bytes), its masked CRC-32C (4), the data and the data's CRC (4): a header whose CRC
+    fails is no event file (refused in one line); a last record cut short (a writer killed in the
+    middle) is left out."""
+    import struct
+
+    from tensorboard.compat.tensorflow_stub.pywrap_tensorflow import masked_crc32c
+
+    pos = 0
+    while len(data) - pos >= 12:
+        header = data[pos:pos + 8]
+        if masked_crc32c(header) != struct.unpack("<I", data[pos + 8:pos + 12])[0]:
+            if pos == 0:
+                raise UserError(f"{path} is not a TensorBoard event file (its first record is not one)")
+            raise UserError(f"TensorBoard event file {path} is corrupt (a bad record at byte {pos})")
+        end = pos + 12 + struct.unpack("<Q", header)[0] + 4
+        if end > len(data):
+            break
+        pos = end
+    return pos
+
+
+def read_scalars(logdir, what=None) -> dict:
+    """{tag: (steps (k,), values (k,))} of every scalar in a TensorBoard log folder.
+
+    Only regular files are read, each of at most :data:`MAX_EVENT_BYTES` (a FIFO among the event
+    files hung the reader), copied to a private folder up to their last complete record and read
+    from there. UserError (one line) for an event file that is not a regular file, is too large, or
+    is not TensorBoard's, and where the folder holds no scalar at all (truncated or random files;
+    `what` names the run in that message)."""
+    import tempfile
+
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    acc = EventAccumulator(str(logdir), size_guidance={"scalars": 0})
-    acc.Reload()
-    out = {}
-    for tag in acc.Tags().get("scalars", []):
-        ev = acc.Scalars(tag)
-        out[tag] = (np.array([e.step for e in ev]), np.array([e.value for e in ev]))
+    total = 0
+    with tempfile.TemporaryDirectory(prefix="throwing-tb-") as tmp:
+        for path in event_files(logdir):
+            data = fileio.read_regular(path, "TensorBoard event file", MAX_EVENT_BYTES)
+            total += len(data)
+            if total > MAX_EVENT_TOTAL_BYTES:
+                raise UserError(f"the event files of {logdir} are more than "
+                                f"{fileio.human_bytes(MAX_EVENT_TOTAL_BYTES)} together")
+            n = _complete_records(data, path)
+            if n:
+                with open(Path(tmp) / path.name, "wb") as f:
+                    f.write(data[:n])
+        acc = EventAccumulator(tmp, size_guidance={"scalars": 0})
+        acc.Reload()
+        out = {}
+        for tag in acc.Tags().get("scalars", []):
+            ev = acc.Scalars(tag)
+            out[tag] = (np.array([e.step for e in ev]), np.array([e.value for e in ev]))
+    if not out:
+        raise UserError(f"{what or logdir}: its TensorBoard files ({logdir}) hold no scalars (empty, truncated "
+                        "or not event files)")
     return out
 
 
-def csv_to_tensorboard(csv_path, logdir, fields):
+#: Largest losses.csv read (a paper-scale run writes about 20 MB).
+MAX_CSV_BYTES = 256 * 1024 * 1024
+
+
+def read_losses_csv(path) -> tuple[tuple[str, ...], list[tuple]]:
+    """(fields, rows) of a run's losses.csv, read through :func:`throwing.fileio.read_regular` (a
+    regular file of at most :data:`MAX_CSV_BYTES`) and checked: a header of names starting with
+    ``step``, and every row as many finite numbers, its step a whole number >= 0. UserError (one
+    line, naming the row) otherwise."""
+    data = fileio.read_regular(path, "losses file", MAX_CSV_BYTES)
+    try:
+        lines = list(csv.reader(data.decode("utf-8").splitlines()))
+    except (UnicodeDecodeError, csv.Error) as e:
+        raise UserError(f"losses file {path} is not a CSV file ({type(e).__name__})") from None
+    lines = [r for r in lines if r]
+    if not lines:
+        raise UserError(f"losses file {path} is empty (no header)")
+    fields = tuple(f.strip() for f in lines[0])
+    if fields[0] != "step" or not all(fields):
+        raise UserError(f"losses file {path}: the header must name its columns, 'step' first")
+    rows = []
+    for i, r in enumerate(lines[1:], 2):
+        if len(r) != len(fields):
+            raise UserError(f"losses file {path}: line {i} has {len(r)} values, the header {len(fields)}")
+        try:
+            values = [float(v) for v in r]
+        except ValueError:
+            raise UserError(f"losses file {path}: line {i} holds a value that is not a number") from None
+        if not all(map(math.isfinite, values)):
+            raise UserError(f"losses file {path}: line {i} holds a value that is not finite")
+        if values[0] < 0 or values[0] != int(values[0]) or values[0] > MAX_STEP:
+            raise UserError(f"losses file {path}: line {i}: step {r[0]} is not a whole number in [0, {MAX_STEP}]")
+        rows.append((int(values[0]), *values[1:]))
+    return fields, rows
+
+
+def csv_to_tensorboard(csv_path, logdir, fields=None):
     """TensorBoard event files (``loss/`` every TB_EVERY steps) from a losses.csv, for runs trained
-    before the event files (the shipped ``paper``); returns logdir."""
-    with open(csv_path) as f:
-        rows = list(csv.reader(f))[1:]
-    log = TrainLog(None, fields, logdir=logdir)
+    before the event files (the shipped ``paper``); returns logdir. `fields`: the column names
+    (default the file's header; :func:`read_losses_csv` checks it)."""
+    header, rows = read_losses_csv(csv_path)
+    log = TrainLog(None, tuple(fields) if fields is not None else header, logdir=logdir)
     for r in rows:
-        log.row(tuple([int(float(r[0]))] + [float(v) for v in r[1:]]))
+        log.row(r)
     log.close()
     return logdir
 
@@ -422,7 +563,8 @@ def losses_figure(runs_scalars: dict, path):
     axes[2].set(xlabel="generator step", ylabel="%", title="held-out landing error")
     axes[2].axhline(9.0, color="k", ls=":", lw=1, label="paper: 9 %")
     for ax in axes:
-        ax.legend(fontsize=8)
+        if ax.get_legend_handles_labels()[0]:  # (an empty legend is a matplotlib warning)
+            ax.legend(fontsize=8)
     save_figure(path, fig)
 
 
@@ -462,8 +604,9 @@ class Run:
             defaults = dataclasses.asdict(type(self.config)())
             if not same_run(st["key"], self.key, defaults):
                 what = "config, base, spec or dataset" if "base_sha256" in self.key else "config, spec or dataset"
-                raise UserError(f"--resume: {self.dir} was trained with another {what}; "
-                                "rerun with those or choose another --out")
+                out_flag, prefix, _ = _WORDS.get()
+                raise UserError(f"{prefix}{self.dir} was trained with another {what}; "
+                                f"rerun with those or choose another {out_flag}")
             self.step, self.elapsed, self.rows = restore(self.state_path, st, len(self.fields), noise, **parts)
         else:
             fileio.save_json(self.dir / "config.json", {"config": dataclasses.asdict(self.config), **record,
@@ -527,8 +670,13 @@ def train_loop(run: Run, loop: Loop, total: int, max_steps=None, progress=True, 
     stop_at = total if max_steps is None else min(total, run.step + max_steps)
 
     def save():
-        run.save_state()
-        loop.write_generator(run.dir / GENERATOR_FILE, run.step)
+        try:
+            run.save_state()
+            loop.write_generator(run.dir / GENERATOR_FILE, run.step)
+        except UserError as e:  # a write error (disk full, a file-size limit): the files written stay whole
+            kept = saved_step(run.state_path)
+            raise UserError(str(e) + ("" if kept is None else f"; the last checkpoint (step {kept}) is kept in "
+                                                               f"{run.dir}")) from None
         nonlocal last_save
         last_save = time.perf_counter()
 

@@ -30,7 +30,10 @@ function situationBody() {
   if (checked("use-front")) s.front_x_max = num("front_x_max");
   if (checked("use-floor")) s.floor_min_height = num("floor_min_height");
   if (checked("use-velocity")) s.velocity_max = [num("vmax0"), num("vmax1"), num("vmax2")];
-  if (checked("use-tolerance") && !checked("use-basket")) s.landing_tolerance = num("landing_tolerance");
+  if (!checked("use-basket")) {
+    if ($("target_role").value === "condition") s.target_role = "condition";
+    else s.landing_tolerance = num("landing_tolerance");
+  }
   return s;
 }
 
@@ -45,7 +48,8 @@ function setSituation(s, target) {
   opt("front_x_max", "use-front", (v) => { $("front_x_max").value = v; });
   opt("floor_min_height", "use-floor", (v) => { $("floor_min_height").value = v; });
   opt("velocity_max", "use-velocity", (v) => { $("vmax0").value = v[0]; $("vmax1").value = v[1]; $("vmax2").value = v[2]; });
-  opt("landing_tolerance", "use-tolerance", (v) => { $("landing_tolerance").value = v; });
+  $("target_role").value = s.target_role === "condition" ? "condition" : "window";
+  $("landing_tolerance").value = s.landing_tolerance !== undefined && s.landing_tolerance !== null ? s.landing_tolerance : 0.03;
   if (target !== undefined && target !== null) $("target").value = target;
   else if (s.targets && s.targets.length) $("target").value = s.targets[0];
   state.traj = null;
@@ -99,6 +103,11 @@ function draw(frame) {
     ctx.fillRect(px(sp.target_range[0]), pz(0), px(sp.target_range[1]) - px(sp.target_range[0]), 6);
   }
   const target = num("target");
+  const win = windowOf(target);
+  if (win) {  // the landing window asked for (the basket's inside, or target +- tolerance)
+    ctx.fillStyle = "rgba(45,125,70,0.45)";
+    ctx.fillRect(px(win[0]), pz(0) - 3, Math.max(2, px(win[1]) - px(win[0])), 6);
+  }
   if (isFinite(target)) {
     ctx.fillStyle = "#2d7d46"; ctx.beginPath(); ctx.moveTo(px(target), pz(0));
     ctx.lineTo(px(target) - 7, pz(0) + 12); ctx.lineTo(px(target) + 7, pz(0) + 12); ctx.fill();
@@ -161,6 +170,17 @@ function draw(frame) {
   $("boxes-list").textContent = state.boxes.length
     ? "boxes: " + state.boxes.map((b) => `[${b.x0.toFixed(2)}, ${b.x1.toFixed(2)}] × [${b.z0.toFixed(2)}, ${b.z1.toFixed(2)}]`).join("; ")
     : "no boxes (drag on the picture to draw one)";
+}
+
+function windowOf(target) {
+  const sp = state.spec;
+  if (checked("use-basket")) {
+    const h = (sp ? sp.basket_wall : 0.01) / 2 + (sp ? sp.ball_radius : 0.02);
+    return [num("basket_x0") + h, num("basket_x1") - h];
+  }
+  if ($("target_role").value === "condition" || !isFinite(target)) return null;
+  const tol = num("landing_tolerance");
+  return isFinite(tol) ? [target - tol, target + tol] : null;
 }
 
 function drawArm(pts, tipAngle) {
@@ -313,6 +333,11 @@ function fmt(v, d) { return v === null || v === undefined ? "–" : Number(v).to
 
 function showResult(r, ms) {
   $("solved").textContent = r.solved ? "yes" : "no";
+  $("clean").textContent = r.clean_on_mujoco === null || r.clean_on_mujoco === undefined ? "not judged"
+    : (r.clean_on_mujoco ? "yes" : "no");
+  const w = r.window || {};
+  $("window").textContent = w.kind === "none" ? "none (target_role condition)"
+    : `${fmt(w.lo, 3)}–${fmt(w.hi, 3)}${w.kind === "basket" ? " (the basket)" : ""}`;
   $("landing").textContent = fmt(r.landing_x, 4);
   $("landing").dataset.value = r.landing_x === null ? "" : String(r.landing_x);
   $("objective").textContent = r.objective === null ? "∞" : Number(r.objective).toPrecision(4);
@@ -321,12 +346,12 @@ function showResult(r, ms) {
   $("roundtrip").textContent = fmt(ms, 0);
   $("mujoco").textContent = r.mujoco
     ? `landing ${fmt(r.mujoco.landing_x, 4)} m, ${r.mujoco.solved ? "solved" : "not solved"}, arm contacts ${r.mujoco.arm_obstacle_contacts}, ball ${r.mujoco.ball_obstacle_contact ? "touches" : "clear"}`
-    : "not asked";
+    : "not judged";
   const rows = Object.entries(r.terms || {}).map(([k, v]) => `<tr><th>${k}</th><td>${Number(v).toPrecision(3)}</td></tr>`);
   $("terms").innerHTML = rows.join("");
-  const what = r.solved ? "solved" : `not solved (${r.stop_reason})`;
+  const what = r.solved ? (r.verdict || "solved") : `not solved (${r.stop_reason})`;
   setStatus(`${what}: landing ${fmt(r.landing_x, 3)} m for target ${fmt(r.target, 2)} m after ${r.evaluations} evaluations in ${fmt(r.seconds, 3)} s (${fmt(ms, 0)} ms round trip)`,
-            r.solved ? "done" : "unsolved");
+            r.solved && r.clean_on_mujoco !== false ? "done" : "unsolved");
 }
 
 function animate() {

@@ -44,8 +44,11 @@ terms plus, for a situation with clutter, the terms ``box``, ``ceiling``, ``ball
 ``ball_ceiling`` and ``basket``, whose ball-flight parts start from the release state of the
 backend that threw (``sim=`` its result). Where the MuJoCo backend simulates a clutter
 situation's solids as geoms and reports contacts, they add the ``contacts`` term, as in the
-search's evaluator. The target enters it only through the situation's ``landing_tolerance``
-term, as in the paper's action-space search. ``info``: ``objective``, ``terms`` (each of
+search's evaluator. The target enters it through the situation's landing window: its
+``landing_tolerance``, 3 cm where it gives none (also for a situation of the paper's literal
+objective, ``target_role = "condition"`` such as l1 and l2: an episode asks for its target, as a
+suite cell does), the basket's inside for a basket; the observation's ``landing_tolerance`` entry is
+the window in force. ``info``: ``objective``, ``terms`` (each of
 :data:`TERM_NAMES`, 0 where the situation has no such term), ``released``, ``landing_x`` [m] (0
 when there is no throw: the objective's own convention), ``release_time`` [s] (inf when there is
 no throw), ``valid`` (a valid throw: released, landing in the target range, contact at t = 0,
@@ -121,7 +124,7 @@ def _situation_row(s: Situation) -> np.ndarray:
     row = [s.joint_angle_weight]
     row += [1.0, *s.velocity_max] if s.velocity_max is not None else [0.0, 0.0, 0.0, 0.0]
     for k in _SCALAR_LIMITS:
-        v = getattr(s, k)
+        v = s.tolerance if k == "landing_tolerance" else getattr(s, k)  # the window in force (3 cm by default)
         row += [0.0, 0.0] if v is None else [1.0, v]
     for i in range(OBS_BOXES):
         row += [1.0, *s.box[i].as_tuple()] if i < len(s.box) else [0.0] * 5
@@ -150,6 +153,8 @@ def decode_observation(obs) -> tuple[float, Situation]:
         kw["ceiling_z"] = float(o[at["ceiling_z"]])
     if o[at["has_basket"]] > 0.5:
         kw["basket"] = Basket(*(float(o[at[f"basket_{c}"]]) for c in ("x0", "x1", "height")))
+    elif "landing_tolerance" not in kw:
+        kw["target_role"] = "condition"  # no window observed and no basket: the paper's literal objective
     return float(o[0]), Situation(**kw)
 
 
@@ -262,6 +267,12 @@ class Task:
         s = Situation.of(s)
         if s is None:
             raise UserError("a situation is required")
+        # an episode asks for the target: a situation of the paper's literal objective gets the default
+        # window, as a suite cell does (throwing.cells.cell_situation)
+        if s.target_role == "condition":
+            from ..cells import cell_situation
+
+            s = cell_situation(s)
         check_bounds(s)
         if s not in self._index:
             self._index[s] = len(self.table)
