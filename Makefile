@@ -14,7 +14,7 @@ export MUJOCO_GL ?= osmesa
 
 STAMP := $(VENV)/.installed
 
-.PHONY: install sysdeps test load serve ablation data-wide demo robot-experiments data data-paper data-heldout coverage primitives train train-diverse train-flow train-flow-corrected train-flow-surrogate evaluate search suite suite-mujoco suite-clutter suite-clutter-mujoco rooms suite-rooms tune rooms-gap clutter-table compare render bench report reproduce sweep model clean help
+.PHONY: install sysdeps test load serve ablation data-wide demo robot-experiments data data-paper data-heldout coverage primitives train train-diverse train-flow train-flow-corrected train-flow-surrogate evaluate search suite suite-mujoco suite-clutter suite-clutter-mujoco rooms suite-rooms suite-rooms-plan suite-rooms-methods suite-rooms-mujoco tune rooms-gap clutter-table compare render bench report reproduce sweep model clean help
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | column -t -s "$$(printf '\t')"
@@ -217,22 +217,35 @@ rooms: install $(OUT)/data_paper.npz  ## certify rooms-dev and rooms-test (resum
 	$(THROWING) rooms certify --split rooms-test --out-dir $(OUT)/rooms --workers $(ROOM_WORKERS) --install
 
 # The methods on the rooms: the default planner, the paper's latent CMA-ES and every baseline.
-ROOM_METHODS ?= plan-{default} latent-{default} latent-{default}-refine3 random-{default} action-centre \
-  dataset-refine3 dataset-cma
+ROOM_METHODS ?= plan-{default} latent-{default} dataset-cma action-centre random-{default} dataset-refine3
 ROOM_MUJOCO_METHODS ?= plan-{default} latent-{default} action-centre dataset-cma
-#: The rooms of rooms-test that the MuJoCo suite runs on: the first 40 (names sorted).
-ROOM_MUJOCO_CELLS = $$(ls throwing/situations/rooms-test/*.toml | head -40 | xargs -n1 basename | sed 's/\.toml$$//')
+#: Seeds of the planner on every room of rooms-test, and of every method on the first ROOM_METHOD_ROOMS rooms
+#: (the issue's full measure: ROOM_PLAN_SEEDS=20 ROOM_METHOD_SEEDS=20 ROOM_METHOD_ROOMS=200).
+ROOM_PLAN_SEEDS ?= 3
+ROOM_METHOD_SEEDS ?= 2
+ROOM_METHOD_ROOMS ?= 40
+#: The first N rooms of rooms-test (names sorted: draw order).
+room_cells = $$(ls throwing/situations/rooms-test/*.toml | head -$(1) | xargs -n1 basename | sed 's/\.toml$$//')
 
-suite-rooms: install $(OUT)/data_paper.npz  ## every method on rooms-test: 20 seeds on analytic, 3 on MuJoCo (40 rooms; resumable) -> reports/SUITE_rooms.md
-	$(THROWING) suite --situations rooms-test --seeds $(SUITE_SEEDS) --backend analytic --data $(OUT)/data_paper.npz \
-	  --generators $(DEFAULT_GENERATOR) --methods $(ROOM_METHODS) --out-dir $(OUT)/suite-rooms \
-	  --report reports/SUITE_rooms.md --figures figures/suite-rooms-analytic $(SUITE_ARGS)
-	$(THROWING) suite --situations rooms-test --cells $(ROOM_MUJOCO_CELLS) --seeds $(SUITE_MUJOCO_SEEDS) --backend mujoco \
+suite-rooms-plan: install $(OUT)/data_paper.npz  ## the default planner on every room of rooms-test, ROOM_PLAN_SEEDS seeds (resumable) -> reports/SUITE_rooms.md
+	$(THROWING) suite --situations rooms-test --seeds $(ROOM_PLAN_SEEDS) --backend analytic --data $(OUT)/data_paper.npz \
+	  --generators $(DEFAULT_GENERATOR) --methods 'plan-{default}' --out-dir $(OUT)/suite-rooms \
+	  --report reports/SUITE_rooms.md --figures figures/suite-rooms-plan $(SUITE_ARGS)
+
+suite-rooms-methods: install $(OUT)/data_paper.npz  ## every method on the first ROOM_METHOD_ROOMS rooms of rooms-test, ROOM_METHOD_SEEDS seeds -> reports/SUITE_rooms_methods.md
+	$(THROWING) suite --situations rooms-test --cells $(call room_cells,$(ROOM_METHOD_ROOMS)) --seeds $(ROOM_METHOD_SEEDS) \
+	  --backend analytic --data $(OUT)/data_paper.npz --generators $(DEFAULT_GENERATOR) --methods $(ROOM_METHODS) \
+	  --out-dir $(OUT)/suite-rooms --report reports/SUITE_rooms_methods.md --figures figures/suite-rooms-methods $(SUITE_ARGS)
+
+suite-rooms-mujoco: install $(OUT)/data_paper.npz  ## the methods with MuJoCo in the loop, 40 rooms, 3 seeds (resumable) -> reports/SUITE_rooms_mujoco.md
+	$(THROWING) suite --situations rooms-test --cells $(call room_cells,40) --seeds $(SUITE_MUJOCO_SEEDS) --backend mujoco \
 	  --data $(OUT)/data_paper.npz --generators $(DEFAULT_GENERATOR) --methods $(ROOM_MUJOCO_METHODS) \
 	  --out-dir $(OUT)/suite-rooms-mujoco --report reports/SUITE_rooms_mujoco.md --figures figures/suite-rooms-mujoco $(SUITE_ARGS)
 
+suite-rooms: suite-rooms-plan suite-rooms-methods suite-rooms-mujoco  ## all three on rooms-test
+
 tune: install $(OUT)/data_paper.npz  ## the planner's variants on rooms-dev (never rooms-test), 3 seeds (resumable) -> out/tune
-	$(PY) -m search.tune --seeds 3 --out-dir $(OUT)/tune
+	$(THROWING) rooms tune --seeds 3 --out-dir $(OUT)/tune
 
 rooms-gap: install $(OUT)/data_paper.npz  ## the analytic-vs-MuJoCo gap on throws in rooms, term by term (docs/rooms.md)
 	$(THROWING) rooms gap --split rooms-dev --rooms 40 --per-room 50 --data $(OUT)/data_paper.npz

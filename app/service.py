@@ -66,8 +66,8 @@ MAX_PLAN_RESTARTS = 4
 #: updates, and one MuJoCo throw among solids takes 4-18 ms on the 2-core machine (quiet - loaded), so an
 #: update of 4,096 took 16-70 s; of 128, 0.5-2.3 s.
 MAX_MUJOCO_POPSIZE = 128
-#: Smallest action_sigma of a /plan: pycma fails on a subnormal step (5e-324) with an AssertionError.
-MIN_ACTION_SIGMA = 1e-6
+#: Smallest action_sigma of a /plan (the search's own bound: pycma fails on a subnormal step).
+from search.engine import MIN_ACTION_SIGMA  # noqa: E402
 #: Default seconds a /plan may search before it answers with its best motion so far.
 TIME_LIMIT = 10.0
 #: Frames per second of the trajectories in an answer.
@@ -146,9 +146,6 @@ class PlanRequest(SearchRequest):
         if budget > MAX_PLAN_EVALUATIONS:
             self.fail("budget" if self.budget is not None else "max_updates",
                       f"gives {budget:,} evaluations, more than this service's {MAX_PLAN_EVALUATIONS:,}")
-        if self.action_sigma is not None and self.action_sigma < MIN_ACTION_SIGMA:
-            # SearchRequest's own bound is (0, MAX_ACTION_SIGMA]; pycma cannot start from a subnormal step
-            self.fail("action_sigma", f"must be >= {MIN_ACTION_SIGMA:g}, got {self.action_sigma:g}")
         _check_robot(self)
 
 
@@ -710,29 +707,10 @@ _FLAGS = None
 
 
 def _die_with_parent(parent_pid: int):
-    """End this process when `parent_pid` stops being its parent: on Linux at once
-    (``prctl(PR_SET_PDEATHSIG, SIGKILL)``: the kernel kills it when the parent's thread that started
-    it ends, even after a kill -9 of the parent), elsewhere within a second (a thread watching the
-    parent's pid); at once if the parent has already gone."""
-    import signal
+    """A worker ends with the server (:func:`throwing.environment.die_with_parent`)."""
+    from throwing.environment import die_with_parent
 
-    if sys.platform.startswith("linux"):
-        try:
-            import ctypes
-
-            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-        except (OSError, AttributeError):  # no prctl: the watch below still ends it
-            pass
-    if os.getppid() != parent_pid:  # the parent had gone before the line above
-        os._exit(1)
-
-    def watch():
-        while True:
-            time.sleep(1.0)
-            if os.getppid() != parent_pid:
-                os._exit(1)
-
-    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+    die_with_parent(parent_pid)
 
 
 def _worker_init(checkpoint, time_limit, archive=None, parent_pid=None, flags=None):
@@ -891,12 +869,19 @@ def _names(with_basket=None) -> list[str]:
 def situation_schema() -> dict:
     """The JSON Schema of a situation object (the ``Situation`` component of the OpenAPI schema):
     every field of :class:`throwing.situation.Situation` with its type and the bounds
-    :func:`throwing.situation.from_dict` checks one key at a time. The rules between numbers
-    (:data:`SEMANTIC_RULES`) are in its description."""
-    from throwing.situation import MAX_BOXES, MAX_LANDING_TOLERANCE, TARGET_ROLES
+    :func:`throwing.situation.from_dict` checks one key at a time (the workspace, and what one number
+    alone makes impossible: a wall beyond the elbow's reach, a box or basket thinner than allowed).
+    The rules between numbers (:data:`SEMANTIC_RULES`) are in its description."""
+    from throwing.situation import MAX_BOXES, MAX_LANDING_TOLERANCE, MIN_SOLID_SIZE, TARGET_ROLES, WORKSPACE
     from throwing.spec import DEFAULT_SPEC as spec
 
     num = {"type": "number"}
+    w, thin = WORKSPACE, MIN_SOLID_SIZE  # every coordinate within the workspace; a solid at least `thin` thick
+
+    def coord(lo=-w, hi=w, lo_open=False, hi_open=False):
+        """A coordinate [m] in [lo, hi] (the workspace, narrowed where one number alone can be refused)."""
+        return {"type": "number", "exclusiveMinimum" if lo_open else "minimum": lo,
+                "exclusiveMaximum" if hi_open else "maximum": hi}
 
     def pair(first=None, second=None, doc=None):
         out = {"type": "array", "prefixItems": [first or num, second or num], "items": num,
@@ -904,13 +889,18 @@ def situation_schema() -> dict:
         return {**out, "description": doc} if doc else out
 
     box = {"type": "object", "additionalProperties": False, "required": ["x", "z"],
-           "properties": {"x": pair(doc="[x0, x1] m, increasing"),
-                          "z": pair(second={"type": "number", "exclusiveMinimum": 0}, doc="[z0, z1] m, increasing, "
-                                                                                          "z1 above the floor")}}
+           "properties": {"x": pair(coord(hi=w - thin), coord(lo=-w + thin),
+                                    doc=f"[x0, x1] m, increasing by at least {thin:g} m"),
+                          "z": pair(coord(hi=w - thin), coord(lo=0, lo_open=True),
+                                    doc=f"[z0, z1] m, increasing by at least {thin:g} m, z1 above the floor")}}
+    room = spec.basket_wall + 2 * spec.ball_radius  # the walls' centres are further apart than this
     basket = {"type": "object", "additionalProperties": False, "required": ["x", "height"],
-              "properties": {"x": pair(first={"type": "number", "exclusiveMinimum": spec.basket_wall / 2},
-                                       doc="its walls' centres [m], the near one in front of the shoulder"),
-                             "height": {"type": "number", "exclusiveMinimum": 0}}}
+              "properties": {"x": pair(coord(lo=spec.basket_wall / 2, lo_open=True, hi=w - room, hi_open=True),
+                                       coord(lo=spec.basket_wall / 2 + room, lo_open=True),
+                                       doc=f"its walls' centres [m], the near one in front of the shoulder, "
+                                           f"more than {room:g} m apart"),
+                             "height": coord(lo=thin)}}
+    l1, shoulder = spec.link_lengths[0], spec.shoulder_height  # what the elbow reaches (impossibility)
     lo, hi = spec.target_range
     props = {
         "name": {"type": "string", "minLength": 1, "maxLength": 64, "pattern": r"^[A-Za-z0-9_+\-][A-Za-z0-9_.+\-]*$",
@@ -919,13 +909,14 @@ def situation_schema() -> dict:
         "joint_angle_weight": {"type": "number", "minimum": 0},
         "velocity_max": {"type": "array", "items": {"type": "number", "exclusiveMinimum": 0}, "minItems": 3,
                          "maxItems": 3, "description": "joint speed limits [rad/s]"},
-        "floor_min_height": num, "behind_x_min": num, "front_x_max": num,
+        "floor_min_height": coord(hi=min(w, shoulder + l1)), "behind_x_min": coord(hi=min(w, l1)),
+        "front_x_max": coord(lo=max(-w, -l1)),
         "landing_tolerance": {"type": "number", "minimum": 0, "maximum": MAX_LANDING_TOLERANCE},
         "target_role": {"type": "string", "enum": list(TARGET_ROLES)},
         "targets": {"type": "array", "items": {"type": "number", "minimum": lo, "maximum": hi}, "minItems": 1},
         "box": {"anyOf": [{"type": "array", "items": box, "maxItems": MAX_BOXES}, box],
                 "description": f"solid boxes (a list of at most {MAX_BOXES}, or one)"},
-        "ceiling_z": num,
+        "ceiling_z": coord(lo=shoulder, lo_open=True),
         "basket": basket,
     }
     return {"title": "Situation", "type": "object", "additionalProperties": False, "properties": props,

@@ -40,6 +40,8 @@ ACTION_SIGMA0 = 0.2
 (theta: the Table I range; w: the dataset's weight range). Chosen by a small sweep
 (docs/search.md, "Latent search")."""
 MAX_ACTION_SIGMA = 2.0
+#: Smallest action-space sigma0: pycma cannot start from a subnormal step (5e-324 fails its assertions).
+MIN_ACTION_SIGMA = 1e-6
 """Largest initial step size of the action-space search (``action_sigma``), in the same units: twice
 each coordinate's range with the centre start (2 rad with the zero start). Wider, nearly every
 candidate lies far outside the joint limits (the coordinates span [-0.5, 0.5] of their range), and a
@@ -145,9 +147,9 @@ class ActionSpace:
 
 
 def check_action_sigma(value) -> float:
-    """An action-space sigma0: a number in (0, MAX_ACTION_SIGMA]; FieldError naming ``action_sigma``."""
+    """An action-space sigma0: a number in [MIN_ACTION_SIGMA, MAX_ACTION_SIGMA]; FieldError naming ``action_sigma``."""
     try:
-        return check_number(value, "it", 0, MAX_ACTION_SIGMA, lo_open=True)
+        return check_number(value, "it", MIN_ACTION_SIGMA, MAX_ACTION_SIGMA)
     except UserError as e:
         raise FieldError("action_sigma", str(e).removeprefix("it ")) from None
 

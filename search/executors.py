@@ -48,6 +48,17 @@ def map_tasks(fn, tasks, executor="local", workers=1):
     return _pool_map(fn, tasks, min(workers, len(tasks)))
 
 
+def _worker_init(parent_pid):
+    """A pool worker: it dies with its parent (a kill -9 of the suite or the certification leaves no
+    orphan) and leaves Ctrl-C to the parent."""
+    import signal
+
+    from throwing.environment import die_with_parent
+
+    die_with_parent(parent_pid)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _pool_map(fn, tasks, workers):
     """Yield fn(task) for every task from a process pool of `workers` (closed and joined on exit)."""
     import multiprocessing as mp
@@ -57,12 +68,18 @@ def _pool_map(fn, tasks, workers):
 
     ctx = mp.get_context("spawn")  # no fork of a process holding torch / OpenMP threads
     with children_ignore_hangup():  # a hang-up of the process group is this process's to answer
-        ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+        ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                                 initargs=(os.getpid(),))
         futs = {ex.submit(fn, t): t for t in tasks}
+    done = False
     try:
         for f in as_completed(futs):
             yield f.result()
+        done = True
     finally:
+        if not done:  # Ctrl-C, an error, or the caller stopped: the running tasks stop now (results so far are kept)
+            for p in list((getattr(ex, "_processes", None) or {}).values()):
+                p.terminate()
         ex.shutdown(wait=True, cancel_futures=True)
 
 

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -48,9 +49,9 @@ from . import engine
 class PlannerSettings:
     """The planner's numbers (chosen on ``rooms-dev``: docs/rooms.md, "The planner")."""
 
-    margin: float = 0.01
+    margin: float = 0.0
     """Clearance [m] kept from every solid and the ceiling in the first phase."""
-    window_margin: float = 0.01
+    window_margin: float = 0.0
     """How much narrower [m] the landing window is on each side in the first phase."""
     min_tolerance: float = 0.005
     """The narrowed window's half-width is never below this [m]."""
@@ -67,7 +68,7 @@ class PlannerSettings:
     polish_sigma: float = 0.01
     """The polish's step size, in units of each coordinate's range."""
     polish_popsize: int = 16
-    sharpness: float = 0.5
+    sharpness: float = 0.0
     """In the first phase the contact margin must fall below minus this [m/s^2] within 3 samples of the
     release (:func:`release_sharpness`); 0 turns the term off."""
     warm_neighbours: int = 0
@@ -93,6 +94,23 @@ class PlannerSettings:
 
 
 SETTINGS = PlannerSettings()
+#: The margins variant (``PlannerSettings(**MARGINS)``): 1 cm clearance, a window 1 cm narrower and the
+#: release-sharpness term in the attempts marked with margins. Tuned against the default on rooms-dev
+#: (docs/rooms.md, "Chosen on rooms-dev"): as clean on MuJoCo, 14 % more simulated motions.
+MARGINS = {"margin": 0.01, "window_margin": 0.01, "sharpness": 0.5}
+
+
+def fingerprint(settings: "PlannerSettings" = SETTINGS, schedule=None) -> str:
+    """A short hash of the planner's settings, schedule and seed archive: part of a suite run's key,
+    so a changed planner is run again instead of read from an earlier run file."""
+    import hashlib
+    import json
+
+    from .archive import SEED_FILE
+
+    body = {"settings": dataclasses.asdict(settings), "schedule": [dataclasses.asdict(a) for a in (schedule or SCHEDULE)],
+            "seed_archive": hashlib.sha256(Path(SEED_FILE).read_bytes()).hexdigest()[:16]}
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def _seed(seed: int, offset: int) -> int:

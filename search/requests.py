@@ -60,10 +60,10 @@ class SearchRequest(Request):
     action_start: str = param("centre", "method cma in the action space only: centre (centre of the limits, zero weights, "
                                         "coordinates scaled by their ranges) or zero (raw x0 = 0, sigma 0.4 rad)",
                               "choice", choices=("centre", "zero"))
-    action_sigma: float | None = param(None, f"method cma in the action space only: initial sigma, at most "
-                                             f"{engine.MAX_ACTION_SIGMA:g} "
+    action_sigma: float | None = param(None, f"method cma in the action space only: initial sigma, "
+                                             f"{engine.MIN_ACTION_SIGMA:g}-{engine.MAX_ACTION_SIGMA:g} "
                                              f"(default {engine.ACTION_SIGMA0} of each range; 0.4 rad with "
-                                             "action_start zero)", "float", lo=0, lo_open=True,
+                                             "action_start zero)", "float", lo=engine.MIN_ACTION_SIGMA,
                                        hi=engine.MAX_ACTION_SIGMA, optional=True)
     require_valid: bool = param(True, "count objective 0 as solved only for a valid throw (off: the paper's "
                                       "literal rule)", "bool")

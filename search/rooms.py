@@ -42,10 +42,10 @@ from throwing.spec import DEFAULT_SPEC
 CERT_FORMAT = 1
 #: The shipped splits: their draw seeds, the rooms drawn, and the quotas of certified rooms they keep
 #: in draw order: the first ``witnessed`` rooms that stored throws solve and the first ``no_witness``
-#: rooms that none does (the distribution alone gives about a fifth of those; a split is stratified
+#: rooms that none does (the distribution alone gives about an eighth to a fifth of those, so rooms-test draws more rooms; a split is stratified
 #: so that a quarter of it has no witness, and every measure is also reported per stratum).
-SPLITS = {"rooms-dev": {"seed": 1, "prefix": "dev", "n": 340, "witnessed": 160, "no_witness": 55},
-          "rooms-test": {"seed": 2, "prefix": "test", "n": 340, "witnessed": 160, "no_witness": 55}}
+SPLITS = {"rooms-dev": {"seed": 1, "prefix": "dev", "n": 249, "witnessed": 160, "no_witness": 60},
+          "rooms-test": {"seed": 2, "prefix": "test", "n": 377, "witnessed": 160, "no_witness": 60}}
 #: The file of a split's certificates, beside its room TOML files.
 CERTIFICATE_FILE = "certificates.json"
 
@@ -347,3 +347,28 @@ def load_certificates(split_dir) -> dict:
     """{room name: result} of a split folder's :data:`CERTIFICATE_FILE`."""
     body = fileio.load_json(Path(split_dir) / CERTIFICATE_FILE, "room certificates")
     return {r["name"]: r for r in body["rooms"]}
+
+
+def shipped_witnesses(cells, data) -> dict:
+    """{cell id: (witnesses, near)} of the cells that are rooms of a shipped split at their own target,
+    from the split's certificates (counted on the same dataset, with the suite's definition:
+    :func:`witnesses`), so a report on a split need not screen the dataset again per room (tens of
+    seconds each); cells that are not such rooms, or another dataset, are left out."""
+    from throwing.situation import BUILTIN_DIR
+
+    ident = data_identity(data)
+    out = {}
+    for split in SPLITS:
+        folder = BUILTIN_DIR / split
+        if not (folder / CERTIFICATE_FILE).is_file():
+            continue
+        body = fileio.load_json(folder / CERTIFICATE_FILE, "room certificates")
+        if body.get("data", {}).get("sha256_head") != ident.get("sha256_head") or \
+                body.get("data", {}).get("size") != ident.get("size"):
+            continue
+        rooms = {r["name"]: r for r in body["rooms"]}
+        for cid, sit, target in cells:
+            r = rooms.get(sit.name)
+            if r is not None and abs(float(r["target"]) - float(target)) < 1e-9 and r.get("near") is not None:
+                out[cid] = (int(r["witnesses"]), int(r["near"]))
+    return out

@@ -408,6 +408,11 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
     out_dir.mkdir(parents=True, exist_ok=True)
     fileio.check_writable(out_dir / "suite.json")
     seed_list = [int(seed) + k for k in range(seeds)]
+    planner_print = None
+    if any(m.kind == "plan" for m in method_list):
+        from .planner import fingerprint
+
+        planner_print = fingerprint()
     tasks = []
     # Seed-major order: an interrupted suite holds whole seeds of every cell, so a rerun with fewer
     # --seeds has nothing left to do.
@@ -420,6 +425,8 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
                      "budget": int(budget), "backend": backend, "data": str(data)}
                 if m.name in weights:
                     t["generator_sha256"] = weights[m.name]
+                if m.kind == "plan":  # the planner's defaults and seed archive: a changed planner runs again
+                    t["planner"] = planner_print
                 t["key"] = json.dumps({k: v for k, v in t.items() if k != "data"}, sort_keys=True)
                 tasks.append(t)
     results, todo = {}, []

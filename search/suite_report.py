@@ -108,11 +108,15 @@ def summarise(runs, cells, method_list, data, backend, budget, seeds, seed=0, ve
 
     from throwing.cells import cell_situation
 
+    from .rooms import shipped_witnesses
+
     dth, dw, dx, _ = load_dataset(data)
+    known = shipped_witnesses(cells, data)  # a shipped split's rooms: their certificates count them
     cell_info = {}
     for cid, sit, target in cells:
         csit = cell_situation(sit)
-        share = dataset_share(dth, dw, dx, csit, target)
+        share = ({"witnesses": known[cid][0], "near": known[cid][1]} if cid in known
+                 else dataset_share(dth, dw, dx, csit, target))
         cell_info[cid] = {"cell": cid, "situation": sit.name, "target": target,
                           "tolerance": csit.landing_tolerance, "witnesses": share["witnesses"],
                           "near": share["near"], "feasible": share["witnesses"] > 0}

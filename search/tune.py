@@ -2,16 +2,14 @@
 schedule, each run as a suite method on the same rooms and seeds, tabulated by solved share, share
 clean on MuJoCo and ERT (witnessed rooms, rooms without a witness, all rooms).
 
-``python -m search.tune [--rooms N] [--seeds K] [--variants NAME ...] [--out-dir DIR]`` (``make tune``)
+``throwing rooms tune [--rooms N] [--seeds K] [--variants A,B] [--baselines M,N]`` (``make tune``)
 prints the table that docs/rooms.md, "The planner", quotes; the runs are the suite's run files, so
 an interrupted tuning resumes.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,10 +17,10 @@ import numpy as np
 #: The variants tried, by name: planner options (:func:`search.planner.options_of`) as dicts.
 VARIANTS = {
     "default": {},
-    "no-margins": {"settings": {"margin": 0.0, "window_margin": 0.0, "sharpness": 0.0}},
-    "no-sharpness": {"settings": {"sharpness": 0.0}},
-    "margin-5mm": {"settings": {"margin": 0.005, "window_margin": 0.005}},
-    "margin-20mm": {"settings": {"margin": 0.02, "window_margin": 0.01}},
+    "margins": {"settings": {"margin": 0.01, "window_margin": 0.01, "sharpness": 0.5}},
+    "margins-no-sharpness": {"settings": {"margin": 0.01, "window_margin": 0.01}},
+    "margin-5mm": {"settings": {"margin": 0.005, "window_margin": 0.005, "sharpness": 0.5}},
+    "margin-20mm": {"settings": {"margin": 0.02, "window_margin": 0.01, "sharpness": 0.5}},
     "action-first": {"schedule": [["action", 0, True, 0.25], ["latent", -1, True, 0.25], ["action", 1, False, 0.2],
                                   ["latent", 0, False, 0.15], ["latent", -1, False, 0.15]]},
     "action-only": {"schedule": [["action", 0, True, 0.25], ["action", 1, True, 0.25], ["action", 2, False, 0.25],
@@ -104,38 +102,19 @@ def format_rows(rows) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> int:
-    from search.suite import BUDGET, Method, run_suite
-
-    p = argparse.ArgumentParser(prog="python -m search.tune", description=__doc__.split("\n\n")[0])
-    p.add_argument("--rooms", type=int, default=None, help="the first N rooms of rooms-dev (default all)")
-    p.add_argument("--seeds", type=int, default=3, help="seeds per room (default 3)")
-    p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
-    p.add_argument("--baselines", nargs="*", default=[], metavar="METHOD",
-                   help="suite methods to run beside the variants (e.g. dataset-cma latent-{default})")
-    p.add_argument("--budget", type=int, default=BUDGET)
-    p.add_argument("--workers", type=int, default=None)
-    p.add_argument("--out-dir", default="out/tune")
-    p.add_argument("--json", action="store_true")
-    args = p.parse_args(argv)
-    cells = dev_cells(args.rooms)
-    if not cells:
-        print("no certified rooms of rooms-dev yet (throwing rooms certify --split rooms-dev)", file=sys.stderr)
-        return 2
+def run(rooms=None, seeds=3, variants=None, baselines=(), budget=None, workers=None, out_dir="out/tune") -> dict:
+    """Run the variants (and baselines) on the first `rooms` rooms of rooms-dev; {rows, rooms, seeds, budget}."""
+    from search.suite import BUDGET, Method, resolve_methods, run_suite
+    from throwing.errors import UserError
     from training.generators import DEFAULT_NAME
 
-    from search.suite import resolve_methods
-
+    cells = dev_cells(rooms)
+    if not cells:
+        raise UserError("no certified rooms of rooms-dev yet (throwing rooms certify --split rooms-dev)")
+    budget = BUDGET if budget is None else int(budget)
     methods = [Method(f"plan-{v}", "plan", f"the planner, variant {v}", generator=DEFAULT_NAME,
-                      options=json.dumps(VARIANTS[v], sort_keys=True)) for v in args.variants]
-    methods += resolve_methods(args.baselines, [DEFAULT_NAME]) if args.baselines else []
-    runs = run_suite(cells, methods, seeds=args.seeds, budget=args.budget, out_dir=args.out_dir,
-                     workers=args.workers, progress=True)
-    rows = table(runs, methods, witnesses_of(cells))
-    print(json.dumps(rows, indent=2) if args.json else format_rows(rows))
-    print(f"{len(cells)} rooms of rooms-dev x {args.seeds} seeds, budget {args.budget}", file=sys.stderr)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+                      options=json.dumps(VARIANTS[v], sort_keys=True)) for v in (variants or list(VARIANTS))]
+    methods += resolve_methods(list(baselines), [DEFAULT_NAME]) if baselines else []
+    runs = run_suite(cells, methods, seeds=seeds, budget=budget, out_dir=out_dir, workers=workers, progress=True)
+    return {"rows": table(runs, methods, witnesses_of(cells)), "rooms": len(cells), "seeds": int(seeds),
+            "budget": budget}

@@ -590,3 +590,30 @@ def test_json_text_never_writes_nan_or_infinity(tmp_path):
     assert _strict_json(text) == {"a": None, "b": [None, None, 1.5], "c": 3, "d": [1.0, None]}
     fileio.save_json(tmp_path / "x.json", obj)
     assert _strict_json((tmp_path / "x.json").read_text())["a"] is None
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="needs /proc")
+def test_the_executors_pool_leaves_no_orphan_workers():
+    """The suite's and the certification's local executor (search.executors): a kill -9 of the
+    process that maps the tasks ends its workers too."""
+    code = ("import time\nfrom search.executors import map_tasks\n"
+            "for _ in map_tasks(time.sleep, [60.0] * 4, 'local', 2):\n    pass\n")
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    kids = []
+    for _ in range(300):
+        kids = [k for k in _children(p.pid) if "spawn_main" in open(f"/proc/{k}/cmdline").read()]
+        if len(kids) >= 2:
+            break
+        time.sleep(0.1)
+    assert len(kids) >= 2, "no worker processes seen"
+    time.sleep(1.0)  # the workers have run their initializer
+    p.kill()
+    p.communicate(timeout=60)
+    for _ in range(50):
+        if not _alive(kids):
+            break
+        time.sleep(0.1)
+    left = _alive(kids)
+    for k in left:
+        os.kill(k, signal.SIGKILL)
+    assert not left, "orphaned executor workers after SIGKILL"

@@ -150,3 +150,35 @@ def children_ignore_hangup():
         yield
     finally:
         signal.signal(signal.SIGHUP, old)
+
+
+def die_with_parent(parent_pid: int | None = None):
+    """End this (worker) process when its parent dies, even by kill -9: on Linux at once
+    (``prctl(PR_SET_PDEATHSIG, SIGKILL)``: the kernel kills it when the parent's thread that started
+    it ends), elsewhere within a second (a thread watching the parent's pid); at once if the parent
+    has already gone. `parent_pid`: the parent's pid as the parent saw it (default: the current
+    parent). Every pool of this project calls it in its workers (``throwing data``, the suite's and
+    the certification's executors, ``throwing serve``)."""
+    import signal
+    import sys
+    import threading
+    import time
+
+    parent_pid = os.getppid() if parent_pid is None else int(parent_pid)
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):  # no prctl: the watch below still ends it
+            pass
+    if os.getppid() != parent_pid:  # the parent had gone before the line above
+        os._exit(1)
+
+    def watch():
+        while True:
+            time.sleep(1.0)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()

@@ -8,6 +8,7 @@ Actions (each a typed request below):
   the split's folder (its rooms, certificates, witness shares, MuJoCo share);
 - ``list``: a shipped split's rooms with their witnesses and certificates;
 - ``gap``: the gap between the analytic backend and MuJoCo on rooms, term by term;
+- ``tune``: the planner's variants on rooms-dev, as suite methods, tabulated;
 - ``improve``: self-improvement over rounds (training rooms planned, clean plans kept, measured on rooms-dev).
 """
 
@@ -115,7 +116,56 @@ class ImproveRequest(Request):
     quiet: bool = param(False, "no progress bar", "bool")
 
 
+@dataclass(frozen=True)
+class TuneRequest(Request):
+    """Tune the room planner on rooms-dev (never on rooms-test): its variants
+    (:data:`search.tune.VARIANTS`) and any suite baselines, run as suite methods on the same rooms and
+    seeds (resumable run files), tabulated by solved share, share clean on MuJoCo and ERT (witnessed
+    rooms, rooms without a witness, all rooms)."""
+
+    rooms: int | None = param(None, "the first N rooms of rooms-dev (default all)", "int", lo=1, hi=100_000,
+                              optional=True)
+    seeds: int = param(3, "seeds per room", "int", lo=1, hi=100)
+    variants: str = param("all", "comma-separated planner variants (default all; see search/tune.py)", "str")
+    baselines: str = param("", "comma-separated suite methods to run beside them (e.g. dataset-cma)", "str")
+    budget: int = param(6400, "simulated motions per run (at most 25,600)", "int", lo=64, hi=25_600)
+    workers: int | None = param(None, "processes (default: the core count)", "int", lo=1, hi=256, optional=True)
+    out_dir: str = param("out/tune", "the runs (resumable)", "str", metavar="DIR")
+
+    def check(self):
+        from search.tune import VARIANTS
+
+        bad = [v for v in self.variant_names() if v not in VARIANTS]
+        if bad:
+            self.fail("variants", f"unknown variant {bad[0][:40]!r}; known: {', '.join(VARIANTS)}")
+
+    def variant_names(self) -> list[str]:
+        from search.tune import VARIANTS
+
+        return list(VARIANTS) if self.variants == "all" else [v for v in self.variants.split(",") if v]
+
+
 # ---------------------------------------------------------------------------- calls
+def tune(req: TuneRequest):
+    from search import tune as tune_mod
+
+    out = Path(req.out_dir)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out-dir {out} exists and is not a directory")
+    baselines = [b for b in req.baselines.split(",") if b]
+    return tune_mod.run(req.rooms, req.seeds, req.variant_names(), baselines, req.budget, req.workers, str(out))
+
+
+def show_tune(result, as_json):
+    from search import tune as tune_mod
+    from throwing.fileio import json_text
+
+    if as_json:
+        return json_text(result)
+    return tune_mod.format_rows(result["rows"]) + f"\n{result['rooms']} rooms of rooms-dev x {result['seeds']} seeds, " \
+        f"budget {result['budget']}"
+
+
 def draw(req: DrawRequest):
     from throwing import fileio, rooms
 
@@ -271,7 +321,7 @@ def register(sub):
     from . import add_request_parser
 
     p = sub.add_parser("rooms", help="random rooms: draw, certify, list the splits, the simulators' gap",
-                       description=__doc__.split("\n\n")[0] + " Actions: draw, certify, list, gap, improve.")
+                       description=__doc__.split("\n\n")[0] + " Actions: draw, certify, list, gap, tune, improve.")
     actions = p.add_subparsers(dest="action", required=True, metavar="ACTION")
     add_request_parser(actions, "draw", DrawRequest, draw, show_draw, help="draw random rooms")
     add_request_parser(actions, "certify", CertifyRequest, certify, show_certify,
@@ -279,6 +329,8 @@ def register(sub):
     add_request_parser(actions, "list", ListRequest, list_split, show_list, help="a shipped split's rooms")
     add_request_parser(actions, "gap", GapRequest, gap, show_gap,
                        help="analytic vs MuJoCo on throws in rooms, term by term")
+    add_request_parser(actions, "tune", TuneRequest, tune, show_tune,
+                       help="the planner's variants on rooms-dev (never rooms-test), beside suite baselines")
     add_request_parser(actions, "improve", ImproveRequest, improve, show_improve,
                        help="self-improvement over rounds: plan training rooms, keep the clean plans, measure on "
                             "rooms-dev")
