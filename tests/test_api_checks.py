@@ -362,7 +362,7 @@ def test_action_sigma_is_bounded_on_the_command_line_the_service_and_the_api(cli
         assert r.status_code == 422, r.text
         assert r.json()["detail"][0]["loc"] == ["body", "action_sigma"], r.text
     assert client.post("/plan", json={**body, "action_sigma": hi}).status_code == 200
-    for bad, words in ((1e308, f"<= {hi:g}"), (float("nan"), "finite"), ("0.2", "number"), (0, "positive")):
+    for bad, words in ((1e308, f"<= {hi:g}"), (float("nan"), "finite"), ("0.2", "number"), (0, ">= 1e-06")):
         _refused(lambda: engine.search("l1", 1.0, space="action", max_updates=1, popsize=4, action_sigma0=bad,
                                        method="cma"), "action_sigma", words)
     res, _ = engine.search("l1", 1.0, space="action", max_updates=1, popsize=4, action_sigma0=hi, method="cma")

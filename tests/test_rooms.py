@@ -293,3 +293,20 @@ def test_shipped_witness_counts_are_the_suites():
     for cid, sit, target in cells:
         share = dataset_share(th, w, x, cell_situation(sit), target)
         assert known[cid] == (share["witnesses"], share["near"])
+
+
+def test_self_improvement_rounds_resume_and_record(cli, tmp_path):
+    """`throwing rooms improve` at a tiny budget: round 0 and one round, the archive of the round kept,
+    the result file written; a rerun resumes (nothing is planned again)."""
+    out = tmp_path / "imp"
+    args = ["rooms", "improve", "--rounds", "1", "--rooms-per-round", "2", "--dev-rooms", "2", "--budget", "64",
+            "--out-dir", str(out), "--quiet", "--json"]
+    r = cli(*args)
+    assert r.returncode == 0, r.stderr[-2000:]
+    first = json.loads(r.stdout)
+    assert [r["round"] for r in first["rounds"]] == [0, 1]
+    assert first["rounds"][1]["training_rooms"] == 2 and (out / "archive-round-1.sqlite").is_file()
+    assert all(r["runs"] == 2 and 0 <= r["clean"] <= r["solved"] <= r["runs"] for r in first["rounds"])
+    assert (out / "improve.json").is_file()
+    again = json.loads(cli(*args).stdout)
+    assert again["rounds"] == first["rounds"]
