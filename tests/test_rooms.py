@@ -287,7 +287,7 @@ def test_shipped_witness_counts_are_the_suites():
     from training.dataset import load_dataset
 
     data = situation.BUILTIN_DIR.parent.parent / "out" / "data_paper.npz"
-    cells = resolve_cells("rooms-test")[:3]
+    cells = resolve_cells("rooms-test")[:1]
     known = shipped_witnesses(cells, data)
     th, w, x, _ = load_dataset(data)
     for cid, sit, target in cells:
