@@ -125,6 +125,18 @@ def _alive(pids):
     return alive
 
 
+def _orphans(pids, seconds):
+    """The processes of `pids` still alive after up to `seconds` (killed, so a failing test leaves none)."""
+    for _ in range(int(seconds * 10)):
+        if not _alive(pids):
+            break
+        time.sleep(0.1)
+    left = _alive(pids)
+    for k in left:
+        os.kill(k, signal.SIGKILL)
+    return left
+
+
 @pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="needs /proc")
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
 def test_data_leaves_no_orphan_workers(tmp_path, sig):
@@ -143,14 +155,7 @@ def test_data_leaves_no_orphan_workers(tmp_path, sig):
     p.send_signal(sig)
     _, err = p.communicate(timeout=120)
     assert p.returncode == (130 if sig == signal.SIGTERM else -signal.SIGKILL), err
-    for _ in range(100):
-        if not _alive(kids):
-            break
-        time.sleep(0.1)
-    left = _alive(kids)
-    for k in left:
-        os.kill(k, signal.SIGKILL)
-    assert not left, f"orphaned workers after {sig.name}"
+    assert not _orphans(kids, 10), f"orphaned workers after {sig.name}"
 
 
 def test_workers_must_be_positive(tmp_path):
@@ -609,11 +614,4 @@ def test_the_executors_pool_leaves_no_orphan_workers():
     time.sleep(1.0)  # the workers have run their initializer
     p.kill()
     p.communicate(timeout=60)
-    for _ in range(50):
-        if not _alive(kids):
-            break
-        time.sleep(0.1)
-    left = _alive(kids)
-    for k in left:
-        os.kill(k, signal.SIGKILL)
-    assert not left, "orphaned executor workers after SIGKILL"
+    assert not _orphans(kids, 5), "orphaned executor workers after SIGKILL"

@@ -101,13 +101,10 @@ def _worker_init():
 
 
 def _die_with_parent():
-    """Linux: have the kernel kill this worker when its parent dies (even by kill -9)."""
-    try:
-        import ctypes
+    """This worker dies with its parent, even by kill -9 (the project's one rule for it)."""
+    from throwing.environment import die_with_parent
 
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):  # not Linux: the getppid checks below still apply
-        pass
+    die_with_parent()
 
 
 def _worker_loop(tasks, results, parent, fn):
