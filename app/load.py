@@ -73,12 +73,17 @@ def rss_mb(pid: int) -> float | None:
 
 
 class Server:
-    """``throwing serve`` in a child process on 127.0.0.1 (a context manager)."""
+    """``throwing serve`` in a child process on 127.0.0.1 (a context manager). Its plans' archive is
+    a fresh one in a temporary folder, removed on exit: a measurement neither reads earlier plans
+    nor leaves its own behind."""
 
     def __init__(self, workers=2, queue=64, checkpoint=None, threads=False):
+        import tempfile
+
         self.port = _free_port()
+        self.tmp = tempfile.TemporaryDirectory(prefix="throwing-serve-")
         args = [sys.executable, "-m", "throwing", "serve", "--port", str(self.port), "--workers", str(workers),
-                "--queue", str(queue)]
+                "--queue", str(queue), "--archive", os.path.join(self.tmp.name, "archive.sqlite")]
         if checkpoint:
             args += ["--checkpoint", checkpoint]
         if threads:
@@ -96,7 +101,10 @@ class Server:
         while time.time() < deadline:
             if self.proc.poll() is not None:
                 self.log.seek(0)
-                raise UserError("throwing serve exited: " + self.log.read()[-400:])
+                text = self.log.read()[-400:]
+                self.log.close()
+                self.tmp.cleanup()
+                raise UserError("throwing serve exited: " + text)
             try:
                 status, _ = request(self.port, "GET", "/health", None, timeout=2)
                 if status == 200:
@@ -105,6 +113,7 @@ class Server:
                 time.sleep(0.2)
         self.proc.kill()
         self.log.close()
+        self.tmp.cleanup()
         raise UserError("throwing serve did not answer within 180 s")
 
     def __exit__(self, *exc):
@@ -113,7 +122,9 @@ class Server:
             self.proc.wait(timeout=30)
         except subprocess.TimeoutExpired:
             self.proc.kill()
+            self.proc.wait()
         self.log.close()
+        self.tmp.cleanup()
 
 
 def request(port, method, path, body, timeout=60, conn=None):

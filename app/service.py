@@ -88,6 +88,7 @@ MAX_CONNECTIONS = 1000
 MAX_HEADER_BYTES = 16 * 1024
 #: Default seconds a client may take to send a request's headers, and again its body.
 CLIENT_TIMEOUT = 10.0
+DEFAULT_ARCHIVE = "out/archive.sqlite"  # relative to where `throwing serve` runs
 #: Characters of a message, or of an input, that an error answer echoes at most.
 MAX_ECHO = 300
 #: The Host names a service answers by default (besides its --host and --allow-host names).
@@ -1540,6 +1541,8 @@ def cmd_serve(args):
         if archive is not None:
             from throwing import fileio
 
+            if args.archive == DEFAULT_ARCHIVE:  # the default's folder is made, as --out-dir defaults are
+                Path(DEFAULT_ARCHIVE).parent.mkdir(parents=True, exist_ok=True)
             fileio.check_output(archive, what="--archive")
             from search.plan_store import PlanStore
 
@@ -1636,10 +1639,10 @@ def register(sub):
     p.add_argument("--threads", action="store_true",
                    help="run the searches in threads of the server process instead of --workers processes "
                         "(less memory, less parallel: the searches hold the GIL)")
-    p.add_argument("--archive", default="out/archive.sqlite", metavar="PATH",
+    p.add_argument("--archive", default=DEFAULT_ARCHIVE, metavar="PATH",
                    help="the plans' archive (an SQLite file, made where missing): every plan is recorded there, and "
                         "its clean plans join the seed throws the planner starts from; 'none': keep none "
-                        "(default out/archive.sqlite)")
+                        f"(default {DEFAULT_ARCHIVE}, its folder made where missing)")
     p.add_argument("--time-limit", type=positive_float, default=TIME_LIMIT,
                    help=f"seconds one /plan may search (default {TIME_LIMIT:g})")
     p.add_argument("--client-timeout", type=positive_float, default=CLIENT_TIMEOUT, metavar="SECONDS",

@@ -408,9 +408,11 @@ def test_an_exported_situation_always_imports_again(client):
 
 # ---------------------------------------------------------------- throwing serve: SIGHUP as SIGTERM
 @pytest.mark.parametrize("sig", ["SIGHUP", "SIGTERM"])
-def test_serve_stops_cleanly_on_a_hangup(sig):
+def test_serve_stops_cleanly_on_a_hangup(sig, tmp_path):
     """A closed terminal (SIGHUP) stops the server as SIGTERM does: one line, exit status 130, no
-    uvicorn tracebacks (a KeyboardInterrupt broke into its event loop before)."""
+    uvicorn tracebacks (a KeyboardInterrupt broke into its event loop before). It runs as a new
+    user's first `throwing serve` does, in a folder without out/: the default archive's folder is
+    made (a fresh clone's CI failed on "--archive directory out does not exist" before)."""
     import os
     import signal
     import subprocess
@@ -421,7 +423,7 @@ def test_serve_stops_cleanly_on_a_hangup(sig):
     if not hasattr(signal, sig):
         pytest.skip(f"no {sig} here")
     p = subprocess.Popen([sys.executable, "-m", "throwing", "serve", "--port", "0", "--threads", "--workers", "1"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
                          env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "osmesa")})
     try:
         line = p.stdout.readline()  # printed once the generator is loaded, just before uvicorn serves
@@ -445,6 +447,7 @@ def test_serve_stops_cleanly_on_a_hangup(sig):
     assert p.returncode == 130, err
     assert "Traceback" not in err and "CancelledError" not in err, err
     assert err.strip() == "throwing serve: interrupted", err
+    assert (tmp_path / "out" / "archive.sqlite").is_file()
 
 
 # ---------------------------------------------------------------- Gymnasium environments: ranges, seeds, spec
