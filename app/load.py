@@ -12,6 +12,21 @@ server's resident memory (RSS, from /proc) before and after. Bounded: at most ``
 per phase, after which the clients stop and the figures say how many plans were sent.
 Goals on the 2-core reference machine (issue 21): warm l1 with 8 clients p50 <= 100 ms,
 p99 <= 500 ms, no errors, RSS flat.
+
+Then three hostile phases (issue 30; ``--no-hostile`` leaves them out), each with the server's
+peak RSS sampled every 0.1 s:
+
+3. **big bodies**: 6 clients at once each try to send a 100 MB ``/plan`` body, half with a
+   Content-Length, half chunked without one: every one must be answered 413;
+4. **slow clients**: 600 connections send half a request (a head without its end, or a head and a
+   tenth of its body) and stall, while one client plans and asks ``/health``: the plans must be
+   answered, and the server must close every stalled connection within its ``--client-timeout``;
+5. **flood**: 256 clients send 4 ``/plan`` requests each at once on new connections: every answer is
+   a 200 or a 503 with Retry-After (never a 500, never a dropped connection).
+
+Memory bound (docs/reliability.md): over the hostile phases the peak RSS of the server and its
+workers stays within :data:`HOSTILE_RSS_HEADROOM_MB` of its RSS before them. Afterwards a plan
+must be answered 200 and ``/health`` must say ok.
 """
 
 from __future__ import annotations
@@ -34,6 +49,13 @@ GOAL_P50_MS = 100.0
 GOAL_P99_MS = 500.0
 #: RSS growth over a phase that still counts as flat.
 RSS_FLAT_FRACTION = 0.10
+#: The hostile phases' sizes (issue 30).
+BIG_BODIES, BIG_BODY_MB = 6, 100
+SLOW_CLIENTS = 600
+FLOOD_CLIENTS, FLOOD_EACH = 256, 4
+#: The documented memory bound: the hostile phases' peak RSS (server and workers) at most this much
+#: above the RSS before them [MB].
+HOSTILE_RSS_HEADROOM_MB = 512.0
 
 
 def _free_port() -> int:
@@ -77,13 +99,15 @@ class Server:
     a fresh one in a temporary folder, removed on exit: a measurement neither reads earlier plans
     nor leaves its own behind."""
 
-    def __init__(self, workers=2, queue=64, checkpoint=None, threads=False):
+    def __init__(self, workers=2, queue=64, checkpoint=None, threads=False, client_timeout=None):
         import tempfile
 
         self.port = _free_port()
         self.tmp = tempfile.TemporaryDirectory(prefix="throwing-serve-")
         args = [sys.executable, "-m", "throwing", "serve", "--port", str(self.port), "--workers", str(workers),
                 "--queue", str(queue), "--archive", os.path.join(self.tmp.name, "archive.sqlite")]
+        if client_timeout is not None:
+            args += ["--client-timeout", str(client_timeout)]
         if checkpoint:
             args += ["--checkpoint", checkpoint]
         if threads:
@@ -189,6 +213,213 @@ def phase(port, bodies_of_client, clients, max_seconds, pid=None) -> dict:
             "timed_out": time.perf_counter() > stop_at}
 
 
+class RssPeak:
+    """The peak resident memory [MB] of a process and its descendants, sampled every `every` s in a
+    thread while the context is open (``.peak``; None where /proc is not there)."""
+
+    def __init__(self, pid, every=0.1):
+        self.pid, self.every, self.peak = pid, float(every), None
+        self._stop = threading.Event()
+
+    def _sample(self):
+        while True:
+            now = rss_mb(self.pid)
+            if now is not None:
+                self.peak = now if self.peak is None else max(self.peak, now)
+            if self._stop.wait(self.every):
+                return
+
+    def __enter__(self):
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+
+
+def _status_line(sock, timeout) -> int | str:
+    """The HTTP status of the answer waiting on `sock`, or the name of what happened instead."""
+    sock.settimeout(timeout)
+    data = b""
+    try:
+        while b"\r\n" not in data:
+            got = sock.recv(4096)
+            if not got:
+                return "closed" if not data else "truncated"
+            data += got
+    except TimeoutError:
+        return "no answer"
+    except OSError as e:
+        return e.__class__.__name__
+    parts = data.split(b"\r\n", 1)[0].split()
+    return int(parts[1]) if len(parts) > 1 and parts[1].isdigit() else "garbled"
+
+
+def _answered(sock) -> bool:
+    import select
+
+    return bool(select.select([sock], [], [], 0)[0])
+
+
+def big_bodies(port, pid, clients=BIG_BODIES, mb=BIG_BODY_MB) -> dict:
+    """`clients` at once each try to send an `mb` MB /plan body (a description that long); even ones
+    declare their Content-Length, odd ones send it chunked without one. Each stops once the server
+    answers. Every answer must be 413."""
+    total = int(mb * (1 << 20))
+    prefix, suffix = b'{"situation": "l1", "target": 1.0, "description": "', b'"}'
+    block = b"x" * (1 << 20)
+    results = [None] * clients
+
+    def one(i):
+        chunked = i % 2 == 1
+        t0 = time.perf_counter()
+        sent = 0
+        with socket.create_connection(("127.0.0.1", port), timeout=60) as sock:
+            head = f"POST /plan HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Type: application/json\r\n"
+            head += "Transfer-Encoding: chunked\r\n\r\n" if chunked else \
+                f"Content-Length: {len(prefix) + total + len(suffix)}\r\n\r\n"
+
+            def put(data):
+                sock.sendall(b"%x\r\n%s\r\n" % (len(data), data) if chunked else data)
+
+            try:
+                sock.sendall(head.encode())
+                put(prefix)
+                while sent < total and not _answered(sock):
+                    put(block)
+                    sent += len(block)
+                if not _answered(sock):
+                    put(suffix)
+                    if chunked:
+                        sock.sendall(b"0\r\n\r\n")
+            except OSError:
+                pass  # the server answered and closed while the body was still coming
+            status = _status_line(sock, 30)
+        results[i] = {"chunked": chunked, "status": status, "mb_sent": round(sent / (1 << 20), 1),
+                      "seconds": round(time.perf_counter() - t0, 2)}
+
+    with RssPeak(pid) as peak:
+        rss0 = rss_mb(pid)
+        threads = [threading.Thread(target=one, args=(i,)) for i in range(clients)]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join()
+    statuses = [r["status"] for r in results]
+    return {"clients": clients, "body_mb": mb, "statuses": _counts(statuses),
+            "mb_sent_max": max(r["mb_sent"] for r in results), "rss_mb_before": rss0, "rss_mb_peak": peak.peak,
+            "ok": all(s == 413 for s in statuses)}
+
+
+def _counts(values) -> dict:
+    import collections
+
+    return {str(k): v for k, v in sorted(collections.Counter(map(str, values)).items())}
+
+
+def slow_clients(port, pid, client_timeout, clients=SLOW_CLIENTS) -> dict:
+    """`clients` connections each send half a request and stall: even ones a head without its end,
+    odd ones a whole head and a tenth of the body it announces. Meanwhile one client plans l1 and
+    asks /health. The server must answer it, and close every stalled connection within
+    `client_timeout` (and a second's slack)."""
+    socks = []
+    with RssPeak(pid) as peak:
+        rss0 = rss_mb(pid)
+        t0 = time.perf_counter()
+        for i in range(clients):
+            sock = socket.create_connection(("127.0.0.1", port), timeout=10)
+            if i % 2 == 0:
+                sock.sendall(f"POST /plan HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Le".encode())
+            else:
+                sock.sendall(f"POST /plan HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Type: application/json\r\n"
+                             f"Content-Length: 1000\r\n\r\n{{\"situation\": \"l1\", ".encode())
+            socks.append(sock)
+        opened = time.perf_counter() - t0
+        plans, health, errors, k = [], [], [], 0
+        while time.perf_counter() - t0 < client_timeout + 1.0:
+            t1 = time.perf_counter()
+            status, _ = request(port, "GET", "/health", None, timeout=30)
+            health.append((time.perf_counter() - t1) * 1000)
+            t1 = time.perf_counter()
+            status_p, _ = request(port, "POST", "/plan", {"situation": "l1", "target": 1.0, "seed": k}, timeout=60)
+            plans.append((time.perf_counter() - t1) * 1000)
+            errors += [s for s in (status, status_p) if s != 200]
+            k += 1
+        deadline = t0 + opened + client_timeout + 5.0
+        ends = []
+        for sock in socks:  # what each stalled connection saw: an answer (408) or the server closing it
+            ends.append(_status_line(sock, max(deadline - time.perf_counter(), 0.01)))
+            sock.close()
+    closed = sum(e in ("closed", 408) for e in ends)
+    return {"clients": clients, "client_timeout_s": client_timeout, "seconds_to_open": round(opened, 2),
+            "stalled_ends": _counts(ends), "closed_by_server": closed,
+            "plans_meanwhile": len(plans), "plan_p50_ms": round(float(np.median(plans)), 1) if plans else None,
+            "health_max_ms": round(max(health), 1) if health else None, "errors": len(errors),
+            "rss_mb_before": rss0, "rss_mb_peak": peak.peak,
+            "ok": bool(closed == clients and not errors and plans)}
+
+
+def flood(port, pid, clients=FLOOD_CLIENTS, each=FLOOD_EACH) -> dict:
+    """`clients` threads each send `each` /plan requests for l1 at once, a new connection each. Every
+    answer must be 200, or 503 with Retry-After."""
+    got, lock = [], threading.Lock()
+    go = threading.Event()
+
+    def one(i):
+        go.wait()
+        for k in range(each):
+            conn = http.client.HTTPConnection("127.0.0.1", port, timeout=120)
+            try:
+                conn.request("POST", "/plan", body=json.dumps({"situation": "l1", "target": 1.0, "seed": i * each + k}),
+                             headers={"Content-Type": "application/json"})
+                r = conn.getresponse()
+                r.read()
+                s = r.status if r.status != 503 or r.getheader("Retry-After") else "503 without Retry-After"
+            except OSError as e:
+                s = e.__class__.__name__
+            finally:
+                conn.close()
+            with lock:
+                got.append(s)
+
+    with RssPeak(pid) as peak:
+        rss0 = rss_mb(pid)
+        threads = [threading.Thread(target=one, args=(i,)) for i in range(clients)]
+        for th in threads:
+            th.start()
+        t0 = time.perf_counter()
+        go.set()
+        for th in threads:
+            th.join()
+        wall = time.perf_counter() - t0
+    return {"clients": clients, "requests": len(got), "seconds": round(wall, 2), "statuses": _counts(got),
+            "rss_mb_before": rss0, "rss_mb_peak": peak.peak, "ok": all(s in (200, 503) for s in got)}
+
+
+def hostile(port, pid, client_timeout, sizes=None) -> dict:
+    """The three hostile phases, then one plan and /health: their results, the peak RSS over them
+    and whether it stayed within :data:`HOSTILE_RSS_HEADROOM_MB` of the RSS before them."""
+    sizes = sizes or {}
+    rss0 = rss_mb(pid)
+    out = {"big_bodies": big_bodies(port, pid, **sizes.get("big_bodies", {})),
+           "slow_clients": slow_clients(port, pid, client_timeout, **sizes.get("slow_clients", {})),
+           "flood": flood(port, pid, **sizes.get("flood", {}))}
+    peaks = [r["rss_mb_peak"] for r in out.values() if r["rss_mb_peak"] is not None]
+    status, answer = request(port, "POST", "/plan", {"situation": "l1", "target": 1.0, "seed": 1}, timeout=120)
+    h_status, health = request(port, "GET", "/health", None)
+    out["after"] = {"plan_status": status, "plan_solved": bool(answer and answer.get("solved")),
+                    "health": (health or {}).get("status")}
+    out["memory"] = {"rss_mb_before": rss0, "rss_mb_peak": max(peaks) if peaks else None,
+                     "headroom_mb": HOSTILE_RSS_HEADROOM_MB,
+                     "within_bound": None if not (rss0 and peaks) else bool(max(peaks) <= rss0 + HOSTILE_RSS_HEADROOM_MB)}
+    out["ok"] = bool(all(out[k]["ok"] for k in ("big_bodies", "slow_clients", "flood"))
+                     and status == 200 and out["after"]["plan_solved"] and out["after"]["health"] == "ok"
+                     and out["memory"]["within_bound"] is not False)
+    return out
+
+
 def mixed_cases():
     """(situation name, target) of the built-ins and the coverage battery (their own targets)."""
     from throwing.situation import battery_names, builtin_names, load
@@ -202,10 +433,15 @@ def mixed_cases():
 
 
 def run(clients=8, plans=200, max_seconds=300.0, workers=2, mixed=True, trajectories=True, checkpoint=None,
-        threads=False) -> dict:
+        threads=False, hostile_phases=True, client_timeout=None, sizes=None) -> dict:
+    """The phases' results (:func:`phase`, then :func:`hostile` unless `hostile_phases` is False;
+    `sizes`: keyword arguments of each hostile phase, smaller ones for tests)."""
+    if client_timeout is None:
+        from app.service import CLIENT_TIMEOUT as client_timeout
     out = {"clients": clients, "plans_per_client": plans, "server_workers": workers, "cpus": os.cpu_count(),
            "checkpoint": checkpoint, "threads": threads, "goals": {"p50_ms": GOAL_P50_MS, "p99_ms": GOAL_P99_MS}}
-    with Server(workers=workers, queue=max(64, 2 * clients), checkpoint=checkpoint, threads=threads) as srv:
+    with Server(workers=workers, queue=max(64, 2 * clients), checkpoint=checkpoint, threads=threads,
+                client_timeout=client_timeout) as srv:
         pid = srv.proc.pid
         # warm-up: one plan per client (not counted)
         phase(srv.port, lambda i: [{"situation": "l1", "target": 1.0, "seed": 10_000 + i}], clients, 60, None)
@@ -224,6 +460,8 @@ def run(clients=8, plans=200, max_seconds=300.0, workers=2, mixed=True, trajecto
 
             out["mixed"] = phase(srv.port, mix, clients, max_seconds, pid)
             out["mixed"]["cases"] = len(cases)
+        if hostile_phases:
+            out["hostile"] = hostile(srv.port, pid, client_timeout, sizes)
         status, health = request(srv.port, "GET", "/health", None)
         out["server"] = health
     return out
@@ -247,6 +485,23 @@ def table(res) -> str:
     w = res["warm_l1"]
     lines.append(f"goal (warm l1): p50 <= {GOAL_P50_MS:g} ms, p99 <= {GOAL_P99_MS:g} ms, 0 errors: "
                  + ("met" if w["meets_goal"] else "NOT met"))
+    h = res.get("hostile")
+    if h:
+        ok = lambda r: "ok" if r["ok"] else "FAILED"
+        b, s, f, m = h["big_bodies"], h["slow_clients"], h["flood"], h["memory"]
+        lines.append(f"{'hostile':<13} {'result':>7}  {'peak RSS MB':>11}  what")
+        lines.append(f"{'big bodies':<13} {ok(b):>7}  {b['rss_mb_peak'] or 0:>11.0f}  {b['clients']} x {b['body_mb']:g} MB: "
+                     f"answers {b['statuses']}, at most {b['mb_sent_max']:g} MB sent")
+        lines.append(f"{'slow clients':<13} {ok(s):>7}  {s['rss_mb_peak'] or 0:>11.0f}  {s['clients']} stalled: "
+                     f"{s['closed_by_server']} closed by the server within {s['client_timeout_s']:g} s; meanwhile "
+                     f"{s['plans_meanwhile']} plans (p50 {s['plan_p50_ms']} ms), /health at most {s['health_max_ms']} ms")
+        lines.append(f"{'flood':<13} {ok(f):>7}  {f['rss_mb_peak'] or 0:>11.0f}  {f['requests']} plans from {f['clients']} "
+                     f"clients at once in {f['seconds']:g} s: answers {f['statuses']}")
+        a = h["after"]
+        lines.append(f"after: /plan {a['plan_status']} ({'solved' if a['plan_solved'] else 'not solved'}), /health "
+                     f"{a['health']}; memory: peak {m['rss_mb_peak'] or 0:.0f} MB against {m['rss_mb_before'] or 0:.0f} "
+                     f"MB before, bound +{m['headroom_mb']:g} MB: "
+                     + ("n/a" if m["within_bound"] is None else "within" if m["within_bound"] else "EXCEEDED"))
     return "\n".join(lines)
 
 
@@ -256,11 +511,12 @@ def cmd_load(args):
     if args.out:
         fileio.check_output(args.out, what="--out")
     res = run(args.clients, args.plans, args.max_seconds, args.workers, mixed=not args.l1_only,
-              checkpoint=args.checkpoint, threads=args.threads)
+              checkpoint=args.checkpoint, threads=args.threads, hostile_phases=not (args.no_hostile or args.l1_only))
     if args.out:
         fileio.save_json(args.out, res)
     print(fileio.json_text(res) if args.json else table(res))
-    return 0 if res["warm_l1"]["errors"] == 0 and res.get("mixed", {}).get("errors", 0) == 0 else 1
+    ok = res["warm_l1"]["errors"] == 0 and res.get("mixed", {}).get("errors", 0) == 0
+    return 0 if ok and res.get("hostile", {}).get("ok", True) else 1
 
 
 def register(sub):
@@ -271,12 +527,17 @@ def register(sub):
                                    "CLIENTS concurrent clients x PLANS /plan requests each: situation l1 at 1.0 m "
                                    "(a new seed each), then the built-ins and the coverage battery at their "
                                    "targets. Prints p50 / p99 / max latency, throughput, errors and the server's "
-                                   "memory (with its workers) before and after each phase. Exit 1 on any error answer.")
+                                   "memory (with its workers) before and after each phase. Then three hostile "
+                                   "phases with the server's peak memory: 6 bodies of 100 MB (413 each), 600 "
+                                   "stalled clients (closed within --client-timeout while plans go on), a flood "
+                                   "of 1,024 plans from 256 clients (200 or 503 with Retry-After). Exit 1 on any "
+                                   "error answer, a failed hostile phase or memory beyond its bound.")
     p.add_argument("--clients", type=integer(1, 256), default=8, help="concurrent clients (default 8)")
     p.add_argument("--plans", type=integer(1, 100_000), default=200, help="plans per client and phase (default 200)")
     p.add_argument("--workers", type=integer(1, 64), default=2, help="the server's search workers (default 2)")
     p.add_argument("--max-seconds", type=positive_float, default=300.0, help="most seconds per phase (default 300)")
     p.add_argument("--l1-only", action="store_true", help="only the warm l1 phase")
+    p.add_argument("--no-hostile", action="store_true", help="leave out the hostile phases")
     p.add_argument("--checkpoint", default=None, help="the server's generator (a shipped name; default: the default)")
     p.add_argument("--threads", action="store_true", help="the server's searches in threads, not processes")
     p.add_argument("--out", default=None, help="also write the JSON here")

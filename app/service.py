@@ -80,8 +80,11 @@ MAX_DRAWN_SECONDS = 10.0
 MAX_BODY_BYTES = 1024 * 1024
 #: Longest situation description [characters] the service takes (and so echoes in an answer).
 MAX_DESCRIPTION = 2000
-#: Requests the service holds at once (reading, waiting or answering); beyond them 503.
+#: Requests the service works on at once (their bodies arrived: waiting or answering); beyond them 503.
 MAX_IN_FLIGHT = 128
+#: Bytes of request bodies still arriving that the service holds together; beyond them 503. With
+#: MAX_CONNECTIONS stalled bodies of up to MAX_BODY_BYTES each this bounds their memory.
+MAX_BUFFERED_BYTES = 64 * 1024 * 1024
 #: Open connections the server keeps; one more is closed at once.
 MAX_CONNECTIONS = 1000
 #: Largest request head (request line and headers) [bytes] (h11's bound).
@@ -1125,19 +1128,23 @@ class Guard:
     - Host: with `allowed_hosts` (``throwing serve`` gives its bound names), a request for another
       host name answers 400: a page on another site that rebinds its DNS name to 127.0.0.1 cannot
       talk to the service (``*`` allows any);
-    - at most `max_in_flight` requests at once (503 with Retry-After beyond);
     - the body: at most `max_body` bytes (413 before it is read, by its Content-Length, or once the
-      bytes pass it), all of it within `client_timeout` seconds (408);
+      bytes pass it), all of it within `client_timeout` seconds (408); the bodies still arriving
+      hold at most `max_buffered` bytes together (503 with Retry-After beyond);
+    - then at most `max_in_flight` requests at once (503 with Retry-After beyond): a client that
+      stalls in its body holds no place among them (300 stalled bodies held all 128 before);
     - HEAD is answered as GET without the body, wherever GET is served;
     - the client's going away sets ``scope["throwing.gone"]`` (an asyncio.Event) for the planner.
     """
 
     def __init__(self, app, allowed_hosts=None, max_body=MAX_BODY_BYTES, client_timeout=CLIENT_TIMEOUT,
-                 max_in_flight=MAX_IN_FLIGHT):
+                 max_in_flight=MAX_IN_FLIGHT, max_buffered=MAX_BUFFERED_BYTES):
         self.app = app
         self.allowed = None if allowed_hosts is None else {_norm_host(h) for h in allowed_hosts}
         self.max_body, self.client_timeout, self.max_in_flight = int(max_body), float(client_timeout), int(max_in_flight)
+        self.max_buffered = int(max_buffered)
         self.in_flight = 0
+        self.buffered = 0  # bytes of bodies still arriving
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
@@ -1150,31 +1157,39 @@ class Guard:
                 return await _reply(send, 400, f"{shown} is not a name this service answers to "
                                                f"({', '.join(sorted(self.allowed))}); start it with --allow-host NAME "
                                                "to add one", close=True)
+        length = next((v for k, v in headers if k == b"content-length"), None)
+        if length is not None and length.strip().isdigit() and int(length) > self.max_body:
+            return await _reply(send, 413, self._too_large(int(length)), close=True)
+        # the body first, outside the in-flight count: clients that stall half-way through theirs hold
+        # no place of the requests being worked on, only their bytes, bounded together by max_buffered
+        chunks, size = [], 0
+        try:
+            async with asyncio.timeout(self.client_timeout):
+                while True:
+                    message = await receive()
+                    if message["type"] == "http.disconnect":
+                        return
+                    chunk = message.get("body", b"")
+                    size += len(chunk)
+                    if size > self.max_body:
+                        return await _reply(send, 413, self._too_large(None), close=True)
+                    if self.buffered + len(chunk) > self.max_buffered:
+                        return await _reply(send, 503, f"busy: {self.buffered:,} bytes of request bodies are "
+                                                       "arriving; retry shortly", retry_after=1, close=True)
+                    self.buffered += len(chunk)
+                    chunks.append(chunk)
+                    if not message.get("more_body", False):
+                        break
+        except TimeoutError:
+            return await _reply(send, 408, f"the request's body did not arrive within {self.client_timeout:g} s",
+                                close=True)
+        finally:
+            self.buffered -= sum(len(c) for c in chunks)
         if self.in_flight >= self.max_in_flight:
             return await _reply(send, 503, f"busy: {self.in_flight} requests in progress; retry shortly", retry_after=1)
         self.in_flight += 1
         watch = None
         try:
-            length = next((v for k, v in headers if k == b"content-length"), None)
-            if length is not None and length.strip().isdigit() and int(length) > self.max_body:
-                return await _reply(send, 413, self._too_large(int(length)), close=True)
-            chunks, size = [], 0
-            try:
-                async with asyncio.timeout(self.client_timeout):
-                    while True:
-                        message = await receive()
-                        if message["type"] == "http.disconnect":
-                            return
-                        chunk = message.get("body", b"")
-                        size += len(chunk)
-                        if size > self.max_body:
-                            return await _reply(send, 413, self._too_large(None), close=True)
-                        chunks.append(chunk)
-                        if not message.get("more_body", False):
-                            break
-            except TimeoutError:
-                return await _reply(send, 408, f"the request's body did not arrive within {self.client_timeout:g} s",
-                                    close=True)
             body, gone, replayed = b"".join(chunks), asyncio.Event(), False
 
             async def watch_disconnect():  # after the body, only http.disconnect comes

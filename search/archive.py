@@ -221,15 +221,30 @@ def cached_features(motions, spec: TaskSpec = DEFAULT_SPEC) -> Features:
 
 
 class Archive:
-    """Archived throws (the seed throws, plus the clean plans of an archive file) and their features."""
+    """Archived throws (the seed throws, plus the clean plans of an archive file) and their features.
+
+    Safe to share between threads (the service's ``--threads`` searches): :meth:`refresh` appends
+    under a lock and replaces the pair (motions, features) at once, and :meth:`screen` reads one
+    pair. Rows are only appended, so an index into :attr:`motions` stays valid."""
 
     def __init__(self, motions, spec: TaskSpec = DEFAULT_SPEC, source="seed", store=None, cache=True):
+        import threading
+
         self.spec = spec
-        self.motions = np.ascontiguousarray(np.asarray(motions, dtype=np.float64))
+        motions = np.ascontiguousarray(np.asarray(motions, dtype=np.float64))
+        self._state = (motions, (cached_features if cache else features)(motions, spec))
+        self._lock = threading.Lock()
         self.source = source
         self.store = store
-        self.features = (cached_features if cache else features)(self.motions, spec)
         self.plans = 0
+
+    @property
+    def motions(self) -> np.ndarray:
+        return self._state[0]
+
+    @property
+    def features(self) -> Features:
+        return self._state[1]
 
     @classmethod
     def load(cls, store=None, seed_file=SEED_FILE, spec: TaskSpec = DEFAULT_SPEC) -> "Archive":
@@ -245,17 +260,19 @@ class Archive:
         returns how many were added."""
         if self.store is None:
             return 0
-        ids, extra, _, _ = self.store.motions(clean_only=True, since_id=getattr(self, "last_plan", 0))
-        new = ids > getattr(self, "last_plan", 0)
-        if not new.any():
-            return 0
-        more = features(extra[new], self.spec)
-        self.features = Features(**{f.name: np.concatenate([getattr(self.features, f.name), getattr(more, f.name)])
-                                    for f in fields(Features)})
-        self.motions = np.concatenate([self.motions, extra[new]])
-        self.last_plan = int(ids[new].max())
-        self.plans += int(new.sum())
-        return int(new.sum())
+        with self._lock:  # two threads refreshing at once mixed the fields of two lengths (a 500 under a flood)
+            ids, extra, _, _ = self.store.motions(clean_only=True, since_id=getattr(self, "last_plan", 0))
+            new = ids > getattr(self, "last_plan", 0)
+            if not new.any():
+                return 0
+            more = features(extra[new], self.spec)
+            motions, old = self._state
+            self._state = (np.concatenate([motions, extra[new]]),
+                           Features(**{f.name: np.concatenate([getattr(old, f.name), getattr(more, f.name)])
+                                       for f in fields(Features)}))
+            self.last_plan = int(ids[new].max())
+            self.plans += int(new.sum())
+            return int(new.sum())
 
     def __len__(self):
         return len(self.motions)
@@ -265,15 +282,16 @@ class Archive:
         sorted by the exact objective (the room's terms and window, plus the validity term)."""
         from throwing import analytic, objective
 
-        score = screen_scores(self.features, situation, target, self.spec)
+        motions, feats = self._state  # one consistent pair, whatever another thread appends meanwhile
+        score = screen_scores(feats, situation, target, self.spec)
         finite = np.flatnonzero(np.isfinite(score))
         if not len(finite):
             return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0)
         # the best-screened throws and those landing nearest the target (where every throw meets a
         # solid, the screen's depths rank them less well than the exact terms do)
-        near = finite[np.argsort(np.abs(self.features.landing[finite] - target), kind="stable")[:k]]
+        near = finite[np.argsort(np.abs(feats.landing[finite] - target), kind="stable")[:k]]
         top = np.unique(np.concatenate([finite[np.argsort(score[finite], kind="stable")[:k]], near]))
-        th, w = fileio.unflatten(self.motions[top], self.spec)
+        th, w = fileio.unflatten(motions[top], self.spec)
         th, w = np.ascontiguousarray(th), np.ascontiguousarray(w)
         sim = analytic.simulate(th, w, self.spec, threads=1)
         with np.errstate(invalid="ignore", over="ignore"):

@@ -145,3 +145,44 @@ def test_the_archive_survives_a_killed_service(tmp_path):
         assert store.integrity() == "ok"
         assert store.count() >= answered
         assert all(len(r["motion"]) == 33 for r in store.rows(limit=0))
+
+
+def test_two_threads_refreshing_the_archive_add_each_plan_once(small_archive, monkeypatch):
+    """The service's --threads searches refresh one archive: a flood of /plan answered 500 when two
+    refreshes interleaved (fields of two lengths in one Features). A first refresh that is slow to
+    compute its new plans' features shows it: unlocked, a second one adds the same plan meanwhile."""
+    import threading
+
+    import search.archive as archive_module
+    from search.archive import Archive
+
+    arch = Archive(small_archive.motions[:50], cache=False)
+    extra = small_archive.motions[50:51]
+    second, compute = threading.Event(), archive_module.features
+    calls = []
+
+    def slow_features(motions, spec):
+        calls.append(1)
+        if len(calls) == 1:
+            second.wait(0.5)  # a second refresh gets here meanwhile, unless the first holds a lock
+        else:
+            second.set()
+        return compute(motions, spec)
+
+    class Store:
+        def motions(self, clean_only, since_id):
+            ids = np.array([7]) if since_id < 7 else np.zeros(0, dtype=np.int64)
+            return ids, extra[:len(ids)], None, None
+
+    monkeypatch.setattr(archive_module, "features", slow_features)
+    arch.store, arch.last_plan = Store(), 0
+    threads = [threading.Thread(target=arch.refresh) for _ in range(2)]
+    for t in threads:
+        t.start()
+        time.sleep(0.05)
+    for t in threads:
+        t.join()
+    assert len(arch) == 51 and arch.plans == 1
+    assert all(len(getattr(arch.features, n)) == 51 for n in ("landing", "min_x", "valid"))
+    idx, f, _ = arch.screen(situation.load("l1"), 1.0)
+    assert idx.max() < 51 and len(idx) == len(f)

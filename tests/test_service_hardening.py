@@ -306,6 +306,41 @@ def test_requests_beyond_max_in_flight_answer_503_with_retry_after():
     assert [_status(s)[0] for s in done] == [200, 200] and _status(after)[0] == 200 and guard.in_flight == 0
 
 
+def test_clients_stalled_in_their_bodies_hold_no_place_of_the_requests_worked_on():
+    """`throwing load`'s slow-clients phase found it: 300 connections that sent a head and a tenth of
+    their body held all 128 places, and every plan and /health answered 503 for 10 s. A stalled body
+    now holds only its bytes, bounded together by max_buffered (503 beyond)."""
+    async def app(scope, receive, send):
+        await receive()
+        await send({"type": "http.response.start", "status": 200, "headers": []})
+        await send({"type": "http.response.body", "body": b"{}"})
+
+    guard = service.Guard(app, max_in_flight=2, client_timeout=5, max_buffered=20)
+    stalled = {"type": "http.request", "body": b'{"situ', "more_body": True}  # 6 bytes, then nothing
+
+    async def one(*messages):
+        receive, send, sent = _client_of(*messages)
+        await guard(_scope(), receive, send)
+        return sent
+
+    async def scenario():
+        held = [asyncio.ensure_future(one(dict(stalled))) for _ in range(3)]  # 18 bytes buffered
+        await asyncio.sleep(0.1)
+        assert guard.buffered == 18 and guard.in_flight == 0
+        whole = await asyncio.wait_for(one({"type": "http.request", "body": b"{}", "more_body": False}), 2)
+        over = await asyncio.wait_for(one(dict(stalled)), 2)  # 18 + 6 > 20 bytes
+        for h in held:
+            h.cancel()
+        await asyncio.gather(*held, return_exceptions=True)
+        return whole, over
+
+    whole, over = asyncio.run(scenario())
+    assert _status(whole)[0] == 200
+    status, headers = _status(over)
+    assert status == 503 and headers[b"retry-after"] == b"1"
+    assert guard.buffered == 0 and guard.in_flight == 0
+
+
 def test_a_body_that_does_not_arrive_in_time_is_408_and_never_reaches_the_application():
     called = []
 
@@ -572,3 +607,22 @@ def test_live_server_workers_die_with_it(server):
         time.sleep(0.1)
     left = {p: _proc_stat(p) for p in children if _alive(p)}
     assert not left, f"still alive after the server's kill -9: {left}"
+
+
+def test_load_runs_the_hostile_phases_against_a_real_server():
+    """`throwing load`'s hostile phases, small: big bodies (each 413), stalled clients (each closed by
+    the server within its client timeout while a plan is answered), a flood (200 or 503 with
+    Retry-After only), then a plan and /health answered, and the peak memory reported."""
+    from app import load
+
+    sizes = {"big_bodies": {"clients": 2, "mb": 16}, "slow_clients": {"clients": 40}, "flood": {"clients": 24, "each": 2}}
+    res = load.run(clients=1, plans=2, max_seconds=60, mixed=False, threads=True, client_timeout=2.0, sizes=sizes)
+    h = res["hostile"]
+    assert h["big_bodies"]["statuses"] == {"413": 2} and h["big_bodies"]["mb_sent_max"] < 16
+    s = h["slow_clients"]
+    assert s["closed_by_server"] == 40 and s["errors"] == 0 and s["plans_meanwhile"] >= 1, s
+    assert set(h["flood"]["statuses"]) <= {"200", "503"} and h["flood"]["requests"] == 48, h["flood"]
+    assert h["after"] == {"plan_status": 200, "plan_solved": True, "health": "ok"}
+    assert h["ok"] and (h["memory"]["rss_mb_peak"] is None or h["memory"]["rss_mb_peak"] > 100)
+    text = load.table(res)
+    assert "big bodies" in text and "slow clients" in text and "flood" in text and "peak" in text
