@@ -485,24 +485,30 @@ def table(res) -> str:
     w = res["warm_l1"]
     lines.append(f"goal (warm l1): p50 <= {GOAL_P50_MS:g} ms, p99 <= {GOAL_P99_MS:g} ms, 0 errors: "
                  + ("met" if w["meets_goal"] else "NOT met"))
-    h = res.get("hostile")
-    if h:
-        ok = lambda r: "ok" if r["ok"] else "FAILED"
-        b, s, f, m = h["big_bodies"], h["slow_clients"], h["flood"], h["memory"]
-        lines.append(f"{'hostile':<13} {'result':>7}  {'peak RSS MB':>11}  what")
-        lines.append(f"{'big bodies':<13} {ok(b):>7}  {b['rss_mb_peak'] or 0:>11.0f}  {b['clients']} x {b['body_mb']:g} MB: "
-                     f"answers {b['statuses']}, at most {b['mb_sent_max']:g} MB sent")
-        lines.append(f"{'slow clients':<13} {ok(s):>7}  {s['rss_mb_peak'] or 0:>11.0f}  {s['clients']} stalled: "
-                     f"{s['closed_by_server']} closed by the server within {s['client_timeout_s']:g} s; meanwhile "
-                     f"{s['plans_meanwhile']} plans (p50 {s['plan_p50_ms']} ms), /health at most {s['health_max_ms']} ms")
-        lines.append(f"{'flood':<13} {ok(f):>7}  {f['rss_mb_peak'] or 0:>11.0f}  {f['requests']} plans from {f['clients']} "
-                     f"clients at once in {f['seconds']:g} s: answers {f['statuses']}")
-        a = h["after"]
-        lines.append(f"after: /plan {a['plan_status']} ({'solved' if a['plan_solved'] else 'not solved'}), /health "
-                     f"{a['health']}; memory: peak {m['rss_mb_peak'] or 0:.0f} MB against {m['rss_mb_before'] or 0:.0f} "
-                     f"MB before, bound +{m['headroom_mb']:g} MB: "
-                     + ("n/a" if m["within_bound"] is None else "within" if m["within_bound"] else "EXCEEDED"))
+    if res.get("hostile"):
+        lines += hostile_lines(res["hostile"])
     return "\n".join(lines)
+
+
+def hostile_lines(h) -> list[str]:
+    """The hostile phases' rows of the table (:func:`hostile`'s result)."""
+    lines = []
+    ok = lambda r: "ok" if r["ok"] else "FAILED"
+    b, s, f, m = h["big_bodies"], h["slow_clients"], h["flood"], h["memory"]
+    lines.append(f"{'hostile':<13} {'result':>7}  {'peak RSS MB':>11}  what")
+    lines.append(f"{'big bodies':<13} {ok(b):>7}  {b['rss_mb_peak'] or 0:>11.0f}  {b['clients']} x {b['body_mb']:g} MB: "
+                 f"answers {b['statuses']}, at most {b['mb_sent_max']:g} MB sent")
+    lines.append(f"{'slow clients':<13} {ok(s):>7}  {s['rss_mb_peak'] or 0:>11.0f}  {s['clients']} stalled: "
+                 f"{s['closed_by_server']} closed by the server within {s['client_timeout_s']:g} s; meanwhile "
+                 f"{s['plans_meanwhile']} plans (p50 {s['plan_p50_ms']} ms), /health at most {s['health_max_ms']} ms")
+    lines.append(f"{'flood':<13} {ok(f):>7}  {f['rss_mb_peak'] or 0:>11.0f}  {f['requests']} plans from {f['clients']} "
+                 f"clients at once in {f['seconds']:g} s: answers {f['statuses']}")
+    a = h["after"]
+    lines.append(f"after: /plan {a['plan_status']} ({'solved' if a['plan_solved'] else 'not solved'}), /health "
+                 f"{a['health']}; memory: peak {m['rss_mb_peak'] or 0:.0f} MB against {m['rss_mb_before'] or 0:.0f} "
+                 f"MB before, bound +{m['headroom_mb']:g} MB: "
+                 + ("n/a" if m["within_bound"] is None else "within" if m["within_bound"] else "EXCEEDED"))
+    return lines
 
 
 def cmd_load(args):

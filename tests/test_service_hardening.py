@@ -555,6 +555,25 @@ def test_live_server_stops_the_search_of_a_client_that_went_away(server):
     assert server.health()[2]["cancelled"] == cancelled + 1
 
 
+def test_load_runs_the_hostile_phases_against_the_live_server(server):
+    """`throwing load`'s hostile phases, small, against the module's server: big bodies (each 413),
+    stalled clients (each closed by the server within its client timeout while plans are answered),
+    a flood (200 or 503 with Retry-After only), then a plan and /health answered, the peak memory
+    reported and within its bound."""
+    from app import load
+
+    sizes = {"big_bodies": {"clients": 2, "mb": 16}, "slow_clients": {"clients": 40}, "flood": {"clients": 24, "each": 2}}
+    h = load.hostile(server.port, server.proc.pid, CLIENT_TIMEOUT, sizes)
+    assert h["big_bodies"]["statuses"] == {"413": 2} and h["big_bodies"]["mb_sent_max"] < 16
+    s = h["slow_clients"]
+    assert s["closed_by_server"] == 40 and s["errors"] == 0 and s["plans_meanwhile"] >= 1, s
+    assert set(h["flood"]["statuses"]) <= {"200", "503"} and h["flood"]["requests"] == 48, h["flood"]
+    assert h["after"] == {"plan_status": 200, "plan_solved": True, "health": "ok"}
+    assert h["ok"] and (h["memory"]["rss_mb_peak"] is None or h["memory"]["rss_mb_peak"] > 100)
+    text = "\n".join(load.hostile_lines(h))
+    assert "big bodies" in text and "slow clients" in text and "flood" in text and "within" in text
+
+
 def test_live_server_replaces_a_worker_killed_with_sigkill(server):
     status, _, h = server.health()
     assert status == 200 and h["status"] == "ok" and h["processes"] and h["workers_alive"] == h["workers"] == 1
@@ -608,21 +627,3 @@ def test_live_server_workers_die_with_it(server):
     left = {p: _proc_stat(p) for p in children if _alive(p)}
     assert not left, f"still alive after the server's kill -9: {left}"
 
-
-def test_load_runs_the_hostile_phases_against_a_real_server():
-    """`throwing load`'s hostile phases, small: big bodies (each 413), stalled clients (each closed by
-    the server within its client timeout while a plan is answered), a flood (200 or 503 with
-    Retry-After only), then a plan and /health answered, and the peak memory reported."""
-    from app import load
-
-    sizes = {"big_bodies": {"clients": 2, "mb": 16}, "slow_clients": {"clients": 40}, "flood": {"clients": 24, "each": 2}}
-    res = load.run(clients=1, plans=2, max_seconds=60, mixed=False, threads=True, client_timeout=2.0, sizes=sizes)
-    h = res["hostile"]
-    assert h["big_bodies"]["statuses"] == {"413": 2} and h["big_bodies"]["mb_sent_max"] < 16
-    s = h["slow_clients"]
-    assert s["closed_by_server"] == 40 and s["errors"] == 0 and s["plans_meanwhile"] >= 1, s
-    assert set(h["flood"]["statuses"]) <= {"200", "503"} and h["flood"]["requests"] == 48, h["flood"]
-    assert h["after"] == {"plan_status": 200, "plan_solved": True, "health": "ok"}
-    assert h["ok"] and (h["memory"]["rss_mb_peak"] is None or h["memory"]["rss_mb_peak"] > 100)
-    text = load.table(res)
-    assert "big bodies" in text and "slow clients" in text and "flood" in text and "peak" in text
