@@ -93,7 +93,7 @@ bench: install  ## throughput of every stage beside its baseline -> out/bench.js
 	@mkdir -p $(OUT)
 	$(THROWING) bench --out $(OUT)/bench.json
 
-load: install  ## 8 clients x 200 plans against a local planning service: latency, errors, memory -> out/load.json
+load: install  ## 8 clients x 200 plans against a local planning service, then its hostile phases: latency, errors, peak memory -> out/load.json
 	@mkdir -p $(OUT)
 	$(THROWING) load --clients 8 --plans 200 --out $(OUT)/load.json
 
