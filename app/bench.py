@@ -203,7 +203,7 @@ def bench_service(quick=False):
 
     from .load import run
 
-    res = run(clients=2 if quick else 8, plans=5 if quick else 50, max_seconds=120, mixed=False)
+    res = run(clients=2 if quick else 8, plans=5 if quick else 50, max_seconds=120, mixed=False, hostile_phases=False)
     w = res["warm_l1"]
     cold = _wall(["-m", "throwing", "search", "--situation", "l1", "--target", "1.0", "--quiet", "--no-verify"],
                  1 if quick else 3)
