@@ -105,7 +105,8 @@ class Server:
         self.port = _free_port()
         self.tmp = tempfile.TemporaryDirectory(prefix="throwing-serve-")
         args = [sys.executable, "-m", "throwing", "serve", "--port", str(self.port), "--workers", str(workers),
-                "--queue", str(queue), "--archive", os.path.join(self.tmp.name, "archive.sqlite")]
+                "--queue", str(queue), "--archive", os.path.join(self.tmp.name, "archive.sqlite"),
+                "--parent-pid", str(os.getpid())]  # it dies with this process, even by kill -9
         if client_timeout is not None:
             args += ["--client-timeout", str(client_timeout)]
         if checkpoint:

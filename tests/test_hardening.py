@@ -615,3 +615,23 @@ def test_the_executors_pool_leaves_no_orphan_workers():
     p.kill()
     p.communicate(timeout=60)
     assert not _orphans(kids, 5), "orphaned executor workers after SIGKILL"
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="needs /proc")
+def test_a_killed_load_leaves_no_server_behind():
+    """kill -9 of `throwing load` ended it alone: its `throwing serve` (and the server's workers)
+    went on holding the port under PID 1. The server now dies with it (--parent-pid)."""
+    p = subprocess.Popen([sys.executable, "-m", "throwing", "load", "--clients", "1", "--plans", "2", "--l1-only",
+                          "--workers", "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    kids = []
+    for _ in range(300):
+        kids = [k for k in _children(p.pid) if b"serve" in open(f"/proc/{k}/cmdline", "rb").read()]
+        if kids:
+            break
+        time.sleep(0.1)
+    assert kids, "no server process seen"
+    time.sleep(3.0)  # the server is past its start (imports, --parent-pid), loading its generator
+    kids += _children(kids[0])
+    p.kill()
+    p.communicate(timeout=60)
+    assert not _orphans(kids, 5), "throwing load's server outlived it"
