@@ -92,6 +92,11 @@ MAX_HEADER_BYTES = 16 * 1024
 #: Default seconds a client may take to send a request's headers, and again its body.
 CLIENT_TIMEOUT = 10.0
 DEFAULT_ARCHIVE = "out/archive.sqlite"  # relative to where `throwing serve` runs
+#: Seconds past the time limit after which a worker whose work has not come back counts as hung
+#: (stopped by SIGSTOP, deadlocked, swapping): the pool is replaced as if the worker had died.
+HANG_GRACE = 20.0
+#: Errors a 422 answer lists at most (then one saying how many more).
+MAX_ERRORS = 20
 #: Characters of a message, or of an input, that an error answer echoes at most.
 MAX_ECHO = 300
 #: The Host names a service answers by default (besides its --host and --allow-host names).
@@ -326,6 +331,7 @@ class Planner:
         self.restarts = 0  # worker pools replaced
         self.state, self.problem = "ok", None
         self.start_seconds = 1.0  # how long the last pool took to start (Retry-After while restarting)
+        self._started = {}  # slot -> time.perf_counter() its work was handed to a worker process
         self._closed = False
         self._lock = threading.Lock()
         self._generators = {}
@@ -428,19 +434,32 @@ class Planner:
         for p in procs:
             p.join(timeout=5)
 
+    def _hung(self) -> list:
+        """The slots whose work has been on a worker process for longer than the time limit and
+        :data:`HANG_GRACE`: the worker does not answer (a SIGSTOP, a deadlock)."""
+        limit, now = self.time_limit + HANG_GRACE, time.perf_counter()
+        return [slot for slot, t in list(self._started.items()) if now - t > limit]
+
     def _supervise(self):
         while not self._closed:
             self._wake.wait(0.25)
             self._wake.clear()
-            if not self._closed and self.state == "ok" and not self._pool_alive(self.pool):
+            if not self._closed and self.state == "ok" and (not self._pool_alive(self.pool) or self._hung()):
                 self._rebuild()
 
     def _rebuild(self):
-        """Replace a pool that lost a worker, retrying (1 s, 2 s, ... 60 s apart) until one starts."""
+        """Replace a pool that lost a worker, or whose worker hangs, retrying (1 s, 2 s, ... 60 s
+        apart) until one starts. The hung work's request answers Restarting (its future breaks)."""
         codes = [p.exitcode for p in self._processes_of() if p.exitcode is not None]
+        hung = self._hung()
         with self._lock:
             self.state, self.restarts = "restarting", self.restarts + 1
-        log.warning("throwing serve: a search worker stopped (exit codes %s); starting new workers", codes)
+            self._started.clear()
+        if hung:
+            self.problem = f"a search worker did not answer within {self.time_limit + HANG_GRACE:g} s"
+            log.warning("throwing serve: %s; starting new workers", self.problem)
+        else:
+            log.warning("throwing serve: a search worker stopped (exit codes %s); starting new workers", codes)
         self._kill(self.pool)
         delay = 1.0
         while not self._closed:
@@ -476,6 +495,10 @@ class Planner:
             alive = [p.pid for p in procs if p.is_alive()]
             if status == "ok" and (len(alive) < self.workers or getattr(self.pool, "_broken", False)):
                 status = "degraded"  # the supervisor replaces them within a moment
+                self._wake.set()
+            elif status == "ok" and (self._hung() or any(_stopped(p) for p in alive)):
+                status = "degraded"  # a stopped worker answers nothing; past HANG_GRACE the pool is replaced
+                alive = [p for p in alive if not _stopped(p)]
                 self._wake.set()
         else:
             alive = [os.getpid()] * self.workers
@@ -575,6 +598,9 @@ class Planner:
             except (BrokenProcessPool, RuntimeError):  # the pool broke, or is being replaced
                 self._broken()
                 raise Restarting(self.retry_after, self.problem) from None
+            if self.processes:
+                self._started[slot] = time.perf_counter()
+                fut.add_done_callback(lambda _f, s=slot: self._started.pop(s, None))
             fut.add_done_callback(lambda _f, s=slot: self._release(s))  # the slot is held until the work ends
             handed = True
             done = asyncio.wrap_future(fut)
@@ -710,6 +736,15 @@ _WORKER = None
 _FLAGS = None
 
 
+def _stopped(pid: int) -> bool:
+    """Whether process `pid` is stopped (SIGSTOP, a tracer), from /proc (False where not known)."""
+    try:
+        with open(f"/proc/{int(pid)}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] in ("T", "t")
+    except (OSError, IndexError):
+        return False
+
+
 def _die_with_parent(parent_pid: int):
     """A worker ends with the server (:func:`throwing.environment.die_with_parent`)."""
     from throwing.environment import die_with_parent
@@ -840,9 +875,11 @@ SEMANTIC_RULES = (
     "floor or ceiling the arm cannot clear, speed limits too low) nor a basket under a box or above the ceiling",
     "the target's landing window is not wholly under solids; without a target, the basket's centre (the "
     "default target) lies in the target range",
-    "budget (or max_updates x popsize when budget is absent) holds at least one population (popsize "
-    "candidates of 1 + 2 x refine_steps simulated motions each in the latent space) and at most "
-    f"{MAX_PLAN_EVALUATIONS:,} evaluations",
+    "budget (or max_updates x popsize when budget is absent) is at most "
+    f"{MAX_PLAN_EVALUATIONS:,} evaluations; for method cma it holds at least one population (popsize "
+    "candidates of 1 + 2 x refine_steps simulated motions each in the latent space), for method gradient the "
+    "first population (64) and one gradient step (popsize x (1 + 2 x refine_steps)); the planner (method plan) "
+    "answers with less, from its archive, or with the best it found",
     "a TOML text (/import/situation) parses as a situation's keys, in at most 64 KiB of UTF-8, and a situation "
     "exported as TOML (/export/situation) fits in 64 KiB",
 )
@@ -1330,8 +1367,8 @@ def create_app(checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT, plan
         # exception object; an unknown key's name and value may be as long as the body.
         from fastapi.encoders import jsonable_encoder
 
-        errors = []
-        for err in e.errors():
+        errors, every = [], e.errors()
+        for err in every[:MAX_ERRORS]:  # 95,000 unknown keys made a 9.4 MB answer in 11 s
             err = dict(err)
             if isinstance(err.get("input"), (bytes, bytearray)):
                 err["input"] = bytes(err["input"][:200]).decode("utf-8", "replace")
@@ -1344,6 +1381,9 @@ def create_app(checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT, plan
             if isinstance(err.get("ctx"), dict):
                 err["ctx"] = {k: (_short(v) if isinstance(v, (BaseException, str)) else v) for k, v in err["ctx"].items()}
             errors.append(err)
+        if len(every) > MAX_ERRORS:
+            errors.append({"type": "too_many_errors", "loc": ["body"],
+                           "msg": f"and {len(every) - MAX_ERRORS:,} more errors (the first {MAX_ERRORS} are listed)"})
         try:
             content = {"detail": jsonable_encoder(errors)}
         except Exception:  # noqa: BLE001 -- an input no encoder takes: the errors without their inputs
@@ -1358,7 +1398,7 @@ def create_app(checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT, plan
 
     @app.exception_handler(Restarting)
     async def restarting(request: HTTPRequest, e: Restarting):
-        why = f" (last start: {e.problem})" if e.problem else ""
+        why = f" ({e.problem})" if e.problem else ""
         return JSON(status_code=503, headers={"Retry-After": str(e.retry_after)},
                     content={"detail": f"restarting: a search worker stopped and new ones are starting{why}; "
                                        f"retry in {e.retry_after} s"})

@@ -113,6 +113,17 @@ def test_long_strings_in_a_refused_body_are_echoed_bounded(client, field, value)
     json.loads(r.content.decode("utf-8"))
 
 
+def test_a_body_of_many_unknown_keys_is_422_listing_a_bounded_number(client):
+    """95,000 unknown keys (a 939 KB body) made a 9.4 MB answer in 11 s, /health waiting meanwhile:
+    the answer lists the first MAX_ERRORS and says how many more."""
+    body = {"situation": "l1", "target": 1.0, **{str(k): 1 for k in range(5000)}}
+    r = client.post("/plan", json=body)
+    assert r.status_code == 422
+    detail = r.json()["detail"]
+    assert len(detail) == service.MAX_ERRORS + 1 and len(r.content) < 20_000
+    assert detail[-1]["type"] == "too_many_errors" and f"{5000 - service.MAX_ERRORS:,} more" in detail[-1]["msg"]
+
+
 #: Raw JSON bodies holding the escape of a lone surrogate (\ud800), in every string a 422 may echo.
 SURROGATE = "\\ud800"
 SURROGATE_BODIES = [
@@ -627,3 +638,27 @@ def test_live_server_workers_die_with_it(server):
     left = {p: _proc_stat(p) for p in children if _alive(p)}
     assert not left, f"still alive after the server's kill -9: {left}"
 
+
+
+def test_a_worker_that_does_not_answer_counts_as_hung():
+    """A SIGSTOPped worker made /plan wait for ever while /health said ok: a stopped process is seen
+    (/health: degraded), and work out longer than the time limit and HANG_GRACE makes the
+    supervisor replace the pool (checked by hand: the waiting /plan answered 503 restarting after
+    22 s with --time-limit 2, and the next one 200)."""
+    import signal
+
+    p = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        assert not service._stopped(p.pid)
+        os.kill(p.pid, signal.SIGSTOP)
+        for _ in range(50):
+            if service._stopped(p.pid):
+                break
+            time.sleep(0.02)
+        assert service._stopped(p.pid)
+    finally:
+        p.kill()
+        p.wait()
+    planner = service.Planner.__new__(service.Planner)
+    planner.time_limit, planner._started = 2.0, {0: time.perf_counter(), 1: time.perf_counter() - 2.0 - service.HANG_GRACE - 1}
+    assert planner._hung() == [1]
