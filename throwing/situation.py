@@ -33,7 +33,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -61,12 +60,25 @@ WORKSPACE = 10.0
 MIN_SOLID_SIZE = 0.001
 
 
+def _shown(value) -> str:
+    """`value` for a one-line message: short, and an integer too long to print (Python refuses more
+    than 4,300 digits) by its size."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value).bit_length() > 64:
+        return f"an integer of about {int(abs(value).bit_length() * math.log10(2)) + 1} digits"
+    text = repr(value) if isinstance(value, str) else str(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
 def _finite(name, value) -> float:
+    """`value` as a float: a real number (not a bool), finite (an integer beyond the floats is not)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise UserError(f"{name} must be a number, got {type(value).__name__}")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:
+        v = math.inf
     if not math.isfinite(v):
-        raise UserError(f"{name} must be finite, got {value}")
+        raise UserError(f"{name} must be finite, got {_shown(value)}")
     return v
 
 
@@ -113,9 +125,12 @@ class Basket:
     def __post_init__(self):
         for k in ("x0", "x1", "height"):
             object.__setattr__(self, k, _in_workspace(f"basket.{k}", getattr(self, k)))
-        if self.x1 - self.x0 < MIN_SOLID_SIZE or self.height < MIN_SOLID_SIZE:
-            raise UserError(f"a basket's walls must stand apart and be at least {MIN_SOLID_SIZE * 1000:g} mm tall, "
-                            f"got x = [{self.x0}, {self.x1}], height {self.height}")
+        if self.height < MIN_SOLID_SIZE:
+            raise UserError(f"a basket's walls must be at least {MIN_SOLID_SIZE * 1000:g} mm tall, "
+                            f"got height {self.height}")
+        if self.x1 - self.x0 < MIN_SOLID_SIZE:  # two numbers compared: a rule beyond the OpenAPI schema
+            raise UserError(f"a basket's walls (x = [{self.x0}, {self.x1}]) leave no room for the ball: x0 must lie "
+                            f"at least {MIN_SOLID_SIZE * 1000:g} mm below x1")
 
     @property
     def centre(self) -> float:
@@ -162,45 +177,7 @@ class Situation:
     ``landing_tolerance``)."""
 
     def __post_init__(self):
-        # Box / Basket objects, or their dict shapes (to_dict's): Situation(**s.to_dict()) == s.
-        box = tuple(b if isinstance(b, Box) else Box(*b["x"], *b["z"]) if isinstance(b, dict) else Box(*b)
-                    for b in (self.box or ()))
-        object.__setattr__(self, "box", box)
-        if isinstance(self.basket, dict):
-            object.__setattr__(self, "basket", Basket(*self.basket["x"], self.basket["height"]))
-        for key in ("velocity_max", "targets"):
-            if isinstance(getattr(self, key), list):
-                object.__setattr__(self, key, tuple(getattr(self, key)))
-        self._check()
-
-    def _check(self):
-        """The rules of the file readers (:func:`from_dict`) that a Situation built directly must keep too:
-        types, finite values, a file-name-safe name, non-negative weights and tolerances, positive speed
-        limits, the workspace, the target role. (Whether a situation is impossible on its face is
-        :func:`from_dict`'s and the search's question.)"""
-        if not isinstance(self.name, str):
-            raise UserError(f"situation name must be a string, got {type(self.name).__name__}")
-        check_name(self.name)
-        if not isinstance(self.description, str):
-            raise UserError(f"situation description must be a string, got {type(self.description).__name__}")
-        if _finite("joint_angle_weight", self.joint_angle_weight) < 0:
-            raise UserError("joint_angle_weight must be >= 0 (a negative weight rewards leaving the joint limits)")
-        for key in ("floor_min_height", "behind_x_min", "front_x_max", "ceiling_z"):
-            if getattr(self, key) is not None:
-                object.__setattr__(self, key, _in_workspace(key, getattr(self, key)))
-        if self.velocity_max is not None:
-            if len(self.velocity_max) != 3 or min(_finite("velocity_max", v) for v in self.velocity_max) <= 0:
-                raise UserError("velocity_max must be 3 positive numbers [rad/s]")
-        if self.landing_tolerance is not None and not (
-                0 <= _finite("landing_tolerance", self.landing_tolerance) <= MAX_LANDING_TOLERANCE):
-            raise UserError(f"landing_tolerance must be in [0, {MAX_LANDING_TOLERANCE:.2g}] m, got {self.landing_tolerance}")
-        if self.target_role not in TARGET_ROLES:
-            raise UserError(f"target_role must be one of {', '.join(TARGET_ROLES)}, got {self.target_role!r}")
-        if self.targets is not None:
-            for t in self.targets:
-                _finite("targets", t)
-        if len(self.box) > MAX_BOXES:
-            raise UserError(f"{len(self.box)} boxes; a situation holds at most {MAX_BOXES}")
+        _check(self)
 
     def to_dict(self) -> dict:
         """Every field, TOML / JSON shaped (None where unset; ``box`` a list of tables): what
@@ -291,69 +268,151 @@ class Situation:
                 if getattr(self, k) is not None}
 
 
-def _number(key, value, where):
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise UserError(f"{where}: key '{key}' must be a number, got {type(value).__name__}")
+def _number(key, value) -> float:
+    return _finite(f"key '{key}'", value)
+
+
+def _numbers(key, value, n=None, what="numbers") -> tuple[float, ...]:
+    """A list (or tuple) of `n` numbers (any length where None, at least one) as floats."""
+    if not isinstance(value, (list, tuple)) or (len(value) != n if n is not None else not value):
+        raise UserError(f"key '{key}' must be " + (f"a list of {n} {what}" if n is not None else
+                                                   f"a non-empty list of {what}"))
+    return tuple(_number(key, v) for v in value)
+
+
+def _text(key, value) -> str:
+    """A name or a description: a string of valid Unicode (a lone surrogate is no character: neither
+    a file nor the TOML this situation writes can hold it)."""
+    if not isinstance(value, str):
+        raise UserError(f"key '{key}' must be a string, got {type(value).__name__}")
     try:
-        v = float(value)
-    except OverflowError:
-        v = math.inf
-    if not math.isfinite(v):
-        raise UserError(f"{where}: key '{key}' must be finite, got {value}")
-    return v
-
-
-def _pair(key, value, where, what="a list of 2 numbers [m]"):
-    if not isinstance(value, list) or len(value) != 2:
-        raise UserError(f"{where}: key '{key}' must be {what}")
-    return tuple(_number(key, v, where) for v in value)
-
-
-def _table(key, value, allowed, where):
-    if not isinstance(value, dict):
-        raise UserError(f"{where}: '{key}' must be a table ({', '.join(allowed)}), got {type(value).__name__}")
-    for k in value:
-        if k not in allowed:
-            raise UserError(f"{where}: unknown key '{k}' in '{key}' (allowed: {', '.join(allowed)})")
-    for k in allowed:
-        if k not in value:
-            raise UserError(f"{where}: '{key}' needs the key '{k}'")
+        value.encode("utf-8")
+    except UnicodeEncodeError as e:
+        raise UserError(f"key '{key}' must be valid Unicode text, got a lone surrogate {value[e.start]!r} at "
+                        f"character {e.start}") from None
     return value
 
 
-def _box(value, i, where, spec=DEFAULT_SPEC) -> Box:
+def _table(key, value, allowed):
+    if not isinstance(value, dict):
+        raise UserError(f"'{key}' must be a table ({', '.join(allowed)}), got {type(value).__name__}")
+    for k in value:
+        if k not in allowed:
+            raise UserError(f"unknown key '{k if isinstance(k, str) else _shown(k)}' in '{key}' "
+                            f"(allowed: {', '.join(allowed)})")
+    for k in allowed:
+        if k not in value:
+            raise UserError(f"'{key}' needs the key '{k}'")
+    return value
+
+
+def _box(value, i) -> Box:
+    """Box `i` of a situation: a Box, its table ``{x = [x0, x1], z = [z0, z1]}`` or 4 numbers
+    (x0, x1, z0, z1)."""
     key = f"box[{i}]"
-    d = _table(key, value, ("x", "z"), where)
-    (x0, x1), (z0, z1) = _pair(f"{key}.x", d["x"], where), _pair(f"{key}.z", d["z"], where)
-    if not (x1 > x0 and z1 > z0):
-        raise UserError(f"{where}: {key} has zero or negative size (x = [{x0}, {x1}], z = [{z0}, {z1}]; "
-                        "each pair must increase)")
-    if z1 <= 0:
-        raise UserError(f"{where}: {key} lies below the floor (z1 = {z1} m)")
-    if x0 <= 0 <= x1 and z0 <= spec.shoulder_height <= z1:
-        raise UserError(f"{where}: {key} contains the shoulder (0, {spec.shoulder_height}) m")
+    if isinstance(value, Box):
+        return value
+    if isinstance(value, dict):
+        d = _table(key, value, ("x", "z"))
+        (x0, x1), (z0, z1) = _numbers(f"{key}.x", d["x"], 2, "numbers [m]"), _numbers(f"{key}.z", d["z"], 2,
+                                                                                      "numbers [m]")
+        if not (x1 > x0 and z1 > z0):
+            raise UserError(f"{key} has zero or negative size (x = [{x0}, {x1}], z = [{z0}, {z1}]; "
+                            "each pair must increase)")
+    elif isinstance(value, (list, tuple)) and len(value) == 4:
+        x0, x1, z0, z1 = value  # Box checks them
+    else:
+        raise UserError(f"{key} must be a Box, a table with x and z, or 4 numbers (x0, x1, z0, z1), "
+                        f"got {type(value).__name__}")
     try:
         return Box(x0, x1, z0, z1)
     except UserError as e:
-        raise UserError(f"{where}: {key}: {e}") from None
+        raise UserError(f"{key}: {e}") from None
 
 
-def _basket(value, where, spec=DEFAULT_SPEC) -> Basket:
-    d = _table("basket", value, ("x", "height"), where)
-    x0, x1 = _pair("basket.x", d["x"], where)
-    h = _number("basket.height", d["height"], where)
+def _basket(value) -> Basket:
+    """A situation's basket: a Basket or its table ``{x = [x0, x1], height = h}``."""
+    if isinstance(value, Basket):
+        return value
+    if not isinstance(value, dict):
+        raise UserError(f"key 'basket' must be a Basket or a table (x, height), got {type(value).__name__}")
+    d = _table("basket", value, ("x", "height"))
+    x0, x1 = _numbers("basket.x", d["x"], 2, "numbers [m]")
+    h = _number("basket.height", d["height"])
     if h <= 0:
-        raise UserError(f"{where}: key 'basket.height' must be positive, got {h}")
-    inner = x1 - x0 - spec.basket_wall - 2 * spec.ball_radius
-    if inner <= 0:
-        raise UserError(f"{where}: the basket's walls (x = [{x0}, {x1}]) leave no room for the ball "
-                        f"(its inside must be wider than {spec.basket_wall + 2 * spec.ball_radius:.3g} m)")
-    if x0 <= spec.basket_wall / 2:
-        raise UserError(f"{where}: the basket's near wall (x0 = {x0} m) must stand in front of the shoulder")
-    try:
-        return Basket(x0, x1, h)
-    except UserError as e:
-        raise UserError(f"{where}: {e}") from None
+        raise UserError(f"key 'basket.height' must be positive, got {h}")
+    return Basket(x0, x1, h)
+
+
+def _check(s: "Situation", spec=DEFAULT_SPEC) -> None:
+    """The rules of a situation's keys, the one place for them: :class:`Situation`'s constructor applies
+    them, and so the file readers (:func:`from_dict`, :func:`load`) and the service do. Types, finite
+    values, valid text, a file-name-safe name, non-negative weights and tolerances, positive speed limits,
+    targets in the task's target range, the workspace, boxes and a basket that leave the shoulder free
+    and room for the ball, a ceiling above the shoulder, the target role and the keys that exclude
+    each other. Each value may come in its TOML / JSON shape (lists; ``box`` a list of tables, or of 4
+    numbers; ``basket`` a table: ``Situation(**s.to_dict()) == s``) and is stored as floats, tuples,
+    Box and Basket. (Whether the arm's limits leave any motion, :func:`impossibility`, and whether a
+    room is malformed, :func:`room_problem`, are :func:`from_dict`'s and the search's questions: a
+    Situation built directly may be unsolvable.)"""
+    def put(key, value):
+        object.__setattr__(s, key, value)
+
+    put("name", _text("name", s.name))
+    check_name(s.name, None)
+    put("description", _text("description", s.description))
+    put("joint_angle_weight", _number("joint_angle_weight", s.joint_angle_weight))
+    if s.joint_angle_weight < 0:
+        raise UserError("key 'joint_angle_weight' must be >= 0 (a negative weight rewards leaving the joint limits)")
+    for key in ("floor_min_height", "behind_x_min", "front_x_max", "ceiling_z"):
+        if getattr(s, key) is not None:
+            put(key, _in_workspace(f"key '{key}'", getattr(s, key)))
+    if s.velocity_max is not None:
+        put("velocity_max", _numbers("velocity_max", s.velocity_max, 3))
+        if min(s.velocity_max) <= 0:
+            raise UserError("key 'velocity_max' must be 3 positive numbers [rad/s]")
+    if s.landing_tolerance is not None:
+        put("landing_tolerance", _number("landing_tolerance", s.landing_tolerance))
+        if not 0 <= s.landing_tolerance <= MAX_LANDING_TOLERANCE:
+            raise UserError(f"key 'landing_tolerance' must be in [0, {MAX_LANDING_TOLERANCE:.2g}] m (wider, any "
+                            f"landing in the target range would count as on target), got {s.landing_tolerance}")
+    if not isinstance(s.target_role, str) or s.target_role not in TARGET_ROLES:
+        raise UserError(f"key 'target_role' must be one of {', '.join(TARGET_ROLES)}, got {_shown(s.target_role)}")
+    if s.targets is not None:
+        put("targets", _numbers("targets", s.targets, what="numbers [m]"))
+        lo, hi = spec.target_range
+        if not all(lo <= v <= hi for v in s.targets):
+            raise UserError(f"key 'targets' must lie inside the target range [{lo}, {hi}] m, got "
+                            f"{_shown(list(s.targets))}")
+    box = (s.box,) if isinstance(s.box, dict) else s.box  # a single [box] table
+    if not isinstance(box, (list, tuple)):
+        raise UserError(f"key 'box' must be a list of boxes (tables with x and z), got {type(box).__name__}")
+    if len(box) > MAX_BOXES:
+        raise UserError(f"{len(box)} boxes; a situation holds at most {MAX_BOXES}")
+    put("box", tuple(_box(b, i) for i, b in enumerate(box)))
+    for i, b in enumerate(s.box):
+        if b.z1 <= 0:
+            raise UserError(f"box[{i}] lies below the floor (z1 = {b.z1} m)")
+        if b.x0 <= 0 <= b.x1 and b.z0 <= spec.shoulder_height <= b.z1:
+            raise UserError(f"box[{i}] contains the shoulder (0, {spec.shoulder_height}) m")
+    if s.ceiling_z is not None and s.ceiling_z <= spec.shoulder_height:
+        # the ceiling is a solid (everything above it): at or below the shoulder it holds the arm's base
+        raise UserError(f"a ceiling_z of {s.ceiling_z} m is impossible: it is not above the shoulder "
+                        f"({spec.shoulder_height} m)")
+    if s.basket is not None:
+        put("basket", _basket(s.basket))
+        bk = s.basket
+        if bk.x1 - bk.x0 - spec.basket_wall - 2 * spec.ball_radius <= 0:
+            raise UserError(f"the basket's walls (x = [{bk.x0}, {bk.x1}]) leave no room for the ball "
+                            f"(its inside must be wider than {spec.basket_wall + 2 * spec.ball_radius:.3g} m)")
+        if bk.x0 <= spec.basket_wall / 2:
+            raise UserError(f"the basket's near wall (x0 = {bk.x0} m) must stand in front of the shoulder")
+        if s.landing_tolerance is not None:
+            raise UserError("a basket replaces landing_tolerance; give one of them")
+    if s.target_role == "condition" and (s.landing_tolerance is not None or s.basket is not None):
+        raise UserError("target_role 'condition' has no landing window; leave out "
+                        + ("landing_tolerance" if s.landing_tolerance is not None
+                           else "the basket (its walls are a window)"))
 
 
 def impossibility(s: Situation, spec=DEFAULT_SPEC) -> str | None:
@@ -372,8 +431,6 @@ def impossibility(s: Situation, spec=DEFAULT_SPEC) -> str | None:
     if s.floor_min_height is not None and s.floor_min_height > top:
         return (f"floor_min_height ({s.floor_min_height} m) is above the highest point the elbow can reach "
                 f"({top:.2f} m)")
-    if s.ceiling_z is not None and s.ceiling_z <= spec.shoulder_height:
-        return f"ceiling_z ({s.ceiling_z} m) is not above the shoulder ({spec.shoulder_height} m)"
     if s.ceiling_z is not None and s.floor_min_height is not None and s.floor_min_height >= s.ceiling_z:
         return f"floor_min_height ({s.floor_min_height} m) is not below ceiling_z ({s.ceiling_z} m)"
     if s.velocity_max is not None:
@@ -418,71 +475,23 @@ def room_problem(s: Situation, target=None, spec=DEFAULT_SPEC) -> str | None:
 
 
 def from_dict(d: dict, where: str = "situation") -> Situation:
-    """Build a Situation from a flat dict, checking keys, types, values and that it is not
-    impossible on its face (:func:`impossibility`)."""
+    """Build a Situation from a flat dict (a TOML file's or a service body's keys): unknown keys are
+    errors, the values are the constructor's to check (:func:`_check`, the same rules), and the
+    situation must not be impossible on its face (:func:`impossibility`) nor its room malformed
+    (:func:`room_problem`). UserError naming `where` otherwise."""
     if not isinstance(d, dict):
         raise UserError(f"{where}: a situation must be a table of keys, got {type(d).__name__}")
     fields = {f.name for f in dataclasses.fields(Situation)}
-    out = {}
     for key, value in d.items():
         if key not in fields:
             raise UserError(f"{where}: unknown key '{key}' (allowed: {', '.join(sorted(fields))})")
-        if key in ("name", "description"):
-            if not isinstance(value, str):
-                raise UserError(f"{where}: key '{key}' must be a string, got {type(value).__name__}")
-            if key == "name":
-                check_name(value, where)
-            out[key] = value
-        elif key == "box":
-            if isinstance(value, dict):  # a single [box] table
-                value = [value]
-            if not isinstance(value, list):
-                raise UserError(f"{where}: 'box' must be a list of tables ([[box]] with x and z)")
-            if len(value) > MAX_BOXES:
-                raise UserError(f"{where}: {len(value)} boxes; a situation holds at most {MAX_BOXES}")
-            out[key] = tuple(_box(b, i, where) for i, b in enumerate(value))
-        elif key == "basket":
-            out[key] = _basket(value, where)
-        elif key == "target_role":
-            if value not in TARGET_ROLES:
-                raise UserError(f"{where}: key 'target_role' must be one of {', '.join(TARGET_ROLES)}, got {value!r}")
-            out[key] = value
-        elif key == "velocity_max":
-            if not isinstance(value, list) or len(value) != 3:
-                raise UserError(f"{where}: key 'velocity_max' must be a list of 3 numbers")
-            vals = tuple(_number(key, v, where) for v in value)
-            if min(vals) <= 0:
-                raise UserError(f"{where}: key 'velocity_max' must be positive")
-            out[key] = vals
-        elif key == "targets":
-            lo, hi = DEFAULT_SPEC.target_range
-            if not isinstance(value, list) or not value:
-                raise UserError(f"{where}: key 'targets' must be a non-empty list of numbers [m]")
-            vals = tuple(_number(key, v, where) for v in value)
-            if not all(lo <= v <= hi for v in vals):
-                raise UserError(f"{where}: key 'targets' must lie inside the target range [{lo}, {hi}] m, "
-                                f"got {list(vals)}")
-            out[key] = vals
-        else:
-            out[key] = _number(key, value, where)
-            if key in ("floor_min_height", "behind_x_min", "front_x_max", "ceiling_z") and abs(out[key]) > WORKSPACE:
-                raise UserError(f"{where}: key '{key}' = {out[key]:g} m is outside the workspace (within "
-                                f"{WORKSPACE:g} m of the origin)")
-    if "basket" in out and "landing_tolerance" in out:
-        raise UserError(f"{where}: a basket replaces landing_tolerance; give one of them")
-    if "basket" in out and out.get("ceiling_z") is not None and out["ceiling_z"] <= out["basket"].height:
-        pass  # room_problem names it (a ceiling below the basket's rim)
-    if out.get("target_role") == "condition" and ("landing_tolerance" in out or "basket" in out):
-        raise UserError(f"{where}: target_role 'condition' has no landing window; leave out "
-                        + ("landing_tolerance" if "landing_tolerance" in out else "the basket (its walls are a window)"))
-    if not 0 <= out.get("landing_tolerance", 0.0) <= MAX_LANDING_TOLERANCE:
-        raise UserError(f"{where}: key 'landing_tolerance' must be in [0, {MAX_LANDING_TOLERANCE:.2g}] m (wider, any "
-                        "landing in the target range would count as on target)")
-    if out.get("joint_angle_weight", 0.0) < 0:
-        raise UserError(f"{where}: key 'joint_angle_weight' must be >= 0 (a negative weight rewards leaving "
-                        "the joint limits)")
+        if value is None:  # JSON's null (TOML has none): a named key gives its value
+            raise UserError(f"{where}: key '{key}' is null; give it a value or leave the key out")
+    box = d.get("box", [])
+    if isinstance(box, list) and not all(isinstance(b, dict) for b in box):  # the file's shape: [[box]] tables
+        raise UserError(f"{where}: 'box' must be a list of tables ([[box]] with x and z)")
     try:
-        s = Situation(**out)
+        s = Situation(**d)
     except UserError as e:
         raise UserError(f"{where}: {e}") from None
     why = impossibility(s) or room_problem(s)
@@ -491,12 +500,13 @@ def from_dict(d: dict, where: str = "situation") -> Situation:
     return s
 
 
-def check_name(name: str, where: str = "situation") -> str:
+def check_name(name: str, where: str | None = "situation") -> str:
     """A situation name is a file-name part (suite runs, reports): 1-64 characters of letters, digits
-    and ``_-.+``, not starting with a dot (so no separator, no '..', no absolute path)."""
+    and ``_-.+``, not starting with a dot (so no separator, no '..', no absolute path). The message
+    names `where` (None: nothing, for a caller that adds its own)."""
     if not name or len(name) > 64 or not set(name) <= NAME_CHARS or name.startswith("."):
-        raise UserError(f"{where}: key 'name' must be 1-64 characters of letters, digits and _-.+ "
-                        f"not starting with '.', got {name!r}")
+        raise UserError(("" if where is None else f"{where}: ") + "key 'name' must be 1-64 characters of letters, "
+                        f"digits and _-.+ not starting with '.', got {_shown(name)}")
     return name
 
 
@@ -577,17 +587,89 @@ MAX_TOML_BYTES = 64 * 1024
 #: Deepest dotted key a situation's TOML may hold (tomllib's memory grows with the square of the
 #: depth: a 40 KB file of one 20,000-level key takes 1.6 GB); its real keys have one or two levels.
 MAX_KEY_DEPTH = 16
-_DEEP_KEY = re.compile(r"""(?:(?:[A-Za-z0-9_-]+|"(?:[^"\\\n]|\\.)*"|'[^'\n]*')[ \t]*\.[ \t]*){%d,}"""
-                       % MAX_KEY_DEPTH)  # bare, "basic" (with escapes) and 'literal' key parts
+_BARE = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-")
+
+
+def _string_end(text: str, i: int) -> int:
+    """The index after the TOML string that starts at ``text[i]`` (a quote): basic ``"..."`` (with
+    escapes), literal ``'...'``, multi-line ``\"\"\"...\"\"\"`` or ``'''...'''`` (up to two quotes of its own
+    before the closing three); a one-line string ends at the end of its line at the latest."""
+    q, n = text[i], len(text)
+    if text.startswith(q * 3, i):
+        j = i + 3
+        while j < n and not text.startswith(q * 3, j):
+            j += 2 if q == '"' and text[j] == "\\" else 1  # an escape and the character it escapes
+        if j >= n:
+            return n
+        j += 3
+        for _ in range(2):
+            if j < n and text[j] == q:
+                j += 1
+        return j
+    j = i + 1
+    while j < n:
+        c = text[j]
+        if c == q:
+            return j + 1
+        if c == "\n":
+            return j
+        j += 2 if c == "\\" and q == '"' and j + 1 < n and text[j + 1] != "\n" else 1
+    return n
+
+
+def key_depth_exceeded(text: str, limit: int = MAX_KEY_DEPTH) -> bool:
+    """Whether TOML `text` holds a dotted key of more than `limit` parts (``a.b.c = 1``, ``[a.b.c]``,
+    ``[[a.b]]``, ``{a.b = 1}``; bare, "basic" and 'literal' parts, spaces around the dots), looked at
+    before tomllib parses it (see :data:`MAX_KEY_DEPTH`). One pass, linear in the text's length;
+    strings and comments are skipped, so a dotted value (``description = "a.b.c..."``) is not a key.
+    A chain of parts joined by dots outside strings and comments is a key (a number has one dot)."""
+    n, i = len(text), 0
+    dots, prev = 0, None  # prev: None (no chain), "part", "part " (a part, then spaces), "." (a dot)
+    while i < n:
+        c = text[i]
+        if c in _BARE:
+            if prev != "part":
+                dots = dots if prev == "." else 0
+                prev = "part"
+            i += 1
+        elif c == '"' or c == "'":
+            multi = text.startswith(c * 3, i)
+            i = _string_end(text, i)
+            if multi:  # a value, never a key part
+                dots, prev = 0, None
+            else:
+                dots = dots if prev == "." else 0
+                prev = "part "
+        elif c == " " or c == "\t":
+            if prev == "part":
+                prev = "part "
+            i += 1
+        elif c == ".":
+            if prev in ("part", "part "):
+                dots += 1
+                if dots >= limit:
+                    return True
+                prev = "."
+            else:
+                dots, prev = 0, None
+            i += 1
+        elif c == "#":
+            k = text.find("\n", i)
+            i = n if k < 0 else k
+        else:
+            dots, prev = 0, None
+            i += 1
+    return False
 
 
 def parse_toml(text: str, where: str = "situation") -> dict:
     """The TOML `text` of a situation as a dict, bounded before parsing (at most
     :data:`MAX_TOML_BYTES`, keys at most :data:`MAX_KEY_DEPTH` levels deep); UserError naming
-    `where` otherwise, or where it is not valid TOML."""
+    `where` otherwise, or where it is not valid TOML (an integer of more than the 4,300 digits Python
+    converts is not one either). The one reader of situation TOML (files, the service's bodies)."""
     if len(text.encode("utf-8", "surrogatepass")) > MAX_TOML_BYTES:
         raise UserError(f"{where} is larger than a situation can be ({MAX_TOML_BYTES // 1024} KiB)")
-    if _DEEP_KEY.search(text):
+    if key_depth_exceeded(text):
         raise UserError(f"{where} has a key nested more than {MAX_KEY_DEPTH} levels deep; a situation's keys "
                         "have one or two")
     try:
@@ -596,6 +678,9 @@ def parse_toml(text: str, where: str = "situation") -> dict:
         raise UserError(f"{where} is not valid TOML: {e}") from None
     except RecursionError:
         raise UserError(f"{where} is nested too deeply to be a situation") from None
+    except ValueError as e:  # tomllib's own conversions: int() of more than 4,300 digits
+        why = " ".join(str(e).split(";")[0].split())[:200]
+        raise UserError(f"{where} is not valid TOML: {why}") from None
 
 
 def load(name_or_path) -> Situation:

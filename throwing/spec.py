@@ -27,6 +27,8 @@ SPEC_VERSION = 1
 MAX_DURATION = 60.0
 MAX_PRIMITIVES = 1000
 MAX_SAMPLES = 100_000
+#: Most convex segments of the MuJoCo bowl (a few are plenty; each is a geom).
+MAX_BOWL_SEGMENTS = 1000
 
 
 def _deg(values):
@@ -193,30 +195,63 @@ class TaskSpec:
         return dataclasses.replace(self, **changes)
 
     def __post_init__(self):
-        from .errors import UserError
+        from .errors import UserError, check_target_range
 
-        def positive(name, hi=None):
+        def real(x):
+            """x as a finite float, or None (not a number, a bool, NaN, infinite or beyond the floats)."""
+            if isinstance(x, bool) or not isinstance(x, (int, float)):
+                return None
+            try:
+                x = float(x)
+            except OverflowError:
+                return None
+            return x if math.isfinite(x) else None
+
+        def shown(v):
+            try:
+                text = repr(v)
+            except ValueError:  # an integer of more than 4,300 digits
+                text = "an integer too long to print"
+            return text if len(text) <= 80 else text[:77] + "..."
+
+        def numbers(name, n):
+            """The tuple field `name`: n finite numbers (a list is taken as its tuple)."""
             v = getattr(self, name)
-            vals = v if isinstance(v, tuple) else (v,)
-            for x in vals:
-                if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or x <= 0 \
-                        or (hi is not None and x > hi):
-                    raise UserError(f"TaskSpec.{name} must be " + ("a positive finite number" if hi is None else
-                                    f"in (0, {hi:g}]") + f", got {v!r}")
+            if not isinstance(v, (tuple, list)) or len(v) != n or any(real(x) is None for x in v):
+                raise UserError(f"TaskSpec.{name} must be {n} finite numbers, got {shown(v)}")
+            object.__setattr__(self, name, tuple(v))
 
-        for name, hi in (("link_lengths", 10.0), ("shoulder_height", 20.0), ("gravity", 1e3), ("duration", MAX_DURATION),
+        def positive(name, hi):
+            v = getattr(self, name)
+            x = real(v)
+            if x is None or not 0 < x <= hi:
+                raise UserError(f"TaskSpec.{name} must be in (0, {hi:g}], got {shown(v)}")
+
+        def count(name, hi):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= hi:
+                raise UserError(f"TaskSpec.{name} must be an integer in [1, {hi}], got {shown(v)}")
+
+        for name, n in TUPLE_FIELDS.items():
+            numbers(name, n)
+        if not all(0 < x <= 10.0 for x in self.link_lengths):
+            raise UserError(f"TaskSpec.link_lengths must be in (0, 10] m each, got {shown(self.link_lengths)}")
+        for name, hi in (("shoulder_height", 20.0), ("gravity", 1e3), ("duration", MAX_DURATION),
                          ("dt", 1.0), ("ball_radius", 1.0), ("ball_mass", 1e3), ("bowl_radius", 1.0),
                          ("mj_timestep", 1.0), ("link_radius", 1.0), ("basket_wall", 1.0)):
             positive(name, hi)
-        if isinstance(self.n_primitives, bool) or not isinstance(self.n_primitives, int) or not \
-                1 <= self.n_primitives <= MAX_PRIMITIVES:
-            raise UserError(f"TaskSpec.n_primitives must be an integer in [1, {MAX_PRIMITIVES}], got {self.n_primitives!r}")
+        count("n_primitives", MAX_PRIMITIVES)
+        count("bowl_segments", MAX_BOWL_SEGMENTS)
         if self.duration / self.dt > MAX_SAMPLES:
             raise UserError(f"TaskSpec: duration / dt = {self.duration / self.dt:.3g} samples, more than {MAX_SAMPLES:,}")
-        for name in ("joint_min", "joint_max", "velocity_min", "velocity_max", "target_range", "weight_range"):
-            v = getattr(self, name)
-            if not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v):
-                raise UserError(f"TaskSpec.{name} must be finite numbers, got {v!r}")
+        for lo_name, hi_name in (("joint_min", "joint_max"), ("velocity_min", "velocity_max")):
+            if not all(a < b for a, b in zip(getattr(self, lo_name), getattr(self, hi_name))):
+                raise UserError(f"TaskSpec.{lo_name} must lie below {hi_name} for every joint, got "
+                                f"{shown(getattr(self, lo_name))} and {shown(getattr(self, hi_name))}")
+        if not self.weight_range[0] < self.weight_range[1]:
+            raise UserError(f"TaskSpec.weight_range must be two finite increasing numbers, got "
+                            f"{shown(self.weight_range)}")
+        check_target_range(self.target_range, "TaskSpec.target_range")
         if self.shoulder_height <= self.reach:
             # The analytic landing solve assumes the tip never goes below the floor.
             raise ValueError("shoulder_height must exceed the arm's reach")
@@ -227,6 +262,12 @@ class TaskSpec:
         if abs(sub - round(sub)) > 1e-9:
             raise ValueError("dt must be a whole number of mj_timestep")
 
+
+#: The tuple fields of a TaskSpec and their lengths (each entry a finite number; a list is taken as its tuple).
+TUPLE_FIELDS = {"link_lengths": 3, "joint_min": 3, "joint_max": 3, "velocity_min": 3, "velocity_max": 3,
+                "target_range": 2, "weight_range": 2, "contact_solref": 2, "contact_solimp": 3, "contact_friction": 3,
+                "servo_link_mass": 3, "servo_link_com": 3, "servo_armature": 3, "servo_damping": 3,
+                "servo_friction": 3, "servo_torque_limit": 3}
 
 #: The fields that define the task (the analytic simulator, datasets, objectives).
 TASK_FIELDS = ("link_lengths", "shoulder_height", "gravity", "duration", "n_primitives", "dt",
