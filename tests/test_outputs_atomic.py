@@ -202,3 +202,16 @@ def test_outputs_together_nested_and_rewritten(tmp_path):
     assert json.loads(a.read_text()) == {"v": 2} and _leftovers(tmp_path, {"a.json"}) == []
     fileio.save_json(a, {"v": 3})  # outside any block: in place at once, as always
     assert json.loads(a.read_text()) == {"v": 3}
+
+
+def test_losses_under_a_file_size_limit_is_one_line(tmp_path):
+    """`(ulimit -f 10; throwing losses --run paper --out l.png)` exited 2 with its line, but TensorBoard's
+    writer thread (converting the shipped run's losses.csv) added an 18-line "Exception in thread"."""
+    pytest.importorskip("tensorboard")
+    old = tmp_path / "l.png"
+    old.write_bytes(b"the figure that was there")
+    r = _run_limited([sys.executable, "-m", "throwing", "losses", "--run", "paper", "--out", str(old)], 10 * 1024,
+                     cwd=tmp_path)
+    assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
+    assert r.stderr.strip().count("\n") == 0 and "Traceback" not in r.stderr, r.stderr
+    assert old.read_bytes() == b"the figure that was there"

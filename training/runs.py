@@ -531,11 +531,24 @@ def csv_to_tensorboard(csv_path, logdir, fields=None):
     """TensorBoard event files (``loss/`` every TB_EVERY steps) from a losses.csv, for runs trained
     before the event files (the shipped ``paper``); returns logdir. `fields`: the column names
     (default the file's header; :func:`read_losses_csv` checks it)."""
+    import threading
+
     header, rows = read_losses_csv(csv_path)
-    log = TrainLog(None, tuple(fields) if fields is not None else header, logdir=logdir)
-    for r in rows:
-        log.row(r)
-    log.close()
+    failed, hook = [], threading.excepthook
+    # TensorBoard writes from its own thread: a write error there (a full disk, ulimit -f) printed an
+    # "Exception in thread" traceback beside the command's own line; it is the command's error now
+    threading.excepthook = lambda a: failed.append(a.exc_value)
+    try:
+        log = TrainLog(None, tuple(fields) if fields is not None else header, logdir=logdir)
+        for r in rows:
+            log.row(r)
+        log.close()
+    except OSError as e:
+        failed.append(e)
+    finally:
+        threading.excepthook = hook
+    if failed:
+        raise UserError(f"could not write the TensorBoard files converted from {csv_path}: {failed[0]}")
     return logdir
 
 
