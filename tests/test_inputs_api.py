@@ -186,3 +186,15 @@ def test_a_huge_hexadecimal_integer_is_one_line(tmp_path):
     with pytest.raises(UserError, match="key 'ceiling_z' must be finite, got an integer of about 4817 digits"):
         S.load(f)
     assert "ceiling_z" in bad_cli(["search", "--situation", f, "--target", "1.0"])
+
+
+def test_a_solid_of_exactly_the_least_size_as_written_is_taken():
+    """x = [1.5, 1.501] is 1 mm as written, and the schema's "at least 0.001 m", but 1.501 - 1.5 is
+    0.000999999... in floating point: it was refused."""
+    from throwing.situation import Basket, Box, from_dict
+
+    assert Box(1.5, 1.501, 0.0, 1.0).x1 == 1.501
+    assert Basket(1.0, 1.2, 0.001).height == 0.001
+    assert from_dict({"box": [{"x": [1.5, 1.501], "z": [0.0, 0.301]}]}).box[0].z1 == 0.301
+    with pytest.raises(ValueError, match="at least 1 mm"):
+        Box(1.5, 1.5009, 0.0, 1.0)

@@ -58,6 +58,8 @@ CLUTTER_DIR = BUILTIN_DIR / "clutter"
 WORKSPACE = 10.0
 #: The thinnest a box (or a basket's inside) may be in x and in z [m].
 MIN_SOLID_SIZE = 0.001
+#: Slack of the size rules [m]: 1.501 - 1.5 is 0.000999999... in floating point, yet 1 mm as written.
+_SIZE_SLACK = 1e-9
 
 
 def _shown(value) -> str:
@@ -102,7 +104,7 @@ class Box:
     def __post_init__(self):
         for k in ("x0", "x1", "z0", "z1"):
             object.__setattr__(self, k, _in_workspace(f"box.{k}", getattr(self, k)))
-        if self.x1 - self.x0 < MIN_SOLID_SIZE or self.z1 - self.z0 < MIN_SOLID_SIZE:
+        if self.x1 - self.x0 < MIN_SOLID_SIZE - _SIZE_SLACK or self.z1 - self.z0 < MIN_SOLID_SIZE - _SIZE_SLACK:
             raise UserError(f"a box must be at least {MIN_SOLID_SIZE * 1000:g} mm in x and z, got x = [{self.x0}, "
                             f"{self.x1}], z = [{self.z0}, {self.z1}]")
 
@@ -125,10 +127,10 @@ class Basket:
     def __post_init__(self):
         for k in ("x0", "x1", "height"):
             object.__setattr__(self, k, _in_workspace(f"basket.{k}", getattr(self, k)))
-        if self.height < MIN_SOLID_SIZE:
+        if self.height < MIN_SOLID_SIZE - _SIZE_SLACK:
             raise UserError(f"a basket's walls must be at least {MIN_SOLID_SIZE * 1000:g} mm tall, "
                             f"got height {self.height}")
-        if self.x1 - self.x0 < MIN_SOLID_SIZE:  # two numbers compared: a rule beyond the OpenAPI schema
+        if self.x1 - self.x0 < MIN_SOLID_SIZE - _SIZE_SLACK:  # two numbers compared: a rule beyond the OpenAPI schema
             raise UserError(f"a basket's walls (x = [{self.x0}, {self.x1}]) leave no room for the ball: x0 must lie "
                             f"at least {MIN_SOLID_SIZE * 1000:g} mm below x1")
 
