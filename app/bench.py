@@ -14,6 +14,7 @@ import numpy as np
 
 from throwing import analytic, kinematics
 from throwing.spec import DEFAULT_SPEC, TaskSpec
+from throwing.errors import UserError
 
 
 def naive_simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC):
@@ -224,10 +225,23 @@ EXTRA = {
 }
 
 
-def run(quick=False):
-    rows = [bench_analytic(n=20_000 if quick else 100_000, n_naive=100 if quick else 300), bench_clutter(quick)]
-    rows += bench_screen(n_chunks=2 if quick else None)
+#: The row groups `throwing bench --only` names: the first three, then :data:`EXTRA`'s.
+GROUPS = ("analytic", "clutter", "screen", *EXTRA)
+
+
+def run(quick=False, only=None):
+    """Every row group's rows (`only`: the names of :data:`GROUPS` to run; None: all)."""
+    only = set(GROUPS if only is None else only)
+    rows = []
+    if "analytic" in only:
+        rows.append(bench_analytic(n=20_000 if quick else 100_000, n_naive=100 if quick else 300))
+    if "clutter" in only:
+        rows.append(bench_clutter(quick))
+    if "screen" in only:
+        rows += bench_screen(n_chunks=2 if quick else None)
     for name, target in EXTRA.items():
+        if name not in only:
+            continue
         mod, fn = target.split(":")
         import importlib
 
@@ -270,7 +284,13 @@ def cmd_bench(args):
 
     if args.out:
         fileio.check_output(args.out, what="--out")
-    result = run(quick=args.quick)
+    only = None
+    if args.only is not None:
+        only = [g.strip() for g in args.only.split(",") if g.strip()]
+        wrong = [g for g in only if g not in GROUPS]
+        if wrong or not only:
+            raise UserError(f"--only {args.only!r}: name row groups among {', '.join(GROUPS)}")
+    result = run(quick=args.quick, only=only)
     if args.out:
         fileio.save_json(args.out, result)
     print(fileio.json_text(result) if args.json else format_table(result))
@@ -281,6 +301,8 @@ def register(sub):
                        description="Measure each stage's throughput beside a baseline measured in the "
                                    "same run (naive per-motion loop, per-step MuJoCo loop, ...).")
     p.add_argument("--quick", action="store_true", help="small sizes (a smoke run, not for quoting)")
+    p.add_argument("--only", default=None, metavar="GROUP,...",
+                   help=f"run only these row groups ({', '.join(GROUPS)}; default all)")
     p.add_argument("--json", action="store_true", help="print JSON instead of the table")
     p.add_argument("--out", help="also write the JSON to this file")
     p.set_defaults(func=cmd_bench)

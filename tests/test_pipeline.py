@@ -32,14 +32,20 @@ def test_report_uses_stage_outputs(tmp_path):
 
 
 def test_bench_quick_reports_ratios(tmp_path):
+    """`bench --quick` of the simulators' and the search's groups (the service's row is the load
+    command's, tested with it; the cold commands' rows start fresh processes: both are left out to
+    keep the suite short), each row a rate beside its baseline; an unknown group is one line."""
     out = tmp_path / "bench.json"
-    main_cli("bench", "--quick", "--out", out, check=0)
+    main_cli("bench", "--quick", "--only", "analytic,screen,mujoco,planner", "--out", out, check=0)
     rows = json.loads(out.read_text())["rows"]
     names = {r["name"] for r in rows}
     assert {"analytic simulate", "dataset screening", "MuJoCo simulate"} <= names
+    assert not any(n.startswith(("cold", "service")) for n in names)
     for r in rows:
         if "error" not in r:
             assert r["rate"] > 0 and r["baseline"] > 0 and r["ratio"] > 0
+    proc = main_cli("bench", "--only", "analytic,bogus")
+    assert proc.returncode == 2 and "--only" in proc.stderr and "bogus" in proc.stderr
 
 
 def test_bad_inputs_across_commands(tmp_path):

@@ -245,10 +245,9 @@ def test_the_cli_says_which_window_and_never_solved_outside_it(cli, tmp_path):
 
 @pytest.mark.parametrize("split", ["rooms-dev", "rooms-test"])
 def test_the_shipped_splits_are_certified_benchmarks(split):
-    """Each shipped split: at least 200 certified rooms, a fifth of them without a stored witness (every
-    such room certified among those drawn: the issue asks for a quarter, which needs more rooms drawn,
-    docs/rooms.md), witness shares from 0 to above 0.3, and every certificate solves its room on the
-    analytic backend (re-simulated here)."""
+    """Each shipped split: at least 200 certified rooms, at least a quarter of them without a stored
+    witness (every such room certified among those drawn, up to the quota), witness shares from 0 to
+    above 0.3, and every certificate solves its room on the analytic backend (re-simulated here)."""
     import json
 
     import numpy as np
@@ -262,7 +261,7 @@ def test_the_shipped_splits_are_certified_benchmarks(split):
     kept = [r for r in meta["rooms"] if r["in_split"]]
     assert len(kept) >= 200 and all(r["certified"] for r in kept)
     shares = np.array([r["share"] for r in kept])
-    assert (shares == 0).mean() >= 0.2 and shares.max() > 0.3
+    assert (shares == 0).mean() >= 0.25 and shares.max() > 0.3
     drawn_no_witness = [r for r in meta["rooms"] if r["certified"] and r["witnesses"] == 0]
     assert all(r["in_split"] for r in drawn_no_witness) or sum(r["in_split"] for r in drawn_no_witness) == 60
     assert sorted(p.stem for p in folder.glob("*.toml")) == sorted(r["name"] for r in kept)
