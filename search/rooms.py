@@ -44,8 +44,8 @@ CERT_FORMAT = 1
 #: in draw order: the first ``witnessed`` rooms that stored throws solve and the first ``no_witness``
 #: rooms that none does (the distribution alone gives about an eighth to a fifth of those, so rooms-test draws more rooms; a split is stratified
 #: so that a quarter of it has no witness, and every measure is also reported per stratum).
-SPLITS = {"rooms-dev": {"seed": 1, "prefix": "dev", "n": 249, "witnessed": 160, "no_witness": 60},
-          "rooms-test": {"seed": 2, "prefix": "test", "n": 377, "witnessed": 160, "no_witness": 60}}
+SPLITS = {"rooms-dev": {"seed": 1, "prefix": "dev", "n": 321, "witnessed": 160, "no_witness": 60},
+          "rooms-test": {"seed": 2, "prefix": "test", "n": 500, "witnessed": 160, "no_witness": 60}}
 #: The file of a split's certificates, beside its room TOML files.
 CERTIFICATE_FILE = "certificates.json"
 
