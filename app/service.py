@@ -843,7 +843,23 @@ def situation_from_toml(text: str):
     return s
 
 
+_SITUATIONS = {}  # the listing of situations_list, by the situation files' names, sizes and times
+
+
 def situations_list() -> list[dict]:
+    """Every shipped situation as GET /situations lists it (about 460 files): read once and kept while
+    the files are unchanged (it took 2-3 s, on the event loop, on every request)."""
+    from throwing.situation import BUILTIN_DIR
+
+    key = tuple(sorted((str(p), st.st_size, st.st_mtime_ns) for p in BUILTIN_DIR.rglob("*.toml")
+                       for st in (p.stat(),)))
+    if key not in _SITUATIONS:
+        _SITUATIONS.clear()
+        _SITUATIONS[key] = _read_situations()
+    return _SITUATIONS[key]
+
+
+def _read_situations() -> list[dict]:
     from throwing.situation import battery_names, builtin_names, clutter_names, load, room_names
 
     out = []
@@ -1462,7 +1478,7 @@ def create_app(checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT, plan
     gets = _problem_responses(400, 500)
 
     @app.get("/situations", summary="the built-in situations and the batteries", responses=gets)
-    async def situations():
+    def situations():  # plain def: the threadpool (the first call reads every file)
         return situations_list()
 
     @app.get("/spec", summary="the task specification", responses=gets)

@@ -308,3 +308,14 @@ def test_field_errors_cross_process_boundaries():
 
     e = pickle.loads(pickle.dumps(FieldError("situation", "box[0] is bad", "--situation")))
     assert (e.field, e.problem, e.for_cli()) == ("situation", "box[0] is bad", "--situation box[0] is bad")
+
+
+def test_the_situations_listing_is_read_once_while_the_files_are_unchanged():
+    """GET /situations read every shipped situation (about 460 files, 2-3 s) on every request, on the
+    event loop: it is read once and kept while the files' names, sizes and times are unchanged."""
+    from app import service
+
+    first = service.situations_list()
+    assert service.situations_list() is first
+    assert first == service._read_situations()
+    assert {"rooms-dev", "rooms-test", "builtin"} <= {s["group"] for s in first}
