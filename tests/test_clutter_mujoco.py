@@ -78,7 +78,7 @@ def test_solids_are_collision_geoms_with_pairs_and_sensors():
     assert plain.solids == () and plain.sensor_arm_solid == -1
     assert model.check_model_files(S) == []
     # One compiled model per set of solids (a search does not rebuild it per population).
-    other = dataclasses.replace(MIX, name="other", front_x_max=0.9, landing_tolerance=0.01)
+    other = dataclasses.replace(MIX, name="other", front_x_max=0.9, joint_angle_weight=3.0)
     assert mb.get_model(S, situation=MIX) is mb.get_model(S, situation=other)
     assert mb.get_model(S, situation=FENCE) is not mb.get_model(S)
 
