@@ -62,7 +62,7 @@ def bench_planner(quick=False, split="rooms-test"):
         cells = resolve_cells(split)
     except UserError as e:
         return [{"name": f"warm plan ({split})", "error": str(e)}]
-    cells = cells[:: max(1, len(cells) // (8 if quick else 40))]
+    cells = cells[:3] if quick else cells[:: max(1, len(cells) // 40)]  # quick: a smoke run, not for quoting
     gen = load_generator(None)
     archive_mod.default()
     rows = []

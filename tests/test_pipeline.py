@@ -32,11 +32,12 @@ def test_report_uses_stage_outputs(tmp_path):
 
 
 def test_bench_quick_reports_ratios(tmp_path):
-    """`bench --quick` of the simulators' and the search's groups (the service's row is the load
-    command's, tested with it; the cold commands' rows start fresh processes: both are left out to
-    keep the suite short), each row a rate beside its baseline; an unknown group is one line."""
+    """`bench --quick` of the simulators' groups, each row a rate beside its baseline; an unknown
+    group is one line. Left out to keep the suite short: the service's row (the load command's,
+    tested with it), the cold commands' (fresh processes) and the planner's (about 40 s even on 3
+    rooms: `make bench` runs it)."""
     out = tmp_path / "bench.json"
-    main_cli("bench", "--quick", "--only", "analytic,screen,mujoco,planner", "--out", out, check=0)
+    main_cli("bench", "--quick", "--only", "analytic,screen,mujoco", "--out", out, check=0)
     rows = json.loads(out.read_text())["rows"]
     names = {r["name"] for r in rows}
     assert {"analytic simulate", "dataset screening", "MuJoCo simulate"} <= names
