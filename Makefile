@@ -221,7 +221,7 @@ ROOM_METHODS ?= plan-{default} latent-{default} dataset-cma action-centre random
 ROOM_MUJOCO_METHODS ?= plan-{default} latent-{default} action-centre dataset-cma
 #: Seeds of the planner on every room of rooms-test, and of every method on the first ROOM_METHOD_ROOMS rooms
 #: (the issue's full measure: ROOM_PLAN_SEEDS=20 ROOM_METHOD_SEEDS=20 ROOM_METHOD_ROOMS=200).
-ROOM_PLAN_SEEDS ?= 1
+ROOM_PLAN_SEEDS ?= 3
 ROOM_METHOD_SEEDS ?= 1
 ROOM_METHOD_ROOMS ?= 40
 #: The first N rooms of rooms-test (names sorted: draw order).
