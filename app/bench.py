@@ -13,8 +13,8 @@ import time
 import numpy as np
 
 from throwing import analytic, kinematics
-from throwing.spec import DEFAULT_SPEC, TaskSpec
 from throwing.errors import UserError
+from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 
 def naive_simulate(theta_init, weights, spec: TaskSpec = DEFAULT_SPEC):

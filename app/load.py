@@ -127,8 +127,7 @@ class Server:
             if self.proc.poll() is not None:
                 self.log.seek(0)
                 text = self.log.read()[-400:]
-                self.log.close()
-                self.tmp.cleanup()
+                self._close()
                 raise UserError("throwing serve exited: " + text)
             try:
                 status, _ = request(self.port, "GET", "/health", None, timeout=2)
@@ -137,8 +136,8 @@ class Server:
             except OSError:
                 time.sleep(0.2)
         self.proc.kill()
-        self.log.close()
-        self.tmp.cleanup()
+        self.proc.wait()
+        self._close()
         raise UserError("throwing serve did not answer within 180 s")
 
     def __exit__(self, *exc):
@@ -148,6 +147,10 @@ class Server:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
+        self._close()
+
+    def _close(self):
+        """The server's log and its temporary archive folder, once it has stopped."""
         self.log.close()
         self.tmp.cleanup()
 

@@ -91,7 +91,8 @@ MAX_CONNECTIONS = 1000
 MAX_HEADER_BYTES = 16 * 1024
 #: Default seconds a client may take to send a request's headers, and again its body.
 CLIENT_TIMEOUT = 10.0
-DEFAULT_ARCHIVE = "out/archive.sqlite"  # relative to where `throwing serve` runs
+#: The plans' archive of `throwing serve` without --archive (relative to where it runs; its folder is made).
+DEFAULT_ARCHIVE = "out/archive.sqlite"
 #: Seconds past the time limit after which a worker whose work has not come back counts as hung
 #: (stopped by SIGSTOP, deadlocked, swapping): the pool is replaced as if the worker had died.
 HANG_GRACE = 20.0
