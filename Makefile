@@ -86,8 +86,8 @@ render: install $(OUT)/data.npz  ## snapshot sheets and videos of dataset throws
 	done
 
 model: install  ## regenerate models/*.xml from the task spec (and check they agree)
-	$(PY) -m throwing.model
-	$(PY) -m throwing.model --check
+	$(THROWING) model
+	$(THROWING) model --check
 
 bench: install  ## throughput of every stage beside its baseline -> out/bench.json
 	@mkdir -p $(OUT)
@@ -109,7 +109,7 @@ data-wide: install  ## a dataset of the paper's weight range [-2, 2) (2e9 candid
 	$(THROWING) data --recipe paper --size 60000 --seed $(SEED) --level-to-rarest --out $(OUT)/data_w2.npz
 
 sweep: install  ## the geometry / weight-range measurement behind the spec's defaults
-	$(PY) -m training.sweep
+	$(THROWING) sweep
 
 demo: install  ## the main job: latent search for l1 / l2, MuJoCo check, snapshots, videos, backend comparison (~1 min)
 	$(THROWING) demo --out-dir $(OUT)/demo --seed $(SEED)
@@ -176,7 +176,7 @@ evaluate: install  ## accuracy of every shipped generator (1000 motions) on both
 
 robot-experiments: install $(OUT)/data.npz  ## the paper's real-robot Tables III and IV on the servo robot, a correction table (~1 min after the data) -> reports/ROBOT.md
 	$(THROWING) robot --data $(OUT)/data.npz --n 2000 --seed $(SEED) --out-dir $(OUT)/robot
-	$(PY) -m search.robot --out-dir $(OUT)/robot --measure $(OUT)/robot/robot.json --report reports/ROBOT.md
+	$(THROWING) robot-experiments --out-dir $(OUT)/robot --measure $(OUT)/robot/robot.json --report reports/ROBOT.md
 
 search: install $(OUT)/data.npz  ## the paper's search experiments: the suite's paper preset (l1, l2, compare at 1.0 m; 20 seeds) -> out/search/
 	$(THROWING) suite --preset paper --seeds 20 --data $(SUITE_DATA) --out-dir $(OUT)/search
@@ -251,7 +251,7 @@ rooms-gap: install $(OUT)/data_paper.npz  ## the analytic-vs-MuJoCo gap on throw
 	$(THROWING) rooms gap --split rooms-dev --rooms 40 --per-room 50 --data $(OUT)/data_paper.npz
 
 clutter-table: install $(OUT)/data_paper.npz  ## witness counts of the clutter battery's cells on the stored throws (docs/clutter.md)
-	$(PY) -m search.clutter table --data $(OUT)/data_paper.npz
+	$(THROWING) clutter table --data $(OUT)/data_paper.npz
 
 # The shipped generators present (training.generators.shipped_names), for the batteries of `report`.
 SHIPPED_NAMES = $$($(PY) -c "from training.generators import shipped_names; print(' '.join(shipped_names()))")
@@ -277,7 +277,7 @@ report: install $(OUT)/data.npz $(OUT)/data_heldout.npz  ## quick reproduction r
 	@# the clutter battery's suites where they were run (make suite-clutter / suite-clutter-mujoco: about an hour)
 	@for d in suite-clutter suite-clutter-mujoco; do \
 	  if [ -f $(OUT)/$$d/suite.json ]; then mkdir -p $(R)/$$d && cp $(OUT)/$$d/suite.json $(R)/$$d/; fi; done
-	$(PY) -m search.clutter render --out-dir $(R)/clutter-figures \
+	$(THROWING) clutter render --out-dir $(R)/clutter-figures \
 	  $$(test -d $(OUT)/suite-clutter/runs && echo --runs $(OUT)/suite-clutter/runs --methods latent-$(DEFAULT_GENERATOR))
 	$(THROWING) report --inputs $(R) --out reports/REPORT.md --data $(OUT)/data.npz \
 	  $$(test -f $(OUT)/data_paper.npz && echo --data-paper $(OUT)/data_paper.npz)

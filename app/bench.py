@@ -13,7 +13,6 @@ import time
 import numpy as np
 
 from throwing import analytic, kinematics
-from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 
@@ -277,32 +276,3 @@ def format_table(result) -> str:
         lines.append(f"{r['name']:<34} {_num(r['rate']):>14} {_num(r['baseline']):>12} "
                      f"{r.get('ratio', float('nan')):>7.1f}x {goal:>10}{mark}  {r['unit']} / {r['baseline_name']}")
     return "\n".join(lines)
-
-
-def cmd_bench(args):
-    from throwing import fileio
-
-    if args.out:
-        fileio.check_output(args.out, what="--out")
-    only = None
-    if args.only is not None:
-        only = [g.strip() for g in args.only.split(",") if g.strip()]
-        wrong = [g for g in only if g not in GROUPS]
-        if wrong or not only:
-            raise UserError(f"--only {args.only!r}: name row groups among {', '.join(GROUPS)}")
-    result = run(quick=args.quick, only=only)
-    if args.out:
-        fileio.save_json(args.out, result)
-    print(fileio.json_text(result) if args.json else format_table(result))
-
-
-def register(sub):
-    p = sub.add_parser("bench", help="measure throughput of each stage against baselines",
-                       description="Measure each stage's throughput beside a baseline measured in the "
-                                   "same run (naive per-motion loop, per-step MuJoCo loop, ...).")
-    p.add_argument("--quick", action="store_true", help="small sizes (a smoke run, not for quoting)")
-    p.add_argument("--only", default=None, metavar="GROUP,...",
-                   help=f"run only these row groups ({', '.join(GROUPS)}; default all)")
-    p.add_argument("--json", action="store_true", help="print JSON instead of the table")
-    p.add_argument("--out", help="also write the JSON to this file")
-    p.set_defaults(func=cmd_bench)

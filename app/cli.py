@@ -1,8 +1,9 @@
 """The `throwing` command line: one console script with a subcommand per stage.
 
 Every subcommand prints a one-line error and exits with status 2 on bad input.
-Subcommands live next to the code they drive; each module listed in
-:data:`COMMAND_MODULES` has a ``register(subparsers)`` function.
+Each command is one module of :mod:`app.commands`: its typed request(s), a call into the library and
+a ``show(result, json)``; the module's ``register(subparsers)`` builds its flags from the request
+(:func:`app.commands.add_request_parser`). Nothing below ``app/`` knows the command line.
 """
 
 from __future__ import annotations
@@ -14,154 +15,46 @@ import os
 import signal
 import sys
 
-import numpy as np
+from throwing.errors import UserError
 
-from throwing.backends import add_backend_argument, add_robot_argument
-from throwing.errors import UserError, seed_arg
-from throwing.spec import DEFAULT_SPEC
-
-#: Every command: (the module whose ``register(subparsers)`` adds it, its one-line help). A command
+#: Every command: (its module in app/commands, whose ``register(subparsers)`` adds it, its one-line help). A command
 #: imports only its own module (``throwing --help`` and a cold ``throwing config`` import no
 #: simulator, torch or pycma); the help here is the listing's, held equal to each module's own
 #: by tests/test_cli_core.py::test_command_table_matches_the_modules.
 COMMANDS = {
-    "config": ("app.cli", "print the task specification"),
-    "simulate": ("app.cli", "simulate motions from an .npz file"),
-    "data": ("training.dataset", "generate a levelled training dataset"),
-    "bench": ("app.bench", "measure throughput of each stage against baselines"),
-    "train": ("training.cli", "train a generator (cWGAN-GP or conditional flow)"),
-    "losses": ("training.cli", "the training-losses figure of runs, from their TensorBoard files"),
-    "generate": ("training.evaluation", "generate motions with a trained generator"),
-    "evaluate": ("training.evaluation", "evaluate a generator (the paper's accuracy figure)"),
-    "coverage": ("training.coverage", "the coverage battery: generators vs the data, situation by situation"),
-    "ablation": ("training.ablation", "the paper's cWGAN-GP losses alone, one open choice changed per variant"),
-    "situations": ("search.cli", "list the built-in situations"),
-    "search": ("search.cli", "CMA-ES search for a motion that satisfies a situation"),
-    "search-battery": ("search.battery", "the default latent search on every battery cell, many seeds"),
-    "suite": ("search.suite", "every search method on every battery cell, counted in simulated motions"),
-    "compare": ("throwing.compare", "cross-validate the analytic backend against MuJoCo"),
-    "render": ("throwing.render", "render a throw to PNG / MP4 / GIF (off-screen)"),
-    "view": ("throwing.view", "replay a throw in MuJoCo's interactive viewer (needs a display)"),
-    "robot": ("throwing.robot", "measure the servo robot against the ideal one and the analytic rule"),
-    "demo": ("app.demo", "run the main job end to end on the shipped generator"),
-    "report": ("app.report", "assemble reports/REPORT.md from the stage outputs"),
-    "diversity-sheet": ("app.report", "render several latent samples for one target"),
+    "config": ("app.commands.config", "print the task specification"),
+    "simulate": ("app.commands.simulate", "simulate motions from an .npz file"),
+    "data": ("app.commands.data", "generate a levelled training dataset"),
+    "bench": ("app.commands.bench", "measure throughput of each stage against baselines"),
+    "train": ("app.commands.train", "train a generator (cWGAN-GP or conditional flow)"),
+    "losses": ("app.commands.losses", "the training-losses figure of runs, from their TensorBoard files"),
+    "generate": ("app.commands.generate", "generate motions with a trained generator"),
+    "evaluate": ("app.commands.evaluate", "evaluate a generator (the paper's accuracy figure)"),
+    "coverage": ("app.commands.coverage", "the coverage battery: generators vs the data, situation by situation"),
+    "ablation": ("app.commands.ablation", "the paper's cWGAN-GP losses alone, one open choice changed per variant"),
+    "sweep": ("app.commands.sweep", "the geometry / weight-range measurement behind the spec's defaults"),
+    "situations": ("app.commands.situations", "list the built-in situations"),
+    "search": ("app.commands.search", "CMA-ES search for a motion that satisfies a situation"),
+    "search-battery": ("app.commands.search_battery", "the default latent search on every battery cell, many seeds"),
+    "suite": ("app.commands.suite", "every search method on every battery cell, counted in simulated motions"),
+    "clutter": ("app.commands.clutter", "the clutter battery: witness counts, certificates, pictures"),
+    "robot-experiments": ("app.commands.robot_experiments",
+                          "the paper's real-robot Tables III and IV on the servo robot -> reports/ROBOT.md"),
+    "compare": ("app.commands.compare", "cross-validate the analytic backend against MuJoCo"),
+    "render": ("app.commands.render", "render a throw to PNG / MP4 / GIF (off-screen)"),
+    "view": ("app.commands.view", "replay a throw in MuJoCo's interactive viewer (needs a display)"),
+    "robot": ("app.commands.robot", "measure the servo robot against the ideal one and the analytic rule"),
+    "model": ("app.commands.model", "write (or --check) models/*.xml from the task spec"),
+    "demo": ("app.commands.demo", "run the main job end to end on the shipped generator"),
+    "report": ("app.commands.report", "assemble reports/REPORT.md from the stage outputs"),
+    "diversity-sheet": ("app.commands.report", "render several latent samples for one target"),
     "archive": ("app.commands.archive", "the planner's archive of plans: list, export, prune, seed"),
     "rooms": ("app.commands.rooms", "random rooms: draw, certify, list the splits, the simulators' gap"),
-    "serve": ("app.service", "the planning service (HTTP JSON API) and the studio in the browser"),
-    "load": ("app.load", "concurrent clients against a local planning service (latency, errors, memory)"),
+    "serve": ("app.commands.serve", "the planning service (HTTP JSON API) and the studio in the browser"),
+    "load": ("app.commands.load", "concurrent clients against a local planning service (latency, errors, memory)"),
 }
 #: The modules contributing commands, in the listing's order.
 COMMAND_MODULES = tuple(dict.fromkeys(module for module, _ in COMMANDS.values()))
-
-
-def _summary(result, backend):
-    n = len(result["valid"])
-    x = result["landing_x"]
-    released = result["released"]
-    return {
-        "backend": backend,
-        "n": n,
-        "released": int(released.sum()),
-        "valid": int(result["valid"].sum()),
-        "valid_fraction": float(result["valid"].mean()) if n else 0.0,
-        "landing_x_mean": float(np.nanmean(x)) if released.any() else None,
-        "landing_x_min": float(np.nanmin(x)) if released.any() else None,
-        "landing_x_max": float(np.nanmax(x)) if released.any() else None,
-    }
-
-
-def cmd_config(args):
-    d = DEFAULT_SPEC.to_dict()
-    d["reach"] = DEFAULT_SPEC.reach
-    d["n_samples"] = DEFAULT_SPEC.n_samples
-    d["fingerprint"] = DEFAULT_SPEC.fingerprint()
-    if args.json:
-        from throwing.fileio import json_text
-
-        print(json_text(d))
-    else:
-        width = max(map(len, d))
-        for k, v in d.items():
-            print(f"{k:<{width}}  {v}")
-
-
-def cmd_simulate(args):
-    from throwing import fileio
-    from throwing.backends import check_batch, check_robot_applies, get_backend
-
-    check_robot_applies(args.backend, args.robot)
-    simulate = get_backend(args.backend, args.robot)
-    fileio.check_output(args.out, inputs=[args.motions])
-    th, w, _ = fileio.load_motions(args.motions)
-    if args.trials is not None:
-        return _simulate_trials(args, th, w)
-    check_batch(len(th), args.trajectories)
-    result = simulate(th, w, DEFAULT_SPEC, trajectories=args.trajectories)
-    meta = {"backend": args.backend, "robot": args.robot, "spec": DEFAULT_SPEC.to_dict(),
-            "source": str(args.motions)}
-    fileio.save_npz(args.out, meta=meta, **result)
-    summary = _summary(result, args.backend)
-    summary["out"] = str(args.out)
-    if args.json:
-        print(fileio.json_text(summary))
-    else:
-        print(f"{summary['n']} motions on {args.backend}: {summary['released']} released, "
-              f"{summary['valid']} valid -> {args.out}")
-
-
-def _simulate_trials(args, th, w):
-    from throwing import fileio
-    from throwing.robot import trials
-
-    if args.backend != "mujoco":
-        raise UserError("--trials needs --backend mujoco (the analytic backend has no variation)")
-    if args.trials < 1:
-        raise UserError(f"--trials must be at least 1, got {args.trials}")
-    from throwing.backends import check_batch
-
-    check_batch(len(th) * args.trials, what="simulating the trials of")
-    r = trials(th, w, args.trials, seed=args.seed, robot=args.robot, spec=DEFAULT_SPEC)
-    meta = {"backend": args.backend, "robot": args.robot, "trials": args.trials, "seed": args.seed,
-            "spec": DEFAULT_SPEC.to_dict(), "source": str(args.motions)}
-    fileio.save_npz(args.out, meta=meta, **r)
-    rows = [{"index": i, "landing_x_mean": _num(r["landing_mean"][i]), "landing_x_std": _num(r["landing_std"][i]),
-             "released_trials": int(r["released"][i].sum())} for i in range(len(th))]
-    if args.json:
-        print(fileio.json_text({"n": len(th), "trials": args.trials, "robot": args.robot, "seed": args.seed,
-                                "out": str(args.out), "motions": rows}))
-    else:
-        for row in rows:
-            m, s = row["landing_x_mean"], row["landing_x_std"]
-            txt = "no throw" if m is None else f"{100 * m:.1f} +- {100 * s:.1f} cm"
-            print(f"motion {row['index']}: {txt} ({row['released_trials']}/{args.trials} trials released)")
-        print(f"-> {args.out}")
-
-
-def _num(v):
-    return float(v) if np.isfinite(v) else None
-
-
-def register(sub):
-    p = sub.add_parser("config", help="print the task specification",
-                       description="Print the task specification (SI units, radians).")
-    p.add_argument("--json", action="store_true", help="print as JSON")
-    p.set_defaults(func=cmd_config)
-
-    p = sub.add_parser("simulate", help="simulate motions from an .npz file",
-                       description="Simulate the motions in MOTIONS.npz (theta_init (N, 3), weights "
-                                   "(N, 3, J), radians) and write per-motion results.")
-    p.add_argument("motions", help="input MOTIONS.npz")
-    add_backend_argument(p)
-    p.add_argument("--out", required=True, help="output RESULT.npz")
-    p.add_argument("--trajectories", action="store_true", help="also store the full trajectories")
-    add_robot_argument(p)
-    p.add_argument("--trials", type=int, metavar="K",
-                   help="run every motion K times with randomised ball, friction, start offset and "
-                        "sensor noise (the spec's trial_* ranges); writes landing mean / std (MuJoCo only)")
-    p.add_argument("--seed", type=seed_arg, default=0, help="seed of the trial variation (default 0)")
-    p.add_argument("--json", action="store_true", help="print a JSON summary")
-    p.set_defaults(func=cmd_simulate)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -192,7 +85,8 @@ def build_parser(command=None):
 
 
 #: The commands that draw through MuJoCo's OpenGL (the others never open a GL context).
-RENDERING_COMMANDS = frozenset({"render", "view", "demo", "report", "diversity-sheet"})
+RENDERING_COMMANDS = frozenset({"render", "view", "demo", "report", "diversity-sheet", "clutter",
+                                "robot-experiments"})
 
 
 def _gl_off_unless_rendering(command):

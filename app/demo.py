@@ -1,4 +1,4 @@
-"""`throwing demo`: the main job end to end, on the shipped generator.
+"""`throwing demo`: the main job end to end, on the shipped generator (:mod:`app.commands.demo`).
 
 The paper's latent search for its situations l1 and l2 with the default generator (the one
 the coverage battery chose; docs/generators.md, "One default"), target 1.0 m, exactly as
@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from throwing import fileio
-from throwing.errors import UserError, finite_float, positive_int, seed_arg
+from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC
 
 
@@ -77,6 +77,14 @@ def run(out_dir="out/demo", target=1.0, seed=0, n_compare=200, video=True, dry_r
         raise
 
 
+def run_quietly(out_dir="out/demo", **kw) -> dict:
+    """A dry run of :func:`run` that prints nothing (its summary lists the commands)."""
+    import contextlib
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        return run(out_dir, dry_run=True, **kw)
+
+
 def _steps(out, target, seed, n_compare, video, dry_run, robot, log) -> dict:
     rows, files, commands = [], [], []
     for sit in SEARCHES:
@@ -128,35 +136,3 @@ def format_summary(s) -> str:
     lines.append("Files written:")
     lines += [f"  {f}" for f in s["files"]]
     return "\n".join(lines)
-
-
-def cmd_demo(args):
-    if args.dry_run and args.json:  # the commands as JSON, nothing else on stdout
-        import contextlib
-        import io
-
-        with contextlib.redirect_stdout(io.StringIO()):
-            s = run(args.out_dir, target=args.target, seed=args.seed, n_compare=args.n_compare,
-                    video=not args.no_video, dry_run=True, robot=args.robot)
-        print(fileio.json_text({"commands": s["commands"]}))
-        return
-    s = run(args.out_dir, target=args.target, seed=args.seed, n_compare=args.n_compare,
-            video=not args.no_video, dry_run=args.dry_run, robot=args.robot)
-    if not args.dry_run:
-        print(fileio.json_text(s) if args.json else "\n" + format_summary(s))
-
-
-def register(sub):
-    p = sub.add_parser("demo", help="run the main job end to end on the shipped generator",
-                       description=__doc__.split("\n\n")[0])
-    p.add_argument("--out-dir", default="out/demo", help="output folder (default out/demo)")
-    p.add_argument("--target", type=finite_float, default=1.0, help="target distance [m] (default 1.0, as the paper)")
-    p.add_argument("--seed", type=seed_arg, default=0, help="search seed (default 0)")
-    p.add_argument("--n-compare", type=positive_int, default=200, help="throws in the backend comparison (default 200)")
-    p.add_argument("--no-video", action="store_true", help="snapshot sheets only")
-    p.add_argument("--dry-run", action="store_true", help="print the commands without running them")
-    from throwing.backends import add_robot_argument
-
-    add_robot_argument(p)
-    p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.set_defaults(func=cmd_demo)

@@ -5,7 +5,7 @@ targets of the Makefile); each number in the report names the command that produ
 A missing input leaves its section marked "not run" instead of failing the report.
 
 `throwing diversity-sheet` renders several latent samples for one target side by side
-(the issue's "throws of different shapes for the same target").
+(the issue's "throws of different shapes for the same target"). The commands: :mod:`app.commands.report`.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from throwing import fileio
-from throwing.errors import UserError, finite_float, integer, seed_arg
+from throwing.errors import UserError
 
 PAPER = {
     "dataset_size": 282_500,
@@ -163,7 +163,7 @@ def clutter_section(doc, inputs):
     figs = sorted((Path(inputs) / "clutter-figures").glob("*.png"))
     for f in figs:
         doc.figure(f, f"clutter_{f.name}", f"{f.stem.replace('_at_', '@').replace('_', ' ')}: analytic (left) and "
-                   "MuJoCo with the solids as geoms (right) (`python -m search.clutter render`).")
+                   "MuJoCo with the solids as geoms (right) (`throwing clutter render`).")
 
 
 def _try_json(path):
@@ -543,6 +543,24 @@ def check_figures(figures, report_dir=None) -> str:
     return text
 
 
+def build_checked(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", data_paper=None,
+                  title_note="", figures="figures") -> Path:
+    """:func:`build`, its inputs checked: `inputs` must be a folder where it exists (a missing one marks
+    every stage "not run"), and an input of the right syntax but the wrong shape (a list, a missing or
+    mistyped field) is one UserError naming the folder (the report is written atomically, so nothing
+    was replaced)."""
+    if os.path.lexists(inputs) and not Path(inputs).is_dir():
+        raise UserError(f"--inputs {inputs} is not a folder (the stage outputs: 'make report' writes "
+                        "out/report)")
+    try:
+        return build(inputs, out, data=data, data_paper=data_paper, title_note=title_note, figures=figures)
+    except UserError:
+        raise  # already one line naming its file (UserError is a ValueError: not one of the shapes below)
+    except (KeyError, TypeError, IndexError, AttributeError, ValueError) as e:
+        raise UserError(f"an input under --inputs {inputs} does not have the shape its stage writes "
+                        f"({e.__class__.__name__}: {str(e)[:80]}); rerun the stage that wrote it") from None
+
+
 def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", data_paper=None,
           title_note="", figures="figures") -> Path:
     """Write the report from the stage outputs under `inputs`; returns its path."""
@@ -730,51 +748,3 @@ def diversity_sheet(out, target=1.1, n=6, seed=0, checkpoint=None, allow_extrapo
     # encoded in memory, then written atomically: a write error is one line and the old sheet stays
     fileio.write_bytes(out, iio.imwrite("<bytes>", sheet, format="png"), suffix=".png")
     return out
-
-
-def cmd_report(args):
-    inputs = Path(args.inputs)
-    if os.path.lexists(inputs) and not inputs.is_dir():  # a missing folder: every stage is marked "not run"
-        raise UserError(f"--inputs {args.inputs} is not a folder (the stage outputs: 'make report' writes "
-                        "out/report)")
-    try:
-        path = build(args.inputs, args.out, data=args.data, data_paper=args.data_paper, title_note=args.note or "",
-                     figures=args.figures)
-    except UserError:
-        raise  # already one line naming its file (UserError is a ValueError: not one of the shapes below)
-    except (KeyError, TypeError, IndexError, AttributeError, ValueError) as e:
-        # A JSON input of the right syntax and the wrong shape (a list, a missing or mistyped field):
-        # one line naming the folder (the report is written atomically, so nothing was replaced).
-        raise UserError(f"an input under --inputs {args.inputs} does not have the shape its stage writes "
-                        f"({e.__class__.__name__}: {str(e)[:80]}); rerun the stage that wrote it") from None
-    print(f"wrote {path}")
-
-
-def cmd_diversity(args):
-    if args.n < 2 or args.n % 2:
-        raise UserError("--n must be an even number >= 2")
-    print(f"wrote {diversity_sheet(args.out, args.target, args.n, args.seed, args.checkpoint, args.allow_extrapolation)}")
-
-
-def register(sub):
-    p = sub.add_parser("report", help="assemble reports/REPORT.md from the stage outputs",
-                       description="Assemble the reproduction report from the files the stage commands "
-                                   "wrote (see 'make report').")
-    p.add_argument("--inputs", default="out/report", help="folder with the stage outputs (default out/report)")
-    p.add_argument("--out", default="reports/REPORT.md", help="report path (default reports/REPORT.md)")
-    p.add_argument("--data", default="out/data.npz", help="default dataset (for its metadata)")
-    p.add_argument("--data-paper", default=None, help="paper-scale dataset, if built")
-    p.add_argument("--note", default=None, help="a sentence added to the report's introduction")
-    p.add_argument("--figures", default="figures", help="figure folder name, beside the report (default figures)")
-    p.set_defaults(func=cmd_report)
-
-    p = sub.add_parser("diversity-sheet", help="render several latent samples for one target",
-                       description="Render N generated throws for the same target (different z) into one PNG.")
-    p.add_argument("--out", required=True, help="output PNG")
-    p.add_argument("--target", type=finite_float, default=1.1, help="target [m] (default 1.1)")
-    p.add_argument("--n", type=integer(2, 1000), default=6, help="number of samples, even (default 6)")
-    p.add_argument("--seed", type=seed_arg, default=0, help="seed of the latent samples (default 0)")
-    p.add_argument("--checkpoint", default=None, help="generator RUN_DIR (default: the shipped one)")
-    p.add_argument("--allow-extrapolation", action="store_true",
-                   help="allow a target outside the range the generator was trained on")
-    p.set_defaults(func=cmd_diversity)

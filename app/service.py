@@ -14,7 +14,7 @@ milliseconds. Endpoints (the OpenAPI page is ``/docs``, its JSON ``/openapi.json
 - ``GET /health``: the generator, the workers (how many are alive), the queue.
 - ``GET /``: the studio (static files of ``app/studio``, no build step, no network).
 
-Promises (docs/reliability.md, "Planning service" and "Planning service under attack";
+Promises (docs/reliability.md, "Service";
 tests/test_service.py, tests/test_service_hardening.py):
 
 - searches run off the event loop on ``workers`` processes (or threads); at most ``queue`` more
@@ -40,7 +40,6 @@ import json
 import logging
 import math
 import os
-import sys
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -1337,7 +1336,8 @@ def create_app(checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT, plan
             planner.close()
 
     app = FastAPI(title="throwing-cgan planning service", version="1", default_response_class=JSON,
-                  description=__doc__.split("\n\n")[1].replace("\n", " "), lifespan=lifespan)
+                  description=__doc__.split("\n\n")[1].replace("\n", " "), lifespan=lifespan,
+                  docs_url=None, redoc_url=None)  # /docs below, from local files
     app.state.planner = planner
     posts = _problem_responses(400, 408, 413, 500, 503)
 
@@ -1508,8 +1508,39 @@ def create_app(checkpoint=None, workers=2, queue=16, time_limit=TIME_LIMIT, plan
         return FileResponse(STUDIO_DIR / "index.html")
 
     app.mount("/studio", StaticFiles(directory=STUDIO_DIR), name="studio")
+    _add_api_docs(app, StaticFiles)
     app.add_middleware(Guard, allowed_hosts=allowed_hosts, client_timeout=client_timeout)
     return app
+
+
+def swagger_assets() -> Path | None:
+    """The folder of Swagger UI's files (the ``swagger-ui-bundle`` package, a dependency of the
+    ``serve`` extra), or None where it is not installed."""
+    try:
+        import swagger_ui_bundle
+    except ImportError:
+        return None
+    path = Path(swagger_ui_bundle.swagger_ui_path)
+    return path if (path / "swagger-ui-bundle.js").is_file() else None
+
+
+def _add_api_docs(app, StaticFiles):
+    """``GET /docs``: the OpenAPI page, drawn by Swagger UI from files this service serves itself
+    (``/docs-assets``), so that it works without a network. Without the bundle installed it falls back
+    to FastAPI's page, which loads Swagger UI from a CDN."""
+    from fastapi.openapi.docs import get_swagger_ui_html
+
+    assets = swagger_assets()
+    local = {}
+    if assets is not None:
+        app.mount("/docs-assets", StaticFiles(directory=assets), name="docs-assets")
+        local = {"swagger_js_url": "/docs-assets/swagger-ui-bundle.js",
+                 "swagger_css_url": "/docs-assets/swagger-ui.css",
+                 "swagger_favicon_url": "/docs-assets/favicon-32x32.png"}
+
+    @app.get("/docs", include_in_schema=False)
+    async def api_docs():
+        return get_swagger_ui_html(openapi_url="/openapi.json", title=f"{app.title} - API", **local)
 
 
 def _echo(value):
@@ -1584,52 +1615,55 @@ def allowed_hosts_of(host: str, extra=()) -> list[str]:
     return sorted({_norm_host(n) for n in names if n})
 
 
-def cmd_serve(args):
+def serve(host="127.0.0.1", port=8000, allow_host=(), checkpoint=None, workers=2, queue=16, threads=False,
+          archive=DEFAULT_ARCHIVE, time_limit=TIME_LIMIT, client_timeout=CLIENT_TIMEOUT, parent_pid=None):
+    """Serve the planning service and the studio on (`host`, `port`) until stopped (SIGINT, SIGTERM,
+    SIGHUP). `allow_host`: more Host names it answers to; `archive`: the plans' archive ("none": keep
+    none); `parent_pid`: a process it dies with (``throwing load``'s server). The bounds of the
+    numbers are the request's (``app.commands.serve.ServeRequest``); the names are checked here."""
     try:
         import fastapi  # noqa: F401
         import uvicorn
     except ImportError:
         raise UserError("throwing serve needs the optional packages fastapi and uvicorn "
                         "(pip install 'throwing-cgan[serve]')") from None
-    from throwing.errors import check_integer
-
-    if getattr(args, "parent_pid", None) is not None:  # `throwing load`'s server: it dies with its parent
-        _die_with_parent(args.parent_pid)
-    check_integer(args.port, "--port", 0, 65535)
+    if parent_pid is not None:  # `throwing load`'s server: it dies with its parent
+        _die_with_parent(parent_pid)
     from training.generators import shipped_names
 
-    if args.checkpoint is not None and args.checkpoint not in shipped_names():
-        raise UserError(f"--checkpoint {args.checkpoint} is not a shipped generator ({', '.join(shipped_names())})")
-    for name in args.allow_host or ():
+    if checkpoint is not None and checkpoint not in shipped_names():
+        raise UserError(f"--checkpoint {checkpoint} is not a shipped generator ({', '.join(shipped_names())})")
+    for name in allow_host or ():
         if not name.strip() or any(c in name for c in " /\\?#@"):
             raise UserError(f"--allow-host {name!r} is not a host name")
-    sock = bind_socket(args.host, args.port)  # before the generator loads: a bad address fails at once
+    sock = bind_socket(host, port)  # before the generator loads: a bad address fails at once
     app = None
     try:
         import torch
 
         torch.set_num_threads(1)  # searches run in parallel threads; torch's own would only compete
-        archive = None if args.archive.lower() == "none" else args.archive
+        default_archive = archive == DEFAULT_ARCHIVE
+        archive = None if archive.lower() == "none" else archive
         if archive is not None:
             from throwing import fileio
 
-            if args.archive == DEFAULT_ARCHIVE:  # the default's folder is made, as --out-dir defaults are
+            if default_archive:  # the default's folder is made, as --out-dir defaults are
                 Path(DEFAULT_ARCHIVE).parent.mkdir(parents=True, exist_ok=True)
             fileio.check_output(archive, what="--archive")
             from search.plan_store import PlanStore
 
             PlanStore(archive).close()  # a file that is no archive: one line before the generator loads
-        hosts = allowed_hosts_of(args.host, args.allow_host)
-        app = create_app(args.checkpoint, args.workers, args.queue, args.time_limit, processes=not args.threads,
-                         archive=archive, allowed_hosts=hosts, client_timeout=args.client_timeout)
+        hosts = allowed_hosts_of(host, allow_host)
+        app = create_app(checkpoint, workers, queue, time_limit, processes=not threads,
+                         archive=archive, allowed_hosts=hosts, client_timeout=client_timeout)
         port = sock.getsockname()[1]  # the one bound (--port 0: a free one)
-        host = f"[{args.host}]" if ":" in args.host else args.host
-        print(f"throwing serve: generator {app.state.planner.info['generator']}; studio at http://{host}:{port}/ "
+        shown = f"[{host}]" if ":" in host else host
+        print(f"throwing serve: generator {app.state.planner.info['generator']}; studio at http://{shown}:{port}/ "
               f"(API docs /docs); Ctrl-C stops", flush=True)
-        if args.host in ("0.0.0.0", "::", "") and not args.allow_host:
+        if host in ("0.0.0.0", "::", "") and not allow_host:
             print(f"throwing serve: it answers only requests for {', '.join(hosts)}; add the names clients use "
                   "with --allow-host NAME", flush=True)
-        config = uvicorn.Config(app, log_level="warning", http=_http_protocol(args.client_timeout),
+        config = uvicorn.Config(app, log_level="warning", http=_http_protocol(client_timeout),
                                 h11_max_incomplete_event_size=MAX_HEADER_BYTES, timeout_keep_alive=5)
         _server_class(uvicorn)(config).run(sockets=[sock])
     finally:
@@ -1686,39 +1720,3 @@ def bind_socket(host: str, port: int):
         sock.close()
         raise UserError(f"--port {port}: cannot listen on {host}:{port} ({e.strerror or e})") from None
     return sock
-
-
-def register(sub):
-    import argparse
-
-    from throwing.errors import integer, positive_float
-
-    p = sub.add_parser("serve", help="the planning service (HTTP JSON API) and the studio in the browser",
-                       description="Serve POST /plan, POST /simulate, GET /situations, /spec, /health and the "
-                                   "studio at / (draw a room, press Plan, watch the throw). Binds to "
-                                   "127.0.0.1 unless --host says otherwise, and answers only requests for its "
-                                   "own host names (--allow-host adds one).")
-    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
-    p.add_argument("--port", type=integer(0, 65535), default=8000, help="port (default 8000)")
-    p.add_argument("--allow-host", action="append", default=[], metavar="NAME",
-                   help="also answer requests whose Host is NAME (repeatable; '*': any). By default only "
-                        "127.0.0.1, localhost, [::1] and --host: a web page that points its own DNS name at this "
-                        "machine cannot reach the service")
-    p.add_argument("--checkpoint", default=None, help="a shipped generator (default: the default generator)")
-    p.add_argument("--workers", type=integer(1, 64), default=2, help="searches run at once (default 2)")
-    p.add_argument("--queue", type=integer(0, 10_000), default=16,
-                   help="searches that may wait; beyond them the service answers 503 (default 16)")
-    p.add_argument("--threads", action="store_true",
-                   help="run the searches in threads of the server process instead of --workers processes "
-                        "(less memory, less parallel: the searches hold the GIL)")
-    p.add_argument("--archive", default=DEFAULT_ARCHIVE, metavar="PATH",
-                   help="the plans' archive (an SQLite file, made where missing): every plan is recorded there, and "
-                        "its clean plans join the seed throws the planner starts from; 'none': keep none "
-                        f"(default {DEFAULT_ARCHIVE}, its folder made where missing)")
-    p.add_argument("--time-limit", type=positive_float, default=TIME_LIMIT,
-                   help=f"seconds one /plan may search (default {TIME_LIMIT:g})")
-    p.add_argument("--client-timeout", type=positive_float, default=CLIENT_TIMEOUT, metavar="SECONDS",
-                   help=f"seconds a client may take to send a request's headers, and again its body; slower "
-                        f"connections are closed (default {CLIENT_TIMEOUT:g})")
-    p.add_argument("--parent-pid", type=integer(1, 2**31), default=None, help=argparse.SUPPRESS)
-    p.set_defaults(func=cmd_serve)

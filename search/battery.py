@@ -14,8 +14,8 @@ import time
 
 import numpy as np
 
-from throwing import fileio, geometry
-from throwing.errors import SEED_MAX, UserError, integer, refine_steps_arg, temperature_arg
+from throwing import geometry
+from throwing.errors import UserError
 
 from throwing import cells as situations
 
@@ -87,47 +87,3 @@ def format_table(result) -> str:
                      f"{f(r['landing_error_median_cm'], '8.2f') + ' cm' if r['solved'] else '-':>11} "
                      f"{str(r['on_target']) + '/' + str(r['solved']) if 'on_target' in r else '-':>9}")
     return "\n".join(lines)
-
-
-def cmd_search_battery(args):
-    if args.out is not None:
-        from training.generators import checkpoint_files
-
-        inputs = [args.checkpoint, *checkpoint_files(args.checkpoint)]
-        inputs += situations.situation_files(args.situations)  # every situation file it reads
-        fileio.check_output(args.out, inputs=inputs, what="--out")
-    result = run(args.checkpoint, args.refine_steps, args.seeds, args.cells, progress=not (args.quiet or args.json),
-                 situations_dir=args.situations, targets=args.targets,
-                 temperature=args.temperature, method=args.method)
-    if args.out is not None:
-        fileio.save_json(args.out, result)
-    print(fileio.json_text(result) if args.json else format_table(result))
-    return 0 if result["all_solved"] else 1
-
-
-def register(sub):
-    p = sub.add_parser("search-battery", help="the default latent search on every battery cell, many seeds",
-                       description="Run 'throwing search --situation FILE --target D --seed S' (no other flag) "
-                                   "on every cell of the coverage battery (throwing/situations/battery), or of "
-                                   "your own situation files (--situations DIR), for --seeds seeds: solved share, "
-                                   "seconds and evaluations per cell. Exit 0 when every run solved, 1 otherwise.")
-    p.add_argument("--checkpoint", default=None, help="generator (default: the default generator)")
-    p.add_argument("--refine-steps", type=refine_steps_arg, default=None,
-                   help=f"landing refinement steps (default: the search's default, {engine.DEFAULT_REFINE_STEPS})")
-    p.add_argument("--temperature", type=temperature_arg, default=None,
-                   help="flow only: scale of the base sample instead of the checkpoint's own")
-    p.add_argument("--seeds", type=integer(1, SEED_MAX + 1), default=20, help="seeds 0..N-1 per cell (default 20)")
-    p.add_argument("--method", choices=engine.METHODS, default=engine.METHODS[0],
-                   help="plan: the default planner (as 'throwing search'); cma: the paper's latent CMA-ES on the "
-                        "generator alone; gradient: gradient-guided latent search (default plan)")
-    p.add_argument("--situations", default=None, metavar="DIR|battery|clutter|rooms-dev|rooms-test",
-                   help="situation TOML files with a 'targets' key (default: the coverage battery; "
-                        "clutter: the clutter battery, throwing/situations/clutter; rooms-dev, rooms-test: the "
-                        "certified random rooms, 'throwing rooms list')")
-    p.add_argument("--targets", type=float, nargs="+", default=None, metavar="D",
-                   help="targets [m] for every situation (replace the files' own)")
-    p.add_argument("--cells", nargs="+", default=None, help="only these cells: situation names or cell ids NAME@D (e.g. front_040@0.85)")
-    p.add_argument("--out", default=None, help="also write the result as JSON here")
-    p.add_argument("--json", action="store_true", help="print JSON")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_search_battery)

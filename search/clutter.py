@@ -14,17 +14,15 @@ with ``--situations clutter`` (:func:`throwing.cells.resolve_cells`) by ``throwi
   that solves it, found by a search (:func:`certify`); :func:`check_certificate` re-simulates one and
   recomputes the objective (it trusts no stored flag).
 
-``python -m search.clutter [--data out/data_paper.npz] [--json]`` prints the witness table;
-``python -m search.clutter certify CELL ...`` searches certificates for cells (a few thousand
-evaluations each) and adds them to the certificate file.
+``throwing clutter table [--data out/data_paper.npz] [--json]`` prints the witness table;
+``throwing clutter certify CELL ...`` searches certificates for cells (a few thousand
+evaluations each) and adds them to the certificate file (:mod:`app.commands.clutter`).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -229,7 +227,7 @@ def save_certificates(certs: dict, path=CERTIFICATES):
     fileio.save_json(path, body)
 
 
-# ---------------------------------------------------------------------------- command line
+# ---------------------------------------------------------------------------- pictures
 def render_figures(out_dir, runs_dir=None, methods=None, backend="both") -> list[str]:
     """Pictures of throws in clutter, each drawn on both backends (MuJoCo with the solids as geoms):
     the certificate of every cell without a witness, and (with `runs_dir`, a suite's ``runs/``
@@ -265,53 +263,3 @@ def render_figures(out_dir, runs_dir=None, methods=None, backend="both") -> list
             paths.append(str(out_dir / name))
             print(f"{cid} ({what}) -> {out_dir / name}", flush=True)
     return paths
-
-
-def main(argv=None) -> int:
-    from training.dataset import load_dataset
-
-    p = argparse.ArgumentParser(prog="python -m search.clutter", description=__doc__.split("\n\n")[0])
-    p.add_argument("action", nargs="?", choices=("table", "certify", "render"), default="table")
-    p.add_argument("--out-dir", default="reports/figures/clutter", help="render: the PNG folder")
-    p.add_argument("--runs", default=None, help="render: a suite's runs/ folder (also draw its found throws)")
-    p.add_argument("--methods", nargs="*", default=(), help="render: the suite methods whose throws to draw")
-    p.add_argument("cells", nargs="*", help="certify: the cells (default: every cell without a witness)")
-    p.add_argument("--data", default="out/data_paper.npz", help="the stored throws (default out/data_paper.npz)")
-    p.add_argument("--json", action="store_true", help="print JSON")
-    p.add_argument("--budget", type=int, default=4000, help="certify: evaluations per start (default 4000)")
-    p.add_argument("--starts", type=int, default=8, help="certify: stored throws to start from (default 8)")
-    p.add_argument("--sigma", type=float, default=0.05, help="certify: CMA-ES step size, of each range (default 0.05)")
-    p.add_argument("--via", type=float, nargs="+", default=(), metavar="D",
-                   help="certify: solve at these targets first, each started from the last solution")
-    args = p.parse_args(argv)
-    if args.action == "render":
-        render_figures(args.out_dir, args.runs, args.methods)
-        return 0
-    th, w, x, _ = load_dataset(args.data)
-    cells = clutter_cells()
-    t0 = time.perf_counter()
-    if args.action == "table":
-        rows = witness_counts(cells, (th, w, x))
-        print(fileio.json_text(rows) if args.json else format_table(rows))
-        print(f"{len(rows)} cells, {sum(r['witnesses'] == 0 for r in rows)} without a witness, "
-              f"{time.perf_counter() - t0:.0f} s", file=sys.stderr)
-        return 0
-    chosen = clutter_cells(cells=args.cells) if args.cells else cells  # an unknown cell: an error
-    if not args.cells:
-        zero = {r["cell"] for r in witness_counts(chosen, (th, w, x)) if r["witnesses"] == 0}
-        chosen = [c for c in chosen if c[0] in zero]
-    certs = load_certificates() if CERTIFICATES.exists() else {}
-    for cid, sit, target in chosen:
-        t1 = time.perf_counter()
-        cert = certify_chain(sit, target, (th, w, x), via=args.via, starts=args.starts, budget=args.budget,
-                             sigma0=args.sigma)
-        print(f"{cid}: {'found, ' + str(cert['evaluations']) + ' evaluations' if cert else 'NOT FOUND'} "
-              f"({time.perf_counter() - t1:.0f} s)", flush=True)
-        if cert is not None:
-            certs[cid] = cert
-    save_certificates(certs)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -228,3 +228,17 @@ def verdict_text(solved: bool, clean, backend="analytic") -> str:
     if clean is None:
         return "solved on analytic (not judged on MuJoCo)"
     return "solved, clean on MuJoCo" if clean else "solved on analytic, not clean on MuJoCo"
+
+
+def save_motion(path, res, situation, target, summary, space):
+    """Write a search's found motion, its history and summary to one .npz (atomically)."""
+    from throwing import fileio
+    from throwing.spec import DEFAULT_SPEC
+
+    h = {f"history_{k}": v for k, v in res.history.items()}
+    extra = {k: v[None] for k, v in res.extra.items()}
+    fileio.save_npz(path, meta={"situation": situation.to_dict(), "target": target, "summary": summary,
+                                "spec": DEFAULT_SPEC.to_dict(), "space": space},
+                    theta_init=res.theta_init, weights=res.weights, target=np.array([target]),
+                    landing_x=np.array([res.landing_x]), objective=np.array([res.objective]),
+                    solved=np.array([res.solved]), **extra, **h)

@@ -28,14 +28,13 @@ import hashlib
 import json
 import math
 import os
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 from throwing import fileio
-from throwing.errors import UserError, integer, seed_arg
+from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC
 
 from throwing import cells as situations
@@ -476,122 +475,3 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
     out = SuiteRuns(results[t["key"]] for t in tasks)
     out.resumed = len(tasks) - len(todo)
     return out
-
-
-# ---------------------------------------------------------------------------- command line
-def cmd_suite(args):
-    if args.list:
-        for m in methods(args.generators).values():
-            print(f"{m.name:<24} {m.description}")
-        return 0
-    if args.preset:
-        if args.situations or args.targets or args.cells:
-            raise UserError("--preset sets the cells; leave out --situations, --targets and --cells")
-        cells = preset_cells(args.preset)
-        method_list = resolve_methods(args.methods or PRESETS[args.preset]["methods"], args.generators)
-    else:
-        cells = resolve_cells(args.situations, args.targets, args.cells)
-        method_list = resolve_methods(args.methods, args.generators)
-    data = Path(args.data) if args.data else default_data()
-    from throwing.cells import situation_files
-    from training.generators import checkpoint_files
-
-    # every file the suite reads: outputs are checked against these before any work
-    inputs = [data, *situation_files(args.situations if not args.preset else None)]
-    for g in args.generators or ():
-        inputs += [g, *checkpoint_files(g)]
-    from throwing.errors import SEED_MAX
-
-    if args.seed + args.seeds - 1 > SEED_MAX:  # the runs use seed .. seed + seeds - 1: refuse before any work
-        raise UserError(f"--seed {args.seed} with --seeds {args.seeds} reaches seed {args.seed + args.seeds - 1}, "
-                        f"above the largest seed {SEED_MAX}")
-    out_dir = Path(args.out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise UserError(f"--out-dir {out_dir} exists and is not a directory")
-    made = [p for p in [out_dir, *out_dir.parents] if not p.exists()]
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)  # as before: OUT_DIR and its parents are made
-    except OSError as e:
-        raise UserError(f"--out-dir {out_dir} cannot be made: {e.strerror}") from None
-    try:
-        fileio.check_output_dir(out_dir, inputs=[*inputs, args.report], what="--out-dir", names=OUT_FILES)
-        report = Path(args.report) if args.report else out_dir / REPORT_FILE
-        from . import suite_report
-
-        suite_report.check_report_outputs(report, args.figures, args.backend, inputs)
-        with fileio.output_lock(out_dir):  # two suites on one OUT_DIR would both redo everything
-            return _suite_and_report(args, cells, method_list, data, inputs)
-    except BaseException:
-        for folder in made:  # an error before any result: no empty folders left behind
-            try:
-                folder.rmdir()  # only where empty
-            except OSError:
-                break
-        raise
-
-
-def _suite_and_report(args, cells, method_list, data, inputs=()):
-    from . import suite_report
-
-    t0 = time.perf_counter()
-    runs = run_suite(cells, method_list, seeds=args.seeds, backend=args.backend, budget=args.budget,
-                     out_dir=args.out_dir, data=data, executor=args.executor, workers=args.workers, seed=args.seed,
-                     progress=not (args.quiet or args.json), inputs=inputs, require_data=True)
-    result = suite_report.summarise(runs, cells, method_list, data=data, backend=args.backend, budget=args.budget,
-                                    seeds=args.seeds, seed=args.seed, verify=not args.no_verify)
-    result["seconds"] = time.perf_counter() - t0
-    result["runs_resumed"] = runs.resumed
-    result["search_seconds_total"] = float(sum(r["seconds"] for r in runs))
-    result["command"] = "throwing suite " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["suite"] else None
-    out_dir = Path(args.out_dir)
-    fileio.save_json(out_dir / RESULT_FILE, result)
-    report = Path(args.report) if args.report else out_dir / REPORT_FILE
-    suite_report.write_markdown(result, runs, cells, report, figures=args.figures)
-    print(json.dumps(result, indent=2) if args.json else suite_report.format_table(result))
-    return 0
-
-
-def register(sub):
-    from throwing.backends import add_backend_argument
-    from throwing.cells import WINDOW
-
-    p = sub.add_parser(
-        "suite", help="every search method on every battery cell, counted in simulated motions",
-        description=(f"Run every search method on every (situation, target) cell for --seeds seeds under one budget "
-                     f"of simulated motions (default {BUDGET:,} = 100 updates x 64; a landing-refinement step costs "
-                     "2 per motion). A run solves a cell when its motion satisfies the situation, is a valid throw "
-                     f"and lands within the situation's landing tolerance (else {WINDOW * 100:g} cm) of the target. "
-                     "Writes OUT_DIR/runs/METHOD/CELL/SEED.json per run (a rerun skips finished runs), "
-                     "OUT_DIR/suite.json and the markdown report with its figures."))
-    p.add_argument("--situations", default=None, metavar="DIR|battery|clutter|rooms-dev|rooms-test",
-                   help="situation TOML files with a 'targets' key (default: the coverage battery; clutter: the "
-                        "clutter battery; rooms-dev, rooms-test: the certified random rooms)")
-    p.add_argument("--targets", type=float, nargs="+", default=None, metavar="D",
-                   help="targets [m] for every situation instead of each file's own")
-    p.add_argument("--cells", nargs="+", default=None, help="only these cells: ids NAME@D or situation names")
-    p.add_argument("--preset", choices=sorted(PRESETS), default=None,
-                   help="paper: the paper's comparison (l1, l2, compare at 1.0 m; its methods)")
-    p.add_argument("--methods", nargs="+", default=None, help="methods by name (default all; see --list)")
-    p.add_argument("--generators", nargs="+", default=None, metavar="CHECKPOINT",
-                   help="generators of the latent methods: shipped names or RUN_DIRs (default: every shipped one)")
-    p.add_argument("--list", action="store_true", help="list the methods and exit")
-    p.add_argument("--seeds", type=integer(1, MAX_SEEDS), default=20,
-                   help=f"runs per method and cell, 1 to {MAX_SEEDS:,} (default 20)")
-    p.add_argument("--seed", type=seed_arg, default=0, help="first seed (runs use seed .. seed + seeds - 1)")
-    add_backend_argument(p, help="simulator of the search's objective and of 'solved' (default analytic)")
-    p.add_argument("--budget", type=int, default=BUDGET, metavar="EVALS",
-                   help=f"simulated motions per run (default {BUDGET})")
-    p.add_argument("--data", default=None, help="dataset for witnesses, lookup and distances "
-                                                "(default out/data_paper.npz if present, else out/data.npz)")
-    p.add_argument("--out-dir", default="out/suite", help="runs, suite.json and figures (default out/suite)")
-    p.add_argument("--report", default=None, help="markdown report path (default OUT_DIR/SUITE.md); "
-                                                  "figures go beside it into FIGURES")
-    p.add_argument("--figures", default=None, help="figure folder, relative to the report (default figures/suite-BACKEND)")
-    p.add_argument("--executor", choices=("local", "ray"), default="local",
-                   help="local process pool, or Ray tasks on RAY_ADDRESS (a local instance when unset)")
-    p.add_argument("--workers", type=integer(1, MAX_WORKERS), default=None,
-                   help=f"processes, 1 to {MAX_WORKERS} (default: the core count)")
-    p.add_argument("--no-verify", action="store_true", help="skip the re-simulation on the other backend")
-    p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_suite)

@@ -74,3 +74,12 @@ def test_unsolvable_cell_is_reported_unsolved(monkeypatch):
     monkeypatch.setattr("training.generators.load_generator", lambda *a, **k: gen)
     res = battery.run(None, refine_steps=0, seeds=1, cells=["plain@0.82"], progress=False, method="cma")
     assert res["cells"][0]["solved"] == 0 and not res["all_solved"]
+
+
+def test_the_command_s_constants_are_the_engine_s():
+    """app.commands.search_battery keeps the engine's methods and default refinement without importing it."""
+    from app.commands import search_battery
+    from search import engine
+
+    assert search_battery.METHODS == engine.METHODS
+    assert search_battery.DEFAULT_REFINE_STEPS == engine.DEFAULT_REFINE_STEPS

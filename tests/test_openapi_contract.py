@@ -1,5 +1,5 @@
-"""The OpenAPI schema states the real contract (issue 30, class 7; docs/reliability.md "Planning
-service under attack"): ``schemathesis run --checks all`` against one live ``throwing serve`` finds
+"""The OpenAPI schema states the real contract (issue 30, class 7; docs/reliability.md "Service",
+"The contract"): ``schemathesis run --checks all`` against one live ``throwing serve`` finds
 0 failures. Every request the schema allows is answered (not refused with 400 or 422 for a bound the
 schema could have stated), every request it forbids is refused, and every answer matches its
 documented status, headers and body.

@@ -414,9 +414,10 @@ def test_command_list_export_prune(tmp_path, capsys):
     with pytest.raises(FieldError) as e:
         command("prune", "--archive", path)
     assert "--keep or --older-than-days or --not-clean" in e.value.for_cli()
-    with pytest.raises(FieldError) as e:
+    with pytest.raises(SystemExit) as e:  # a field without a default is a required flag (argparse's one line)
         command("export", "--archive", path)
-    assert e.value.for_cli() == "--out is required"
+    assert e.value.code == 2
+    assert "the following arguments are required: --out" in capsys.readouterr().err
 
 
 def test_command_missing_archive_creates_nothing(tmp_path, monkeypatch):

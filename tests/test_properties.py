@@ -2,6 +2,7 @@
 and the argument types raises a UserError naming the problem, never another exception."""
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -15,7 +16,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from app.commands import add_arguments
 from throwing import errors, fileio, situation
+from throwing.contract import Request, param, refine_steps_param, seed_param, temperature_param
 from throwing.errors import SEED_MAX, UserError
 
 # Fixed examples by default (a CI run is repeatable); THROWING_HYPOTHESIS_EXAMPLES=N explores N random ones.
@@ -35,22 +38,32 @@ def _tmpdir():
 
 
 # ------------------------------------------------------------------ argument types
+def _cli_type(p):
+    """The argparse type the command line builds for declaration `p` (app.commands.add_arguments)."""
+    parser = argparse.ArgumentParser()
+    add_arguments(parser, dataclasses.make_dataclass("One", [("v", object, p)], bases=(Request,), frozen=True))
+    return parser._option_string_actions["--v"].type
+
+
 @SETTINGS
 @given(st.text(max_size=30) | st.sampled_from(["nan", "inf", "-inf", "1e400", "-0", "1e-300", "4294967", "4294968",
                                                 "18446744073709551616", "-1", "0x10", " 7 ", "1_000"]))
 def test_argument_types(text):
-    for parse, lo, hi in [(errors.finite_float, -math.inf, math.inf), (errors.positive_float, 0, math.inf),
-                          (errors.number(0, 1), 0, 1)]:
+    for decl, lo, hi, lo_open in [(param(0.0, "x", "float"), -math.inf, math.inf, False),
+                                  (param(1.0, "x", "float", lo=0, lo_open=True), 0, math.inf, True),
+                                  (param(0.5, "x", "float", lo=0, hi=1), 0, 1, False),
+                                  (temperature_param(), 0, errors.MAX_TEMPERATURE, True)]:
         try:
-            v = parse(text)
+            v = _cli_type(decl)(text)
         except argparse.ArgumentTypeError as e:
             assert str(e)
         else:
-            assert math.isfinite(v) and lo <= v <= hi and not (parse is errors.positive_float and v <= 0)
-    for parse, lo, hi in [(errors.seed_arg, 0, SEED_MAX), (errors.count, 0, errors.COUNT_MAX),
-                          (errors.positive_int, 1, errors.COUNT_MAX), (errors.refine_steps_arg, 0, errors.MAX_REFINE_STEPS)]:
+            assert math.isfinite(v) and lo <= v <= hi and not (lo_open and v <= lo)
+    for decl, lo, hi in [(seed_param(), 0, SEED_MAX), (param(0, "x", "int", lo=0, hi=errors.COUNT_MAX), 0, errors.COUNT_MAX),
+                         (param(1, "x", "int", lo=1, hi=errors.COUNT_MAX), 1, errors.COUNT_MAX),
+                         (refine_steps_param(), 0, errors.MAX_REFINE_STEPS)]:
         try:
-            v = parse(text)
+            v = _cli_type(decl)(text)
         except argparse.ArgumentTypeError as e:
             assert str(e)
         else:

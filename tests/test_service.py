@@ -65,6 +65,17 @@ def test_openapi_documents_the_fields(client):
         assert path in doc["paths"]
 
 
+def test_api_docs_load_without_a_network(client):
+    """/docs draws Swagger UI from files the service serves itself (swagger-ui-bundle), no CDN."""
+    page = client.get("/docs")
+    assert page.status_code == 200 and "/docs-assets/swagger-ui-bundle.js" in page.text
+    assert "cdn" not in page.text.lower() and "http://" not in page.text and "https://" not in page.text
+    for asset in ("swagger-ui-bundle.js", "swagger-ui.css"):
+        r = client.get(f"/docs-assets/{asset}")
+        assert r.status_code == 200 and len(r.content) > 10_000, asset
+    assert client.get("/redoc").status_code == 404  # ReDoc would load from a CDN: not offered
+
+
 def test_plan_answers_motion_terms_and_trajectories(client):
     r = client.post("/plan", json={"situation": "l1", "target": 1.0, "seed": 0})
     assert r.status_code == 200, r.text
@@ -319,3 +330,11 @@ def test_the_situations_listing_is_read_once_while_the_files_are_unchanged():
     assert service.situations_list() is first
     assert first == service._read_situations()
     assert {"rooms-dev", "rooms-test", "builtin"} <= {s["group"] for s in first}
+
+
+def test_serve_s_defaults_are_the_service_s():
+    """app.commands.serve keeps the service's time limits and archive without importing it."""
+    from app.commands import serve
+
+    assert serve.TIME_LIMIT == service.TIME_LIMIT and serve.CLIENT_TIMEOUT == service.CLIENT_TIMEOUT
+    assert serve.DEFAULT_ARCHIVE == service.DEFAULT_ARCHIVE

@@ -1,5 +1,5 @@
-"""The planning service under attack (issue 30; app/service.py, docs/reliability.md "Planning service
-under attack"): a dead worker is replaced, workers die with the server, bodies and echoes are
+"""The planning service under attack (issue 30; app/service.py, docs/reliability.md
+"Service"): a dead worker is replaced, workers die with the server, bodies and echoes are
 bounded, no 500 echoes internals, slow clients are cut off, abandoned work stops.
 
 In-process (FastAPI's TestClient, a Planner on one thread, the Guard layer on its own) where the

@@ -77,6 +77,11 @@ def test_draw_a_box_plan_and_the_page_shows_the_apis_landing(server, browser):
 
     browser.get(server + "/")
     WebDriverWait(browser, 60).until(lambda d: d.execute_script("return document.body.dataset.ready === '1'"))
+    # the page fits a 1400-pixel window: no horizontal scrollbar, the side panel's list inside it
+    fit = browser.execute_script(
+        "const e = document.documentElement; const b = document.getElementById('builtin').getBoundingClientRect();"
+        "return [e.scrollWidth, e.clientWidth, b.right];")
+    assert fit[0] <= fit[1] and fit[2] <= fit[1], fit
     target = browser.find_element(By.ID, "target")
     target.clear()
     target.send_keys("1.1")

@@ -264,3 +264,11 @@ def test_the_ranking_is_kept_for_the_next_invocation(tmp_path, dataset, monkeypa
     assert suite._cached_ranking(tmp_path, dataset, sit, 1.1, 5) is None  # another cell: not this cache
     (next((tmp_path / "ranking").glob("*.npz"))).write_bytes(b"garbage")  # a damaged cache is redone
     assert suite._cached_ranking(tmp_path, dataset, sit, 1.0, 5) is None
+
+
+def test_the_command_s_constants_are_the_suite_s():
+    """app.commands.suite keeps the suite's budget, bounds and presets without importing the engine."""
+    from app.commands import suite as command
+
+    assert command.BUDGET == suite.BUDGET and command.MAX_SEEDS == suite.MAX_SEEDS
+    assert command.MAX_WORKERS == suite.MAX_WORKERS and command.PRESET_NAMES == tuple(sorted(suite.PRESETS))

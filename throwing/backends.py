@@ -54,24 +54,9 @@ def get_backend(name: str, robot: str = "ideal", situation=None):
     raise UserError(f"unknown backend '{name}' (choose from {', '.join(BACKENDS)})")
 
 
-def add_backend_argument(parser, default="analytic", both=False, help=None):
-    """The ``--backend`` option of every command that simulates: one of :data:`BACKENDS` (or
-    ``both`` where a command runs each), checked by argparse."""
-    choices = (*BACKENDS, "both") if both else BACKENDS
-    parser.add_argument("--backend", default=default, choices=choices,
-                        help=help or f"simulator: {' or '.join(choices)} (default {default})")
-
-
 def check_robot_applies(backend, robot):
     """A robot other than the ideal one only changes a MuJoCo simulation: refuse it where nothing
     would use it (the analytic backend alone), instead of ignoring it."""
     if robot not in (None, "ideal") and backend == "analytic":
         raise UserError(f"--robot {robot} applies to the mujoco backend; the analytic one has no robot "
                         "(use --backend mujoco)")
-
-
-def add_robot_argument(parser):
-    """The ``--robot ideal|servo`` option of every command that runs MuJoCo."""
-    parser.add_argument("--robot", default="ideal", choices=ROBOTS,
-                        help="MuJoCo robot: ideal (kinematic replay, default) or servo (a physical "
-                             "arm under computed-torque control with torque limits)")

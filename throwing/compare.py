@@ -1,9 +1,9 @@
 """Cross-validation of the analytic contact rule against the MuJoCo rigid-contact model.
 
-``throwing compare [--data DATA.npz | --n N] [--seed S] [--out-dir DIR] [--json]`` runs the
-same motions on both backends and reports the fraction released in both, the landing
-difference (MuJoCo: ball centre at z = ball radius; also at z = 0, the analytic plane),
-the release-time difference, the tracking error and a scatter plot
+``throwing compare [--data DATA.npz] [--n N] [--seed S] [--out-dir DIR] [--json]``
+(:mod:`app.commands.compare`) runs the same motions on both backends and reports the fraction
+released in both, the landing difference (MuJoCo: ball centre at z = ball radius; also at z = 0,
+the analytic plane), the release-time difference, the tracking error and a scatter plot
 (``DIR/compare.png``: analytic vs MuJoCo landing with y = x, residual vs target).
 Writes ``DIR/compare.json`` and ``DIR/compare.npz`` (per-motion results), atomically.
 """
@@ -14,7 +14,6 @@ import time
 
 import numpy as np
 
-from .errors import UserError, positive_int, seed_arg
 from .spec import DEFAULT_SPEC, TaskSpec
 
 #: The issue's goals over dataset motions [m].
@@ -115,7 +114,8 @@ def plot(arrays, path):
     plt.close(fig)
 
 
-def _table(s):
+def table(s) -> str:
+    """The summary of :func:`compare` as a two-column table (what ``throwing compare`` prints)."""
     cm = lambda v: "-" if v is None else f"{v * 100:.2f} cm"
     ms = lambda v: "-" if v is None else f"{v * 1000:+.1f} ms"
     rows = [
@@ -144,69 +144,3 @@ def _table(s):
                      f"{'met' if s['goal_p90_met'] else 'MISSED'}"))
     w = max(len(r[0]) for r in rows)
     return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
-
-
-def cmd_compare(args):
-    from . import fileio
-
-    out_dir = fileio.check_output_dir(args.out_dir, inputs=[args.data], what="--out-dir",
-                                      names=("compare.json", "compare.png", "compare.npz"))
-    if args.n is not None and args.n <= 0:
-        raise UserError("--n must be positive")
-    if args.n is not None:
-        from .backends import check_batch
-
-        check_batch(args.n if args.data else 70 * args.n, trajectories=False, what="comparing")
-    target = None
-    if args.data:
-        th, w, data = fileio.load_motions(args.data)
-        n = len(th) if args.n is None else min(args.n, len(th))
-        if n == 0:
-            raise UserError(f"motions file {args.data} holds no motions")
-        sel = np.sort(np.random.default_rng(args.seed).choice(len(th), n, replace=False))
-        th, w = th[sel], w[sel]
-        for key in ("target", "landing_x"):
-            if key in data and np.asarray(data[key]).shape[:1] == (len(data["theta_init"]),):
-                target = np.asarray(data[key], dtype=float).reshape(len(data["theta_init"]), -1)[sel, 0]
-                break
-        source = str(args.data)
-    else:
-        from .samplers import sample_valid
-
-        th, w = sample_valid(args.n or 1000, args.seed, DEFAULT_SPEC)
-        source = f"{len(th)} fresh valid motions (seed {args.seed})"
-    out_dir.mkdir(parents=True, exist_ok=True)
-    fileio.check_writable(out_dir / "compare.json")
-    summary, arrays = compare(th, w, target, DEFAULT_SPEC, progress=not (args.json or args.quiet),
-                              robot=args.robot)
-    summary["source"] = source
-    summary["seed"] = args.seed
-    plot(arrays, out_dir / "compare.png")
-    fileio.save_npz(out_dir / "compare.npz", meta={"summary": summary, "spec": DEFAULT_SPEC.to_dict()},
-                    **arrays)
-    fileio.save_json(out_dir / "compare.json", summary)
-    if args.json:
-        print(fileio.json_text(summary))
-    else:
-        print(f"analytic vs MuJoCo ({args.robot} robot) on {source}")
-        print(_table(summary))
-        print(f"-> {out_dir}/compare.json, compare.png, compare.npz")
-
-
-def register(sub):
-    p = sub.add_parser("compare", help="cross-validate the analytic backend against MuJoCo",
-                       description="Run the same motions on the analytic and MuJoCo backends and "
-                                   "report their agreement (table or JSON, scatter PNG).")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--data", help="MOTIONS/DATA.npz to take motions from")
-    p.add_argument("--n", type=positive_int, default=None,
-                   help="number of motions (from --data: a random subset; default: all of it; "
-                        "without --data: fresh valid motions, default 1000)")
-    p.add_argument("--seed", type=seed_arg, default=0, help="seed of the subset / fresh motions")
-    p.add_argument("--out-dir", default="out/compare", help="output folder (default out/compare)")
-    from .backends import add_robot_argument
-
-    add_robot_argument(p)
-    p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_compare)

@@ -5,7 +5,7 @@ declaration come
 
 - the validation (:meth:`Request.validated`: types, bounds, choices, then the class's own
   cross-field :meth:`Request.check`), which raises :class:`FieldError` naming the *field*;
-- the command line's flags (:func:`add_arguments`), whose argparse types run the same checks;
+- the command line's flags (built in ``app.commands``), whose types run the same checks;
 - the planning service's JSON models (``app.service``), whose OpenAPI page shows the same docs.
 
 Errors name fields, not flags: the command line maps a field to its flag (``popsize`` ->
@@ -55,7 +55,13 @@ class Param:
     """The command line's flag when it is not ``--`` plus the name with dashes."""
     cli: bool = True
     """Whether the command line has this field (the service may have more)."""
-    metavar: str | None = None
+    metavar: str | tuple | None = None
+    nargs: int | str | None = None
+    """A list of values of ``kind``: ``"+"`` (one or more), ``"*"`` (any number) or a count."""
+    positional: bool = False
+    """On the command line, an argument by position rather than a flag."""
+    group: str | None = None
+    """On the command line, mutually exclusive with the other fields of the same group."""
 
 
 def param(default, doc, kind, **kw):
@@ -68,11 +74,21 @@ def _problem(exc: UserError) -> str:
 
 
 def check_value(name: str, p: Param, value):
-    """`value` checked and converted by the declaration `p`; FieldError naming `name` otherwise."""
+    """`value` checked and converted by the declaration `p`; FieldError naming `name` otherwise.
+    A list field (``nargs``) is checked element by element and comes back as a list."""
     if value is None:
         if p.optional:
             return None
         raise FieldError(name, "is required", p.flag)
+    if p.nargs is not None:
+        if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)):
+            raise FieldError(name, f"must be a list, got {type(value).__name__}", p.flag)
+        if isinstance(p.nargs, int) and len(value) != p.nargs:
+            raise FieldError(name, f"must have {p.nargs} values, got {len(value)}", p.flag)
+        if p.nargs == "+" and not value:
+            raise FieldError(name, "must have at least one value", p.flag)
+        one = dataclasses.replace(p, nargs=None, optional=False)
+        return [check_value(name, one, v) for v in value]
     try:
         if p.kind == "int":
             return check_integer(value, "it", p.lo, p.hi)
@@ -117,7 +133,8 @@ class Request:
 
     @classmethod
     def from_args(cls, args, **overrides):
-        """The request of an argparse namespace made by :func:`add_arguments` (plus `overrides`)."""
+        """The request of a command line's parsed namespace (built in ``app.commands``; plus
+        `overrides`)."""
         values = {name: getattr(args, name) for name, (p, _) in cls.params().items() if p.cli}
         values.update(overrides)
         return cls(**values)
@@ -158,6 +175,12 @@ def param_schema(p: Param, default=None) -> dict:
             base["exclusiveMinimum" if p.lo_open else "minimum"] = p.lo
         if p.hi is not None:
             base["maximum"] = p.hi
+    if p.nargs is not None:
+        base = {"type": "array", "items": base}
+        if isinstance(p.nargs, int):
+            base["minItems"] = base["maxItems"] = p.nargs
+        elif p.nargs == "+":
+            base["minItems"] = 1
     out = {"anyOf": [base, {"type": "null"}]} if p.optional and p.kind != "any" else base
     out["description"] = p.doc
     if default is not None:
@@ -171,41 +194,67 @@ def flag_of(name: str, p: Param) -> str:
     return p.flag or "--" + name.replace("_", "-")
 
 
-def add_arguments(parser, cls, skip=(), help_overrides=None, required=()):
-    """One flag per command-line field of request class `cls`, typed and documented by its
-    declaration (the argparse type runs :func:`check_value`, so a bad value is a one-line usage
-    error naming the flag)."""
-    from .errors import arg_type
+# ---------------------------------------------------------------------------- shared fields
+# The fields several commands have, declared once; each command takes them with its own default or
+# doc where it needs one. Their choices come from the modules that own them.
+def backend_param(default: str = "analytic", both: bool = False, doc: str | None = None):
+    """The simulator: one of :data:`throwing.backends.BACKENDS` (or ``both`` where a command runs each)."""
+    from .backends import BACKENDS
 
-    help_overrides = help_overrides or {}
-    for name, (p, default) in cls.params().items():
-        if not p.cli or name in skip:
-            continue
-        flag = flag_of(name, p)
-        doc = help_overrides.get(name, p.doc)
-        if p.kind == "bool":
-            if default is True:  # a true default is switched off by --no-NAME
-                parser.add_argument(flag if flag.startswith("--no-") else "--no-" + flag[2:], dest=name,
-                                    action="store_false", help=doc)
-            else:
-                parser.add_argument(flag, dest=name, action="store_true", help=doc)
-            continue
-        shown = "" if default is None else f" (default {default})"
-        kw = {"dest": name, "default": default, "help": doc + shown, "required": name in required}
-        if p.metavar:
-            kw["metavar"] = p.metavar
-        if p.kind in ("int", "float"):
-            convert = int if p.kind == "int" else float
-            kind = "an integer" if p.kind == "int" else "a number"
-            kw["type"] = arg_type(p.kind, convert, kind,
-                                   lambda v, _n=name, _p=p: _cli_check(_n, _p, v))
-        elif p.kind == "choice":
-            kw["choices"] = p.choices
-        parser.add_argument(flag, **kw)
+    choices = (*BACKENDS, "both") if both else BACKENDS
+    return param(default, doc or f"simulator: {' or '.join(choices)}", "choice", choices=choices)
 
 
-def _cli_check(name, p, value):
-    try:
-        return check_value(name, p, value)
-    except FieldError as e:
-        raise UserError("it " + e.problem) from None
+def robot_param(doc: str | None = None):
+    """The MuJoCo robot: one of :data:`throwing.backends.ROBOTS`."""
+    from .backends import ROBOTS
+
+    return param("ideal", doc or "MuJoCo robot: ideal (kinematic replay) or servo (a physical arm under "
+                                 "computed-torque control with torque limits)", "choice", choices=ROBOTS)
+
+
+def seed_param(doc: str = "seed", default: int = 0):
+    """A seed: an integer from 0 to :data:`throwing.errors.SEED_MAX`."""
+    from .errors import SEED_MAX
+
+    return param(default, doc, "int", lo=0, hi=SEED_MAX)
+
+
+def out_param(doc: str, required: bool = True, metavar: str | None = None, default=None):
+    """An output path (the command checks it against its inputs with :func:`throwing.fileio.check_output`).
+    Required: no default; otherwise None (or `default`) means none is written (or the default one)."""
+    return param(default, doc, "str", optional=not required, metavar=metavar)
+
+
+def checkpoint_param(doc: str = "generator: a shipped name or a RUN_DIR (default: the default generator)"):
+    """A generator: a shipped name (:func:`training.generators.shipped_names`) or a run folder."""
+    return param(None, doc, "str", optional=True, metavar="NAME|RUN_DIR")
+
+
+def temperature_param(doc: str = "flow only: scale of the base sample instead of the checkpoint's own"):
+    """A flow's sampling temperature (None: the checkpoint's own)."""
+    from .errors import MAX_TEMPERATURE
+
+    return param(None, doc, "float", lo=0, lo_open=True, hi=MAX_TEMPERATURE, optional=True)
+
+
+def refine_steps_param(default: int = 0, doc: str = "beyond the paper: Gauss-Newton steps that move each "
+                                                    "generated motion onto its target landing (0 = the paper)"):
+    """Refinement steps of a generator's motions, 0 to :data:`throwing.errors.MAX_REFINE_STEPS`."""
+    from .errors import MAX_REFINE_STEPS
+
+    return param(default, doc, "int", lo=0, hi=MAX_REFINE_STEPS)
+
+
+def workers_param(doc: str = "processes, 1 to 256 (default: the core count)", hi: int = 256):
+    """Worker processes (None: the core count)."""
+    return param(None, doc, "int", lo=1, hi=hi, optional=True)
+
+
+def device_param(doc: str = "cpu (default) or cuda"):
+    """A torch device."""
+    return param("cpu", doc, "str")
+
+
+def quiet_param(doc: str = "no progress bar"):
+    return param(False, doc, "bool")

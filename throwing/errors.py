@@ -1,14 +1,13 @@
-"""Errors a user can fix, and the argument types of every subcommand.
+"""Errors a user can fix, and the checks of numbers every layer shares.
 
-A :class:`UserError` is printed on one line and the command exits with status 2. The argparse
-types below (:func:`number`, :func:`integer` and the ready-made ones) are the one place where
-numeric arguments are checked: finite, inside their bounds, seeds inside what every consumer
-of a seed takes.
+A :class:`UserError` is printed on one line and the command exits with status 2.
+:func:`check_number` and :func:`check_integer` are the one place where numeric values are checked
+(finite, inside their bounds, seeds inside what every consumer of a seed takes); the typed
+requests (:mod:`throwing.contract`) and the command line's argument types call them.
 """
 
 from __future__ import annotations
 
-import argparse
 import math
 
 
@@ -151,54 +150,11 @@ def check_seed(seed, what="seed") -> int:
     return check_integer(seed, what, 0, SEED_MAX)
 
 
-def arg_type(name, convert, kind, check):
-    """argparse type: convert(text) (ValueError -> "must be KIND"), then check(value) (a UserError
-    about "it" -> its message without "it ")."""
-
-    def parse(text):
-        try:
-            value = convert(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be {kind}, got '{text}'") from None
-        try:
-            return check(value)
-        except UserError as e:
-            raise argparse.ArgumentTypeError(str(e).removeprefix("it ")) from None
-
-    parse.__name__ = name
-    return parse
-
-
-def number(lo=None, hi=None, lo_open=False, hi_open=False):
-    """argparse type: a finite float within the bounds (open bounds exclude the value)."""
-    return arg_type("number", float, "a number", lambda v: check_number(v, "it", lo, hi, lo_open, hi_open))
-
-
-def integer(lo=None, hi=None):
-    """argparse type: a (decimal) integer within [lo, hi]."""
-    return arg_type("integer", int, "an integer", lambda v: check_integer(v, "it", lo, hi))
-
-
-#: A finite number (a target, a wall position, ...).
-finite_float = number()
-#: A finite number > 0 (e.g. --temperature, --epochs).
-positive_float = number(0, lo_open=True)
-#: A count >= 0 (--restarts, --refine-steps).
-count = integer(0, COUNT_MAX)
-#: A count >= 1 (--n, --size, --workers, ...).
-positive_int = integer(1, COUNT_MAX)
-#: --seed: an integer in [0, SEED_MAX] (see SEED_MAX).
-seed_arg = integer(0, SEED_MAX)
-seed_arg.__name__ = "seed"
 #: Most landing-refinement steps (--refine-steps; 3 is the search's default).
 MAX_REFINE_STEPS = 100
-#: --refine-steps: an integer in [0, MAX_REFINE_STEPS].
-refine_steps_arg = integer(0, MAX_REFINE_STEPS)
 #: Largest --temperature (the scale of a flow's base sample): beyond a few standard deviations a
 #: flow's output is no throw at all, and 1e300 overflows.
 MAX_TEMPERATURE = 10.0
-#: --temperature: a number in (0, MAX_TEMPERATURE].
-temperature_arg = number(0, MAX_TEMPERATURE, lo_open=True)
 
 
 #: Flying distances [m] a target range lies strictly inside: (0, MAX_TARGET_DISTANCE) (the generators'

@@ -10,7 +10,8 @@ the default here; ``MUJOCO_GL=egl`` where an EGL driver exists).
   if the motions file has ``target``), a situation's constraint slabs when given.
 - MP4 / GIF: real time at ``FPS`` frames/s, time and landing distance overlaid.
 
-``throwing render MOTIONS.npz --index I --backend {analytic,mujoco,both} --out FILE``.
+``throwing render MOTIONS.npz --index I --backend {analytic,mujoco,both} --out FILE``
+(:mod:`app.commands.render`).
 """
 
 from __future__ import annotations
@@ -26,8 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from . import fileio
-from .errors import UserError, check_number, finite_float
-from .situation import Situation, from_dict, load as load_situation, path_of
+from .errors import UserError, check_number
+from .situation import Situation, from_dict, load as load_situation
 from .spec import DEFAULT_SPEC, TaskSpec
 
 FPS = 50
@@ -474,11 +475,12 @@ def _encode_mp4(path, frames, shown):
         raise UserError(f"cannot write {shown}: ffmpeg wrote an empty file")
 
 
-# ------------------------------------------------------------------------ CLI
+# ------------------------------------------------------------------------ the situation shown
 def situation_of_args(args):
-    """The situation to draw: --situation, else the one a search stored in the file (its walls, floor
-    limit and solids), then any --behind-x-min / --front-x-max / --floor-min-height flags over it
-    (None: nothing to draw)."""
+    """The situation to draw for `args` (a request of ``render`` or ``view``:
+    :class:`app.commands.render.ShownMotion`): --situation, else the one a search stored in the
+    file (its walls, floor limit and solids), then any --behind-x-min / --front-x-max /
+    --floor-min-height over it (None: nothing to draw)."""
     keys = ("behind_x_min", "front_x_max", "floor_min_height")
     stored_keys = keys + ("box", "ceiling_z", "basket")
     if args.situation:
@@ -497,50 +499,3 @@ def situation_of_args(args):
         sit = from_dict({**d, **flags}, where="the situation with the --behind-x-min / --front-x-max / "
                                               "--floor-min-height flags")
     return sit if sit.has_geometry() else None
-
-
-def cmd_render(args):
-    fileio.check_output(args.out, inputs=[args.motions, path_of(args.situation) if args.situation else None])
-    situation = situation_of_args(args)
-    s = render(args.motions, args.out, index=args.index, backend=args.backend, near=args.near,
-               situation=situation, robot=args.robot)
-    if args.json:
-        print(fileio.json_text(s))
-    else:
-        lx = ", ".join(f"{k} {v:.3f} m" if v is not None else f"{k} no throw" for k, v in s["landing_x"].items())
-        print(f"motion {s['index']}: {lx} -> {s['out']} ({s['frames']} frame{'s' if s['frames'] > 1 else ''})")
-
-
-def add_motion_arguments(p):
-    """MOTIONS.npz and --index | --near: which motion to show (render and view; see :func:`pick_motion`)."""
-    p.add_argument("motions", help="MOTIONS.npz (theta_init, weights; optional target, landing_x)")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--index", type=int, help="motion index (default 0; negative counts from the end, -1 the last)")
-    g.add_argument("--near", type=finite_float, metavar="X",
-                   help="the motion nearest X m by the file's landing_x, else its target, else the analytic landing")
-
-
-def add_situation_arguments(p):
-    """--situation and the wall / floor flags read by :func:`situation_of_args` (render and view)."""
-    p.add_argument("--situation", metavar="NAME|PATH",
-                   help="draw this situation's walls, floor limit, boxes, basket and ceiling (MuJoCo's "
-                        "ball bounces off the solids; default: the one stored by 'throwing search' in the "
-                        "file, if any)")
-    p.add_argument("--behind-x-min", type=finite_float, help="draw a wall at this x [m]")
-    p.add_argument("--front-x-max", type=finite_float, help="draw a wall at this x [m]")
-    p.add_argument("--floor-min-height", type=finite_float, help="draw a floor limit at this height [m]")
-
-
-def register(sub):
-    from .backends import add_backend_argument, add_robot_argument
-
-    p = sub.add_parser("render", help="render a throw to PNG / MP4 / GIF (off-screen)",
-                       description="Render one motion of MOTIONS.npz through the MJCF scene: a "
-                                   "snapshot sheet (.png) or a real-time video (.mp4, .gif).")
-    add_motion_arguments(p)
-    add_backend_argument(p, default="both", both=True)
-    p.add_argument("--out", required=True, help="FILE.png, FILE.mp4 or FILE.gif")
-    add_situation_arguments(p)
-    p.add_argument("--json", action="store_true", help="print a JSON summary")
-    add_robot_argument(p)
-    p.set_defaults(func=cmd_render)

@@ -1,5 +1,6 @@
 """The `servo` robot measured: trials (mean +- std, as on a real robot) and the
-`throwing robot` command (tracking, torques, saturation and landing shift on dataset throws).
+`throwing robot` command's measurement (tracking, torques, saturation and landing shift on dataset
+throws; the command is :mod:`app.commands.robot`).
 
 See :mod:`throwing.servo` for the controller and the trial variation, and
 docs/robot.md, "Model and controller" for the parameters and the measured numbers.
@@ -7,13 +8,11 @@ docs/robot.md, "Model and controller" for the parameters and the measured number
 
 from __future__ import annotations
 
-import json
 import time
-from pathlib import Path
 
 import numpy as np
 
-from .errors import UserError, seed_arg
+from .errors import UserError
 from .spec import DEFAULT_SPEC, TaskSpec
 
 
@@ -215,44 +214,3 @@ def summary_lines(m: dict) -> list[str]:
         f"(servo takes {m['servo_over_ideal_time']:.2f}x the ideal's time; mj_inverse "
         f"{1e6 * m['seconds_feedforward_per_sample']:.1f} us per sample)",
     ]
-
-
-def cmd_robot(args):
-    from . import fileio
-
-    if args.n <= 0:
-        raise UserError(f"--n must be positive, got {args.n}")
-    out_dir = fileio.check_output_dir(args.out_dir, inputs=[args.data], what="--out-dir",
-                                      names=("robot.npz", "robot.json", "robot.png"))
-    th, w, _ = fileio.load_motions(args.data)
-    if len(th) == 0:
-        raise UserError(f"motions file {args.data} holds no throws")
-    n = min(args.n, len(th))
-    sel = np.sort(np.random.default_rng(args.seed).choice(len(th), n, replace=False))
-    m = measure(th[sel], w[sel], DEFAULT_SPEC, progress=not args.json)
-    m["source"] = str(args.data)
-    m["seed"] = args.seed
-    out_dir.mkdir(parents=True, exist_ok=True)
-    plot(m, out_dir / "robot.png")
-    arrays = m.pop("_arrays")
-    fileio.save_npz(out_dir / "robot.npz", meta={"seed": args.seed, "source": str(args.data)},
-                    index=sel, **arrays)
-    fileio.save_json(out_dir / "robot.json", m)
-    if args.json:
-        print(json.dumps(m, indent=2))
-    else:
-        print("\n".join(summary_lines(m)))
-        print(f"-> {out_dir}/robot.json, robot.png, robot.npz")
-
-
-def register(sub):
-    p = sub.add_parser("robot", help="measure the servo robot against the ideal one and the analytic rule",
-                       description="Simulate dataset throws on the ideal and the servo robot: tracking "
-                                   "error per joint, torque peaks against the limits, the share of "
-                                   "saturating throws, landing shift, speed (JSON, PNG).")
-    p.add_argument("--data", required=True, help="DATA.npz (e.g. from 'throwing data --size 60000 --seed 0')")
-    p.add_argument("--n", type=int, default=2000, help="throws sampled from --data (default 2000)")
-    p.add_argument("--seed", type=seed_arg, default=0, help="seed of the sample (default 0)")
-    p.add_argument("--out-dir", default="out/robot", help="output folder (default out/robot)")
-    p.add_argument("--json", action="store_true", help="print the result as JSON")
-    p.set_defaults(func=cmd_robot)

@@ -6,6 +6,7 @@ situation's walls and solids (MuJoCo's ball bounces off them). Without a display
 one line (exit status 2) and points to ``throwing render``.
 
 ``throwing view MOTION.npz [--index I | --near X] [--situation NAME|PATH] [--loop] [--speed 0.5]``
+(:mod:`app.commands.view`).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import os
 import sys
 import time
 
-from .errors import UserError, positive_float
+from .errors import UserError
 from .spec import DEFAULT_SPEC, TaskSpec
 
 
@@ -49,7 +50,8 @@ def display_problem() -> str | None:
     return f"the display {shown!r} cannot be opened ({why})"[:300]
 
 
-def _no_viewer(motions, why):
+def no_viewer(motions, why) -> UserError:
+    """The one-line error of a viewer that cannot open (`why`), pointing to ``throwing render``."""
     return UserError(f"{why}; to watch this throw without one, render it: "
                      f"'throwing render {motions} --out throw.mp4' (or .gif / .png)")
 
@@ -88,7 +90,7 @@ def view(motions, index=None, near=None, situation=None, backend="mujoco", loop=
 
     problem = display_problem()
     if problem:
-        raise _no_viewer(motions, problem)
+        raise no_viewer(motions, problem)
     th, w, index, target = render.pick_motion(motions, index, near, spec)
     throw = render.throw_of(th, w, backend, spec, situation=situation)
     states = render.replay(throw)
@@ -102,7 +104,7 @@ def view(motions, index=None, near=None, situation=None, backend="mujoco", loop=
         viewer = mujoco.viewer.launch_passive(M.model, data)
     except Exception as e:  # noqa: BLE001 -- GLFW / GL errors come in many types
         msg = str(e).strip().splitlines()[0] if str(e).strip() else e.__class__.__name__
-        raise _no_viewer(motions, f"the viewer cannot open a window ({msg})") from None
+        raise no_viewer(motions, f"the viewer cannot open a window ({msg})") from None
     with viewer:
         if M.camera >= 0:
             viewer.cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
@@ -110,30 +112,3 @@ def view(motions, index=None, near=None, situation=None, backend="mujoco", loop=
         shown = play(viewer, M, data, states, speed=speed, loop=loop)
     return {"index": index, "backend": backend, "landing_x": throw["landing_x"], "target": target,
             "states": shown}
-
-
-def cmd_view(args):
-    from .render import situation_of_args
-
-    situation = situation_of_args(args)
-    problem = display_problem()  # before any simulation: the one-line answer comes at once
-    if problem:
-        raise _no_viewer(args.motions, problem)
-    s = view(args.motions, index=args.index, near=args.near, situation=situation, backend=args.backend,
-             loop=args.loop, speed=args.speed)
-    print(f"motion {s['index']} ({s['backend']}): {s['states']} states shown")
-
-
-def register(sub):
-    from . import render
-    from .backends import add_backend_argument
-
-    p = sub.add_parser("view", help="replay a throw in MuJoCo's interactive viewer (needs a display)",
-                       description="Replay one motion of MOTIONS.npz in mujoco.viewer, in real time, with "
-                                   "the situation's walls. Without a display: exit 2; use 'throwing render'.")
-    render.add_motion_arguments(p)
-    add_backend_argument(p, default="mujoco", help="whose trajectory to replay (default mujoco)")
-    render.add_situation_arguments(p)
-    p.add_argument("--loop", action="store_true", help="replay until the window is closed")
-    p.add_argument("--speed", type=positive_float, default=1.0, help="playback speed (default 1 = real time)")
-    p.set_defaults(func=cmd_view)

@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 from throwing import fileio
-from throwing.errors import UserError, positive_int, seed_arg
+from throwing.errors import UserError
 
 from . import cgan
 from .generators import GENERATOR_FILE, STATE_FILE
@@ -268,59 +268,6 @@ def table(results: dict) -> str:
                      f"{_fmt(r['landing_std_cm_fixed_target'])} cm | {_fmt(r['min_ratio'])} | "
                      f"{r['cells_covered']}/{r['cells_with_data']} | {_fmt(r['recall'])} | {r['train_seconds']:.0f} |")
     return head + "\n".join(lines) + "\n"
-
-
-def cmd_ablation(args):
-    names = args.variants or [n for n in cgan.ABLATION if n not in WIDE or args.wide_data]
-    unknown = [n for n in names if n not in cgan.ABLATION]
-    if unknown:
-        raise UserError(f"unknown variant {unknown[0]} (choose from {', '.join(cgan.ABLATION)})")
-    if any(n in WIDE for n in names) and args.wide_data is None:
-        raise UserError(f"variant {', '.join(n for n in names if n in WIDE)} needs --wide-data "
-                        "(a dataset from 'throwing data --recipe paper')")
-    inputs = [args.data, args.heldout, args.wide_data]
-    for path in inputs:
-        if path is not None and not Path(path).is_file():
-            raise UserError(f"dataset {path} does not exist")
-    check_outputs(names, args.out_dir, inputs)  # every run folder and file, before any work
-    load_results(args.out_dir)  # a damaged ablation.json: one line now, not after training
-    from .coverage import load_reference
-    from .runs import set_threads
-
-    load_reference(args.heldout)
-    set_threads()
-    with fileio.output_lock(Path(args.out_dir)):
-        results = run(names, args.data, args.heldout, args.out_dir, wide_data=args.wide_data, seed=args.seed,
-                      max_steps=args.max_steps, n_eval=args.n, n_coverage=args.coverage_n,
-                      progress=not (args.quiet or args.json), device=args.device)
-    if args.json:
-        print(fileio.json_text(results))
-    else:
-        print(table(results))
-
-
-def register(sub):
-    p = sub.add_parser("ablation", help="the paper's cWGAN-GP losses alone, one open choice changed per variant",
-                       description="Each variant is a named config (throwing train --config abl-... trains one "
-                                   "by hand): the quick budget with the paper's losses only, one open choice "
-                                   "changed. Trains each into OUT_DIR/NAME (resuming an interrupted run, skipping a "
-                                   "finished one), measures it (evaluate --n 1000, coverage --coverage-n against "
-                                   "--heldout, how the landing follows the condition, what the trained critic tells "
-                                   "apart) and writes OUT_DIR/ablation.json and the ranked OUT_DIR/ABLATION.md.")
-    p.add_argument("--data", required=True, help="training dataset (the quick budget's: out/data.npz)")
-    p.add_argument("--heldout", required=True, help="held-out reference throws for the coverage battery")
-    p.add_argument("--wide-data", default=None, help="dataset of the paper's weight range for abl-w2")
-    p.add_argument("--out-dir", required=True, help="one run folder per variant, ablation.json, ABLATION.md")
-    p.add_argument("--variants", nargs="+", default=None, metavar="NAME",
-                   help=f"which (default all): {', '.join(cgan.ABLATION)}")
-    p.add_argument("--seed", type=seed_arg, default=0, help="seed of training and measurement (default 0)")
-    p.add_argument("--max-steps", type=positive_int, default=None, help="stop each run (resumably) after this many steps")
-    p.add_argument("--n", type=positive_int, default=1000, help="evaluated throws per variant (default 1000)")
-    p.add_argument("--coverage-n", type=positive_int, default=4000, help="generated throws per coverage cell (default 4000)")
-    p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
-    p.add_argument("--json", action="store_true", help="print the results as JSON")
-    p.set_defaults(func=cmd_ablation)
 
 
 def sensitivity(data, levels=(0.001, 0.003, 0.01, 0.03, 0.1), n=2000, seed=0) -> list[dict]:

@@ -25,14 +25,13 @@ generated ones with targets uniform in that bin. See :func:`prdc`.
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
 
 from throwing.cells import WINDOW, cell_id, select_cells  # noqa: F401 (WINDOW: re-exported)
 from throwing import analytic, fileio
-from throwing.errors import UserError, positive_int, refine_steps_arg, seed_arg, temperature_arg
+from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 #: Generated motions per cell (default of --n).
@@ -386,89 +385,3 @@ def plot(result, path):
                         suffix=".png")
     plt.close(fig)
 
-
-# ---------------------------------------------------------------------------- command line
-def cmd_coverage(args):
-    from .generators import load_generator, shipped_names
-    from .runs import set_threads
-
-    if args.n <= 0:
-        raise UserError(f"--n must be positive, got {args.n}")
-    from throwing.backends import check_batch
-
-    check_batch(args.n, trajectories=True, what="generating and judging")  # per cell, before any work
-    out_dir = None if args.out_dir is None else Path(args.out_dir)
-    if out_dir is not None:
-        from throwing.cells import situation_files
-
-        from .generators import checkpoint_files
-
-        # every file it reads: the dataset, the situation files, each checkpoint and its base
-        inputs = [args.data, *situation_files(args.situations)]
-        for c in args.checkpoint or shipped_names():
-            inputs += [c, *checkpoint_files(c)]
-        fileio.check_output_dir(out_dir, inputs=inputs, what="--out-dir", names=("coverage.json", "coverage.png"))
-    set_threads()
-    from throwing.cells import resolve_cells
-
-    # bad names or files -> exit 2 before any work
-    cells = [(s, t, None) for _, s, t in resolve_cells(args.situations, args.targets, args.cells)]
-    load_reference(args.data)  # likewise a missing or bad dataset (it is read again below)
-    checkpoints = args.checkpoint or shipped_names()
-    if not checkpoints:
-        raise UserError("no shipped generator is present; pass --checkpoint RUN_DIR")
-    gens = [load_generator(c, refine_steps=r, temperature=args.temperature) for c in checkpoints
-            for r in args.refine_steps]
-    fresh = out_dir is not None and not out_dir.exists()
-    if out_dir is not None:
-        out_dir.mkdir(exist_ok=True)
-        fileio.check_writable(out_dir / "coverage.json")
-    t0 = time.perf_counter()
-    try:
-        result = coverage(gens, args.data, cells, n=args.n, seed=args.seed, progress=not (args.quiet or args.json))
-    except BaseException:
-        if fresh:  # interrupted or failed before writing: no empty folder left behind
-            try:
-                out_dir.rmdir()
-            except OSError:
-                pass
-        raise
-    if out_dir is not None:
-        plot(result, out_dir / "coverage.png")
-        fileio.save_json(out_dir / "coverage.json", result)
-    if args.json:
-        print(fileio.json_text(result))
-    else:
-        print(table(result))
-        print(f"{time.perf_counter() - t0:.0f} s" + (f" -> {out_dir}/coverage.json, coverage.png" if out_dir else ""))
-
-
-def register(sub):
-    p = sub.add_parser("coverage", help="the coverage battery: generators vs the data, situation by situation",
-                       description="Per cell of the battery (situation, target; 'throwing situations'): the "
-                                   f"share of reference throws within {WINDOW * 100:g} cm of the target that "
-                                   "satisfy the situation, the share of generated motions that do (valid, on "
-                                   "target, objective 0) and their ratio; per generator precision / recall / "
-                                   "density / coverage per target bin.")
-    p.add_argument("--checkpoint", action="append", default=None, metavar="NAME|RUN_DIR",
-                   help="a generator (repeatable; default: every shipped generator present)")
-    p.add_argument("--refine-steps", type=refine_steps_arg, nargs="+", default=[0], metavar="N",
-                   help="landing-refinement steps; several values evaluate each generator with each (default 0)")
-    p.add_argument("--temperature", type=temperature_arg, default=None,
-                   help="flow only: scale of the base sample instead of each checkpoint's own")
-    p.add_argument("--data", default=str(DEFAULT_DATA),
-                   help=f"reference (held-out) dataset (default {DEFAULT_DATA}, from 'make data-heldout')")
-    p.add_argument("--n", type=positive_int, default=N_SAMPLES, help=f"generated motions per cell (default {N_SAMPLES})")
-    p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
-    p.add_argument("--situations", default=None, metavar="DIR|battery|clutter|rooms-dev|rooms-test",
-                   help="situation TOML files with a 'targets' key (default: the coverage battery; "
-                        "clutter: the clutter battery, throwing/situations/clutter; rooms-dev, rooms-test: the "
-                        "certified random rooms, 'throwing rooms list')")
-    p.add_argument("--targets", type=float, nargs="+", default=None, metavar="D",
-                   help="targets [m] for every situation (replace the files' own)")
-    p.add_argument("--cells", nargs="+", default=None, metavar="CELL",
-                   help="only these cells (NAME@D, e.g. l2@0.90) or situations (all their targets)")
-    p.add_argument("--out-dir", default=None, help="write coverage.json and coverage.png here")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--json", action="store_true", help="print the full result as JSON")
-    p.set_defaults(func=cmd_coverage)

@@ -30,7 +30,7 @@ import numpy as np
 
 from throwing import analytic, fileio, primitives
 from throwing.analytic import sample_candidates
-from throwing.errors import Interrupted, UserError, integer, positive_int, seed_arg
+from throwing.errors import Interrupted, UserError
 from throwing.spec import DEFAULT_SPEC, PAPER_WEIGHT_RANGE, TaskSpec
 
 #: Weight ranges by recipe name; "uniform" is the project's default (see docs/task.md, "Geometry, bowl normal and weight range").
@@ -491,38 +491,3 @@ def load_dataset(path, spec: TaskSpec = DEFAULT_SPEC):
                         f"(from {x.min():.3g} to {x.max():.3g} m): not a dataset of valid throws")
     return th, w, x, meta
 
-
-def cmd_data(args):
-    config = DataConfig(size=args.size, seed=args.seed, recipe=args.recipe, n_bins=args.bins,
-                        level_to_rarest=args.level_to_rarest)
-    meta = generate(config, args.out, workers=args.workers, progress=not args.quiet)
-    summary = {k: meta[k] for k in ("size", "candidates", "valid_rate", "seconds", "candidates_per_s",
-                                    "situation_shares", "diversity")}
-    summary["out"] = str(args.out)
-    if args.json:
-        print(fileio.json_text(summary))
-    else:
-        print(f"{meta['size']} motions from {meta['candidates']:,} candidates "
-              f"(valid rate {meta['valid_rate']:.2e}, {meta['candidates_per_s']:,.0f} candidates/s, "
-              f"{meta['seconds']:.1f} s); l1/l2 shares {meta['situation_shares']} -> {args.out}")
-
-
-def register(sub):
-    p = sub.add_parser("data", help="generate a levelled training dataset",
-                       description="Generate valid throws by the paper's self-supervised recipe and level "
-                                   "them over the target range. Resumes after an interruption.")
-    p.add_argument("--size", type=positive_int, default=DEFAULT_SIZE, help=f"number of motions (default {DEFAULT_SIZE}; "
-                   f"paper {PAPER_SIZE})")
-    p.add_argument("--out", required=True, help="output DATA.npz")
-    p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
-    p.add_argument("--workers", type=integer(1, MAX_WORKERS), default=None,
-                   help=f"worker processes, 1 to {MAX_WORKERS} (default: all cores)")
-    p.add_argument("--recipe", default="uniform", choices=sorted(RECIPES),
-                   help="weight range: uniform = spec.weight_range (default), paper = [-2, 2)")
-    p.add_argument("--bins", type=positive_int, default=24, help="levelling bins (default 24)")
-    p.add_argument("--level-to-rarest", action="store_true",
-                   help="when the candidate budget (2e9) runs out before every bin is full, keep the rarest "
-                        "bin's count in every bin instead of giving up (the paper's weight range needs it)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--json", action="store_true", help="print a JSON summary")
-    p.set_defaults(func=cmd_data)

@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from throwing import fileio
-from throwing.backends import add_backend_argument, check_batch
-from throwing.errors import UserError, finite_float, positive_int, refine_steps_arg, seed_arg, temperature_arg
+from throwing.backends import check_batch
+from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 from .generators import check_targets, checkpoint_files, load_generator, sample_inputs
@@ -162,66 +162,3 @@ def plot_accuracy(path, target, landing, released, valid, result):
     fileio.atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"))
     plt.close(fig)
 
-
-# ====================================================================== command line
-def cmd_generate(args):
-    if (args.target is None) == (args.target_range is None):
-        raise UserError("give exactly one of --target D or --target-range A B")
-    out = generate(args.checkpoint, args.n, args.out, target=args.target, target_range=args.target_range,
-                   seed=args.seed, allow_extrapolation=args.allow_extrapolation, device=args.device)
-    print(f"{args.n} motions -> {out}")
-
-
-def cmd_evaluate(args):
-    from throwing.backends import check_robot_applies
-
-    check_robot_applies(args.backend, args.robot)
-    r = evaluate(args.checkpoint, n=args.n, backend=args.backend, seed=args.seed, out_dir=args.out_dir,
-                 device=args.device, refine_steps=args.refine_steps, temperature=args.temperature,
-                 robot=args.robot)
-    if args.json:
-        print(fileio.json_text(r))
-    else:
-        d = r["diversity"]
-        print(f"{r['n']} motions on {r['backend']}: mean error {r['mean_error_pct']:.2f} % "
-              f"({r['mean_error_cm']:.2f} cm), valid {r['valid_fraction']:.1%}, drop {r['drop_fraction']:.1%}, "
-              f"diversity std {d['std_mean']:.3f} (nn {d['nn_median']:.3f}) at {d['target']:.2f} m"
-              + (f" -> {r['out']}" if "out" in r else ""))
-
-
-def register(sub):
-    p = sub.add_parser("generate", help="generate motions with a trained generator",
-                       description="Generate N motions (theta_init, weights, target, z) for a target or a "
-                                   "range of targets, z ~ U[-1, 1]^d.")
-    p.add_argument("--checkpoint", default=None, help="RUN_DIR or generator.pt (default: the shipped generator)")
-    p.add_argument("--n", type=positive_int, required=True, help="number of motions")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--target", type=finite_float, default=None, help="one target distance D [m]")
-    g.add_argument("--target-range", type=finite_float, nargs=2, metavar=("A", "B"), default=None,
-                   help="targets uniform in [A, B] [m]")
-    p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
-    p.add_argument("--out", required=True, help="output MOTIONS.npz")
-    p.add_argument("--allow-extrapolation", action="store_true",
-                   help="allow targets outside the range the generator was trained on")
-    p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
-    p.set_defaults(func=cmd_generate)
-
-    p = sub.add_parser("evaluate", help="evaluate a generator (the paper's accuracy figure)",
-                       description="Generate motions for targets uniform over the target range and "
-                                   "simulate them: mean error, valid and drop fractions, diversity, a PNG.")
-    p.add_argument("--checkpoint", default=None, help="RUN_DIR or generator.pt (default: the shipped generator)")
-    p.add_argument("--n", type=positive_int, default=1000, help="number of motions (default 1000, as the paper)")
-    add_backend_argument(p)
-    p.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
-    p.add_argument("--out-dir", default=None, help="write evaluation[_BACKEND][_ROBOT][_refineN].json and .png here")
-    from throwing.backends import add_robot_argument
-
-    add_robot_argument(p)
-    p.add_argument("--temperature", type=temperature_arg, default=None,
-                   help="flow only: scale of the base sample instead of the checkpoint's own")
-    p.add_argument("--refine-steps", type=refine_steps_arg, default=0,
-                   help="beyond the paper: Gauss-Newton landing refinement steps on each generated motion "
-                        "(default 0 = the paper)")
-    p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
-    p.add_argument("--json", action="store_true", help="print the full result as JSON")
-    p.set_defaults(func=cmd_evaluate)

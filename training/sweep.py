@@ -2,16 +2,14 @@
 dataset recipe: valid rate, rate in the rarest bin, and the share of valid throws that
 satisfy the paper's situations l1 / l2. The evidence behind the spec's defaults.
 
-    python -m training.sweep [--n 1000000] [--seed 1] [--json]
+    throwing sweep [--n 1000000] [--seed 1] [--json] [--dt] [--offset]
 """
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 
-from throwing import analytic, fileio
+from throwing import analytic
 from throwing.spec import DEFAULT_SPEC
 
 from .dataset import sample_candidates, situation_shares
@@ -32,8 +30,9 @@ def measure(spec, weight_range, n, seed):
 
 def dt_study(n, seed, dts=(0.01, 0.005, 0.002, 0.001)):
     """Landing of the same valid throws (valid at the default dt) at other sampling intervals,
-    against the finest one: how much the release discretisation moves the landing."""
-    spec = DEFAULT_SPEC
+    against the finest one: how much the release discretisation moves the landing. (The analytic
+    backend alone: each spec gets MuJoCo's step of the finest dt, which every dt is a multiple of.)"""
+    spec = DEFAULT_SPEC.replace(mj_timestep=min(dts))
     th, w = sample_candidates(np.random.default_rng(seed), n, spec.weight_range, spec)
     valid, _ = analytic.screen(th, w, spec)
     th, w = th[valid], w[valid]
@@ -46,36 +45,23 @@ def dt_study(n, seed, dts=(0.01, 0.005, 0.002, 0.001)):
     return rows
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--n", type=int, default=1_000_000, help="candidates per row")
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--json", action="store_true")
-    ap.add_argument("--dt", action="store_true", help="only the sampling-interval study")
-    ap.add_argument("--offset", action="store_true", help="only the bowl-normal comparison (+pi/2 vs -pi/2)")
-    args = ap.parse_args(argv)
-    if args.dt:
-        rows = dt_study(args.n, args.seed)
-        for r in rows:
-            print(f"dt={r['dt'] * 1000:g} ms  |landing - landing(1 ms)| median {r['median_cm']:.2f} cm  p90 {r['p90_cm']:.2f} cm")
-        return
-    if args.offset:
-        for off in (np.pi / 2, -np.pi / 2):
-            r = measure(DEFAULT_SPEC.replace(bowl_normal_offset=float(off)), DEFAULT_SPEC.weight_range, args.n, args.seed)
-            print(f"bowl_normal_offset={off:+.4f}  valid {r['valid_rate']:.2e}  last 5 cm {r['rate_last_5cm']:.2e}"
-                  f"  l1 {r['share_l1']:.3f}  l2 {r['share_l2']:.3f}")
-        return
+def offset_study(n, seed):
+    """The default spec's rates with the bowl normal at +pi/2 and at -pi/2 (rows of :func:`measure`
+    with ``bowl_normal_offset``)."""
+    rows = []
+    for off in (np.pi / 2, -np.pi / 2):
+        r = measure(DEFAULT_SPEC.replace(bowl_normal_offset=float(off)), DEFAULT_SPEC.weight_range, n, seed)
+        rows.append({"bowl_normal_offset": float(off), **r})
+    return rows
+
+
+def grid(n, seed, each=None):
+    """:func:`measure` for every shoulder height of :data:`HEIGHTS` and weight range (-a, a) of
+    :data:`WEIGHTS`; ``each(row)`` is called as each row is measured (a row takes seconds)."""
     rows = []
     for h in HEIGHTS:
         for a in WEIGHTS:
-            rows.append(measure(DEFAULT_SPEC.replace(shoulder_height=h), (-a, a), args.n, args.seed))
-            r = rows[-1]
-            if not args.json:
-                print(f"h={h:.1f} m  w=[-{a}, {a})  valid {r['valid_rate']:.2e}  last 5 cm {r['rate_last_5cm']:.2e}"
-                      f"  l1 {r['share_l1']:.3f}  l2 {r['share_l2']:.3f}", flush=True)
-    if args.json:
-        print(fileio.json_text(rows))
-
-
-if __name__ == "__main__":
-    main()
+            rows.append(measure(DEFAULT_SPEC.replace(shoulder_height=h), (-a, a), n, seed))
+            if each is not None:
+                each(rows[-1])
+    return rows
