@@ -114,12 +114,12 @@ sweep: install  ## the geometry / weight-range measurement behind the spec's def
 demo: install  ## the main job: latent search for l1 / l2, MuJoCo check, snapshots, videos, backend comparison (~1 min)
 	$(THROWING) demo --out-dir $(OUT)/demo --seed $(SEED)
 
-train: install $(OUT)/data.npz  ## train the cWGAN-GP "default" generator (config quick, ~5-8 min) and install it as the shipped one
+train: install $(OUT)/data.npz  ## train the cWGAN-GP "cgan" generator (config quick, ~5-8 min) and install it as the shipped one
 	$(THROWING) train --data $(OUT)/data.npz --out $(OUT)/run-quick --config quick --seed $(SEED) \
 	  $$(test -f $(OUT)/run-quick/state.pt && echo --resume)
-	@mkdir -p training/checkpoints/default
+	@mkdir -p training/checkpoints/cgan
 	cd $(OUT)/run-quick && cp generator.pt config.json dataset_meta.json losses.csv losses.png \
-	  $(CURDIR)/training/checkpoints/default/
+	  $(CURDIR)/training/checkpoints/cgan/
 	$(MAKE) evaluate
 
 train-diverse: install $(OUT)/data.npz  ## train the shipped "diverse" generator (weak consistency: keeps l2 throws, ~3-6 min)

@@ -14,6 +14,7 @@ import contextlib
 import json
 import os
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -189,8 +190,9 @@ def _display(name) -> str:
 
 
 def _checkpoint_dir(name) -> Path:
-    from training.generators import SHIPPED
+    from training.generators import SHIPPED, canonical_name
 
+    name = canonical_name(name)
     if name in SHIPPED:
         return SHIPPED[name]
     p = Path(str(name))
@@ -568,6 +570,35 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
     inputs, out = Path(inputs), Path(out)
     # every file it reads: the datasets and each stage output under --inputs (none may be replaced)
     read = [data, data_paper, *stage_files(inputs)]
+    _check_out(out, read, figures)
+    fig_dir = out.parent / figures
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    doc = _Doc(fig_dir, figures, read)
+    st = _read_stages(inputs)
+    _intro(doc, title_note)
+    _summary_table(doc, st, data, data_paper)
+    doc("## Motion primitives", "")
+    doc.figure(inputs / "primitives.png", "primitives.png",
+               "The 10 rest-to-rest S-curve primitives and their velocities (`make primitives`).")
+    doc("## Dataset", "")
+    _dataset_section(doc, data_paper, "Paper-scale dataset", "throwing data --size 282500")
+    _dataset_section(doc, data, "Default dataset", "throwing data --size 60000 --seed 0")
+    _generator_section(doc, st.ev, st.ev_mj, inputs)
+    _search_sections(doc, st, inputs)
+    _backend_section(doc, st.cmp, inputs)
+    _speed_section(doc, st.bench)
+    text = "\n".join(doc.lines).rstrip() + "\n"
+
+    def write(tmp):
+        Path(tmp).write_text(text)
+
+    fileio.atomic_write(out, write)
+    return out
+
+
+def _check_out(out: Path, read: list, figures: str):
+    """Make the report's folder and check that `out` replaces none of the files `read` and that the
+    figure folder stays inside the report's; where it is refused, the folders it made are removed."""
     missing = [p for p in [out.parent, *out.parent.parents] if not os.path.lexists(p)]
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
@@ -578,9 +609,24 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
             with contextlib.suppress(OSError):
                 folder.rmdir()
         raise
-    fig_dir = out.parent / figures
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    doc = _Doc(fig_dir, figures, read)
+
+
+@dataclass
+class _Stages:
+    """What the stages wrote under --inputs (None where a stage was not run)."""
+
+    ev: dict | None  # evaluation.json
+    ev_mj: dict | None  # evaluation_mujoco.json
+    cmp: dict | None  # compare/compare.json
+    srch: dict | None  # search/suite.json
+    bench: dict | None  # bench.json
+    cov: dict | None  # coverage/coverage.json (None as well where it has another shape)
+    gens: dict  # :func:`_generators`
+    bad_batteries: list  # the unreadable files of search_battery/
+
+
+def _read_stages(inputs: Path) -> _Stages:
+    """The stage outputs under `inputs`, read in a fixed order (a FIFO or bad JSON: UserError)."""
     ev = _load_json(inputs / "evaluation.json")
     ev_mj = _load_json(inputs / "evaluation_mujoco.json")
     cmp = _load_json(inputs / "compare" / "compare.json")
@@ -592,7 +638,10 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
         gens = _generators(cov, batteries)
     except _READ_ERRORS:  # a coverage.json of another shape: its section says so below
         cov, gens = None, _generators(None, batteries)
+    return _Stages(ev, ev_mj, cmp, srch, bench, cov, gens, bad_batteries)
 
+
+def _intro(doc, title_note: str):
     doc("# throwing-cgan: reproduction report", "",
         "Kutsuzawa et al., *Motion Generation Considering Situation with Conditional Generative Adversarial "
         "Networks for Throwing Robots*, reproduced. Produced by `make report` (quick: shipped generator, default "
@@ -600,7 +649,10 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
         "Where and why the reproduction differs from the paper: [docs/reproduction.md](../docs/reproduction.md)."
         + (f" {title_note}" if title_note else ""), "")
 
-    # ---------------------------------------------------------------- summary table
+
+def _summary_table(doc, st: _Stages, data, data_paper):
+    """The table "Paper vs this project": one row per quantity the paper reports and the stages measured."""
+    ev, ev_mj, cmp = st.ev, st.ev_mj, st.cmp
     doc("## Paper vs this project", "",
         "| quantity | paper | this project | command |", "|---|---|---|---|")
     dmeta = fileio.load_npz(data, "dataset file")["meta"] if data and Path(data).exists() else None
@@ -616,87 +668,87 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
         doc(f"| same, simulated on MuJoCo | (real robot: 1.4-8.7 cm off the simulation) | {ev_mj['mean_error_pct']:.2f} % "
             f"({ev_mj['mean_error_cm']:.2f} cm), {_pct(ev_mj['valid_fraction'])} valid | "
             f"`throwing evaluate --backend mujoco` |")
-    if srch:
-        _guarded(doc, None, _paper_suite_rows, srch)
-    _guarded(doc, None, _summary_rows, cov, gens)
+    if st.srch:
+        _guarded(doc, None, _paper_suite_rows, st.srch)
+    _guarded(doc, None, _summary_rows, st.cov, st.gens)
     if cmp:
         doc(f"| analytic vs MuJoCo landing, {cmp['n']} throws | - | median {_cm(cmp['landing_abs_diff_median'])}, "
             f"p90 {_cm(cmp['landing_abs_diff_p90'])} | `throwing compare` |")
     doc("")
 
-    # ---------------------------------------------------------------- sections
-    doc("## Motion primitives", "")
-    doc.figure(inputs / "primitives.png", "primitives.png",
-               "The 10 rest-to-rest S-curve primitives and their velocities (`make primitives`).")
 
-    doc("## Dataset", "")
-    _dataset_section(doc, data_paper, "Paper-scale dataset", "throwing data --size 282500")
-    _dataset_section(doc, data, "Default dataset", "throwing data --size 60000 --seed 0")
-
+def _generator_section(doc, ev, ev_mj, inputs: Path):
+    """The default generator: its evaluation (analytic, and MuJoCo where run) and its figures."""
     gen_name = Path(ev["checkpoint"]).parent.name if ev else "-"
     doc(f"## The default generator (`{gen_name}`)" if ev else "## The default generator", "")
-    if ev:
-        d = ev["diversity"]
-        doc(f"`throwing evaluate --n 1000` on {ev['checkpoint'].split('/')[-2]} (config `{ev['config']}`, "
-            f"step {ev['step']}): mean |landing - target| {ev['mean_error_cm']:.2f} cm = "
-            f"{ev['mean_error_pct']:.2f} % of the target (paper: 9 %), valid {_pct(ev['valid_fraction'])}, "
-            f"dropped {_pct(ev['drop_fraction'])}. Diversity at {d['target']} m across z: per-dimension std "
-            f"{d['std_mean']:.3f} of the data range, initial-pose std {d['theta_init_std_deg']} deg.", "")
-        if ev_mj:
-            doc(f"On MuJoCo (`--backend mujoco`): {ev_mj['mean_error_pct']:.2f} % ({ev_mj['mean_error_cm']:.2f} cm), "
-                f"valid {_pct(ev_mj['valid_fraction'])}, dropped {_pct(ev_mj['drop_fraction'])}.", "")
-        doc.figure(inputs / "evaluation.png", "evaluation.png",
-                   "Target vs flying distance of 1000 generated throws (the paper's Fig. of the same name).")
-        doc.figure(inputs / "losses.png", "losses.png", f"Training losses of `{gen_name}` (the paper's Fig. \"Training losses\" for a cWGAN-GP; "
-                   "negative log-likelihood and sample terms for a flow; the landing surrogate's regression error for the "
-                   "surrogate family, whose flow was trained before it).")
-        doc.figure(inputs / "diversity.png", "diversity.png",
-                   "Six latent samples for the same target (`throwing diversity-sheet`): different throws.")
-    else:
+    if not ev:
         doc("*not run (`throwing evaluate`).*", "")
+        return
+    d = ev["diversity"]
+    doc(f"`throwing evaluate --n 1000` on {ev['checkpoint'].split('/')[-2]} (config `{ev['config']}`, "
+        f"step {ev['step']}): mean |landing - target| {ev['mean_error_cm']:.2f} cm = "
+        f"{ev['mean_error_pct']:.2f} % of the target (paper: 9 %), valid {_pct(ev['valid_fraction'])}, "
+        f"dropped {_pct(ev['drop_fraction'])}. Diversity at {d['target']} m across z: per-dimension std "
+        f"{d['std_mean']:.3f} of the data range, initial-pose std {d['theta_init_std_deg']} deg.", "")
+    if ev_mj:
+        doc(f"On MuJoCo (`--backend mujoco`): {ev_mj['mean_error_pct']:.2f} % ({ev_mj['mean_error_cm']:.2f} cm), "
+            f"valid {_pct(ev_mj['valid_fraction'])}, dropped {_pct(ev_mj['drop_fraction'])}.", "")
+    doc.figure(inputs / "evaluation.png", "evaluation.png",
+               "Target vs flying distance of 1000 generated throws (the paper's Fig. of the same name).")
+    doc.figure(inputs / "losses.png", "losses.png", f"Training losses of `{gen_name}` (the paper's Fig. \"Training losses\" for a cWGAN-GP; "
+               "negative log-likelihood and sample terms for a flow; the landing surrogate's regression error for the "
+               "surrogate family, whose flow was trained before it).")
+    doc.figure(inputs / "diversity.png", "diversity.png",
+               "Six latent samples for the same target (`throwing diversity-sheet`): different throws.")
 
+
+def _search_sections(doc, st: _Stages, inputs: Path):
+    """The search and generator sections: the paper's latent search, the coverage battery, the search
+    battery, the clutter battery and the generator comparison ("not run" where their inputs are missing)."""
+    gens = st.gens
     doc("## Latent search (the paper's Simulation Results)", "")
-    if srch:
-        _guarded(doc, "paper preset of the suite", _paper_suite_section, srch, inputs)
+    if st.srch:
+        _guarded(doc, "paper preset of the suite", _paper_suite_section, st.srch, inputs)
     else:
         doc(f"*not run (`{SEARCH_CMD}`).*", "")
-
     doc("## Generators: coverage battery", "")
-    if cov is not None and any(e["coverage"] is not None for e in gens.values()):
-        _guarded(doc, "coverage battery", _coverage_section, cov, gens, inputs)
+    if st.cov is not None and any(e["coverage"] is not None for e in gens.values()):
+        _guarded(doc, "coverage battery", _coverage_section, st.cov, gens, inputs)
     else:
         doc(f"*not run (`{COVERAGE_CMD}`).*", "")
-
     doc("## Latent search on the battery", "")
     if any(e["battery"] is not None for e in gens.values()):
-        _guarded(doc, "search battery", _battery_section, gens, cov, inputs)
+        _guarded(doc, "search battery", _battery_section, gens, st.cov, inputs)
     else:
         doc(f"*not run (`{BATTERY_CMD}`).*", "")
-    if bad_batteries:
-        doc(f"*(unreadable, left out: {', '.join(f'search_battery/{n}' for n in bad_batteries)})*", "")
-
+    if st.bad_batteries:
+        doc(f"*(unreadable, left out: {', '.join(f'search_battery/{n}' for n in st.bad_batteries)})*", "")
     doc("## Search in clutter (the clutter battery)", "")
     _guarded(doc, "clutter battery", clutter_section, inputs)
-
     doc("## Generator comparison", "")
     if gens:
         _guarded(doc, "generator comparison", _comparison_section, gens, inputs)
     else:
         doc(f"*not run (`{COVERAGE_CMD}`; `{BATTERY_CMD}`).*", "")
 
-    doc("## Backend agreement (analytic vs MuJoCo)", "")
-    if cmp:
-        doc(f"`throwing compare --n {cmp['n']}`: released in both {cmp['released_both']:.3f}; |landing difference| "
-            f"median {_cm(cmp['landing_abs_diff_median'])}, p90 {_cm(cmp['landing_abs_diff_p90'])}, max "
-            f"{_cm(cmp['landing_abs_diff_max'])}; release time difference median "
-            f"{1000 * cmp['release_time_diff_median']:.1f} ms; MuJoCo tracking error RMS (worst joint) "
-            f"{1000 * max(cmp['track_rms_max']):.4f} mrad. For reference, the paper's simulation and robot "
-            f"differed by 1.4-8.7 cm.", "")
-        doc.figure(inputs / "compare" / "compare.png", "compare.png",
-                   "Analytic vs MuJoCo landing (left) and MuJoCo residual against the target (right).")
-    else:
-        doc("*not run (`throwing compare`).*", "")
 
+def _backend_section(doc, cmp, inputs: Path):
+    """Backend agreement: `throwing compare`'s landing and release differences, and its figure."""
+    doc("## Backend agreement (analytic vs MuJoCo)", "")
+    if not cmp:
+        doc("*not run (`throwing compare`).*", "")
+        return
+    doc(f"`throwing compare --n {cmp['n']}`: released in both {cmp['released_both']:.3f}; |landing difference| "
+        f"median {_cm(cmp['landing_abs_diff_median'])}, p90 {_cm(cmp['landing_abs_diff_p90'])}, max "
+        f"{_cm(cmp['landing_abs_diff_max'])}; release time difference median "
+        f"{1000 * cmp['release_time_diff_median']:.1f} ms; MuJoCo tracking error RMS (worst joint) "
+        f"{1000 * max(cmp['track_rms_max']):.4f} mrad. For reference, the paper's simulation and robot "
+        f"differed by 1.4-8.7 cm.", "")
+    doc.figure(inputs / "compare" / "compare.png", "compare.png",
+               "Analytic vs MuJoCo landing (left) and MuJoCo residual against the target (right).")
+
+
+def _speed_section(doc, bench):
     doc("## Speed (`throwing bench`)", "")
     if bench:
         from app.bench import format_table
@@ -704,14 +756,6 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
         doc("```", *format_table(bench).splitlines(), "```", "")
     else:
         doc("*not run (`throwing bench`).*", "")
-
-    text = "\n".join(doc.lines).rstrip() + "\n"
-
-    def write(tmp):
-        Path(tmp).write_text(text)
-
-    fileio.atomic_write(out, write)
-    return out
 
 
 def diversity_sheet(out, target=1.1, n=6, seed=0, checkpoint=None, allow_extrapolation=False):

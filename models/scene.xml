@@ -2,38 +2,33 @@
 <!-- Do not edit: change throwing/spec.py and run `throwing model`. -->
 <mujoco model="throwing_scene">
   <include file="arm.xml"/>
-
-  <compiler angle="radian" autolimits="true"/>
+  <compiler autolimits="true" angle="radian"/>
   <option timestep="0.0025" gravity="0 0 -9.81" integrator="Euler" cone="elliptic"/>
-  <statistic center="0.6 0 0.45" extent="1.5"/>
-
+  <statistic extent="1.5" center="0.6 0 0.45"/>
   <visual>
-    <headlight diffuse="0.6 0.6 0.6" ambient="0.3 0.3 0.3" specular="0 0 0"/>
     <global offwidth="1280" offheight="720"/>
+    <headlight ambient="0.3 0.3 0.3" diffuse="0.6 0.6 0.6" specular="0 0 0"/>
   </visual>
-
   <default>
     <default class="scene">
       <geom contype="1" conaffinity="1" condim="6" friction="20.0 0.1 0.5" solref="0.005 1.0" solimp="0.95 0.99 0.001"/>
     </default>
   </default>
-
   <asset>
-    <texture type="skybox" builtin="gradient" rgb1="0.9 0.93 0.97" rgb2="1 1 1" width="512" height="512"/>
-    <texture type="2d" name="groundplane" builtin="checker" mark="edge" rgb1="0.85 0.87 0.9" rgb2="0.78 0.8 0.84" markrgb="0.6 0.6 0.6" width="300" height="300"/>
-    <material name="groundplane" texture="groundplane" texuniform="true" texrepeat="10 10"/>
-    <material name="ball" rgba="0.9 0.3 0.1 1"/>
+    <texture type="skybox" builtin="gradient" rgb1="0.9 0.93 0.97" rgb2="1.0 1.0 1.0" width="512" height="512"/>
+    <texture name="groundplane" type="2d" builtin="checker" rgb1="0.85 0.87 0.9" rgb2="0.78 0.8 0.84" mark="edge" markrgb="0.6 0.6 0.6" width="300" height="300"/>
+    <material name="groundplane" texture="groundplane" texrepeat="10.0 10.0" texuniform="true"/>
+    <material name="ball" rgba="0.9 0.3 0.1 1.0"/>
   </asset>
-
   <worldbody>
-    <light pos="0.6 -2.0 3.0" dir="0 0.55 -0.83" directional="true" castshadow="false"/>
+    <light directional="true" castshadow="false" pos="0.6 -2.0 3.0" dir="0 0.55 -0.83"/>
     <geom name="floor" class="scene" type="plane" size="0 0 0.05" material="groundplane"/>
-    <camera name="side" pos="0.5499999999999999 -2.9 0.9900000000000001" xyaxes="1 0 0 0 0 1" fovy="42"/>
+    <camera name="side" fovy="42.0" pos="0.5499999999999999 -2.9 0.9900000000000001" xyaxes="1.0 0 0 0 0 1.0"/>
     <body name="ball">
-      <joint name="ball_x" type="slide" axis="1 0 0"/>
-      <joint name="ball_z" type="slide" axis="0 0 1"/>
-      <joint name="ball_spin" type="hinge" axis="0 -1 0"/>
-      <geom name="ball" class="scene" type="sphere" size="0.02" mass="0.02" conaffinity="3" material="ball"/>
+      <joint name="ball_x" type="slide" axis="1.0 0 0"/>
+      <joint name="ball_z" type="slide" axis="0 0 1.0"/>
+      <joint name="ball_spin" type="hinge" axis="0 -1.0 0"/>
+      <geom name="ball" class="scene" type="sphere" conaffinity="3" size="0.02" material="ball" mass="0.02"/>
     </body>
   </worldbody>
 </mujoco>

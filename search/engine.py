@@ -148,10 +148,7 @@ class ActionSpace:
 
 def check_action_sigma(value) -> float:
     """An action-space sigma0: a number in [MIN_ACTION_SIGMA, MAX_ACTION_SIGMA]; FieldError naming ``action_sigma``."""
-    try:
-        return check_number(value, "it", MIN_ACTION_SIGMA, MAX_ACTION_SIGMA)
-    except UserError as e:
-        raise FieldError("action_sigma", str(e).removeprefix("it ")) from None
+    return _as_field("action_sigma", check_number, value, MIN_ACTION_SIGMA, MAX_ACTION_SIGMA)
 
 
 # ---------------------------------------------------------------------------- evaluation
@@ -246,13 +243,14 @@ def import_cma():
 
 
 def check_population(popsize, restarts=0, budget=None):
-    """UserError (before any work) when the largest population the search can ask for (popsize doubled
-    per restart, never much beyond the evaluation budget) would not fit in memory."""
+    """UserError (before any work) when the largest population the search can ask for would not fit in
+    memory: popsize doubled per restart, but never beyond the evaluation budget (a restart happens only
+    where its doubled population fits in what is left of the budget)."""
     from throwing import fileio
 
     largest = int(popsize) * 2 ** int(restarts)
     if budget is not None:
-        largest = min(largest, max(int(popsize), 2 * int(budget)))
+        largest = min(largest, max(int(popsize), int(budget)))
     fileio.check_memory(largest * BYTES_PER_CANDIDATE, f"a CMA-ES population of {largest:,} candidates")
 
 
@@ -281,6 +279,203 @@ class Judgement:
     info: dict = field(default_factory=dict)
 
 
+#: The per-update history of a CMA-ES search (:attr:`SearchResult.history`'s keys).
+HISTORY_KEYS = ("best", "best_fitness", "median", "sigma", "best_so_far", "evaluations", "popsize", "restart")
+
+
+@dataclass
+class Population:
+    """One evaluated population: its motions (th (N, 3), w (N, 3, J)), the space's coordinates of each
+    (extra: name -> (N, ...)), their objective f (NaN counted +inf), terms, landings, validity, the
+    fitness a search ranks them by, and which of them solve the search (ok)."""
+
+    th: np.ndarray
+    w: np.ndarray
+    extra: dict
+    f: np.ndarray
+    terms: dict
+    landing: np.ndarray
+    valid: np.ndarray
+    fit: np.ndarray
+    ok: np.ndarray
+
+    def row(self, i) -> dict:
+        """Candidate i as a search's best motion: f, terms, th (1, 3), w (1, 3, J), extra, landing, valid
+        (copies, so the population's arrays may go)."""
+        return dict(f=float(self.f[i]), terms={k: float(v[i]) for k, v in self.terms.items()},
+                    th=self.th[i:i + 1].copy(), w=self.w[i:i + 1].copy(),
+                    extra={k: v[i].copy() for k, v in self.extra.items()},
+                    landing=float(self.landing[i]), valid=bool(self.valid[i]))
+
+    def solved_order(self, target) -> np.ndarray:
+        """Indices of the solved candidates, the landing closest to `target` first (ties: in order)."""
+        idx = np.flatnonzero(self.ok)
+        err = np.abs(np.where(np.isfinite(self.landing[idx]), self.landing[idx], np.inf) - target)
+        return idx[np.argsort(err, kind="stable")]
+
+    def first_solved_landing(self) -> float:
+        """The landing of the first solved candidate (in population order)."""
+        return float(self.landing[np.flatnonzero(self.ok)[0]])
+
+
+def _evaluate(space, evaluator: Evaluator, X, require_valid) -> Population:
+    """The population of CMA-ES points X decoded by `space` and scored by `evaluator`."""
+    th, w, extra = space.decode(X)
+    f, terms, landing, valid, vterm = evaluator(th, w)
+    f = np.where(np.isnan(f), np.inf, f)
+    # The ranking CMA-ES sees: the situation's objective, plus (by default) the
+    # validity term, so that objective-0 candidates that are no valid throw rank
+    # below valid ones instead of flattening the fitness landscape.
+    fit = f + np.where(np.isfinite(f), vterm, 0.0) if require_valid else f
+    fit = np.where(np.isnan(fit), np.inf, fit)
+    ok = (f <= 0) & (valid if require_valid else True)
+    return Population(th, w, extra, f, terms, landing, valid, fit, ok)
+
+
+def _as_field(name, check, value, *bounds):
+    """``check(value, "it", *bounds)`` (a :mod:`throwing.errors` check), its UserError raised again as a
+    FieldError naming `name`."""
+    try:
+        return check(value, "it", *bounds)
+    except UserError as e:
+        raise FieldError(name, str(e).removeprefix("it ")) from None
+
+
+def _check_run(space, seed, max_updates, popsize, max_evaluations, restarts):
+    """(budget in simulated motions, cost of one candidate, seed) of a CMA-ES run; FieldErrors naming
+    the field that is out of bounds, or a UserError where its largest population would not fit in memory."""
+    if popsize < 2:
+        raise FieldError("popsize", f"must be at least 2, got {popsize}")
+    if max_updates < 1:
+        raise FieldError("max_updates", f"must be at least 1, got {max_updates}")
+    if max_evaluations is not None and max_evaluations < 1:
+        raise FieldError("budget", f"must be at least 1, got {max_evaluations}")
+    budget = _budget_of(max_evaluations, max_updates, popsize)
+    cost = int(getattr(space, "evaluation_cost", 1))
+    if cost * int(popsize) > budget:
+        raise FieldError("budget", f"of {budget} evaluations is less than one population "
+                                   f"({popsize} candidates x {cost} simulated motions each)")
+    seed = _as_field("seed", check_seed, seed)
+    _as_field("restarts", check_integer, restarts, 0, MAX_RESTARTS)
+    check_population(popsize, restarts, budget)
+    return budget, cost, seed
+
+
+def _strategy(cma, space, x0, stds, seed, restart, pop):
+    """pycma's strategy of restart `restart` (`pop` candidates per update) from x0 (None: ``space.x0``)."""
+    # Seeds of restarts are derived from the seed (pycma needs a positive seed).
+    # pycma draws from numpy's global RNG, seeded by its "seed" option; this search's own
+    # RandomState with that seed gives the same stream without the global state, so that
+    # searches in parallel threads (the planning service) stay reproducible.
+    rng = np.random.RandomState(seed * 1000 + restart + 1)
+    opts = {"popsize": pop, "randn": rng.randn, "verbose": -9,
+            "verb_log": 0, "verb_disp": 0, "maxiter": np.inf}
+    if stds is not None:
+        opts["CMA_stds"] = np.asarray(stds, dtype=np.float64)
+    return cma.CMAEvolutionStrategy(space.x0 if x0 is None else x0, space.sigma0, opts)
+
+
+class _CmaRun:
+    """The state of one :func:`_run_search` across its restarts: the counts spent, the best motion so far
+    (a :meth:`Population.row`), the solved motion a judge refused (the fallback), the history."""
+
+    def __init__(self, space, evaluator: Evaluator, budget, cost, max_updates, restarts, require_valid,
+                 progress, deadline, judge):
+        self.space, self.evaluator, self.budget, self.cost = space, evaluator, budget, cost
+        self.max_updates, self.restarts, self.require_valid = max_updates, restarts, require_valid
+        self.progress, self.deadline, self.judge = progress, deadline, judge
+        self.hist = {k: [] for k in HISTORY_KEYS}
+        self.best, self.best_fit = {"f": np.inf}, np.inf
+        self.first = self.judged_info = self.fallback = self.solved_at = self.last = None
+        self.t0 = time.perf_counter()
+        self.updates = self.evaluations = self.restart = self.judged = 0
+        self.stop_reason = "budget"
+
+    def out_of_updates(self, pop) -> bool:
+        """No further population of `pop` fits the budget (or, without restarts, max_updates are done)."""
+        return self.evaluations + self.cost * pop > self.budget or (self.restarts == 0 and
+                                                                     self.updates >= self.max_updates)
+
+    def run_strategy(self, es, pop):
+        """Updates of one strategy until the search is solved, out of budget or time, or pycma stops."""
+        while not self.out_of_updates(pop):
+            if self.deadline is not None and self.updates and time.perf_counter() > self.deadline:
+                self.stop_reason = "time limit"
+                return
+            if self.update(es, pop):
+                return
+            if es.stop():
+                self.stop_reason = "cma: " + ", ".join(sorted(es.stop()))
+                return
+
+    def update(self, es, pop) -> bool:
+        """One update: ask, evaluate, judge, tell, record; True where it solved the search."""
+        X = np.asarray(es.ask())
+        p = self.last = _evaluate(self.space, self.evaluator, X, self.require_valid)
+        order = p.solved_order(self.evaluator.target)
+        verdict = None
+        if self.judge is not None and len(order):
+            verdict = self.judge(p.th, p.w, p.landing, order, self.budget - self.evaluations - self.cost * len(X))
+            p.fit = p.fit + verdict.penalty
+            self.judged += verdict.evaluations
+        es.tell(list(X), [float(v) for v in p.fit])
+        self.updates += 1
+        self.evaluations += self.cost * len(X) + (verdict.evaluations if verdict is not None else 0)
+        i = int(np.argmin(p.fit))
+        if p.fit[i] < self.best_fit:
+            self.best, self.best_fit = p.row(i), float(p.fit[i])
+        self.record(p, i, es.sigma, pop)
+        return len(order) > 0 and self.conclude(p, order, verdict)
+
+    def record(self, p: Population, i, sigma, pop):
+        """The update's row of the history (its best candidate i), and its progress line."""
+        med = float(np.median(p.f))
+        row = {"best": float(p.f[i]), "best_fitness": float(p.fit[i]), "median": med, "sigma": float(sigma),
+               "best_so_far": self.best["f"], "evaluations": self.evaluations, "popsize": pop,
+               "restart": self.restart}
+        for k, v in row.items():
+            self.hist[k].append(v)
+        if self.progress is not None:
+            self.progress(f"update {self.updates:4d}  evals {self.evaluations:6d}  best {_fmt(p.f[i]):>9}  "
+                          f"median {_fmt(med):>9}  sigma {sigma:.3g}"
+                          + (f"  restart {self.restart}" if self.restart else ""))
+
+    def conclude(self, p: Population, order, verdict) -> bool:
+        """An update with solved candidates (`order`: closest landing first): solved with the closest one
+        (its motion the judge's pick where one judged), or, the judge refusing them all, the first such
+        update's closest kept as the fallback. True where solved."""
+        at = (self.updates, time.perf_counter() - self.t0)
+        if verdict is not None and verdict.accepted is None:
+            if self.fallback is None:  # returned where the judge accepts none
+                self.fallback = (p.row(int(order[0])), p.first_solved_landing(), at, verdict.info)
+            return False
+        self.best = p.row(int(order[0]))
+        if verdict is not None:
+            self.best.update(verdict.accepted)
+            self.judged_info = verdict.info
+        self.first, self.solved_at, self.stop_reason = p.first_solved_landing(), at, "solved"
+        return True
+
+    def result(self, pop) -> SearchResult:
+        """The search's result after its last strategy (`pop`: that strategy's population)."""
+        if self.solved_at is None and self.stop_reason != "time limit" and self.out_of_updates(pop):
+            self.stop_reason = "budget"
+        if self.solved_at is None and self.fallback is not None:  # solved, but the judge accepted none
+            self.best, self.first, self.solved_at, self.judged_info = self.fallback
+            self.stop_reason = f"solved; the judge accepted none ({self.stop_reason})"
+        seconds = time.perf_counter() - self.t0
+        if "th" not in self.best:  # every candidate was inf: return the last population's first one
+            self.best = {**self.last.row(0), "f": np.inf}
+        b, at = self.best, self.solved_at
+        return SearchResult(
+            solved=at is not None, objective=float(b["f"]), terms=b["terms"], theta_init=b["th"], weights=b["w"],
+            extra=b["extra"], landing_x=b["landing"], valid=b["valid"], updates=self.updates,
+            evaluations=self.evaluations, seconds=seconds, seconds_to_solve=None if at is None else at[1],
+            updates_to_solve=None if at is None else at[0], restarts=self.restart, stop_reason=self.stop_reason,
+            history={k: np.asarray(v) for k, v in self.hist.items()}, landing_x_first_solved=self.first,
+            judged=self.judged_info, judge_evaluations=self.judged)
+
+
 def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, popsize=POPSIZE,
                 max_evaluations=None, restarts=0, require_valid=True, progress=None, deadline=None,
                 judge=None, x0=None, stds=None) -> SearchResult:
@@ -305,148 +500,17 @@ def _run_search(space, evaluator: Evaluator, seed=0, max_updates=MAX_UPDATES, po
     initial step size (pycma's ``CMA_stds``; a warm start's spread, :mod:`search.planner`).
     """
     cma = import_cma()
-
-    if popsize < 2:
-        raise FieldError("popsize", f"must be at least 2, got {popsize}")
-    if max_updates < 1:
-        raise FieldError("max_updates", f"must be at least 1, got {max_updates}")
-    if max_evaluations is not None and max_evaluations < 1:
-        raise FieldError("budget", f"must be at least 1, got {max_evaluations}")
-    budget = int(max_evaluations) if max_evaluations is not None else int(max_updates) * int(popsize)
-    cost = int(getattr(space, "evaluation_cost", 1))
-    if cost * int(popsize) > budget:
-        raise FieldError("budget", f"of {budget} evaluations is less than one population "
-                                   f"({popsize} candidates x {cost} simulated motions each)")
-    try:
-        seed = check_seed(seed, "it")
-    except UserError as e:
-        raise FieldError("seed", str(e).removeprefix("it ")) from None
-    try:
-        check_integer(restarts, "it", 0, MAX_RESTARTS)
-    except UserError as e:
-        raise FieldError("restarts", str(e).removeprefix("it ")) from None
-    check_population(popsize, restarts, budget)
-    hist = {k: [] for k in ("best", "best_fitness", "median", "sigma", "best_so_far", "evaluations", "popsize", "restart")}
-    best = {"f": np.inf, "fit": np.inf}
-    t0 = time.perf_counter()
-    updates = evaluations = restart = 0
-    solved_at = None
-    stop_reason = "budget"
+    budget, cost, seed = _check_run(space, seed, max_updates, popsize, max_evaluations, restarts)
+    run = _CmaRun(space, evaluator, budget, cost, max_updates, restarts, require_valid, progress, deadline, judge)
     pop = int(popsize)
-    judged = 0  # simulated motions the judge spent
-
-    def keep(i, f, terms, th, w, extra, landing, valid):
-        best.update(f=float(f[i]), terms={k: float(v[i]) for k, v in terms.items()},
-                    th=th[i:i + 1].copy(), w=w[i:i + 1].copy(),
-                    extra={k: v[i].copy() for k, v in extra.items()},
-                    landing=float(landing[i]), valid=bool(valid[i]))
-
     while True:
-        # Seeds of restarts are derived from the seed (pycma needs a positive seed).
-        # pycma draws from numpy's global RNG, seeded by its "seed" option; this search's own
-        # RandomState with that seed gives the same stream without the global state, so that
-        # searches in parallel threads (the planning service) stay reproducible.
-        rng = np.random.RandomState(seed * 1000 + restart + 1)
-        opts = {"popsize": pop, "randn": rng.randn, "verbose": -9,
-                "verb_log": 0, "verb_disp": 0, "maxiter": np.inf}
-        if stds is not None:
-            opts["CMA_stds"] = np.asarray(stds, dtype=np.float64)
-        es = cma.CMAEvolutionStrategy(space.x0 if x0 is None else x0, space.sigma0, opts)
-        while True:
-            if evaluations + cost * pop > budget or (restarts == 0 and updates >= max_updates):
-                break
-            if deadline is not None and updates and time.perf_counter() > deadline:
-                stop_reason = "time limit"
-                break
-            X = np.asarray(es.ask())
-            th, w, extra = space.decode(X)
-            f, terms, landing, valid, vterm = evaluator(th, w)
-            f = np.where(np.isnan(f), np.inf, f)
-            # The ranking CMA-ES sees: the situation's objective, plus (by default) the
-            # validity term, so that objective-0 candidates that are no valid throw rank
-            # below valid ones instead of flattening the fitness landscape.
-            fit = f + np.where(np.isfinite(f), vterm, 0.0) if require_valid else f
-            fit = np.where(np.isnan(fit), np.inf, fit)
-            ok = (f <= 0) & (valid if require_valid else True)
-            verdict = None
-            if judge is not None and ok.any():
-                idx = np.flatnonzero(ok)
-                err = np.abs(np.where(np.isfinite(landing[idx]), landing[idx], np.inf) - evaluator.target)
-                verdict = judge(th, w, landing, idx[np.argsort(err, kind="stable")],
-                                budget - evaluations - cost * len(X))
-                fit = fit + verdict.penalty
-                judged += verdict.evaluations
-            es.tell(list(X), [float(v) for v in fit])
-            updates += 1
-            evaluations += cost * len(X) + (verdict.evaluations if verdict is not None else 0)
-            i = int(np.argmin(fit))
-            if fit[i] < best["fit"] and not best.get("solved"):
-                keep(i, f, terms, th, w, extra, landing, valid)
-                best["fit"] = float(fit[i])
-            med = float(np.median(f))
-            hist["best"].append(float(f[i]))
-            hist["best_fitness"].append(float(fit[i]))
-            hist["median"].append(med)
-            hist["sigma"].append(float(es.sigma))
-            hist["best_so_far"].append(best["f"])
-            hist["evaluations"].append(evaluations)
-            hist["popsize"].append(pop)
-            hist["restart"].append(restart)
-            if progress is not None:
-                progress(f"update {updates:4d}  evals {evaluations:6d}  best {_fmt(f[i]):>9}  "
-                         f"median {_fmt(med):>9}  sigma {es.sigma:.3g}" + (f"  restart {restart}" if restart else ""))
-            if ok.any() and verdict is not None and verdict.accepted is None:
-                if "fallback" not in best:  # solved here, refused by the judge: returned if nothing is accepted
-                    idx = np.flatnonzero(ok)
-                    err = np.abs(np.where(np.isfinite(landing[idx]), landing[idx], np.inf) - evaluator.target)
-                    j = int(idx[np.argmin(err)])
-                    best["fallback"] = dict(f=float(f[j]), terms={k: float(v[j]) for k, v in terms.items()},
-                                            th=th[j:j + 1].copy(), w=w[j:j + 1].copy(),
-                                            extra={k: v[j].copy() for k, v in extra.items()},
-                                            landing=float(landing[j]), valid=bool(valid[j]),
-                                            first=float(landing[idx[0]]),
-                                            at=(updates, time.perf_counter() - t0), info=verdict.info)
-            elif ok.any():
-                idx = np.flatnonzero(ok)
-                err = np.abs(np.where(np.isfinite(landing[idx]), landing[idx], np.inf) - evaluator.target)
-                keep(int(idx[np.argmin(err)]), f, terms, th, w, extra, landing, valid)
-                if verdict is not None:
-                    best.update(verdict.accepted)
-                    best["judged"] = verdict.info
-                best["solved"] = True
-                best["first"] = float(landing[idx[0]])
-                solved_at = (updates, time.perf_counter() - t0)
-                stop_reason = "solved"
-                break
-            if es.stop():
-                stop_reason = "cma: " + ", ".join(sorted(es.stop()))
-                break
-        if solved_at or restart >= restarts or evaluations + cost * 2 * pop > budget or stop_reason == "time limit":
+        run.run_strategy(_strategy(cma, space, x0, stds, seed, run.restart, pop), pop)
+        if (run.solved_at or run.restart >= restarts or run.evaluations + cost * 2 * pop > budget
+                or run.stop_reason == "time limit"):
             break
-        restart += 1
+        run.restart += 1
         pop *= 2
-    if solved_at is None and stop_reason == "solved":
-        stop_reason = "budget"
-    if solved_at is None and stop_reason != "time limit" and (
-            evaluations + cost * pop > budget or (restarts == 0 and updates >= max_updates)):
-        stop_reason = "budget"
-    if solved_at is None and "fallback" in best:  # solved, but the judge accepted none: the first solved one
-        fb = best.pop("fallback")
-        solved_at = fb.pop("at")
-        best.update(fb, judged=fb.pop("info"), solved=True)
-        stop_reason = f"solved; the judge accepted none ({stop_reason})"
-    seconds = time.perf_counter() - t0
-    if "th" not in best:  # every candidate was inf: return the last population's first one
-        keep(0, f, terms, th, w, extra, landing, valid)
-        best["f"] = np.inf
-    return SearchResult(
-        solved=solved_at is not None, objective=float(best["f"]), terms=best["terms"],
-        theta_init=best["th"], weights=best["w"], extra=best["extra"], landing_x=best["landing"],
-        valid=best["valid"], updates=updates, evaluations=evaluations, seconds=seconds,
-        seconds_to_solve=None if solved_at is None else solved_at[1],
-        updates_to_solve=None if solved_at is None else solved_at[0], restarts=restart,
-        stop_reason=stop_reason, history={k: np.asarray(v) for k, v in hist.items()},
-        landing_x_first_solved=best.get("first"), judged=best.get("judged"), judge_evaluations=judged)
+    return run.result(pop)
 
 
 def check_target(target, space_name, generator=None, spec: TaskSpec = DEFAULT_SPEC):
@@ -507,6 +571,45 @@ def search(situation: Situation, target, space="latent", backend="analytic", see
     max_evaluations or max_updates x popsize). target_role: 'window' or 'condition' overrides the
     situation's own (:func:`with_target_role`). archive: the planner's :class:`search.archive.Archive`
     (None: the shipped seed throws)."""
+    deadline, action_sigma0 = _checked_options(method, space, spec, progress, deadline, action_sigma0, generator)
+    situation = Situation.of(situation)
+    if situation is None:
+        raise UserError("situation is required (a name, a TOML path, a dict or a Situation)")
+    situation = with_target_role(situation, target_role)
+    seed = _as_field("seed", check_seed, seed)  # every method's (the planner may answer before any CMA-ES run)
+    for name, value in (("max_updates", max_updates), ("popsize", popsize), ("budget", max_evaluations)):
+        if value is not None:
+            _as_field(name, check_integer, value)
+    # one number (a 0-d array is one); its range is check_target's
+    target = _as_field("target", check_number, target[()] if isinstance(target, np.ndarray) and target.ndim == 0
+                       else target)
+    if method == "gradient" and space != "latent":
+        raise FieldError("method", "gradient moves latent points: it needs space latent")
+    check_room(situation, target, spec)
+    sp, target = _space(space, method, target, generator, checkpoint, spec, action_sigma0, action_start)
+    ev = Evaluator(situation, target, backend, spec, robot)
+    if method == "gradient":
+        from .gradient import gradient_search
+
+        budget = _budget_of(max_evaluations, max_updates, popsize)
+        return gradient_search(sp.generator, ev, seed=seed, max_evaluations=budget, progress=progress, spec=spec), sp
+    if method == "plan":
+        from . import planner
+
+        budget = _budget_of(max_evaluations, max_updates, popsize)
+        check_population(popsize, max(int(restarts), 6), budget)
+        return planner.plan(sp, situation, target, backend, seed=seed, budget=budget, popsize=popsize, spec=spec,
+                            robot=robot, progress=progress, deadline=deadline, restarts=restarts,
+                            settings=planner_settings or planner.SETTINGS, archive=archive), sp
+    res = run_search(sp, ev, seed=seed, max_updates=max_updates, popsize=popsize,
+                     max_evaluations=max_evaluations, restarts=restarts, require_valid=require_valid,
+                     progress=progress, deadline=deadline)
+    return res, sp
+
+
+def _checked_options(method, space, spec, progress, deadline, action_sigma0, generator):
+    """(deadline, action_sigma0) of :func:`search`, checked with its method, space, spec, progress and
+    generator: UserErrors (FieldErrors for method, space and action_sigma) where one is of the wrong kind."""
     if not isinstance(method, str) or method not in METHODS:
         raise FieldError("method", f"must be {', '.join(METHODS[:-1])} or {METHODS[-1]}, got {str(method)[:60]!r}")
     if not isinstance(space, str) or space not in ("latent", "action"):
@@ -523,57 +626,27 @@ def search(situation: Situation, target, space="latent", backend="analytic", see
                                       and callable(getattr(generator, "generate", None))):
         raise UserError(f"generator must be a loaded generator (training.generators.load_generator: latent_dim, "
                         f"target_range, generate) or None, got {type(generator).__name__}")
-    situation = Situation.of(situation)
-    if situation is None:
-        raise UserError("situation is required (a name, a TOML path, a dict or a Situation)")
-    situation = with_target_role(situation, target_role)
-    try:  # every method's (the planner may answer before any CMA-ES run would check it)
-        seed = check_seed(seed, "it")
-    except UserError as e:
-        raise FieldError("seed", str(e).removeprefix("it ")) from None
-    for name, value in (("max_updates", max_updates), ("popsize", popsize), ("budget", max_evaluations)):
-        if value is not None:
-            try:
-                check_integer(value, "it")
-            except UserError as e:
-                raise FieldError(name, str(e).removeprefix("it ")) from None
-    try:  # one number (a 0-d array is one); its range is check_target's
-        target = check_number(target[()] if isinstance(target, np.ndarray) and target.ndim == 0 else target, "it")
-    except UserError as e:
-        raise FieldError("target", str(e).removeprefix("it ")) from None
-    if method == "gradient" and space != "latent":
-        raise FieldError("method", "gradient moves latent points: it needs space latent")
-    check_room(situation, target, spec)
-    if space == "latent":
-        if generator is None:
-            from training.generators import lazy_generator, load_generator
+    return deadline, action_sigma0
 
-            generator = (lazy_generator if method == "plan" else load_generator)(checkpoint, device="cpu")
-        target = check_target(target, space, generator, spec)
-        sp = LatentSpace(generator, target)
-    elif space == "action":
+
+def _space(space, method, target, generator, checkpoint, spec, action_sigma0, action_start):
+    """(search space, target) of :func:`search`: the generator's latent space (loaded from `checkpoint`
+    where `generator` is None; the planner's lazily) or the action space; FieldError where the target is
+    outside the generator's range or the task's."""
+    if space == "action":
         target = check_target(target, space, None, spec)
-        sp = ActionSpace(spec, sigma0=action_sigma0, start=action_start)
-    else:
-        raise FieldError("space", f"must be latent or action, got '{space}'")
-    ev = Evaluator(situation, target, backend, spec, robot)
-    if method == "gradient":
-        from .gradient import gradient_search
+        return ActionSpace(spec, sigma0=action_sigma0, start=action_start), target
+    if generator is None:
+        from training.generators import lazy_generator, load_generator
 
-        budget = int(max_evaluations) if max_evaluations is not None else int(max_updates) * int(popsize)
-        return gradient_search(sp.generator, ev, seed=seed, max_evaluations=budget, progress=progress, spec=spec), sp
-    if method == "plan":
-        from . import planner
+        generator = (lazy_generator if method == "plan" else load_generator)(checkpoint, device="cpu")
+    target = check_target(target, space, generator, spec)
+    return LatentSpace(generator, target), target
 
-        budget = int(max_evaluations) if max_evaluations is not None else int(max_updates) * int(popsize)
-        check_population(popsize, max(int(restarts), 6), budget)
-        return planner.plan(sp, situation, target, backend, seed=seed, budget=budget, popsize=popsize, spec=spec,
-                            robot=robot, progress=progress, deadline=deadline, restarts=restarts,
-                            settings=planner_settings or planner.SETTINGS, archive=archive), sp
-    res = run_search(sp, ev, seed=seed, max_updates=max_updates, popsize=popsize,
-                     max_evaluations=max_evaluations, restarts=restarts, require_valid=require_valid,
-                     progress=progress, deadline=deadline)
-    return res, sp
+
+def _budget_of(max_evaluations, max_updates, popsize) -> int:
+    """A search's budget in simulated motions: max_evaluations, else max_updates x popsize."""
+    return int(max_evaluations) if max_evaluations is not None else int(max_updates) * int(popsize)
 
 
 def other_backend_landing(theta_init, weights, backend, spec: TaskSpec = DEFAULT_SPEC, robot="ideal",

@@ -525,9 +525,14 @@ class PlanStore:
             return "; ".join(r[0] for r in conn.execute("PRAGMA integrity_check").fetchall())
 
     def _decode(self, r) -> dict:
+        """One stored plan as a dict, every column checked as :func:`check_row` checks a new one (a
+        file edited by hand, with text in a number column, is one line naming the plan and the key)."""
         row = dict(zip(COLUMNS, r))
         row["situation"] = self._situation(row["situation"], row["id"])
-        row["motion"] = self._motion(row["motion"], row["id"]).tolist()
+        motion = self._motion(row["motion"], row["id"])
+        check_row({**{k: v for k, v in row.items() if k != "id"}, "motion": motion},
+                  where=f"archive {self.path}: plan {row['id']}")
+        row["motion"] = motion.tolist()
         row["solved"] = bool(row["solved"])
         if row["clean_on_mujoco"] is not None:
             row["clean_on_mujoco"] = bool(row["clean_on_mujoco"])
@@ -588,7 +593,8 @@ class PlanStore:
             situations.append(rooms[text])
         if not np.isfinite(motions).all():
             raise UserError(f"archive {self.path} holds non-finite motion numbers (corrupt)")
-        targets = np.array([r[2] for r in raw], dtype=np.float64)
+        targets = np.array([_real({"target": r[2]}, "target", f"archive {self.path}: plan {r[0]}", 0.0,
+                                  MAX_TARGET_DISTANCE, open_=True) for r in raw], dtype=np.float64)
         return ids, motions, targets, situations
 
     def export(self, path, fmt: str = "jsonl") -> int:

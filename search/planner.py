@@ -386,87 +386,115 @@ def plan(space, situation: Situation, target, backend="analytic", seed=0, budget
     true_ev = engine.Evaluator(situation, target, backend, spec, robot)
     arch = archive if archive is not None else archive_mod.default(spec)
     idx, f, vt = arch.screen(situation, target)
-    motions = arch.motions[idx]
-    spent, used = 0, []
+    room = _Room(space, situation, target, backend, robot, arch.motions[idx], f, settings, spec, judge, true_ev)
     # 1. Archived throws that already solve the room: MuJoCo judges the best few distinct ones.
-    sol = np.flatnonzero((f <= 0) & (vt <= 0))
-    if len(sol) and budget >= 1:
-        th, w = fileio.unflatten(motions[sol], spec)
-        th, w = np.ascontiguousarray(th), np.ascontiguousarray(w)
-        landing = true_ev(th, w)[2]
-        err = np.abs(np.where(np.isfinite(landing), landing, np.inf) - target)
-        order = np.argsort(err, kind="stable")
-        if judge is None:  # searched on MuJoCo: the backend's own verdict is the judge's
-            pass
-        else:
-            verdict = judge(th, w, landing, order, budget)
-            spent += verdict.evaluations
-            if verdict.accepted is not None:
-                return _answer(verdict.accepted["th"], verdict.accepted["w"], true_ev, verdict.info, spent, 0,
-                               "archive", settings, judge, seconds=0.0, source="archive")
+    answer, spent = room.archive_answer(np.flatnonzero((f <= 0) & (vt <= 0)), budget)
+    if answer is not None:
+        return answer
     # 2. The schedule of warm-started CMA-ES runs.
-    starts = _distinct(motions[np.isfinite(f)], 4, settings.distinct)
-    latent_ok = isinstance(space, engine.LatentSpace)
-    codes = latent_codes(space.generator, motions[starts], target) if latent_ok and starts else None
-    m_sit = margin_situation(situation, settings.margin, settings.window_margin, settings.min_tolerance, spec)
-    m_ev = (SharpReleaseEvaluator(m_sit, target, backend, spec, robot, settings.sharpness)
-            if settings.sharpness > 0 and backend == "analytic" else engine.Evaluator(m_sit, target, backend, spec, robot))
+    room.prepare_starts()
+    used = []
+    carry = 0
     schedule = SCHEDULE if schedule is None else schedule
-    res, carry = None, 0
     for k, att in enumerate(schedule):
         left = budget - spent
         share = left if k == len(schedule) - 1 else min(left, int(budget * att.share) + carry)
-        ev = m_ev if att.margins else true_ev
-        if att.space == "action" or not latent_ok:
-            sp = engine.ActionSpace(spec, sigma0=settings.action_sigma, start="centre")
-            if att.space == "action" and 0 <= att.start < len(starts):
-                th0, w0 = fileio.unflatten(motions[starts[att.start]:starts[att.start] + 1], spec)
-                x0 = sp.encode(th0, w0)[0]
-                stds = warm_stds(sp, motions[np.isfinite(f)], x0, settings, spec)
-            else:
-                sp = engine.ActionSpace(spec, start="centre")
-                x0 = None
-        else:
-            sp, x0 = space, None
-            if codes is not None and 0 <= att.start < len(codes):
-                x0 = codes[att.start]
-        if not (att.space == "action" and 0 <= att.start < len(starts)):
-            stds = None
-        cost = int(getattr(sp, "evaluation_cost", 1))
-        if share < cost * popsize:
+        sp, x0, stds = room.attempt_start(att)
+        if share < int(getattr(sp, "evaluation_cost", 1)) * popsize:
             carry = share
             continue
-        r = engine.run_search(sp, ev, seed=_seed(seed, 101 * k), max_evaluations=share, max_updates=share,
-                              popsize=popsize,
-                              progress=progress, deadline=deadline, judge=judge, x0=x0, stds=stds,
+        r = engine.run_search(sp, room.m_ev if att.margins else true_ev, seed=_seed(seed, 101 * k),
+                              max_evaluations=share, max_updates=share, popsize=popsize, progress=progress,
+                              deadline=deadline, judge=judge, x0=x0, stds=stds,
                               restarts=max(int(restarts), settings.restarts))
         used.append((k, att, r))
         spent += r.evaluations
         carry = share - r.evaluations
-        res = r
-        if r.solved and (judge is None or (r.judged or {}).get("clean_on_mujoco")):
+        if room.clean(r) or r.stop_reason == "time limit":
             break
-        if r.stop_reason == "time limit":
-            break
-    if res is None:  # the budget holds not even one population: the engine's own error
+    if not used:  # the budget holds not even one population: the engine's own error
         return engine.run_search(space, true_ev, seed=seed, max_evaluations=budget, popsize=popsize)
-    clean = [u for u in used if u[2].solved and (judge is None or (u[2].judged or {}).get("clean_on_mujoco"))]
-    pick = clean[0] if clean else next((u for u in used if u[2].solved), used[-1])
-    k, att, r = pick
-    judged = dict(r.judged or {})
-    if judge is not None and "mujoco" not in judged:  # never judged (not solved): the verdict, for the record
-        v = {key: np.atleast_1d(val) for key, val in judge.verdicts(r.theta_init, r.weights).items()}
-        judged = judge._info(v, 0, polished=False)
-    if backend == "mujoco":
-        judged = {"clean_on_mujoco": bool(r.solved), "polished": False}
-    out = _answer(r.theta_init, r.weights, true_ev, judged, spent, sum(u[2].updates for u in used), f"attempt {k}",
-                  settings, judge, seconds=sum(u[2].seconds for u in used), source=f"{att.space} from "
-                  + ("an archived throw" if att.start >= 0 and (
-                      (att.space == "action" and att.start < len(starts)) or
-                      (att.space == "latent" and codes is not None and att.start < len(codes))) else "its centre"),
-                  margins=att.margins, base=r,
-                  history={key: np.concatenate([u[2].history.get(key, np.zeros(0)) for u in used]) for key in HISTORY_KEYS})
-    return out
+    return room.answer_of(used, spent)
+
+
+class _Room:
+    """What :func:`plan`'s steps share: the room's screened archive throws (motions (M, 33) and their
+    objectives f), the starts drawn from them, the judge and the room's evaluators."""
+
+    def __init__(self, space, situation: Situation, target, backend, robot, motions, f, settings: PlannerSettings,
+                 spec: TaskSpec, judge, true_ev):
+        self.space, self.situation, self.target, self.backend, self.robot = space, situation, target, backend, robot
+        self.motions, self.f, self.settings, self.spec = motions, f, settings, spec
+        self.judge, self.true_ev = judge, true_ev
+        self.latent_ok = isinstance(space, engine.LatentSpace)
+        self.starts, self.codes, self.m_ev = [], None, None  # :meth:`prepare_starts`
+
+    def archive_answer(self, sol, budget):
+        """(the answer or None, simulated motions spent) of the archived throws `sol` that solve the room:
+        the judge's pick among them (none where searched on MuJoCo: the backend's verdict is the judge's)."""
+        if not (len(sol) and budget >= 1):
+            return None, 0
+        th, w = fileio.unflatten(self.motions[sol], self.spec)
+        th, w = np.ascontiguousarray(th), np.ascontiguousarray(w)
+        landing = self.true_ev(th, w)[2]
+        if self.judge is None:
+            return None, 0
+        order = np.argsort(np.abs(np.where(np.isfinite(landing), landing, np.inf) - self.target), kind="stable")
+        verdict = self.judge(th, w, landing, order, budget)
+        if verdict.accepted is None:
+            return None, verdict.evaluations
+        return _answer(verdict.accepted["th"], verdict.accepted["w"], self.true_ev, verdict.info, verdict.evaluations,
+                       0, "archive", self.settings, self.judge, seconds=0.0, source="archive"), verdict.evaluations
+
+    def prepare_starts(self):
+        """The schedule's starts (distinct screened throws, and their latent codes where the space is a
+        flow's) and the evaluator of the room with margins."""
+        s, target, backend, spec, robot = self.settings, self.target, self.backend, self.spec, self.robot
+        self.starts = _distinct(self.motions[np.isfinite(self.f)], 4, s.distinct)
+        self.codes = (latent_codes(self.space.generator, self.motions[self.starts], target)
+                      if self.latent_ok and self.starts else None)
+        m_sit = margin_situation(self.situation, s.margin, s.window_margin, s.min_tolerance, spec)
+        self.m_ev = (SharpReleaseEvaluator(m_sit, target, backend, spec, robot, s.sharpness)
+                     if s.sharpness > 0 and backend == "analytic" else engine.Evaluator(m_sit, target, backend, spec, robot))
+
+    def attempt_start(self, att: Attempt):
+        """(space, x0, stds) of attempt `att`: the latent space from a throw's code (or y = 0), or the action
+        space from a screened throw (its neighbours' spread the step sizes) or from the centre."""
+        if att.space != "action" and self.latent_ok:
+            x0 = self.codes[att.start] if self.codes is not None and 0 <= att.start < len(self.codes) else None
+            return self.space, x0, None
+        sp = engine.ActionSpace(self.spec, sigma0=self.settings.action_sigma, start="centre")
+        if not (att.space == "action" and 0 <= att.start < len(self.starts)):  # no throw: the space's own start
+            return engine.ActionSpace(self.spec, start="centre"), None, None
+        i = self.starts[att.start]
+        x0 = sp.encode(*fileio.unflatten(self.motions[i:i + 1], self.spec))[0]
+        return sp, x0, warm_stds(sp, self.motions[np.isfinite(self.f)], x0, self.settings, self.spec)
+
+    def clean(self, r) -> bool:
+        """Whether run `r` solved the room, clean on MuJoCo where a judge runs."""
+        return r.solved and (self.judge is None or (r.judged or {}).get("clean_on_mujoco"))
+
+    def source(self, att: Attempt) -> str:
+        """Where attempt `att` started, in words."""
+        from_throw = att.start >= 0 and ((att.space == "action" and att.start < len(self.starts)) or (
+            att.space == "latent" and self.codes is not None and att.start < len(self.codes)))
+        return f"{att.space} from " + ("an archived throw" if from_throw else "its centre")
+
+    def answer_of(self, used, spent):
+        """The planner's answer after the attempts `used` ((k, attempt, result) each): the first clean
+        one's motion, else the first solved one's, else the last one's."""
+        clean = [u for u in used if self.clean(u[2])]
+        k, att, r = clean[0] if clean else next((u for u in used if u[2].solved), used[-1])
+        judged = dict(r.judged or {})
+        if self.judge is not None and "mujoco" not in judged:  # never judged (not solved): the verdict, for the record
+            v = {key: np.atleast_1d(val) for key, val in self.judge.verdicts(r.theta_init, r.weights).items()}
+            judged = self.judge._info(v, 0, polished=False)
+        if self.backend == "mujoco":
+            judged = {"clean_on_mujoco": bool(r.solved), "polished": False}
+        history = {key: np.concatenate([u[2].history.get(key, np.zeros(0)) for u in used]) for key in HISTORY_KEYS}
+        return _answer(r.theta_init, r.weights, self.true_ev, judged, spent, sum(u[2].updates for u in used),
+                       f"attempt {k}", self.settings, self.judge, seconds=sum(u[2].seconds for u in used),
+                       source=self.source(att), margins=att.margins, base=r, history=history)
 
 
 def _answer(th, w, true_ev, judged, spent, updates, attempt, settings, judge, seconds, source, margins=False, base=None,
@@ -489,4 +517,4 @@ def _answer(th, w, true_ev, judged, spent, updates, attempt, settings, judge, se
 
 
 #: The per-update history of a search (:func:`search.engine.run_search`'s), concatenated over attempts.
-HISTORY_KEYS = ("best", "best_fitness", "median", "sigma", "best_so_far", "evaluations", "popsize", "restart")
+HISTORY_KEYS = engine.HISTORY_KEYS

@@ -12,16 +12,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from throwing.backends import BACKENDS, ROBOTS
 from throwing.contract import Request, param
 from throwing.errors import COUNT_MAX, MAX_REFINE_STEPS, MAX_RESTARTS, MAX_TEMPERATURE, SEED_MAX
+from throwing.situation import TARGET_ROLES
 
 from . import engine
 
 SPACES = ("latent", "action")
 METHODS = ("plan", "cma", "gradient")
-TARGET_ROLES = ("window", "condition")  # throwing.situation.TARGET_ROLES (test_requests holds them equal)
-BACKENDS = ("analytic", "mujoco")
-ROBOTS = ("ideal", "servo")  # throwing.backends.ROBOTS (test_requests holds them equal)
 
 
 @dataclass(frozen=True)

@@ -80,15 +80,24 @@ CERTIFIER = Certifier()
 
 # ---------------------------------------------------------------------------- worker side
 _CACHE: dict = {}
+#: Solutions the search collects (over its action-space starts and latent runs) before it stops.
+SOLUTIONS_SOUGHT = 4
+#: The MuJoCo polish's step size (in units of each coordinate's range) and population.
+POLISH_SIGMA, POLISH_POPSIZE = 0.02, 32
 
 
 def _dataset(path):
-    key = ("data", str(path))
-    if key not in _CACHE:
-        from training.dataset import load_dataset
+    from .worker_cache import load_throws, once
 
-        _CACHE[key] = load_dataset(path)[:3]
-    return _CACHE[key]
+    return once(_CACHE, ("data", str(path)), lambda: load_throws(path))
+
+
+def _generator(name):
+    from training.generators import load_generator
+
+    from .worker_cache import once
+
+    return once(_CACHE, ("gen", name), lambda: load_generator(name, device="cpu"))
 
 
 def witnesses(data, situation, target, spec=DEFAULT_SPEC):
@@ -124,13 +133,21 @@ def _motion(th, w, i):
     return fileio.flatten(th[i:i + 1], w[i:i + 1])[0].tolist()
 
 
+def _action_space_at(sigma0, th, w):
+    """The range-scaled action space with step `sigma0`, its start the motion (th (1, 3), w (1, 3, J))."""
+    from . import engine
+
+    sp = engine.ActionSpace(sigma0=sigma0, start="centre")
+    sp.x0 = sp.encode(th, w)[0]
+    return sp
+
+
 def certify_room(task: dict) -> dict:
     """Certify one room (`task`: JSON-able, :func:`room_tasks`); returns its result (JSON-able)."""
     import torch
 
     from throwing import situation as situation_mod
     from throwing.cells import WINDOW, cell_situation
-    from . import engine
     from .clutter import objective_of
 
     torch.set_num_threads(1)
@@ -151,50 +168,67 @@ def certify_room(task: dict) -> dict:
     out = {"format": CERT_FORMAT, "key": task["key"], "name": room.name, "target": target, "kinds": task["kinds"],
            "near": int(near.sum()), "witnesses": int(ok.sum()), "share": float(ok.sum() / near.sum()) if near.any() else None,
            "certified": False, "certificate": None, "mujoco": {"clean": False, "checked": 0}, "evaluations": 0}
-    solutions = []  # (theta_init (1, 3), weights (1, 3, J), how)
     if ok.any():
-        idx = pool[ok]
-        pick = idx[np.random.default_rng(0).permutation(len(idx))[:cfg.mujoco_checks]]
-        th, w = th_all[pick], w_all[pick]
-        solutions = [(th[i:i + 1], w[i:i + 1], f"stored throw {int(pick[i])} (a witness)") for i in range(len(pick))]
+        solutions = _witness_solutions(data, pool[ok], cfg)
     else:
-        ev = engine.Evaluator(csit, target, "analytic")
-        spent = 0
-        inside = (x_all[pool] >= lo - 1e-9) & (x_all[pool] <= hi + 1e-9)
-        order = np.flatnonzero(inside)[np.argsort(f[inside], kind="stable")][:cfg.starts]
-        th0, w0 = th_all[pool[order]], w_all[pool[order]]
-        for k in range(len(th0)):
-            if spent + cfg.start_budget > cfg.budget or len(solutions) >= 4:
-                break
-            sp = engine.ActionSpace(sigma0=cfg.sigma0, start="centre")
-            sp.x0 = sp.encode(th0[k:k + 1], w0[k:k + 1])[0]
-            res = engine.run_search(sp, ev, seed=k, max_evaluations=cfg.start_budget, max_updates=cfg.start_budget)
-            spent += res.evaluations
-            if res.solved:
-                solutions.append((res.theta_init, res.weights, f"action-space CMA-ES (sigma {cfg.sigma0}) from the "
-                                  f"stored throw ranked {k + 1} nearest to solving the room, seed {k}"))
-        from training.generators import load_generator
-
-        if ("gen", cfg.generator) not in _CACHE:
-            _CACHE[("gen", cfg.generator)] = load_generator(cfg.generator, device="cpu")
-        gen = _CACHE[("gen", cfg.generator)]
-        seed = 0
-        while spent + cfg.latent_budget <= cfg.budget and len(solutions) < 4:
-            res = engine.run_search(engine.LatentSpace(gen, target), ev, seed=seed, max_evaluations=cfg.latent_budget,
-                                    max_updates=cfg.latent_budget, restarts=6)
-            spent += res.evaluations
-            if res.solved:
-                solutions.append((res.theta_init, res.weights, f"latent CMA-ES with IPOP restarts on '{gen.name}', "
-                                  f"seed {seed}"))
-            seed += 1
+        solutions, spent = _search_solutions(data, pool, f, csit, target, cfg)
         out["evaluations"] = int(spent)
-    if not solutions:
-        out["seconds"] = time.perf_counter() - t0
-        return out
-    th = np.concatenate([s[0] for s in solutions])
-    w = np.concatenate([s[1] for s in solutions])
+    if solutions:
+        _certify(out, solutions, csit, target, cfg)
+    out["seconds"] = time.perf_counter() - t0
+    return out
+
+
+def _witness_solutions(data, idx, cfg: Certifier):
+    """Up to ``cfg.mujoco_checks`` of the witnesses `idx` (a fixed random pick) as (th, w, how) solutions."""
+    th_all, w_all, _ = data
+    pick = idx[np.random.default_rng(0).permutation(len(idx))[:cfg.mujoco_checks]]
+    th, w = th_all[pick], w_all[pick]
+    return [(th[i:i + 1], w[i:i + 1], f"stored throw {int(pick[i])} (a witness)") for i in range(len(pick))]
+
+
+def _search_solutions(data, pool, f, csit, target, cfg: Certifier):
+    """(solutions (th, w, how), simulated motions spent) of the search for a room without a witness:
+    action-space CMA-ES from the stored throws in the window nearest to solving it, then latent CMA-ES
+    with IPOP restarts, seed after seed, until :data:`SOLUTIONS_SOUGHT` or the budget."""
+    from . import engine
+
+    th_all, w_all, x_all = data
+    ev = engine.Evaluator(csit, target, "analytic")
+    solutions, spent = [], 0
+    lo, hi = csit.window(target)
+    inside = (x_all[pool] >= lo - 1e-9) & (x_all[pool] <= hi + 1e-9)
+    order = np.flatnonzero(inside)[np.argsort(f[inside], kind="stable")][:cfg.starts]
+    th0, w0 = th_all[pool[order]], w_all[pool[order]]
+    for k in range(len(th0)):
+        if spent + cfg.start_budget > cfg.budget or len(solutions) >= SOLUTIONS_SOUGHT:
+            break
+        sp = _action_space_at(cfg.sigma0, th0[k:k + 1], w0[k:k + 1])
+        res = engine.run_search(sp, ev, seed=k, max_evaluations=cfg.start_budget, max_updates=cfg.start_budget)
+        spent += res.evaluations
+        if res.solved:
+            solutions.append((res.theta_init, res.weights, f"action-space CMA-ES (sigma {cfg.sigma0}) from the "
+                              f"stored throw ranked {k + 1} nearest to solving the room, seed {k}"))
+    gen = _generator(cfg.generator)
+    seed = 0
+    while spent + cfg.latent_budget <= cfg.budget and len(solutions) < SOLUTIONS_SOUGHT:
+        res = engine.run_search(engine.LatentSpace(gen, target), ev, seed=seed, max_evaluations=cfg.latent_budget,
+                                max_updates=cfg.latent_budget, restarts=6)
+        spent += res.evaluations
+        if res.solved:
+            solutions.append((res.theta_init, res.weights, f"latent CMA-ES with IPOP restarts on '{gen.name}', "
+                              f"seed {seed}"))
+        seed += 1
+    return solutions, spent
+
+
+def _certify(out, solutions, csit, target, cfg: Certifier):
+    """Fill `out` for a room with `solutions`: the first is the certificate; MuJoCo checks them all
+    (the first clean one is kept), and polishes the one it likes best where none is clean."""
     from throwing import analytic
 
+    th = np.concatenate([s[0] for s in solutions])
+    w = np.concatenate([s[1] for s in solutions])
     sim = analytic.simulate(th[:1], w[:1])
     out["certified"] = True
     out["certificate"] = {"motion": _motion(th, w, 0), "landing_x": float(sim["landing_x"][0]), "how": solutions[0][2]}
@@ -204,18 +238,23 @@ def certify_room(task: dict) -> dict:
         out["mujoco"].update(motion=_motion(th, w, clean), landing_x=float(landing[clean]), how=solutions[clean][2])
     else:  # polish on MuJoCo from the throw MuJoCo likes best
         best = int(np.argmin(np.where(np.isfinite(objective), objective, np.inf)))
-        ev = engine.Evaluator(csit, target, "mujoco")
-        sp = engine.ActionSpace(sigma0=0.02, start="centre")
-        sp.x0 = sp.encode(th[best:best + 1], w[best:best + 1])[0]
-        res = engine.run_search(sp, ev, seed=0, max_evaluations=cfg.polish_budget, max_updates=cfg.polish_budget,
-                                popsize=32)
-        out["mujoco"]["polish_evaluations"] = int(res.evaluations)
-        if res.solved:
-            out["mujoco"].update(clean=True, motion=_motion(res.theta_init, res.weights, 0),
-                                 landing_x=float(res.landing_x),
-                                 how=f"action-space CMA-ES on MuJoCo (sigma 0.02, popsize 32) from {solutions[best][2]}")
-    out["seconds"] = time.perf_counter() - t0
-    return out
+        out["mujoco"].update(_polish(th[best:best + 1], w[best:best + 1], solutions[best][2], csit, target, cfg))
+
+
+def _polish(th, w, how, csit, target, cfg: Certifier) -> dict:
+    """Action-space CMA-ES on MuJoCo from the motion (th, w) (found `how`): its evaluations, and where
+    it solves the room, its motion as the clean one."""
+    from . import engine
+
+    ev = engine.Evaluator(csit, target, "mujoco")
+    sp = _action_space_at(POLISH_SIGMA, th, w)
+    res = engine.run_search(sp, ev, seed=0, max_evaluations=cfg.polish_budget, max_updates=cfg.polish_budget,
+                            popsize=POLISH_POPSIZE)
+    got = {"polish_evaluations": int(res.evaluations)}
+    if res.solved:
+        got.update(clean=True, motion=_motion(res.theta_init, res.weights, 0), landing_x=float(res.landing_x),
+                   how=f"action-space CMA-ES on MuJoCo (sigma {POLISH_SIGMA}, popsize {POLISH_POPSIZE}) from {how}")
+    return got
 
 
 # ---------------------------------------------------------------------------- driver side

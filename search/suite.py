@@ -134,9 +134,9 @@ def methods(generators=None) -> dict[str, Method]:
 
 def generator_label(g) -> str:
     """A generator's name in method names: a shipped name as it is, a RUN_DIR or file by its folder."""
-    from training.generators import SHIPPED
+    from training.generators import SHIPPED, canonical_name
 
-    g = str(g)
+    g = canonical_name(g)
     if g in SHIPPED:
         return g
     p = Path(g)
@@ -173,21 +173,18 @@ _CACHE: dict = {}
 
 
 def _generator(name, refine_steps):
-    key = ("gen", name, refine_steps)
-    if key not in _CACHE:
-        from training.generators import load_generator
+    from training.generators import load_generator
 
-        _CACHE[key] = load_generator(name, device="cpu", refine_steps=refine_steps)
-    return _CACHE[key]
+    from .worker_cache import once
+
+    return once(_CACHE, ("gen", name, refine_steps), lambda: load_generator(name, device="cpu",
+                                                                             refine_steps=refine_steps))
 
 
 def _dataset(path):
-    key = ("data", str(path))
-    if key not in _CACHE:
-        from training.dataset import load_dataset
+    from .worker_cache import load_throws, once
 
-        _CACHE[key] = load_dataset(path)[:3]
-    return _CACHE[key]
+    return once(_CACHE, ("data", str(path)), lambda: load_throws(path))
 
 
 def dataset_candidates(path, situation, target, n):
@@ -244,8 +241,6 @@ def run_one(task: dict) -> dict:
     import torch
 
     torch.set_num_threads(1)
-    from .baselines import dataset_lookup, random_sampling
-
     m = Method(**task["method"])
     sit = situation_mod.from_dict(task["situation"])
     target, seed, budget, backend = float(task["target"]), int(task["seed"]), int(task["budget"]), task["backend"]
@@ -258,40 +253,7 @@ def run_one(task: dict) -> dict:
 
         mujoco_backend.get_model()
     t0 = time.perf_counter()
-    if m.kind == "latent":
-        gen = _generator(m.generator, m.refine_steps)
-        res = engine.run_search(engine.LatentSpace(gen, target), ev, seed=seed, max_evaluations=budget,
-                                max_updates=budget)
-    elif m.kind == "plan":
-        from .planner import plan
-
-        from .planner import options_of
-
-        gen = _generator(m.generator, m.refine_steps)
-        settings, schedule = options_of(m.options)
-        res = plan(engine.LatentSpace(gen, target), sit, target, backend, seed=seed, budget=budget, settings=settings,
-                   schedule=schedule)
-    elif m.kind == "gradient":
-        from .gradient import gradient_search
-
-        res = gradient_search(_generator(m.generator, m.refine_steps), ev, seed=seed, max_evaluations=budget)
-    elif m.kind == "random":
-        res = random_sampling(_generator(m.generator, m.refine_steps), ev, seed=seed, budget=budget)
-    elif m.kind == "action":
-        sp = engine.ActionSpace(start=m.start)
-        res = engine.run_search(sp, ev, seed=seed, max_evaluations=budget, restarts=m.restarts,
-                                max_updates=budget if m.restarts else engine.MAX_UPDATES * 1000)
-    elif m.kind in ("dataset", "dataset-cma"):
-        th, w = fileio.unflatten(np.asarray(task["candidates"], dtype=np.float64))
-        th, w = np.ascontiguousarray(th), np.ascontiguousarray(w)
-        if m.kind == "dataset":
-            res = dataset_lookup(th, w, np.arange(len(th)), ev, refine_steps=m.refine_steps, budget=budget)
-        else:
-            sp = engine.ActionSpace(start="centre", sigma0=DATASET_SIGMA0)
-            sp.x0 = sp.encode(th[:1], w[:1])[0]
-            res = engine.run_search(sp, ev, seed=seed, max_evaluations=budget, max_updates=budget)
-    else:  # pragma: no cover - Method objects come from methods()
-        raise UserError(f"unknown method kind '{m.kind}'")
+    res = _search(m, task, sit, ev, seed, budget)
     wall = time.perf_counter() - t0
     landing = res.landing_x if np.isfinite(res.landing_x) else None
     return {"format": RUN_FORMAT, "key": task["key"], "method": m.name, "cell": task["cell"], "seed": seed,
@@ -301,6 +263,43 @@ def run_one(task: dict) -> dict:
             "landing_x": landing, "valid": bool(res.valid),
             "motion": fileio.flatten(res.theta_init, res.weights)[0].tolist(), "seconds": wall,
             "clean_on_mujoco": (res.judged or {}).get("clean_on_mujoco") if m.kind == "plan" else None}
+
+
+def _search(m: Method, task, sit, ev: engine.Evaluator, seed, budget) -> engine.SearchResult:
+    """Method `m`'s search of the task's cell (`ev`: its evaluator on the task's backend)."""
+    from .baselines import dataset_lookup, random_sampling
+
+    target = ev.target
+    if m.kind == "latent":
+        gen = _generator(m.generator, m.refine_steps)
+        return engine.run_search(engine.LatentSpace(gen, target), ev, seed=seed, max_evaluations=budget,
+                                 max_updates=budget)
+    if m.kind == "plan":
+        from .planner import options_of, plan
+
+        gen = _generator(m.generator, m.refine_steps)
+        settings, schedule = options_of(m.options)
+        return plan(engine.LatentSpace(gen, target), sit, target, ev.backend, seed=seed, budget=budget,
+                    settings=settings, schedule=schedule)
+    if m.kind == "gradient":
+        from .gradient import gradient_search
+
+        return gradient_search(_generator(m.generator, m.refine_steps), ev, seed=seed, max_evaluations=budget)
+    if m.kind == "random":
+        return random_sampling(_generator(m.generator, m.refine_steps), ev, seed=seed, budget=budget)
+    if m.kind == "action":
+        sp = engine.ActionSpace(start=m.start)
+        return engine.run_search(sp, ev, seed=seed, max_evaluations=budget, restarts=m.restarts,
+                                 max_updates=budget if m.restarts else engine.MAX_UPDATES * 1000)
+    if m.kind in ("dataset", "dataset-cma"):
+        th, w = fileio.unflatten(np.asarray(task["candidates"], dtype=np.float64))
+        th, w = np.ascontiguousarray(th), np.ascontiguousarray(w)
+        if m.kind == "dataset":
+            return dataset_lookup(th, w, np.arange(len(th)), ev, refine_steps=m.refine_steps, budget=budget)
+        sp = engine.ActionSpace(start="centre", sigma0=DATASET_SIGMA0)
+        sp.x0 = sp.encode(th[:1], w[:1])[0]
+        return engine.run_search(sp, ev, seed=seed, max_evaluations=budget, max_updates=budget)
+    raise UserError(f"unknown method kind '{m.kind}'")  # pragma: no cover - Method objects come from methods()
 
 
 # ---------------------------------------------------------------------------- executors
@@ -363,23 +362,50 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
     """Run every (method, cell, seed) not already in out_dir; returns the run results (:class:`SuiteRuns`).
     inputs: files the command reads (the dataset is one), which no run file may replace; require_data:
     the dataset must exist even where no method reads it (the report does)."""
-    from throwing.progress import bar as progress_bar
+    workers = _check_settings(method_list, seeds, budget, executor, workers, backend)
+    data = Path(data) if data is not None else default_data()
+    inputs = [data, *inputs]
+    _check_data(method_list, data, executor, workers, require_data)
+    weights = _generator_weights(method_list)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fileio.check_writable(out_dir / "suite.json")
+    tasks = _tasks(cells, method_list, [int(seed) + k for k in range(seeds)], budget, backend, data, weights)
+    results, todo = {}, []
+    for t in tasks:
+        r = _done(_run_path(out_dir, t), t)
+        if r is None:
+            todo.append(t)
+        else:
+            results[t["key"]] = r
+    _attach_candidates(todo, cells, budget, data, out_dir, executor, workers, progress)
+    _run_tasks(todo, len(tasks), results, out_dir, inputs, executor, workers, backend, progress)
+    out = SuiteRuns(results[t["key"]] for t in tasks)
+    out.resumed = len(tasks) - len(todo)
+    return out
 
+
+def _population_cost(m: Method) -> int:
+    """Simulated motions one population of `m` costs (each candidate, and its refinement steps)."""
+    from training.generators import REFINE_STEP_EVALUATIONS
+
+    return engine.POPSIZE * (1 + REFINE_STEP_EVALUATIONS * m.refine_steps)
+
+
+def _check_settings(method_list, seeds, budget, executor, workers, backend) -> int:
+    """The number of workers; UserError (before any work) where seeds, the budget (one population of
+    every method), the executor, the workers or the backend is out of bounds or unavailable."""
     from throwing.backends import get_backend
 
     if seeds < 1:
         raise UserError(f"--seeds must be at least 1, got {seeds}")
     if budget < engine.POPSIZE:
         raise UserError(f"--budget must be at least one population ({engine.POPSIZE}), got {budget}")
-    from training.generators import REFINE_STEP_EVALUATIONS
-
     for m in method_list:
-        need = engine.POPSIZE * (1 + REFINE_STEP_EVALUATIONS * m.refine_steps)
+        need = _population_cost(m)
         if budget < need:
             raise UserError(f"--budget {budget} is less than one population of {m.name} "
                             f"({engine.POPSIZE} candidates x {need // engine.POPSIZE} simulated motions = {need})")
-    from .executors import check_executor, map_tasks
-
     if executor not in EXECUTORS:
         raise UserError(f"unknown --executor '{executor}' (choose {' or '.join(EXECUTORS)})")
     workers = (os.cpu_count() or 1) if workers is None else int(workers)
@@ -389,24 +415,35 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
         get_backend(backend)
     except (ImportError, KeyError, ValueError) as e:
         raise UserError(f"backend '{backend}' is not available ({e})") from None
-    data = Path(data) if data is not None else default_data()
-    inputs = [data, *inputs]
+    return workers
+
+
+def _check_data(method_list, data: Path, executor, workers, require_data):
+    """UserError (before any work) where the dataset is missing but read, or Ray does not answer."""
+    from .executors import check_executor
+
     if any(m.kind.startswith("dataset") for m in method_list) and not data.exists():
         raise UserError(f"dataset {data} does not exist (make data, or pass --data)")
     if executor == "ray":
         check_executor(executor, workers)  # Ray installed and RAY_ADDRESS answering: before any work
     if require_data and not data.is_file():  # the report ranks every cell's stored throws: before any run
         raise UserError(f"dataset {data} does not exist or is not a file (make data, or pass --data)")
-    weights = {}  # method -> its checkpoint's sha256: a retrained generator of the same name is a new run
-    for m in method_list:  # a missing generator -> one line before any work
+
+
+def _generator_weights(method_list) -> dict:
+    """{method: its checkpoint's sha256} (a retrained generator of the same name is a new run); a
+    missing generator is one line before any work."""
+    weights = {}
+    for m in method_list:
         if m.generator is not None:
             from training.generators import resolve_checkpoint
 
             weights[m.name] = hashlib.sha256(resolve_checkpoint(m.generator).read_bytes()).hexdigest()[:16]
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    fileio.check_writable(out_dir / "suite.json")
-    seed_list = [int(seed) + k for k in range(seeds)]
+    return weights
+
+
+def _tasks(cells, method_list, seed_list, budget, backend, data, weights) -> list[dict]:
+    """Every (method, cell, seed) task, JSON-able, with its key (what makes a run file this task's)."""
     planner_print = None
     if any(m.kind == "plan" for m in method_list):
         from .planner import fingerprint
@@ -428,22 +465,23 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
                     t["planner"] = planner_print
                 t["key"] = json.dumps({k: v for k, v in t.items() if k != "data"}, sort_keys=True)
                 tasks.append(t)
-    results, todo = {}, []
-    for t in tasks:
-        r = _done(_run_path(out_dir, t), t)
-        if r is None:
-            todo.append(t)
-        else:
-            results[t["key"]] = r
+    return tasks
+
+
+def _attach_candidates(todo, cells, budget, data, out_dir, executor, workers, progress):
+    """The stored throws each pending dataset run may evaluate, added to its task (``candidates``): the
+    cells' rankings, made on the executors where not cached in OUT_DIR/ranking/."""
+    from throwing.progress import bar as progress_bar
+
+    from .executors import map_tasks
+
     need = {}  # cell -> stored throws its pending dataset runs may evaluate
     for t in todo:
         m = Method(**t["method"])
         if m.kind.startswith("dataset"):
             # one population more than the budget can pay for, so the budget (not the list) ends a run
-            n = 1 if m.kind == "dataset-cma" else engine.POPSIZE * (
-                budget // (engine.POPSIZE * (1 + REFINE_STEP_EVALUATIONS * m.refine_steps)) + 1)
+            n = 1 if m.kind == "dataset-cma" else engine.POPSIZE * (budget // _population_cost(m) + 1)
             need[t["cell"]] = max(need.get(t["cell"], 0), n)
-    cands = {}
     ranked = [c for c in cells if c[0] in need]
     missing = [{"cell": cid, "situation": cell_situation(sit).to_toml_dict(), "target": target, "n": need[cid],
                 "data": str(data), "out_dir": str(out_dir)}
@@ -454,15 +492,23 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
     for _ in map_tasks(rank_task, missing, executor, workers):  # on the executors: the cells in parallel
         ranking.update(1)
     ranking.close()
-    for cid, sit, target in ranked:
-        cands[cid] = _cached_ranking(out_dir, data, cell_situation(sit), target, need[cid])
+    cands = {cid: _cached_ranking(out_dir, data, cell_situation(sit), target, need[cid]) for cid, sit, target in ranked}
     for t in todo:
         if Method(**t["method"]).kind.startswith("dataset"):
             n = 1 if t["method"]["kind"] == "dataset-cma" else need[t["cell"]]
             t["candidates"] = cands[t["cell"]][:n].tolist()
-    bar = progress_bar(total=len(tasks), initial=len(tasks) - len(todo), desc=f"suite ({backend})", unit="run",
+
+
+def _run_tasks(todo, total, results, out_dir, inputs, executor, workers, backend, progress):
+    """Run the pending tasks on the executors, each result written to its run file as it arrives and
+    added to `results` (key -> run)."""
+    from throwing.progress import bar as progress_bar
+
+    from .executors import map_tasks
+
+    bar = progress_bar(total=total, initial=total - len(todo), desc=f"suite ({backend})", unit="run",
                        quiet=not progress)
-    by_key = {t["key"]: t for t in tasks}
+    by_key = {t["key"]: t for t in todo}
     for r in map_tasks(run_one, todo, executor, workers):
         path = _run_path(out_dir, by_key[r["key"]])
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -472,6 +518,3 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
         results[r["key"]] = r
         bar.update(1)
     bar.close()
-    out = SuiteRuns(results[t["key"]] for t in tasks)
-    out.resumed = len(tasks) - len(todo)
-    return out

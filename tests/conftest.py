@@ -14,6 +14,7 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 
+from throwing.errors import UserError  # noqa: E402
 from throwing.spec import DEFAULT_SPEC  # noqa: E402
 
 
@@ -159,16 +160,39 @@ def main_cli(*args, check=None, env=None, cwd=None, timeout=None):
     return proc
 
 
+# ---------------------------------------------------------------- refusals: one helper per surface
 def bad_cli(args, leftover=None, *, env=None, spawn=False):
     """Run `throwing ARGS...` (in this process; with `spawn`, in a subprocess) and check the bad-input
-    contract: exit status 2, a one-line error, and (with `leftover`) no output file left behind.
-    Returns the error line."""
+    contract: exit status 2, one line on stderr that says "error" (no traceback, no second line of
+    any kind), and (with `leftover`) no output file left behind. Returns the error line; a test
+    checks its words with `assert "WORDS" in bad_cli([...])`."""
     r = run_cli(*args, env=env, timeout=180) if spawn else main_cli(*args, env=env)
     assert r.returncode == 2, (r.returncode, r.stderr)
     assert r.stderr.strip().count("\n") == 0 and "error" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr, r.stderr
     if leftover is not None:
         assert not os.path.exists(leftover)
     return r.stderr
+
+
+def refused(call, *words):
+    """Call `call()` and check the Python API's bad-input contract: a UserError whose message is one
+    line holding each of `words`. Returns the message."""
+    with pytest.raises(UserError) as e:
+        call()
+    msg = str(e.value)
+    assert "\n" not in msg
+    for w in words:
+        assert w in msg, msg
+    return msg
+
+
+@pytest.fixture
+def no_warnings():
+    """The test runs with every warning (numpy's included) as an error."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        yield
 
 
 @pytest.fixture
@@ -193,3 +217,75 @@ def valid_motions():
     th, w = random_motions(60_000, seed=123)
     r = analytic.simulate(th, w)
     return th[r["valid"]], w[r["valid"]]
+
+
+# ---------------------------------------------------------------- small files the tests build
+def save_motions(path, n=6, seed=0, **extra):
+    """`n` random motions (:func:`random_motions`, and the arrays `extra`) saved to `path`; returns `path`."""
+    th, w = random_motions(n, seed)
+    np.savez(path, theta_init=th, weights=w, **extra)
+    return path
+
+
+def data_config(**kw):
+    """A small dataset's DataConfig: 48 throws in 2 bins, seed 3, with `kw` changed."""
+    from training import dataset
+
+    return dataset.DataConfig(**{"size": 48, "n_bins": 2, "seed": 3, **kw})
+
+
+def dataset_file(path, size=24, **change):
+    """A dataset of `size` throws (:func:`data_config`) written to `path`, with the arrays of `change`
+    replaced; returns `path`."""
+    from training import dataset
+
+    dataset.generate(data_config(size=size), path, workers=1, progress=False)
+    d = dict(np.load(path))
+    d.update(change)
+    np.savez(path, **d)
+    return path
+
+
+@pytest.fixture(scope="session")
+def tiny_data(tmp_path_factory):
+    """A 300-throw dataset made by `throwing data` (shared: copy it before changing it)."""
+    path = tmp_path_factory.mktemp("tiny") / "d.npz"
+    subprocess.run([sys.executable, "-m", "throwing", "data", "--size", "300", "--quiet", "--out", str(path)],
+                   check=True, capture_output=True)
+    return path
+
+
+def tiny_suite(out, data):
+    """`throwing suite` of one cell, one method, one seed and 64 evaluations into `out`, in a subprocess."""
+    return subprocess.run([sys.executable, "-m", "throwing", "suite", "--cells", "l1@1.00", "--methods",
+                           "action-centre", "--seeds", "1", "--budget", "64", "--out-dir", str(out), "--data",
+                           str(data), "--no-verify", "--quiet", "--json", "--workers", "1"],
+                          capture_output=True, text=True, timeout=300)
+
+
+#: The columns of a cWGAN-GP run's losses.csv.
+LOSS_FIELDS = ("step", "epoch", "loss_d", "loss_g", "wasserstein", "seconds")
+
+
+def tensorboard_available():
+    """Whether the optional package tensorboard is installed (for a `skipif`)."""
+    from training import runs
+
+    return runs.tensorboard_available()
+
+
+def fake_run(folder, tb=True, steps=(10, 20, 30)):
+    """A run folder `losses` reads: a generator.pt (only its presence is checked), losses.csv and,
+    with `tb`, TensorBoard event files written by the run's own logger."""
+    from training import runs
+
+    folder.mkdir()
+    (folder / "generator.pt").write_bytes(b"")
+    rows = [(s, s / 10, 0.5, -0.2, 0.1, float(s)) for s in steps]
+    runs.write_csv(folder / "losses.csv", rows, LOSS_FIELDS)
+    if tb:
+        log = runs.TrainLog(folder, LOSS_FIELDS)
+        for r in rows:
+            log.row(r)
+        log.close()
+    return folder

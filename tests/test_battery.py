@@ -11,7 +11,7 @@ from search.standin import StandInGenerator
 
 def test_battery_runs_the_default_search_per_cell(cli, tmp_path):
     out = tmp_path / "b.json"
-    r = cli("search-battery", "--checkpoint", "default", "--seeds", 2, "--cells", "plain@0.82", "l1@1.00",
+    r = cli("search-battery", "--checkpoint", "cgan", "--seeds", 2, "--cells", "plain@0.82", "l1@1.00",
             "--quiet", "--json", "--out", out)
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import bad_cli
 from throwing import analytic, fileio
 from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC
@@ -37,10 +38,14 @@ def run(data, tmp_path_factory):
     return out, summary
 
 
+#: The environment of every command here: one thread.
+ONE_THREAD = {"THROWING_THREADS": "1"}
+
+
 def _cli(*args, cwd=None):
     from conftest import main_cli
 
-    return main_cli(*args, env={"THROWING_THREADS": "1"}, cwd=cwd)
+    return main_cli(*args, env=ONE_THREAD, cwd=cwd)
 
 
 # ---------------------------------------------------------------- losses
@@ -191,53 +196,47 @@ def test_generate_and_evaluate_cli(run, tmp_path):
 
 
 # ---------------------------------------------------------------- bad input (exit 2, no output left)
-def _bad(args, leftover):
-    r = _cli(*args)
-    assert r.returncode == 2, (r.returncode, r.stderr)
-    assert r.stderr.strip().count("\n") == 0 and "error" in r.stderr, r.stderr
-    assert not Path(leftover).exists()
-    return r.stderr
-
-
 def test_bad_datasets(data, tmp_path):
-    _bad(["train", "--data", tmp_path / "missing.npz", "--out", tmp_path / "r1"], tmp_path / "r1")
+    bad_cli(["train", "--data", tmp_path / "missing.npz", "--out", tmp_path / "r1"], tmp_path / "r1", env=ONE_THREAD)
     trunc = tmp_path / "trunc.npz"
     trunc.write_bytes(Path(data).read_bytes()[:1000])
-    _bad(["train", "--data", trunc, "--out", tmp_path / "r2"], tmp_path / "r2")
+    bad_cli(["train", "--data", trunc, "--out", tmp_path / "r2"], tmp_path / "r2", env=ONE_THREAD)
     d = fileio.load_npz(data)
     meta = dict(d["meta"], spec_fingerprint="0" * 16)
     fileio.save_npz(tmp_path / "other.npz", meta=meta, theta_init=d["theta_init"], weights=d["weights"],
                     landing_x=d["landing_x"])
-    assert "another task spec" in _bad(["train", "--data", tmp_path / "other.npz", "--out", tmp_path / "r3"],
-                                       tmp_path / "r3")
+    assert "another task spec" in bad_cli(["train", "--data", tmp_path / "other.npz", "--out", tmp_path / "r3"],
+                                          tmp_path / "r3", env=ONE_THREAD)
     w = d["weights"].copy()
     w[0, 0, 0] = np.nan
     fileio.save_npz(tmp_path / "nan.npz", meta=d["meta"], theta_init=d["theta_init"], weights=w,
                     landing_x=d["landing_x"])
-    assert "non-finite" in _bad(["train", "--data", tmp_path / "nan.npz", "--out", tmp_path / "r4"], tmp_path / "r4")
-    _bad(["train", "--data", data, "--out", tmp_path / "r5", "--config", "nope"], tmp_path / "r5")
+    assert "non-finite" in bad_cli(["train", "--data", tmp_path / "nan.npz", "--out", tmp_path / "r4"], tmp_path / "r4",
+                                   env=ONE_THREAD)
+    bad_cli(["train", "--data", data, "--out", tmp_path / "r5", "--config", "nope"], tmp_path / "r5", env=ONE_THREAD)
 
 
 def test_bad_checkpoints(run, tmp_path):
     out, _ = run
     m = tmp_path / "m.npz"
-    _bad(["generate", "--checkpoint", tmp_path / "none", "--n", 5, "--target", 1.0, "--out", m], m)
+    bad_cli(["generate", "--checkpoint", tmp_path / "none", "--n", 5, "--target", 1.0, "--out", m], m, env=ONE_THREAD)
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes((out / "generator.pt").read_bytes()[:500])
-    _bad(["generate", "--checkpoint", corrupt, "--n", 5, "--target", 1.0, "--out", m], m)
+    bad_cli(["generate", "--checkpoint", corrupt, "--n", 5, "--target", 1.0, "--out", m], m, env=ONE_THREAD)
     obj = torch.load(out / "generator.pt", weights_only=True)
     torch.save(dict(obj, spec_fingerprint="f" * 16), tmp_path / "spec.pt")
-    assert "another task spec" in _bad(["evaluate", "--checkpoint", tmp_path / "spec.pt", "--n", 5,
-                                        "--out-dir", tmp_path / "ev"], tmp_path / "ev")
+    assert "another task spec" in bad_cli(["evaluate", "--checkpoint", tmp_path / "spec.pt", "--n", 5,
+                                           "--out-dir", tmp_path / "ev"], tmp_path / "ev", env=ONE_THREAD)
     torch.save(dict(obj, architecture=dict(obj["architecture"], hidden=17)), tmp_path / "arch.pt")
-    assert "architecture" in _bad(["generate", "--checkpoint", tmp_path / "arch.pt", "--n", 5, "--target", 1.0,
-                                   "--out", m], m)
-    assert "outside the range" in _bad(["generate", "--checkpoint", out, "--n", 5, "--target", 2.0, "--out", m], m)
+    assert "architecture" in bad_cli(["generate", "--checkpoint", tmp_path / "arch.pt", "--n", 5, "--target", 1.0,
+                                      "--out", m], m, env=ONE_THREAD)
+    assert "outside the range" in bad_cli(["generate", "--checkpoint", out, "--n", 5, "--target", 2.0, "--out", m], m,
+                                          env=ONE_THREAD)
     r = _cli("generate", "--checkpoint", out, "--n", 5, "--target", 2.0, "--out", m, "--allow-extrapolation")
     assert r.returncode == 0 and m.exists()
     m.unlink()
-    _bad(["generate", "--checkpoint", out, "--n", 0, "--target", 1.0, "--out", m], m)
-    _bad(["evaluate", "--checkpoint", out, "--backend", "nope"], tmp_path / "nothing")
+    bad_cli(["generate", "--checkpoint", out, "--n", 0, "--target", 1.0, "--out", m], m, env=ONE_THREAD)
+    bad_cli(["evaluate", "--checkpoint", out, "--backend", "nope"], tmp_path / "nothing", env=ONE_THREAD)
 
 
 def test_default_checkpoint_loads_if_shipped():

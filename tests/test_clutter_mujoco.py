@@ -260,3 +260,14 @@ def test_plots_draw_the_solids(tmp_path):
     plots.draw_limits(ax, MIX, 1.2, True)
     assert len(ax.patches) == 2 + 2 + 1  # boxes, basket walls, ceiling
     plt.close(fig)
+
+
+@pytest.mark.parametrize("h", [-10.0, -0.1, -1e-4, 0.0, 0.2])
+def test_every_accepted_floor_limit_compiles_for_the_renderer(h):
+    """A floor limit below the ground (the schema takes -10 to 1.2 m) is drawn as a slab down to it:
+    the scene compiles (it used to say "size 2 must be positive in geom" for any h < 0)."""
+    m = model.build(situation=Situation(floor_min_height=h))
+    import mujoco
+
+    gid = mujoco.mj_name2id(m.model, mujoco.mjtObj.mjOBJ_GEOM, "floor_limit")
+    assert gid >= 0 and m.model.geom_size[gid][2] > 0

@@ -122,6 +122,8 @@ def test_bad_options_are_one_line_errors():
         env.reset(options={"situation": Situation(joint_angle_weight=1e4)})
     with pytest.raises(UserError, match="unknown backend"):
         gym.make("throwing/Throw-v0", backend="bullet")
+    with pytest.raises(UserError, match="not a usable name or path"):  # too long for a path: not a raw OSError
+        gym.make("throwing/Throw-v0", situations="x" * 5000)
 
 
 def test_seeding_reproduces():

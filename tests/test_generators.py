@@ -11,7 +11,7 @@ from throwing.spec import DEFAULT_SPEC
 from training import generators
 
 #: One shipped checkpoint per family.
-BY_FAMILY = {"cwgan-gp": "default", "flow": "flow", "corrected": "flow-corrected", "surrogate": "flow-surrogate"}
+BY_FAMILY = {"cwgan-gp": "cgan", "flow": "flow", "corrected": "flow-corrected", "surrogate": "flow-surrogate"}
 
 
 def test_every_family_has_a_shipped_checkpoint_here():
@@ -113,7 +113,7 @@ def test_the_registry_loads_families_lazily_and_refuses_unknown_ones(monkeypatch
     from throwing.errors import UserError
 
     assert all(":" in entry for entry in generators.FAMILIES.values())
-    monkeypatch.setattr(generators, "FAMILIES", dict(generators.FAMILIES))
+    monkeypatch.setattr(generators.registry, "FAMILIES", dict(generators.FAMILIES))
     with pytest.raises(UserError, match="unknown generator family 'nope'"):
         generators.family_loader("nope")
     with pytest.raises(ValueError, match="module:function"):

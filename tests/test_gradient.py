@@ -60,7 +60,7 @@ def test_bad_arguments(gen):
         gradient_search(gen, ev, rule="nope")
 
 
-@pytest.mark.parametrize("name", ["default", "flow"])
+@pytest.mark.parametrize("name", ["cgan", "flow"])
 def test_torch_motions_equal_generate(name):
     torch = pytest.importorskip("torch")
     from training.generators import load_generator

@@ -1,7 +1,8 @@
-"""throwing.model.build: the base scene composed by dm_control once and kept (in memory and in the cache
-folder), a situation's geoms added with MuJoCo's MjSpec -- the same compiled model as the former
-all-dm_control composition (:func:`throwing.model._build_mjcf`), array by array, and bit-identical
-simulations."""
+"""throwing.model: the model files written from dm_control trees -- the same compiled models as the text
+the module printed before (its copies in tests/models_as_text/) -- and build: the base scene composed by
+dm_control once and kept (in memory and in the cache folder), a situation's geoms added with MuJoCo's
+MjSpec -- the same compiled model as the former all-dm_control composition
+(:func:`throwing.model._build_mjcf`), array by array, and bit-identical simulations."""
 
 import os
 
@@ -10,6 +11,8 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")  # before mujoco is imported
 import subprocess
 import sys
 import textwrap
+import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -97,6 +100,66 @@ def assert_same_scene(new, ref):
     for f in ("sensor_bowl", "sensor_arm", "sensor_ball_solid", "sensor_arm_solid", "solids", "robot",
               "bowl_body", "camera"):
         assert getattr(new, f) == getattr(ref, f), f
+
+
+# ------------------------------------------------------------------ the files: trees, the models of the text
+#: models/*.xml of the default spec as throwing.model printed them line by line, before it built trees.
+TEXT_FILES = Path(__file__).parent / "models_as_text"
+FILES = [model.ARM_FILE, model.SERVO_ARM_FILE, model.SCENE_FILE]
+
+
+@pytest.mark.parametrize("name", FILES)
+def test_the_files_compile_to_the_models_of_the_text(name):
+    """Each file written from its dm_control tree compiles to the model of the former text: the
+    sizes, bodies, joints, geoms, actuators and options a reader checks first, then every field."""
+    old = mujoco.MjModel.from_xml_path(str(TEXT_FILES / name))
+    new = mujoco.MjModel.from_xml_path(str(model.MODELS_DIR / name))
+    sizes = ("nq", "nv", "nu", "nbody", "njnt", "ngeom", "nsite", "nmat", "ntex", "nnames")
+    assert {k: getattr(new, k) for k in sizes} == {k: getattr(old, k) for k in sizes}
+    for f in ("body_pos", "body_quat", "body_mass", "body_inertia", "body_ipos", "jnt_range", "jnt_axis",
+              "dof_armature", "dof_damping", "dof_frictionloss", "geom_type", "geom_size", "geom_pos",
+              "geom_quat", "geom_contype", "geom_conaffinity", "geom_friction", "geom_solref", "geom_solimp",
+              "actuator_gainprm", "actuator_biasprm", "actuator_forcerange", "actuator_forcelimited"):
+        np.testing.assert_array_equal(getattr(new, f), getattr(old, f), err_msg=f)
+    assert (new.opt.timestep, *new.opt.gravity) == (old.opt.timestep, *old.opt.gravity)
+    assert model_differences(new, old) == []
+
+
+def _composed(folder: Path, robot: str):
+    """The base scene dm_control composes from the files in `folder` (unchecked), as a :class:`model.Model`."""
+    arm = ET.tostring(ET.parse(folder / model.ROBOT_FILES[robot]).getroot(), encoding="unicode")
+    scene = model._without_include(ET.parse(folder / model.SCENE_FILE).getroot())
+    composed, _ = model._compose(S, arm, scene, folder)
+    xml = composed.to_xml_string()
+    return model._indexed(mujoco.MjModel.from_xml_string(xml), S, robot, xml, [])
+
+
+@pytest.mark.parametrize("robot", model.ROBOTS)
+def test_the_base_scene_of_the_files_is_that_of_the_text(robot):
+    """dm_control composes the same base scene (its very XML text) from the new files as from the text."""
+    new, old = _composed(model.MODELS_DIR, robot), _composed(TEXT_FILES, robot)
+    assert new.xml == old.xml
+    assert_same_scene(model.build(S, robot=robot), old)
+
+
+def test_a_generated_spec_follows_the_spec():
+    """Another spec (model_dir=None, generated in memory): the trees keep following the spec."""
+    other = S.replace(link_lengths=(0.3, 0.25, 0.2), ball_spin=not S.ball_spin)
+    M = model.build(other, model_dir=None)
+    assert M.model.body_pos[M.bowl_body][0] == 0.2 and M.model.nq == model.build(S).model.nq - 1
+    root = ET.fromstring(model.arm_xml(other, "servo"))
+    joints = root.find("worldbody").iter("joint")
+    assert [float(j.get("armature")) for j in joints] == list(other.servo_armature)
+
+
+def test_simulations_of_the_files_and_the_text_are_identical(valid_motions, monkeypatch):
+    th, w = valid_motions[0][:8], valid_motions[1][:8]
+    out = {}
+    for name, M in (("files", model.build(S)), ("text", _composed(TEXT_FILES, "ideal"))):
+        monkeypatch.setattr(mb, "get_model", lambda *a, M=M, **k: M)
+        out[name] = mb.simulate(th, w, S, threads=1)
+    for k, v in out["text"].items():
+        assert np.array_equal(out["files"][k], v, equal_nan=isinstance(v, np.ndarray) and v.dtype.kind == "f"), k
 
 
 # ------------------------------------------------------------------ the same model as dm_control's
@@ -213,15 +276,19 @@ def test_unwritable_or_disabled_cache_is_skipped(tmp_path, monkeypatch):
     assert blocker.read_text() == "not a folder" and list(tmp_path.iterdir()) == [blocker]
 
 
-def test_key_follows_the_inputs(tmp_path):
-    """Other files, robot or spec: another key (another cache file); the same: the same key."""
+def test_key_follows_the_inputs(tmp_path, monkeypatch):
+    """Other files, robot, spec or generator code: another key (another cache file: a base scene found
+    under a key was composed from files that matched the spec, so build checks them only on a miss);
+    the same: the same key."""
     d = tmp_path / "models"
     model.write_model_files(S, d)
-    k = model._inputs(S, d, "ideal")[2]
-    assert k == model._inputs(S, d, "ideal")[2] == model._inputs(S, model.MODELS_DIR, "ideal")[2]
-    assert k != model._inputs(S, d, "servo")[2]
-    assert k != model._inputs(S, None, "ideal")[2]
-    assert model._inputs(S, None, "ideal")[2] != model._inputs(S.replace(ball_mass=0.03), None, "ideal")[2]
+    k = model._inputs(S, d, "ideal").key
+    assert k == model._inputs(S, d, "ideal").key == model._inputs(S, model.MODELS_DIR, "ideal").key
+    assert k != model._inputs(S, d, "servo").key
+    assert k != model._inputs(S, None, "ideal").key
+    assert model._inputs(S, None, "ideal").key != model._inputs(S.replace(ball_mass=0.03), None, "ideal").key
+    monkeypatch.setattr(model, "_generator_version", lambda: "other code")
+    assert k != model._inputs(S, d, "ideal").key
 
 
 def test_cold_process_with_a_cache_does_not_import_dm_control(tmp_path):

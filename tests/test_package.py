@@ -82,7 +82,7 @@ def wheel(tmp_path_factory):
 def test_wheel_ships_the_data(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
     assert "throwing/situations/l1.toml" in names and "throwing/situations/battery/plain.toml" in names
-    assert "training/checkpoints/flow/generator.pt" in names and "training/checkpoints/default/generator.pt" in names
+    assert "training/checkpoints/flow/generator.pt" in names and "training/checkpoints/cgan/generator.pt" in names
     assert "throwing/envs/throw.py" in names and "throwing/objective.py" in names
     assert "app/studio/index.html" in names and "app/studio/studio.js" in names and "app/cli.py" in names
     assert not any(n.startswith("models/") for n in names)  # generated from the spec in memory

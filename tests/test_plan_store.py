@@ -230,6 +230,30 @@ def test_corrupt_rows_are_one_line_errors(tmp_path):
         assert store.rows(limit=1, newest_first=False)[0]["id"] == 1
 
 
+@pytest.mark.parametrize("column, value", [("target", "'abc'"), ("landing_x", "'nan'"), ("evaluations", "'many'"),
+                                           ("solved", "'yes'")])
+def test_text_in_a_number_column_is_one_line(tmp_path, column, value):
+    """A file edited by hand: every reader (list, export, the planner's screening) refuses the plan in one
+    line naming it and the column, never a traceback from formatting or float()."""
+    path = tmp_path / "a.sqlite"
+    with PlanStore(path) as store:
+        store.record_many([plan(0), plan(1)])
+    conn = sqlite3.connect(path)
+    conn.execute(f"UPDATE plans SET {column} = {value} WHERE id = 2")
+    conn.commit()
+    conn.close()
+    with PlanStore(path) as store:
+        with pytest.raises(UserError) as e:
+            store.rows()
+        assert f"plan 2: '{column}'" in one_line(e)
+        with pytest.raises(UserError):
+            store.export(tmp_path / "x.npz", "npz")
+        assert not (tmp_path / "x.npz").exists()
+        if column == "target":
+            with pytest.raises(UserError, match="plan 2: 'target'"):
+                store.motions()
+
+
 def test_missing_file_without_create(tmp_path):
     with pytest.raises(UserError) as e:
         PlanStore(tmp_path / "none.sqlite", create=False)

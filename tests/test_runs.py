@@ -45,7 +45,7 @@ def toy_train(run_dir, total=12, resume=False, signal_at=None, sig=signal.SIGHUP
         loss.backward()
         if signal_at is not None and k == signal_at:
             os.kill(os.getpid(), sig)  # arrives now: the loop finishes this step, saves and stops
-        return [float(loss.detach())], opt.step
+        return {"loss": float(loss.detach())}, opt.step
 
     def write_generator(path, k):
         runs.atomic_torch_save(path, {"weight": net.weight.detach().clone(), "step": k})
@@ -60,9 +60,10 @@ def toy_train(run_dir, total=12, resume=False, signal_at=None, sig=signal.SIGHUP
 
 def test_rows_and_cosine_schedule(tmp_path):
     run, _ = toy_train(tmp_path / "a")
-    assert [r[0] for r in run.rows] == list(range(1, 13))
-    assert run.rows[3][1] == 1.0  # epoch = k / 4 after 4 steps
-    lrs = [r[3] for r in run.rows]
+    col = runs.LossColumns(run.fields, run.rows)
+    assert list(col["step"]) == list(range(1, 13))
+    assert col["epoch"][3] == 1.0  # epoch = k / 4 after 4 steps
+    lrs = list(col["lr"])
     assert lrs[0] == pytest.approx(0.1) and lrs == sorted(lrs, reverse=True)
     assert lrs[6] == pytest.approx(runs.cosine_lr(6, 12, 0.1, 0.001))
     assert (tmp_path / "a" / "state.pt").is_file() and (tmp_path / "a" / "generator.pt").is_file()
@@ -94,3 +95,29 @@ def test_checkpoint_cadence(tmp_path):
     toy_train(tmp_path / "c", total=5, written=written, config=ToyConfig(checkpoint_every=0.0))
     assert written == [1, 2, 3, 4, 5, 5]  # after each step, and once more at the end
     assert runs.saved_step(tmp_path / "c" / "state.pt") == 5
+
+
+def test_a_config_is_saved_in_the_order_of_every_shipped_config_json():
+    """The families' configs share a base (training.run_config.RunConfig) but are saved in their own
+    order: each shipped checkpoint's config.json lists its fields in that order (the files of a run
+    stay the same bytes), and each loads back into its family's config."""
+    import json
+    from pathlib import Path
+
+    from training import cgan, corrector, flow, surrogate
+    from training.run_config import RunConfig, saved_dict, saved_order
+
+    family = {"cwgan-gp": cgan.TrainConfig, "flow": flow.FlowConfig, "corrected": corrector.CorrectorConfig,
+              "surrogate": surrogate.SurrogateConfig}
+    shipped = sorted((Path(cgan.__file__).parent / "checkpoints").glob("*/config.json"))
+    assert shipped
+    for path in shipped:
+        saved = json.loads(path.read_text())
+        cls = family[saved.get("family", "cwgan-gp")]
+        assert issubclass(cls, RunConfig)
+        keys = list(saved["config"])
+        assert [k for k in saved_order(cls) if k in keys] == keys, path
+        config = cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in saved["config"].items()})
+        assert {k: v for k, v in config.to_dict().items() if k in keys} == {
+            k: tuple(v) if isinstance(v, list) else v for k, v in saved["config"].items()}
+    assert list(ToyConfig().__dataclass_fields__) == list(saved_dict(ToyConfig()))

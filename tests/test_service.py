@@ -192,8 +192,12 @@ def test_no_checkpoint_path_is_read(client, name):
 
 
 def test_a_shipped_checkpoint_by_name(client):
+    r = client.post("/plan", json={"situation": "l1", "target": 1.0, "checkpoint": "cgan", "trajectories": False})
+    assert r.status_code == 200 and r.json()["generator"] == "cgan"
+    # the former name 'default' loads on the command line and in Python for one release; the service's
+    # schema lists the present names only
     r = client.post("/plan", json={"situation": "l1", "target": 1.0, "checkpoint": "default", "trajectories": False})
-    assert r.status_code == 200 and r.json()["generator"] == "default"
+    assert r.status_code == 422 and "cgan" in r.text
 
 
 # ---------------------------------------------------------------- concurrency and overload

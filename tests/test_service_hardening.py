@@ -10,6 +10,7 @@ The test that kills the server runs last."""
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import http.client
 import json
 import logging
@@ -60,7 +61,7 @@ def client(planner):
 
 def _plan_request(body):
     req = service.PlanRequest(**body).validated()
-    return service.dataclasses.replace(req, situation=service.situation_of(req.situation))
+    return dataclasses.replace(req, situation=service.situation_of(req.situation))
 
 
 # ---------------------------------------------------------------- bounded bodies and echoes
@@ -152,6 +153,24 @@ def test_a_lone_surrogate_anywhere_is_422_not_500(client, path, template, field)
     d = json.loads(r.content.decode("utf-8"))["detail"]  # the answer is valid UTF-8 and JSON
     assert d and (field is None or any(field in e["loc"] for e in d)), d
     assert client.get("/health").status_code == 200
+
+
+HUGE_BODIES = [("/plan", '{"situation": "l1", "target": 1.0, "X": NUM}', field)
+               for field in ("seed", "popsize", "max_updates", "budget", "restarts", "refine_steps", "verify",
+                             "trajectories", "space", "no_such_key")] + [
+    ("/plan", '{"situation": NUM, "target": 1.0}', "situation"),
+    ("/simulate", '{"theta_init": [0.5, 0.5, 0.5], "weights": [[0.0]], "backend": NUM}', "backend")]
+
+
+@pytest.mark.parametrize("num", ["1e400", "-1e400"])
+@pytest.mark.parametrize("path, template, field", HUGE_BODIES, ids=[f"{p}:{f}" for p, _, f in HUGE_BODIES])
+def test_a_number_too_big_for_a_float_is_422_not_500(client, path, template, field, num):
+    """JSON's 1e400 reaches Python as infinity; echoed in a 422 it is written as text (JSON has no inf)."""
+    raw = template.replace("X", field).replace("NUM", num)
+    r = client.post(path, content=raw, headers={"Content-Type": "application/json"})
+    assert r.status_code == 422, r.text[:300]
+    d = r.json()["detail"]
+    assert d and any(field in e["loc"] for e in d) or field == "no_such_key", d
 
 
 # ---------------------------------------------------------------- a subnormal action_sigma

@@ -134,7 +134,7 @@ def test_surrogate_resume_is_identical(data, sur_run, tmp_path):
 
 def test_surrogate_needs_a_flow_base(data, tmp_path):
     with pytest.raises(UserError, match="base distribution"):
-        surrogate.train(data, tmp_path / "g", dataclasses.replace(TINY, base="default"), progress=False)
+        surrogate.train(data, tmp_path / "g", dataclasses.replace(TINY, base="cgan"), progress=False)
     assert not (tmp_path / "g" / "state.pt").exists()
 
 

@@ -12,7 +12,7 @@ import functools
 from .errors import UserError
 
 BACKENDS = ("analytic", "mujoco")
-#: The MuJoCo robot variants, see :data:`throwing.model.ROBOTS` (kept here without importing MuJoCo).
+#: The MuJoCo robot variants (:mod:`throwing.model` builds each; declared here, where nothing imports MuJoCo).
 ROBOTS = ("ideal", "servo")
 #: Bytes a simulation needs per motion, rounded up from the analytic backend's measured peak
 #: (tracemalloc, 2,000 motions: 2.5 KB without trajectories, 38.8 KB with them).

@@ -258,3 +258,22 @@ def device_param(doc: str = "cpu (default) or cuda"):
 
 def quiet_param(doc: str = "no progress bar"):
     return param(False, doc, "bool")
+
+
+def situations_param():
+    """The cells' situations: a folder of TOML files with a ``targets`` key, or a battery's name."""
+    return param(None, "situation TOML files with a 'targets' key (default: the coverage battery; clutter: the "
+                       "clutter battery, throwing/situations/clutter; rooms-dev, rooms-test: the certified random "
+                       "rooms, 'throwing rooms list')", "str", optional=True,
+                 metavar="DIR|battery|clutter|rooms-dev|rooms-test")
+
+
+def targets_param(doc: str = "targets [m] for every situation (replace the files' own)"):
+    """Targets that replace every situation file's own."""
+    return param(None, doc, "float", optional=True, nargs="+", metavar="D")
+
+
+def cells_param(doc: str = "only these cells: situation names or cell ids NAME@D (e.g. front_040@0.85)",
+                metavar: str | None = None):
+    """Only some cells of a battery: ids NAME@D or situation names (all their targets)."""
+    return param(None, doc, "str", optional=True, nargs="+", metavar=metavar)

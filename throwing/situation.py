@@ -689,7 +689,12 @@ def load(name_or_path) -> Situation:
     """A built-in situation by name (e.g. 'l1' or 'battery/front_040') or a TOML file by path."""
     s = str(name_or_path)
     path = path_of(s)
-    if not path.exists():
+    try:
+        exists = path.exists()
+    except OSError as e:  # a name the system cannot take as a path (too long, a loop of links)
+        shown = s if len(s) <= 60 else s[:60] + "..."
+        raise UserError(f"situation '{shown}' is not a usable name or path ({e.strerror})") from None
+    if not exists:
         raise UserError(f"situation '{s}' is neither a built-in ({', '.join(builtin_names())}, "
                         f"battery/NAME, clutter/NAME, rooms-dev/NAME, rooms-test/NAME) nor a file")
     from . import fileio

@@ -31,12 +31,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from throwing import fileio
 from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 from . import runs
 from .generators import Generator, pick_device
+from .run_config import RunConfig
+from .sample_terms import landing_terms, ramp
+from .train_data import EpochBatches, load_training_data
 
 FAMILY = "cwgan-gp"
 CHECKPOINT_FORMAT = 1
@@ -44,8 +46,9 @@ CHECKPOINT_FORMAT = 1
 
 # ====================================================================== 1. configs
 @dataclass(frozen=True)
-class TrainConfig:
-    """Hyperparameters of one training run (all of them; stored in RUN_DIR/config.json)."""
+class TrainConfig(RunConfig):
+    """Hyperparameters of one training run (all of them, with ``seed``, ``checkpoint_every`` and
+    ``explode_threshold`` from :class:`training.run_config.RunConfig`; stored in RUN_DIR/config.json)."""
 
     name: str = "quick"
     """Name of the config (``quick``, ``paper``, ``quick-paper``)."""
@@ -131,14 +134,9 @@ class TrainConfig:
     Heusel et al. 2017); None = ``lr``."""
     dataset_size_hint: int | None = None
     """The dataset size this config was designed for (informational; paper: 282,500)."""
-    seed: int = 0
-    """Seed of initialisation, shuffling, z and epsilon."""
-    checkpoint_every: float = 30.0
-    """Seconds between checkpoints (and always at the end)."""
-    explode_threshold: float = 1e6
-    """A loss whose magnitude exceeds this (or is NaN/inf) stops the run."""
 
     def total_steps(self, n_data: int) -> int:
+        """Generator steps on `n_data` throws: floor(epochs * N / batch_size / n_critic), at least 1."""
         return max(1, int(self.epochs * n_data / self.batch_size / self.n_critic))
 
     def architecture(self, spec: TaskSpec = DEFAULT_SPEC) -> dict:
@@ -309,10 +307,16 @@ def _plain(arch: dict, which: str) -> bool:
 
 
 def build_networks(arch: dict, lo, hi, target_range):
-    """Generator and Critic modules for an architecture dict (see TrainConfig.architecture).
+    """Generator and Critic modules for an architecture dict (see TrainConfig.architecture), made
+    in that order (the order their weights are drawn in).
 
     lo, hi: the per-dimension map of the normalised motion u = -1 / +1 to radians (the data's box
     for the tanh output; mean -/+ std for the linear one)."""
+    return generator_module(arch, lo, hi, target_range), critic_module(arch)
+
+
+def generator_module(arch: dict, lo, hi, target_range):
+    """The generator G of an architecture dict (see :func:`build_networks`)."""
     torch = _torch()
     nn = torch.nn
     encoding = arch.get("cond_encoding", "range")
@@ -364,6 +368,16 @@ def build_networks(arch: dict, lo, hi, target_range):
         def forward(self, z, target):
             return self.denormalise(self.normalised(z, target))
 
+    return Generator()
+
+
+def critic_module(arch: dict):
+    """The critic D of an architecture dict (see :func:`build_networks`)."""
+    torch = _torch()
+    nn = torch.nn
+    n_cond = condition_dim(arch)
+    every = bool(arch.get("cond_every_layer", False))
+
     class Critic(nn.Module):
         """D(u, e(p_g)) -> (N / pack,), u the normalised motion (N, 33); no batch normalisation.
         With pack > 1 each group of ``pack`` consecutive throws is judged as one input."""
@@ -393,7 +407,7 @@ def build_networks(arch: dict, lo, hi, target_range):
             k = self.pack
             return self.net(u.reshape(-1, k * u.shape[1]), c.reshape(-1, k * c.shape[1])).squeeze(1)
 
-    return Generator(), Critic()
+    return Critic()
 
 
 # ====================================================================== 4. losses
@@ -444,7 +458,9 @@ def critic_probe(G, D, u, c, target, z, order, noise=None) -> dict:
 
 
 # ====================================================================== 5. training
-CSV_FIELDS = ("step", "epoch", "loss_d", "loss_g", "wasserstein", "gp", "consistency", "validity", "seconds")
+#: The losses of a step, by their columns in losses.csv.
+LOSSES = ("loss_d", "loss_g", "wasserstein", "gp", "consistency", "validity")
+CSV_FIELDS = ("step", "epoch", *LOSSES, "seconds")
 
 
 def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", spec: TaskSpec = DEFAULT_SPEC,
@@ -455,132 +471,141 @@ def train(data_path, run_dir, config: TrainConfig, resume=False, device="cpu", s
     (for tests and time-sliced runs; the run is resumable). logdir: the TensorBoard folder
     (default RUN_DIR/tb; see :class:`training.runs.TrainLog`).
     """
-    from throwing.torchsim import TorchSim
-    from training.dataset import load_dataset
-
-    torch = _torch()
-    th, w, landing, dmeta = load_dataset(data_path, spec)
-    x = fileio.flatten(th, w)
-    n = len(x)
-    if n < config.batch_size:
-        raise UserError(f"dataset {data_path} has {n} motions, fewer than the batch size {config.batch_size}")
+    x, landing, dmeta = load_training_data(data_path, spec, config.batch_size)
     config.check()
     if config.pack < 1 or config.batch_size % config.pack:
         raise UserError(f"config {config.name}: batch size {config.batch_size} is not a multiple of pack {config.pack}")
-    key = {"config": dataclasses.asdict(config), "spec_fingerprint": spec.fingerprint(),
-           "dataset": {"size": n, "fingerprint": runs.data_fingerprint(x, landing)}}
     dev = pick_device(device)
-    run = runs.Run(run_dir, key, CSV_FIELDS, config).open(resume)
-
-    lo, hi = runs.data_ranges(x)
-    # The map of u = -1 / +1 to radians: the data's box (tanh output) or mean -/+ std (linear output).
-    norm_lo, norm_hi = (lo, hi) if config.output == "tanh" else (x.mean(0) - x.std(0).clip(1e-6),
-                                                                 x.mean(0) + x.std(0).clip(1e-6))
-    t_range = spec.target_range
-    arch = config.architecture(spec)
-    if config.cond_encoding == "standardised":
-        arch.update(cond_mean=float(landing.mean()), cond_std=float(max(landing.std(), 1e-6)))
-    torch.manual_seed(config.seed)
-    G, D = build_networks(arch, norm_lo, norm_hi, t_range)
-    G, D = G.to(dev), D.to(dev)
-    opt_g = torch.optim.Adam(G.parameters(), lr=config.lr, betas=(config.beta1, config.beta2))
-    opt_d = torch.optim.Adam(D.parameters(), lr=config.lr if config.lr_critic is None else config.lr_critic,
-                             betas=(config.beta1, config.beta2))
-    noise = torch.Generator(device=dev).manual_seed(config.seed + 1)
-    sim = TorchSim(spec, device=dev)
-    run.begin(noise, {"G": G, "D": D, "opt_g": opt_g, "opt_d": opt_d},
-              {"architecture": arch, "data": str(data_path), "dataset": key["dataset"], "device": str(dev)}, dmeta)
-
-    u_all = torch.as_tensor(2 * (x - norm_lo) / (norm_hi - norm_lo) - 1, dtype=torch.float32, device=dev)
-    land_all = torch.as_tensor(landing, dtype=torch.float32, device=dev)
-    with torch.no_grad():
-        c_all = G.condition(land_all)  # the condition features e(p_g) of every throw (N, n_cond)
-    heldout = runs.HeldOut(spec)
-    z_heldout = torch.as_tensor(np.random.default_rng([config.seed, 2]).uniform(-1, 1, (len(heldout.targets),
-                                config.latent_dim)), dtype=torch.float32, device=dev)
-    probe = torch.as_tensor(np.random.default_rng([config.seed, 3]).choice(n, min(n, 1024), replace=False),
-                            device=dev)
-
-    def critic_gaps():
-        z = torch.rand(len(probe), config.latent_dim, generator=torch.Generator(device=dev).manual_seed(7),
-                       device=dev) * 2 - 1
-        return critic_probe(G, D, u_all[probe], c_all[probe], land_all[probe], z,
-                            torch.flip(torch.arange(len(probe), device=dev), [0]))
-
-    def heldout_motions(targets):
-        G.eval()
-        with torch.no_grad():
-            xm = G(z_heldout, torch.as_tensor(targets, dtype=torch.float32, device=dev)).cpu().numpy()
-        G.train()
-        return xm[:, :spec.n_joints], xm[:, spec.n_joints:].reshape(len(xm), spec.n_joints, -1)
-
-    nb = n // config.batch_size  # full batches per epoch (the remainder is dropped)
-    total = config.total_steps(n)
-    bs = config.batch_size
-    perm_cache = {}
-
-    def batch(i):  # critic iteration i -> index tensor of its real batch
-        e, b = divmod(i, nb)
-        if e not in perm_cache:
-            perm_cache.clear()
-            perm_cache[e] = torch.as_tensor(np.random.default_rng([config.seed, e]).permutation(n), device=dev)
-        return perm_cache[e][b * config.batch_size:(b + 1) * config.batch_size]
-
-    def split(xu):
-        xm = G.denormalise(xu)
-        return xm[:, :3], xm[:, 3:].reshape(-1, 3, spec.n_primitives)
-
-    def step(k):
-        # ---- critic: n_critic updates, each on one real batch, fakes with its conditions
-        for j in range(config.n_critic):
-            idx = batch(k * config.n_critic + j)
-            real_u, c = u_all[idx], c_all[idx]
-            z = torch.rand(bs, config.latent_dim, generator=noise, device=dev) * 2 - 1
-            if config.pack > 1:  # one interpolation weight per packed group
-                eps = torch.rand(bs // config.pack, 1, generator=noise, device=dev).repeat_interleave(config.pack, 0)
-            else:
-                eps = torch.rand(bs, 1, generator=noise, device=dev)
-            with torch.no_grad():
-                fake_u = G.normalised(z, land_all[idx])
-            loss_d, wdist, gp = critic_loss(D, real_u, fake_u, c, eps, config.gp_lambda)
-            opt_d.zero_grad(set_to_none=True)
-            loss_d.backward()
-            opt_d.step()
-        # ---- generator: conditions of the last real batch
-        z = torch.rand(bs, config.latent_dim, generator=noise, device=dev) * 2 - 1
-        target = land_all[idx]
-        fake_u = G.normalised(z, target)
-        loss_g = generator_adversarial_loss(D, fake_u, c)
-        cons = val = torch.zeros((), device=dev)
-        if config.consistency_weight > 0 or config.validity_weight > 0:
-            out = sim(*split(fake_u))
-            # Only throws that hold the ball at t = 0 and release it later: elsewhere the
-            # landing's gradient leads to the degenerate "drop it at t = 0" solution.
-            ok = ((out["margin0"] >= 0) & out["released"]).to(target.dtype)
-            err = torch.relu((out["landing_x"] - target).abs() - config.consistency_slack * target)
-            if config.consistency_normalise:
-                (gl,) = torch.autograd.grad(out["landing_x"].sum(), fake_u, retain_graph=True)
-                err = err / gl.norm(dim=1).detach().clamp(min=0.1)
-            cons = (err * ok).sum() / ok.sum().clamp(min=1.0)
-            val = sim.validity_penalty(out, config.validity_slack).mean()
-        ramp = min(1.0, max(0.0, k - config.consistency_start * total) / max(1.0, config.consistency_warmup * total))
-        total_g = loss_g + ramp * config.consistency_weight * cons + config.validity_weight * val
-        opt_g.zero_grad(set_to_none=True)
-        total_g.backward()
-        return [float(v.detach()) for v in (loss_d, loss_g, wdist, gp, cons, val)], opt_g.step
-
-    def write_generator(path, k):
-        _save_generator(path, G, arch, lo, hi, t_range, spec, config, k, total,
-                        norm=(norm_lo, norm_hi) if config.output != "tanh" else None)
-
+    run = runs.Run(run_dir, runs.run_key(config, spec, x, landing), CSV_FIELDS, config).open(resume)
+    gan = GANTraining(config, spec, x, landing, dev)
+    run.begin(gan.noise, {"G": gan.G, "D": gan.D, "opt_g": gan.opt_g, "opt_d": gan.opt_d},
+              run.record(gan.arch, data_path, dev), dmeta)
+    gan.prepare(x, landing)
     loop = runs.Loop(
-        step=step, write_generator=write_generator, plot=lambda path, rows: plot_losses(path, rows, config),
-        epoch=lambda k: k * config.n_critic / nb,
-        postfix=lambda v, _: dict(D=f"{v[0]:.3f}", G=f"{v[1]:.3f}", W=f"{v[2]:.3f}", cons=f"{v[4] * 100:.1f}cm"),
-        heldout=(heldout, lambda: {**heldout.measure(heldout_motions), **critic_gaps()}),
-        shown=lambda v: f"loss_d={v[0]:.3g}, loss_g={v[1]:.3g}")
-    runs.train_loop(run, loop, total, max_steps, progress, logdir)
-    return runs.summary(run.dir, FAMILY, config, run.step, total, run.elapsed, evaluate_after, spec, device)
+        step=gan.step, write_generator=gan.write_generator, plot=lambda path, rows: plot_losses(path, rows, config),
+        epoch=lambda k: k * config.n_critic / gan.batches.per_epoch,
+        postfix=lambda v, _: dict(D=f"{v['loss_d']:.3f}", G=f"{v['loss_g']:.3f}", W=f"{v['wasserstein']:.3f}",
+                                  cons=f"{v['consistency'] * 100:.1f}cm"),
+        heldout=(gan.heldout, gan.heldout_metrics),
+        shown=lambda v: f"loss_d={v['loss_d']:.3g}, loss_g={v['loss_g']:.3g}")
+    runs.train_loop(run, loop, gan.total, max_steps, progress, logdir)
+    return runs.summary(run.dir, FAMILY, config, run.step, gan.total, run.elapsed, evaluate_after, spec, device)
+
+
+class GANTraining:
+    """The state of one cWGAN-GP run: the normalisation, G and D with their optimisers, the noise
+    generator, and (after :meth:`prepare`) the data as tensors; :meth:`step` is one generator step.
+
+    Made in the order the run's random draws need: the networks right after
+    ``torch.manual_seed(config.seed)``, then the noise generator (seeded ``seed + 1``).
+    """
+
+    def __init__(self, config: TrainConfig, spec: TaskSpec, x, landing, dev):
+        from throwing.torchsim import TorchSim
+
+        torch = _torch()
+        self.config, self.spec, self.dev = config, spec, dev
+        self.lo, self.hi = runs.data_ranges(x)
+        # The map of u = -1 / +1 to radians: the data's box (tanh output) or mean -/+ std (linear output).
+        self.norm_lo, self.norm_hi = (self.lo, self.hi) if config.output == "tanh" else (
+            x.mean(0) - x.std(0).clip(1e-6), x.mean(0) + x.std(0).clip(1e-6))
+        self.arch = config.architecture(spec)
+        if config.cond_encoding == "standardised":
+            self.arch.update(cond_mean=float(landing.mean()), cond_std=float(max(landing.std(), 1e-6)))
+        torch.manual_seed(config.seed)
+        G, D = build_networks(self.arch, self.norm_lo, self.norm_hi, spec.target_range)
+        self.G, self.D = G.to(dev), D.to(dev)
+        self.opt_g = torch.optim.Adam(self.G.parameters(), lr=config.lr, betas=(config.beta1, config.beta2))
+        lr_d = config.lr if config.lr_critic is None else config.lr_critic
+        self.opt_d = torch.optim.Adam(self.D.parameters(), lr=lr_d, betas=(config.beta1, config.beta2))
+        self.noise = torch.Generator(device=dev).manual_seed(config.seed + 1)
+        self.sim = TorchSim(spec, device=dev)
+
+    def prepare(self, x, landing):
+        """The data on the device: normalised motions u, landings, their condition features (by the
+        restored G on a resume), the held-out latents, the critic's probe, the batches, the steps."""
+        torch, config, dev, n = _torch(), self.config, self.dev, len(x)
+        self.u_all = torch.as_tensor(2 * (x - self.norm_lo) / (self.norm_hi - self.norm_lo) - 1, dtype=torch.float32,
+                                     device=dev)
+        self.land_all = torch.as_tensor(landing, dtype=torch.float32, device=dev)
+        with torch.no_grad():
+            self.c_all = self.G.condition(self.land_all)  # the condition features e(p_g) of every throw (N, n_cond)
+        self.heldout = runs.HeldOut(self.spec)
+        self.z_heldout = torch.as_tensor(np.random.default_rng([config.seed, 2]).uniform(
+            -1, 1, (len(self.heldout.targets), config.latent_dim)), dtype=torch.float32, device=dev)
+        self.probe = torch.as_tensor(np.random.default_rng([config.seed, 3]).choice(n, min(n, 1024), replace=False),
+                                     device=dev)
+        self.batches = EpochBatches(n, config.batch_size, config.seed, dev)
+        self.total = config.total_steps(n)
+
+    def critic_update(self, idx):
+        """One critic update on the real batch `idx` against fakes for its conditions; (L_D, W, GP)."""
+        torch, config, bs = _torch(), self.config, self.config.batch_size
+        z = torch.rand(bs, config.latent_dim, generator=self.noise, device=self.dev) * 2 - 1
+        if config.pack > 1:  # one interpolation weight per packed group
+            eps = torch.rand(bs // config.pack, 1, generator=self.noise, device=self.dev).repeat_interleave(
+                config.pack, 0)
+        else:
+            eps = torch.rand(bs, 1, generator=self.noise, device=self.dev)
+        with torch.no_grad():
+            fake_u = self.G.normalised(z, self.land_all[idx])
+        loss_d, wdist, gp = critic_loss(self.D, self.u_all[idx], fake_u, self.c_all[idx], eps, config.gp_lambda)
+        self.opt_d.zero_grad(set_to_none=True)
+        loss_d.backward()
+        self.opt_d.step()
+        return loss_d, wdist, gp
+
+    def generator_loss(self, k, idx):
+        """G's loss at step `k` for the conditions of the real batch `idx`: (total, adversarial L_G,
+        consistency, validity), the consistency weight ramped in (``consistency_start``, ``_warmup``)."""
+        torch, config = _torch(), self.config
+        z = torch.rand(config.batch_size, config.latent_dim, generator=self.noise, device=self.dev) * 2 - 1
+        target = self.land_all[idx]
+        fake_u = self.G.normalised(z, target)
+        loss_g = generator_adversarial_loss(self.D, fake_u, self.c_all[idx])
+        cons = val = torch.zeros((), device=self.dev)
+        if config.consistency_weight > 0 or config.validity_weight > 0:
+            xm = self.G.denormalise(fake_u)
+            out = self.sim(xm[:, :3], xm[:, 3:].reshape(-1, 3, self.spec.n_primitives))
+            cons, val = landing_terms(self.sim, out, target, config.consistency_slack, config.validity_slack,
+                                      fake_u if config.consistency_normalise else None, min_norm=0.1)
+        w = ramp(k, config.consistency_start, config.consistency_warmup, self.total)
+        return loss_g + w * config.consistency_weight * cons + config.validity_weight * val, loss_g, cons, val
+
+    def step(self, k):
+        """Generator step `k`: ``n_critic`` critic updates, each on the next real batch, then G's
+        gradient on the last batch's conditions; ({loss column: value}, G's optimiser step)."""
+        for j in range(self.config.n_critic):
+            idx = self.batches(k * self.config.n_critic + j)
+            loss_d, wdist, gp = self.critic_update(idx)
+        total_g, loss_g, cons, val = self.generator_loss(k, idx)
+        self.opt_g.zero_grad(set_to_none=True)
+        total_g.backward()
+        values = (loss_d, loss_g, wdist, gp, cons, val)
+        return {name: float(v.detach()) for name, v in zip(LOSSES, values)}, self.opt_g.step
+
+    def heldout_motions(self, targets):
+        """G's motions (theta_init, weights) for `targets` from the fixed held-out latents."""
+        torch, nj = _torch(), self.spec.n_joints
+        self.G.eval()
+        with torch.no_grad():
+            xm = self.G(self.z_heldout, torch.as_tensor(targets, dtype=torch.float32, device=self.dev)).cpu().numpy()
+        self.G.train()
+        return xm[:, :nj], xm[:, nj:].reshape(len(xm), nj, -1)
+
+    def heldout_metrics(self) -> dict:
+        """The held-out landing error and the critic's gaps (:func:`critic_probe`), for TensorBoard."""
+        torch, probe, dev = _torch(), self.probe, self.dev
+        measured = self.heldout.measure(self.heldout_motions)
+        z = torch.rand(len(probe), self.config.latent_dim, generator=torch.Generator(device=dev).manual_seed(7),
+                       device=dev) * 2 - 1
+        return {**measured, **critic_probe(self.G, self.D, self.u_all[probe], self.c_all[probe], self.land_all[probe],
+                                           z, torch.flip(torch.arange(len(probe), device=dev), [0]))}
+
+    def write_generator(self, path, k):
+        """generator.pt after `k` steps."""
+        _save_generator(path, self.G, self.arch, self.lo, self.hi, self.spec.target_range, self.spec, self.config, k,
+                        self.total, norm=(self.norm_lo, self.norm_hi) if self.config.output != "tanh" else None)
 
 
 def _save_generator(path, G, arch, lo, hi, target_range, spec, config, step, total, norm=None):
@@ -595,18 +620,18 @@ def _save_generator(path, G, arch, lo, hi, target_range, spec, config, step, tot
 
 def plot_losses(path, rows, config):
     """The paper's Fig. "Training losses": L_D and L_G per generator step (smoothed)."""
-    figure = runs.loss_figure(rows)
+    figure = runs.loss_figure(rows, CSV_FIELDS)
     if figure is None:
         return
-    a, s, smooth, fig, axes = figure
-    axes[0].plot(s, smooth(a[:, 2]), label="discriminator $L_D$")
-    axes[0].plot(s, smooth(a[:, 3]), label="generator $L_G$ (adversarial part)")
+    col, s, smooth, fig, axes = figure
+    axes[0].plot(s, smooth(col["loss_d"]), label="discriminator $L_D$")
+    axes[0].plot(s, smooth(col["loss_g"]), label="generator $L_G$ (adversarial part)")
     axes[0].set(xlabel="generator step", ylabel="loss", title=f"Training losses ({config.name})")
     axes[0].legend()
-    axes[1].plot(s, smooth(a[:, 4]), label="critic's Wasserstein estimate")
-    if a[:, 6].any():
-        axes[1].plot(s, smooth(a[:, 6]), label="consistency |x_land - p_g| [m]")
-    positive = (smooth(a[:, 4]) > 0).all()  # the estimate can go negative early (log scale only when not)
+    axes[1].plot(s, smooth(col["wasserstein"]), label="critic's Wasserstein estimate")
+    if col["consistency"].any():
+        axes[1].plot(s, smooth(col["consistency"]), label="consistency |x_land - p_g| [m]")
+    positive = (smooth(col["wasserstein"]) > 0).all()  # the estimate can go negative early (log scale only when not)
     axes[1].set(xlabel="generator step", yscale="log" if positive else "linear",
                 title="Wasserstein estimate / consistency")
     axes[1].legend()

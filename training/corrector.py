@@ -27,26 +27,27 @@ generator.pt holds the base's checkpoint too, so it loads on its own.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from throwing import fileio
 from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 from . import runs
 from .generators import Generator, OnBase, from_dict, load_base, pick_device, refine
+from .run_config import RunConfig
+from .train_data import load_training_data
 
 FAMILY = "corrected"
 CHECKPOINT_FORMAT = 1
 
 
 @dataclass(frozen=True)
-class CorrectorConfig:
-    """Hyperparameters of one corrector training run (all of them; stored in RUN_DIR/config.json)."""
+class CorrectorConfig(RunConfig):
+    """Hyperparameters of one corrector training run (all of them, with ``seed``, ``checkpoint_every``
+    and ``explode_threshold`` from :class:`training.run_config.RunConfig`; stored in RUN_DIR/config.json)."""
 
     name: str = "flow-corrected"
     """Name of the config."""
@@ -86,15 +87,6 @@ class CorrectorConfig:
     """Gauss-Newton steps that make s_ref (with ``refine_weight`` > 0)."""
     temperature: float | None = 0.7
     """Generation: the temperature of a flow base (stored in the checkpoint; None: the base's own)."""
-    seed: int = 0
-    """Seed of initialisation, base samples and data batches."""
-    checkpoint_every: float = 30.0
-    """Seconds between checkpoints (and always at the end)."""
-    explode_threshold: float = 1e6
-    """A loss whose magnitude exceeds this (or is NaN/inf) stops the run."""
-
-    def total_steps(self, n_data: int) -> int:
-        return max(1, int(self.epochs * n_data / self.batch_size))
 
     def architecture(self, spec: TaskSpec = DEFAULT_SPEC) -> dict:
         return {"features": spec.motion_dim, "hidden": self.hidden, "depth": self.depth}
@@ -110,7 +102,9 @@ CONFIGS = {
     "corrected-quick": CorrectorConfig(name="corrected-quick", hidden=32, depth=1, epochs=0.05, batch_size=128),
 }
 DEFAULT_CONFIG = "flow-corrected"
-CSV_FIELDS = ("step", "epoch", "loss", "consistency", "validity", "anchor", "data", "lr", "seconds")
+#: The losses of a step, by their columns in losses.csv.
+LOSSES = ("loss", "consistency", "validity", "anchor", "data")
+CSV_FIELDS = ("step", "epoch", *LOSSES, "lr", "seconds")
 
 
 # ====================================================================== model
@@ -166,86 +160,106 @@ def train(data_path, run_dir, config: CorrectorConfig, resume=False, device="cpu
 
     max_steps: stop (with a checkpoint) after this many steps in this call (the run is resumable).
     """
-    import torch
-
-    from throwing.torchsim import TorchSim
-    from training.dataset import load_dataset
-
-    th, w, landing, dmeta = load_dataset(data_path, spec)
-    x = fileio.flatten(th, w)
-    n = len(x)
-    if n < config.batch_size:
-        raise UserError(f"dataset {data_path} has {n} motions, fewer than the batch size {config.batch_size}")
+    x, landing, dmeta = load_training_data(data_path, spec, config.batch_size)
     dev = pick_device(device)
     base, base_obj, base_sha = load_base(config.base, dev, spec, config.base_temperature, BASE_FAMILIES)
-    key = {"config": dataclasses.asdict(config), "spec_fingerprint": spec.fingerprint(), "family": FAMILY,
-           "base_sha256": base_sha, "dataset": {"size": n, "fingerprint": runs.data_fingerprint(x, landing)}}
+    key = runs.run_key(config, spec, x, landing, family=FAMILY, base_sha256=base_sha)
     run = runs.Run(run_dir, key, CSV_FIELDS, config).open(resume)
+    cor = CorrectorTraining(config, spec, base, base_obj, x, landing, dev)
+    run.begin(cor.noise, {"net": cor.model.net, "opt": cor.opt},
+              run.record(cor.arch, data_path, dev, family=FAMILY,
+                         base={"name": config.base, "family": base.family, "sha256": base_sha}), dmeta)
+    loop = runs.Loop(
+        step=cor.step, write_generator=cor.write_generator, plot=lambda path, rows: plot_losses(path, rows, config),
+        schedule=(cor.opt,), epoch=lambda k: k * config.batch_size / len(x),
+        postfix=lambda v, _: dict(cons=f"{v['consistency'] * 100:.2f}cm", val=f"{v['validity']:.3f}",
+                                  data=f"{v['data']:.4f}"))
+    runs.train_loop(run, loop, cor.total, max_steps, progress, logdir)
+    return runs.summary(run.dir, FAMILY, config, run.step, cor.total, run.elapsed, evaluate_after, spec, device)
 
-    mean, std = x.mean(0), np.maximum(x.std(0), 1e-6)
-    lo, hi = runs.data_ranges(x)
-    t_range = base.target_range
-    arch = config.architecture(spec)
-    torch.manual_seed(config.seed)
-    model = Correction(build_net(arch).to(dev), mean, std, t_range, dev)
-    params = list(model.net.parameters())
-    opt = torch.optim.Adam(params, lr=config.lr)
-    noise = torch.Generator(device="cpu").manual_seed(config.seed + 1)
-    sim = TorchSim(spec, device=dev)
-    run.begin(noise, {"net": model.net, "opt": opt},
-              {"architecture": arch, "family": FAMILY,
-               "base": {"name": config.base, "family": base.family, "sha256": base_sha},
-               "data": str(data_path), "dataset": key["dataset"], "device": str(dev)}, dmeta)
 
-    x_all = torch.as_tensor(x, dtype=torch.float32, device=dev)
-    land_all = torch.as_tensor(landing, dtype=torch.float32, device=dev)
-    total = config.total_steps(n)
-    nj, B = spec.n_joints, config.batch_size
-    tlo, thi = t_range
+class CorrectorTraining:
+    """The state of one corrector run: the frozen base, the corrector C and its optimiser, the
+    noise generator (on the CPU: it draws the base's latents too) and the data as tensors;
+    :meth:`step` is one step. C is made right after ``torch.manual_seed(config.seed)``."""
 
-    def step(k):
+    def __init__(self, config: CorrectorConfig, spec: TaskSpec, base, base_obj, x, landing, dev):
+        import torch
+
+        from throwing.torchsim import TorchSim
+
+        self.config, self.spec, self.base, self.base_obj, self.dev = config, spec, base, base_obj, dev
+        self.mean, self.std = x.mean(0), np.maximum(x.std(0), 1e-6)
+        self.lo, self.hi = runs.data_ranges(x)
+        self.arch = config.architecture(spec)
+        torch.manual_seed(config.seed)
+        self.model = Correction(build_net(self.arch).to(dev), self.mean, self.std, base.target_range, dev)
+        self.params = list(self.model.net.parameters())
+        self.opt = torch.optim.Adam(self.params, lr=config.lr)
+        self.noise = torch.Generator(device="cpu").manual_seed(config.seed + 1)
+        self.sim = TorchSim(spec, device=dev)
+        self.x_all = torch.as_tensor(x, dtype=torch.float32, device=dev)
+        self.land_all = torch.as_tensor(landing, dtype=torch.float32, device=dev)
+        self.total = config.total_steps(len(x))
+
+    def base_samples(self):
+        """(z (B, d), targets (B,)), float64 on the CPU, drawn from the run's noise generator:
+        z ~ U[-1, 1]^d, targets ~ U[the base's target range]."""
+        import torch
+
+        B, (tlo, thi) = self.config.batch_size, self.base.target_range
+        z = 2 * torch.rand(B, self.base.latent_dim, generator=self.noise, dtype=torch.float64) - 1
+        target = tlo + (thi - tlo) * torch.rand(B, generator=self.noise, dtype=torch.float64)
+        return z, target
+
+    def step(self, k):
+        """Step `k`: the corrected base samples' landing error and validity, the moves on samples
+        and on a data batch, and (with ``refine_weight``) the gap to refined samples; ({loss column:
+        value}, the clipped optimiser step)."""
+        import torch
+
+        config, model, nj, B = self.config, self.model, self.spec.n_joints, self.config.batch_size
         # The base's samples (frozen) and a data batch, both from the run's own generator.
-        z = 2 * torch.rand(B, base.latent_dim, generator=noise, dtype=torch.float64) - 1
-        target = tlo + (thi - tlo) * torch.rand(B, generator=noise, dtype=torch.float64)
-        idx = torch.randint(0, n, (B,), generator=noise).to(dev)
-        xb = torch.as_tensor(base.motion_vectors(z.numpy(), target.numpy()), dtype=torch.float32, device=dev)
-        tb = target.to(device=dev, dtype=torch.float32)
+        z, target = self.base_samples()
+        idx = torch.randint(0, len(self.x_all), (B,), generator=self.noise).to(self.dev)
+        xb = torch.as_tensor(self.base.motion_vectors(z.numpy(), target.numpy()), dtype=torch.float32,
+                             device=self.dev)
+        tb = target.to(device=self.dev, dtype=torch.float32)
         s = (xb - model.mean) / model.std
         d = model.delta(s, tb)
         xc = model.mean + (s + d) * model.std
-        out = sim(xc[:, :nj], xc[:, nj:].reshape(B, nj, -1))
+        out = self.sim(xc[:, :nj], xc[:, nj:].reshape(B, nj, -1))
         ok = ((out["margin0"] >= 0) & out["released"]).to(xc.dtype)
         cons = ((out["landing_x"] - tb).abs() * ok).sum() / ok.sum().clamp(min=1.0)
-        val = sim.validity_penalty(out, config.validity_slack).mean()
+        val = self.sim.validity_penalty(out, config.validity_slack).mean()
         anchor = (d * d).sum(1).mean()
-        sd = (x_all[idx] - model.mean) / model.std
-        dd = model.delta(sd, land_all[idx])
+        dd = model.delta((self.x_all[idx] - model.mean) / model.std, self.land_all[idx])
         data = (dd * dd).sum(1).mean()
         loss = (config.consistency_weight * cons + config.validity_weight * val
                 + config.anchor_weight * anchor + config.data_weight * data)
         if config.refine_weight > 0:
-            s_ref = (torch.as_tensor(refine(xb.double().cpu().numpy(), target.numpy(), config.refine_steps, spec),
-                                     dtype=torch.float32, device=dev) - model.mean) / model.std
-            gap = ((s + d - s_ref) ** 2).sum(1)
-            finite = torch.isfinite(gap)
-            loss = loss + config.refine_weight * torch.where(finite, gap, 0).sum() / finite.sum().clamp(min=1)
-        opt.zero_grad(set_to_none=True)
+            loss = loss + self.refine_term(xb, target, s + d)
+        self.opt.zero_grad(set_to_none=True)
         loss.backward()
+        losses = {name: float(v.detach()) for name, v in zip(LOSSES, (loss, cons, val, anchor, data))}
+        return losses, runs.clipped_step(self.opt, self.params, self.config.grad_clip)
 
-        def apply():
-            torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
-            opt.step()
-        return [float(v.detach()) for v in (loss, cons, val, anchor, data)], apply
+    def refine_term(self, xb, target, s_corrected):
+        """``refine_weight`` times the mean of |s + C - s_ref|^2 over the finite gaps: s_ref the base
+        samples `xb` after ``refine_steps`` Gauss-Newton landing steps (standardised)."""
+        import torch
 
-    def write_generator(path, k):
-        save_generator(path, model, arch, base_obj, mean, std, lo, hi, t_range, spec, config, k, total)
+        model = self.model
+        s_ref = (torch.as_tensor(refine(xb.double().cpu().numpy(), target.numpy(), self.config.refine_steps,
+                                        self.spec), dtype=torch.float32, device=self.dev) - model.mean) / model.std
+        gap = ((s_corrected - s_ref) ** 2).sum(1)
+        finite = torch.isfinite(gap)
+        return self.config.refine_weight * torch.where(finite, gap, 0).sum() / finite.sum().clamp(min=1)
 
-    loop = runs.Loop(
-        step=step, write_generator=write_generator, plot=lambda path, rows: plot_losses(path, rows, config),
-        schedule=(opt,), epoch=lambda k: k * B / n,
-        postfix=lambda v, _: dict(cons=f"{v[1] * 100:.2f}cm", val=f"{v[2]:.3f}", data=f"{v[4]:.4f}"))
-    runs.train_loop(run, loop, total, max_steps, progress, logdir)
-    return runs.summary(run.dir, FAMILY, config, run.step, total, run.elapsed, evaluate_after, spec, device)
+    def write_generator(self, path, k):
+        """generator.pt after `k` steps (with the base's checkpoint inside)."""
+        save_generator(path, self.model, self.arch, self.base_obj, self.mean, self.std, self.lo, self.hi,
+                       self.base.target_range, self.spec, self.config, k, self.total)
 
 
 def save_generator(path, model: Correction, arch, base_obj, mean, std, lo, hi, target_range, spec, config, step,
@@ -259,16 +273,16 @@ def save_generator(path, model: Correction, arch, base_obj, mean, std, lo, hi, t
 
 def plot_losses(path, rows, config):
     """The corrected samples' landing error and validity, and the two move terms, per step (smoothed)."""
-    figure = runs.loss_figure(rows)
+    figure = runs.loss_figure(rows, CSV_FIELDS)
     if figure is None:
         return
-    a, s, smooth, fig, axes = figure
-    axes[0].plot(s, smooth(a[:, 3] * 100), label="consistency |x_land - p_g| [cm] (corrected samples)")
-    axes[0].plot(s, smooth(a[:, 4]), label="validity hinge (corrected samples)")
+    col, s, smooth, fig, axes = figure
+    axes[0].plot(s, smooth(col["consistency"] * 100), label="consistency |x_land - p_g| [cm] (corrected samples)")
+    axes[0].plot(s, smooth(col["validity"]), label="validity hinge (corrected samples)")
     axes[0].set(xlabel="step", yscale="log", title=f"Corrector ({config.name}, base {config.base})")
     axes[0].legend()
-    axes[1].plot(s, smooth(a[:, 5]), label="|C|^2 on samples")
-    axes[1].plot(s, smooth(a[:, 6]), label="|C|^2 on data throws")
+    axes[1].plot(s, smooth(col["anchor"]), label="|C|^2 on samples")
+    axes[1].plot(s, smooth(col["data"]), label="|C|^2 on data throws")
     axes[1].set(xlabel="step", yscale="log", title="Moves (standardised units)")
     axes[1].legend()
     runs.save_figure(path, fig)

@@ -27,18 +27,19 @@ Shapes: N motions; x (N, 33) = theta_init (N, 3) + weights (N, 3 J) flattened.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from throwing import fileio
 from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 from . import runs
 from .generators import Generator, pick_device
+from .run_config import RunConfig
+from .sample_terms import landing_terms, ramp
+from .train_data import EpochBatches, load_training_data
 
 FAMILY = "flow"
 CHECKPOINT_FORMAT = 1
@@ -50,8 +51,9 @@ MASK_SUFFIX = ".mask"
 
 # ====================================================================== 1. config
 @dataclass(frozen=True)
-class FlowConfig:
-    """Hyperparameters of one flow training run (all of them; stored in RUN_DIR/config.json)."""
+class FlowConfig(RunConfig):
+    """Hyperparameters of one flow training run (all of them, with ``seed``, ``checkpoint_every`` and
+    ``explode_threshold`` from :class:`training.run_config.RunConfig`; stored in RUN_DIR/config.json)."""
 
     name: str = "flow"
     """Name of the config."""
@@ -108,15 +110,6 @@ class FlowConfig:
     samples at T = 1. Stored in the checkpoint."""
     dataset_size_hint: int | None = None
     """The dataset size this config was designed for (informational)."""
-    seed: int = 0
-    """Seed of initialisation, shuffling and base samples."""
-    checkpoint_every: float = 30.0
-    """Seconds between checkpoints (and always at the end)."""
-    explode_threshold: float = 1e6
-    """A loss whose magnitude exceeds this (or is NaN/inf) stops the run."""
-
-    def total_steps(self, n_data: int) -> int:
-        return max(1, int(self.epochs * n_data / self.batch_size))
 
     def architecture(self, spec: TaskSpec = DEFAULT_SPEC) -> dict:
         return {"features": spec.motion_dim, "context": 1, "transforms": self.transforms, "hidden": self.hidden,
@@ -150,7 +143,9 @@ CONFIGS = {
                              consistency_weight=20.0, validity_weight=5.0),
 }
 DEFAULT_CONFIG = "flow"
-CSV_FIELDS = ("step", "epoch", "loss", "nll", "consistency", "validity", "lr", "seconds")
+#: The losses of a step, by their columns in losses.csv.
+LOSSES = ("loss", "nll", "consistency", "validity")
+CSV_FIELDS = ("step", "epoch", *LOSSES, "lr", "seconds")
 
 
 # ====================================================================== 2. model
@@ -204,107 +199,119 @@ def train(data_path, run_dir, config: FlowConfig, resume=False, device="cpu", sp
 
     max_steps: stop (with a checkpoint) after this many steps in this call (the run is resumable).
     """
-    import torch
-
-    from throwing.torchsim import TorchSim
-    from training.dataset import load_dataset
-
-    th, w, landing, dmeta = load_dataset(data_path, spec)
-    x = fileio.flatten(th, w)
-    n = len(x)
-    if n < config.batch_size:
-        raise UserError(f"dataset {data_path} has {n} motions, fewer than the batch size {config.batch_size}")
-    key = {"config": dataclasses.asdict(config), "spec_fingerprint": spec.fingerprint(), "family": FAMILY,
-           "dataset": {"size": n, "fingerprint": runs.data_fingerprint(x, landing)}}
+    x, landing, dmeta = load_training_data(data_path, spec, config.batch_size)
+    key = runs.run_key(config, spec, x, landing, family=FAMILY)
     dev = pick_device(device)
     run = runs.Run(run_dir, key, CSV_FIELDS, config).open(resume)
+    fl = FlowTraining(config, spec, x, dev)
+    run.begin(fl.noise, {"flow": fl.model.flow, "opt": fl.opt}, run.record(fl.arch, data_path, dev, family=FAMILY),
+              dmeta)
+    fl.prepare(x, landing)
+    loop = runs.Loop(
+        step=fl.step, write_generator=fl.write_generator, plot=lambda path, rows: plot_losses(path, rows, config),
+        schedule=(fl.opt,), epoch=lambda k: k / fl.batches.per_epoch,
+        postfix=lambda v, _: dict(nll=f"{v['nll']:.2f}", cons=f"{v['consistency'] * 100:.2f}cm",
+                                  val=f"{v['validity']:.3f}"),
+        heldout=(fl.heldout, lambda: fl.heldout.measure(fl.heldout_motions)), shown=lambda v: f"nll={v['nll']:.3g}")
+    runs.train_loop(run, loop, fl.total, max_steps, progress, logdir)
+    return runs.summary(run.dir, FAMILY, config, run.step, fl.total, run.elapsed, evaluate_after, spec, device)
 
-    mean, std = x.mean(0), np.maximum(x.std(0), 1e-6)
-    lo, hi = runs.data_ranges(x)
-    t_range = spec.target_range
-    arch = config.architecture(spec)
-    torch.manual_seed(config.seed)
-    model = FlowModule(build_flow(arch).to(dev), mean, std, t_range, dev)
-    params = list(model.flow.parameters())
-    opt = torch.optim.Adam(params, lr=config.lr)
-    noise = torch.Generator(device=dev).manual_seed(config.seed + 1)
-    sim = TorchSim(spec, device=dev)
-    run.begin(noise, {"flow": model.flow, "opt": opt},
-              {"architecture": arch, "family": FAMILY, "data": str(data_path), "dataset": key["dataset"],
-               "device": str(dev)}, dmeta)
 
-    s_all = torch.as_tensor((x - mean) / std, dtype=torch.float32, device=dev)
-    land_all = torch.as_tensor(landing, dtype=torch.float32, device=dev)
-    nb = n // config.batch_size
-    total = config.total_steps(n)
-    perm_cache = {}
-    nj = spec.n_joints
-    tlo, thi = t_range
+class FlowTraining:
+    """The state of one flow run: the normalisation, the flow and its optimiser, the noise generator
+    and (after :meth:`prepare`) the data as tensors; :meth:`step` is one step.
 
-    def batch(i):
-        e, b = divmod(i, nb)
-        if e not in perm_cache:
-            perm_cache.clear()
-            perm_cache[e] = torch.as_tensor(np.random.default_rng([config.seed, e]).permutation(n), device=dev)
-        return perm_cache[e][b * config.batch_size:(b + 1) * config.batch_size]
+    Made in the order the run's random draws need: the flow right after
+    ``torch.manual_seed(config.seed)``, then the noise generator (seeded ``seed + 1``).
+    """
 
-    use_samples = config.consistency_weight > 0 or config.validity_weight > 0
-    heldout = runs.HeldOut(spec)
-    e_heldout = torch.as_tensor(np.random.default_rng([config.seed, 2]).standard_normal(
-        (len(heldout.targets), spec.motion_dim)), dtype=torch.float32, device=dev)
+    def __init__(self, config: FlowConfig, spec: TaskSpec, x, dev):
+        import torch
 
-    def heldout_motions(targets):
+        from throwing.torchsim import TorchSim
+
+        self.config, self.spec, self.dev = config, spec, dev
+        self.mean, self.std = x.mean(0), np.maximum(x.std(0), 1e-6)
+        self.lo, self.hi = runs.data_ranges(x)
+        self.arch = config.architecture(spec)
+        torch.manual_seed(config.seed)
+        self.model = FlowModule(build_flow(self.arch).to(dev), self.mean, self.std, spec.target_range, dev)
+        self.params = list(self.model.flow.parameters())
+        self.opt = torch.optim.Adam(self.params, lr=config.lr)
+        self.noise = torch.Generator(device=dev).manual_seed(config.seed + 1)
+        self.sim = TorchSim(spec, device=dev)
+
+    def prepare(self, x, landing):
+        """The data on the device (standardised motions, landings), the batches, the steps and the
+        held-out base points."""
+        import torch
+
+        config, dev = self.config, self.dev
+        self.s_all = torch.as_tensor((x - self.mean) / self.std, dtype=torch.float32, device=dev)
+        self.land_all = torch.as_tensor(landing, dtype=torch.float32, device=dev)
+        self.batches = EpochBatches(len(x), config.batch_size, config.seed, dev)
+        self.total = config.total_steps(len(x))
+        self.heldout = runs.HeldOut(self.spec)
+        self.e_heldout = torch.as_tensor(np.random.default_rng([config.seed, 2]).standard_normal(
+            (len(self.heldout.targets), self.spec.motion_dim)), dtype=torch.float32, device=dev)
+
+    def step(self, k):
+        """Step `k`: the negative log-likelihood of the next batch plus the sample terms (ramped in
+        after ``sample_start``); ({loss column: value}, the clipped optimiser step)."""
+        import torch
+
+        config = self.config
+        idx = self.batches(k)
+        # zuko's log_prob, step by step, to keep the base points of the data throws.
+        dist = self.model.flow(self.model.condition(self.land_all[idx]))
+        e_data, ladj = dist.transform.call_and_ladj(self.s_all[idx])
+        nll = -(dist.base.log_prob(e_data) + ladj).mean()
+        cons = val = torch.zeros((), device=self.dev)
+        w = ramp(k, config.sample_start, config.sample_warmup, self.total)
+        if (config.consistency_weight > 0 or config.validity_weight > 0) and w > 0:
+            cons, val = self.sample_terms(idx, e_data)
+        loss = nll + w * (config.consistency_weight * cons + config.validity_weight * val)
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        losses = {name: float(v.detach()) for name, v in zip(LOSSES, (loss, nll, cons, val))}
+        return losses, runs.clipped_step(self.opt, self.params, self.config.grad_clip)
+
+    def sample_terms(self, idx, e_data):
+        """(consistency, validity) of samples drawn with gradients: around the batch's data throws
+        (their base points `e_data` plus ``anchor_noise``) or at e ~ N(0, I) for uniform targets."""
+        import torch
+
+        config, spec, dev = self.config, self.spec, self.dev
+        m = min(config.sample_batch, len(idx))
+        if config.anchor_noise > 0:
+            target = self.land_all[idx[:m]]
+            e = e_data[:m].detach() + config.anchor_noise * torch.randn(m, spec.motion_dim, generator=self.noise,
+                                                                        device=dev)
+        else:
+            tlo, thi = spec.target_range
+            target = tlo + (thi - tlo) * torch.rand(m, generator=self.noise, device=dev)
+            e = torch.randn(m, spec.motion_dim, generator=self.noise, device=dev)
+        sm = self.model.sample_standardised(e, target)
+        xm = self.model.to_motion(sm)
+        nj = spec.n_joints
+        out = self.sim(xm[:, :nj], xm[:, nj:].reshape(m, nj, -1))
+        return landing_terms(self.sim, out, target, config.consistency_slack, config.validity_slack,
+                             sm if config.consistency_normalise else None, min_norm=1e-3)
+
+    def heldout_motions(self, targets):
+        """The flow's motions (theta_init, weights) for `targets` from the fixed held-out base points."""
+        import torch
+
+        nj = self.spec.n_joints
         with torch.no_grad():
-            t = torch.as_tensor(targets, dtype=torch.float32, device=dev)
-            xm = model.to_motion(model.sample_standardised(e_heldout, t)).cpu().numpy()
+            t = torch.as_tensor(targets, dtype=torch.float32, device=self.dev)
+            xm = self.model.to_motion(self.model.sample_standardised(self.e_heldout, t)).cpu().numpy()
         return xm[:, :nj], xm[:, nj:].reshape(len(xm), nj, -1)
 
-    def step(k):
-        idx = batch(k)
-        # zuko's log_prob, step by step, to keep the base points of the data throws.
-        dist = model.flow(model.condition(land_all[idx]))
-        e_data, ladj = dist.transform.call_and_ladj(s_all[idx])
-        nll = -(dist.base.log_prob(e_data) + ladj).mean()
-        cons = val = torch.zeros((), device=dev)
-        ramp = min(1.0, max(0.0, k - config.sample_start * total) / max(1.0, config.sample_warmup * total))
-        if use_samples and ramp > 0:
-            m = min(config.sample_batch, len(idx))
-            if config.anchor_noise > 0:
-                target = land_all[idx[:m]]
-                e = e_data[:m].detach() + config.anchor_noise * torch.randn(m, spec.motion_dim, generator=noise,
-                                                                            device=dev)
-            else:
-                target = tlo + (thi - tlo) * torch.rand(m, generator=noise, device=dev)
-                e = torch.randn(m, spec.motion_dim, generator=noise, device=dev)
-            sm = model.sample_standardised(e, target)
-            xm = model.to_motion(sm)
-            out = sim(xm[:, :nj], xm[:, nj:].reshape(m, nj, -1))
-            ok = ((out["margin0"] >= 0) & out["released"]).to(xm.dtype)
-            err = torch.relu((out["landing_x"] - target).abs() - config.consistency_slack * target)
-            if config.consistency_normalise:
-                (gl,) = torch.autograd.grad(out["landing_x"].sum(), sm, retain_graph=True)
-                err = err / gl.norm(dim=1).detach().clamp(min=1e-3)
-            cons = (err * ok).sum() / ok.sum().clamp(min=1.0)
-            val = sim.validity_penalty(out, config.validity_slack).mean()
-        loss = nll + ramp * (config.consistency_weight * cons + config.validity_weight * val)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-
-        def apply():
-            torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
-            opt.step()
-        return [float(v.detach()) for v in (loss, nll, cons, val)], apply
-
-    def write_generator(path, k):
-        save_generator(path, model.flow, arch, mean, std, lo, hi, t_range, spec, config, k, total)
-
-    loop = runs.Loop(
-        step=step, write_generator=write_generator, plot=lambda path, rows: plot_losses(path, rows, config),
-        schedule=(opt,), epoch=lambda k: k / nb,
-        postfix=lambda v, _: dict(nll=f"{v[1]:.2f}", cons=f"{v[2] * 100:.2f}cm", val=f"{v[3]:.3f}"),
-        heldout=(heldout, lambda: heldout.measure(heldout_motions)), shown=lambda v: f"nll={v[1]:.3g}")
-    runs.train_loop(run, loop, total, max_steps, progress, logdir)
-    return runs.summary(run.dir, FAMILY, config, run.step, total, run.elapsed, evaluate_after, spec, device)
+    def write_generator(self, path, k):
+        """generator.pt after `k` steps."""
+        save_generator(path, self.model.flow, self.arch, self.mean, self.std, self.lo, self.hi, self.spec.target_range,
+                       self.spec, self.config, k, self.total)
 
 
 def save_generator(path, flow, arch, mean, std, lo, hi, target_range, spec, config, step, total):
@@ -319,16 +326,16 @@ def save_generator(path, flow, arch, mean, std, lo, hi, target_range, spec, conf
 
 def plot_losses(path, rows, config):
     """Negative log-likelihood and the sample terms per step (smoothed)."""
-    figure = runs.loss_figure(rows)
+    figure = runs.loss_figure(rows, CSV_FIELDS)
     if figure is None:
         return
-    a, s, smooth, fig, axes = figure
-    axes[0].plot(s, smooth(a[:, 3]), label="negative log-likelihood (standardised motion)")
+    col, s, smooth, fig, axes = figure
+    axes[0].plot(s, smooth(col["nll"]), label="negative log-likelihood (standardised motion)")
     axes[0].set(xlabel="step", ylabel="nats per throw", title=f"Training loss ({config.name})")
     axes[0].legend()
-    if a[:, 4].any() or a[:, 5].any():
-        axes[1].plot(s, smooth(a[:, 4]), label="consistency |x_land - p_g| [m] (samples)")
-        axes[1].plot(s, smooth(a[:, 5]), label="validity hinge (samples)")
+    if col["consistency"].any() or col["validity"].any():
+        axes[1].plot(s, smooth(col["consistency"]), label="consistency |x_land - p_g| [m] (samples)")
+        axes[1].plot(s, smooth(col["validity"]), label="validity hinge (samples)")
         axes[1].set(yscale="log")
         axes[1].legend()
     axes[1].set(xlabel="step", title="Sample terms")

@@ -31,7 +31,6 @@ NAME|RUN_DIR]``; RUN_DIR gets the base's checkpoint as base.pt beside generator.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import math
 import os
@@ -47,6 +46,8 @@ from throwing.spec import DEFAULT_SPEC, TaskSpec
 from . import runs
 from .generators import (Generator, OnBase, from_dict, landing_steps, load_base, load_checkpoint_dict,
                          pick_device)
+from .run_config import RunConfig
+from .train_data import load_training_data
 
 FAMILY = "surrogate"
 CHECKPOINT_FORMAT = 1
@@ -60,8 +61,9 @@ SAMPLE_CHUNK = 8192
 
 
 @dataclass(frozen=True)
-class SurrogateConfig:
-    """Hyperparameters of one surrogate training run (all of them; stored in RUN_DIR/config.json)."""
+class SurrogateConfig(RunConfig):
+    """Hyperparameters of one surrogate training run (all of them, with ``checkpoint_every`` and
+    ``explode_threshold`` from :class:`training.run_config.RunConfig`; stored in RUN_DIR/config.json)."""
 
     name: str = "flow-surrogate"
     """Name of the config."""
@@ -102,15 +104,13 @@ class SurrogateConfig:
     temperature: float | None = 0.9
     """Generation: the temperature of a flow base (stored in the checkpoint; None: the base's own)."""
     seed: int = 0
-    """Seed of initialisation, base samples and batches."""
+    """Seed of initialisation, base samples and batches (declared here: it comes before
+    ``test_every`` in the saved config)."""
     test_every: int = 1000
     """Steps between measurements of the surrogate's error on its held-out samples."""
-    checkpoint_every: float = 30.0
-    """Seconds between checkpoints (and always at the end)."""
-    explode_threshold: float = 1e6
-    """A loss whose magnitude exceeds this (or is NaN/inf) stops the run."""
 
     def total_steps(self, n_data: int = 0) -> int:
+        """Optimiser steps: round(steps * epochs), at least 1 (the dataset's size does not count)."""
         return max(1, int(round(self.steps * self.epochs)))
 
     def architecture(self, spec: TaskSpec = DEFAULT_SPEC) -> dict:
@@ -202,70 +202,89 @@ def train(data_path, run_dir, config: SurrogateConfig, resume=False, device="cpu
 
     max_steps: stop (with a checkpoint) after this many steps in this call (the run is resumable).
     """
-    import torch
-
-    from throwing.torchsim import TorchSim
-    from training.dataset import load_dataset
-
     if len(config.sample_temperatures) != len(config.sample_counts):
         raise UserError("sample_temperatures and sample_counts must have the same length")
-    th, w, landing, dmeta = load_dataset(data_path, spec)
-    x_data = fileio.flatten(th, w)
-    n = len(x_data)
+    x_data, landing, dmeta = load_training_data(data_path, spec)
     dev = pick_device(device)
     base, base_obj, base_sha = load_base(config.base, dev, spec)
     if base.temperature is None:
         raise UserError(f"the surrogate family needs a base with a base distribution (flow), not {base.family}")
-    key = {"config": dataclasses.asdict(config), "spec_fingerprint": spec.fingerprint(), "family": FAMILY,
-           "base_sha256": base_sha, "dataset": {"size": n, "fingerprint": runs.data_fingerprint(x_data, landing)}}
+    key = runs.run_key(config, spec, x_data, landing, family=FAMILY, base_sha256=base_sha)
     run = runs.Run(run_dir, key, CSV_FIELDS, config).open(resume)
+    sur = SurrogateTraining(config, spec, base, x_data, landing, dev)
+    run.begin(sur.noise, {"net": sur.model.net, "opt": sur.opt},
+              run.record(sur.arch, data_path, dev, family=FAMILY,
+                         base={"name": config.base, "family": base.family, "sha256": base_sha}), dmeta)
+    sur.prepare(run.dir, base_obj, x_data, resume)
+    loop = runs.Loop(step=sur.step, write_generator=sur.write_generator,
+                     plot=lambda path, rows: plot_losses(path, rows, config), schedule=(sur.opt,), extras=sur.test_mae,
+                     postfix=lambda _, e: dict(test=f"{e['test_mae'] * 100:.2f}cm"))
+    runs.train_loop(run, loop, sur.total, max_steps, progress, logdir)
+    return runs.summary(run.dir, FAMILY, config, run.step, sur.total, run.elapsed, evaluate_after, spec, device)
 
-    mean, std = x_data.mean(0), np.maximum(x_data.std(0), 1e-6)
-    offset = float(np.mean(landing))
-    lo, hi = runs.data_ranges(x_data)
-    arch = config.architecture(spec)
-    torch.manual_seed(config.seed)
-    model = Landing(build_net(arch).to(dev), mean, std, offset, dev)
-    opt = torch.optim.Adam(model.net.parameters(), lr=config.lr)
-    noise = torch.Generator(device="cpu").manual_seed(config.seed + 1)
-    run.begin(noise, {"net": model.net, "opt": opt},
-              {"architecture": arch, "family": FAMILY,
-               "base": {"name": config.base, "family": base.family, "sha256": base_sha},
-               "data": str(data_path), "dataset": key["dataset"], "device": str(dev)}, dmeta)
 
-    base_ref = save_base(run.dir, base_obj, overwrite=not resume)
-    # The same seed makes the same training set, so a resumed run regenerates it.
-    xs, ys = training_set(base, x_data, config, spec, TorchSim(spec, dtype=torch.float64), config.seed)
-    if len(xs) <= 2 * config.batch_size:
-        raise UserError(f"only {len(xs)} usable samples for the surrogate; raise sample_counts")
-    test = min(TEST_SAMPLES, len(xs) // 5)
-    xs, ys = xs.to(dev), ys.to(dev)
-    total = config.total_steps()
-    B = config.batch_size
-    measured = [float("nan")]  # the held-out error at the last measurement
+class SurrogateTraining:
+    """The state of one surrogate run: the frozen base, the surrogate L and its optimiser, the noise
+    generator (on the CPU) and (after :meth:`prepare`) the regression's samples, their first
+    ``test`` held out; :meth:`step` is one step. L is made right after ``torch.manual_seed(config.seed)``."""
 
-    def step(k):
-        idx = torch.randint(test, len(xs), (B,), generator=noise).to(dev)
-        loss = (model(xs[idx]) - ys[idx]).abs().mean()
-        opt.zero_grad(set_to_none=True)
+    def __init__(self, config: SurrogateConfig, spec: TaskSpec, base, x_data, landing, dev):
+        import torch
+
+        self.config, self.spec, self.base, self.dev = config, spec, base, dev
+        mean, std = x_data.mean(0), np.maximum(x_data.std(0), 1e-6)
+        offset = float(np.mean(landing))
+        self.lo, self.hi = runs.data_ranges(x_data)
+        self.arch = config.architecture(spec)
+        torch.manual_seed(config.seed)
+        self.model = Landing(build_net(self.arch).to(dev), mean, std, offset, dev)
+        self.opt = torch.optim.Adam(self.model.net.parameters(), lr=config.lr)
+        self.noise = torch.Generator(device="cpu").manual_seed(config.seed + 1)
+        self.total = config.total_steps()
+        self.measured = {"test_mae": float("nan")}  # the held-out error at the last measurement
+
+    def prepare(self, run_dir, base_obj, x_data, resume: bool):
+        """RUN_DIR/base.pt (kept on a resume) and the regression's samples on the device (the same
+        seed makes the same samples, so a resumed run regenerates them)."""
+        import torch
+
+        from throwing.torchsim import TorchSim
+
+        config = self.config
+        self.base_ref = save_base(run_dir, base_obj, overwrite=not resume)
+        xs, ys = training_set(self.base, x_data, config, self.spec, TorchSim(self.spec, dtype=torch.float64),
+                              config.seed)
+        if len(xs) <= 2 * config.batch_size:
+            raise UserError(f"only {len(xs)} usable samples for the surrogate; raise sample_counts")
+        self.test = min(TEST_SAMPLES, len(xs) // 5)
+        self.xs, self.ys = xs.to(self.dev), ys.to(self.dev)
+
+    def step(self, k):
+        """Step `k`: the L1 error of L on a batch of the training samples; ({"loss": value}, the optimiser step)."""
+        import torch
+
+        idx = torch.randint(self.test, len(self.xs), (self.config.batch_size,), generator=self.noise).to(self.dev)
+        loss = (self.model(self.xs[idx]) - self.ys[idx]).abs().mean()
+        self.opt.zero_grad(set_to_none=True)
         loss.backward()
-        return [float(loss.detach())], opt.step
+        return {"loss": float(loss.detach())}, self.opt.step
 
-    def test_mae(k):
-        if k % config.test_every == 0 or k == total:
+    def test_mae(self, k) -> dict:
+        """{"test_mae": L's mean absolute error on the held-out samples}, measured every
+        ``test_every`` steps and at the end (the last measurement in between)."""
+        import torch
+
+        if k % self.config.test_every == 0 or k == self.total:
+            xs, ys = self.xs, self.ys
             with torch.no_grad():
-                measured[0] = float(torch.cat([(model(xs[i:i + 8192]) - ys[i:i + 8192]).abs()
-                                               for i in range(0, test, 8192)]).mean())
-        return measured
+                self.measured["test_mae"] = float(torch.cat([(self.model(xs[i:i + 8192]) - ys[i:i + 8192]).abs()
+                                                             for i in range(0, self.test, 8192)]).mean())
+        return self.measured
 
-    def write_generator(path, k):
-        save_generator(path, model, arch, base_ref, base.target_range, lo, hi, spec, config, k, total)
-
-    loop = runs.Loop(step=step, write_generator=write_generator,
-                     plot=lambda path, rows: plot_losses(path, rows, config), schedule=(opt,), extras=test_mae,
-                     postfix=lambda _, e: dict(test=f"{e[0] * 100:.2f}cm"))
-    runs.train_loop(run, loop, total, max_steps, progress, logdir)
-    return runs.summary(run.dir, FAMILY, config, run.step, total, run.elapsed, evaluate_after, spec, device)
+    def write_generator(self, path, k):
+        """generator.pt after `k` steps (naming base.pt beside it)."""
+        save_generator(path, self.model, self.arch, self.base_ref, self.base.target_range, self.lo, self.hi,
+                       self.spec, self.config, k, self.total)
 
 
 def save_base(run_dir, base_obj, overwrite: bool) -> dict:
@@ -309,16 +328,17 @@ def save_generator(path, model: Landing, arch, base_ref, target_range, lo, hi, s
 
 def plot_losses(path, rows, config):
     """The training loss and the held-out error of the surrogate [cm], per step."""
-    figure = runs.loss_figure(rows)
+    figure = runs.loss_figure(rows, CSV_FIELDS)
     if figure is None:
         return
-    a, s, smooth, fig, axes = figure
-    axes[0].plot(s, smooth(a[:, 1] * 100), label="|L(x) - landing| [cm], batch")
+    col, s, smooth, fig, axes = figure
+    axes[0].plot(s, smooth(col["loss"] * 100), label="|L(x) - landing| [cm], batch")
     axes[0].set(xlabel="step", yscale="log", title=f"Landing surrogate ({config.name}, base {Path(config.base).name})")
     axes[0].legend()
     # a row repeats the last measurement between two of them: plot the measurements only
-    measured = np.isfinite(a[:, 2]) & ((a[:, 0] % config.test_every == 0) | (a[:, 0] == a[-1, 0]))
-    axes[1].plot(a[measured, 0], a[measured, 2] * 100, marker=".", label="held-out mean |error| [cm]")
+    step, mae = col["step"], col["test_mae"]
+    measured = np.isfinite(mae) & ((step % config.test_every == 0) | (step == step[-1]))
+    axes[1].plot(step[measured], mae[measured] * 100, marker=".", label="held-out mean |error| [cm]")
     axes[1].set(xlabel="step", yscale="log", title="Surrogate error on held-out samples")
     axes[1].legend()
     runs.save_figure(path, fig)

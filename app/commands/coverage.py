@@ -6,7 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from throwing.cells import WINDOW
-from throwing.contract import Request, param, quiet_param, seed_param, temperature_param
+from throwing.contract import (Request, cells_param, param, quiet_param, seed_param, situations_param, targets_param,
+                               temperature_param)
 from throwing.errors import COUNT_MAX, MAX_REFINE_STEPS
 from training.coverage import DEFAULT_DATA, N_SAMPLES
 
@@ -27,14 +28,10 @@ class CoverageRequest(Request):
     data: str = param(str(DEFAULT_DATA), "reference (held-out) dataset (from 'make data-heldout')", "str")
     n: int = param(N_SAMPLES, "generated motions per cell", "int", lo=1, hi=COUNT_MAX)
     seed: int = seed_param()
-    situations: str | None = param(None, "situation TOML files with a 'targets' key (default: the coverage battery; "
-                                         "clutter: the clutter battery, throwing/situations/clutter; rooms-dev, "
-                                         "rooms-test: the certified random rooms, 'throwing rooms list')", "str",
-                                   optional=True, metavar="DIR|battery|clutter|rooms-dev|rooms-test")
-    targets: list | None = param(None, "targets [m] for every situation (replace the files' own)", "float",
-                                 optional=True, nargs="+", metavar="D")
-    cells: list | None = param(None, "only these cells (NAME@D, e.g. l2@0.90) or situations (all their targets)",
-                               "str", optional=True, nargs="+", metavar="CELL")
+    situations: str | None = situations_param()
+    targets: list | None = targets_param()
+    cells: list | None = cells_param("only these cells (NAME@D, e.g. l2@0.90) or situations (all their targets)",
+                                     metavar="CELL")
     out_dir: str | None = param(None, "write coverage.json and coverage.png here", "str", optional=True)
     quiet: bool = quiet_param()
     json: bool = param(False, "print the full result as JSON", "bool")

@@ -6,7 +6,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from throwing.contract import (Request, checkpoint_param, out_param, param, quiet_param, refine_steps_param,
+from throwing.contract import (Request, cells_param, checkpoint_param, out_param, param, quiet_param, refine_steps_param,
+                               situations_param, targets_param,
                                temperature_param)
 from throwing.errors import SEED_MAX
 
@@ -30,14 +31,9 @@ class SearchBatteryRequest(Request):
     method: str = param(METHODS[0], "plan: the default planner (as 'throwing search'); cma: the paper's latent "
                                     "CMA-ES on the generator alone; gradient: gradient-guided latent search",
                         "choice", choices=METHODS)
-    situations: str | None = param(None, "situation TOML files with a 'targets' key (default: the coverage battery; "
-                                         "clutter: the clutter battery, throwing/situations/clutter; rooms-dev, "
-                                         "rooms-test: the certified random rooms, 'throwing rooms list')", "str",
-                                   optional=True, metavar="DIR|battery|clutter|rooms-dev|rooms-test")
-    targets: list | None = param(None, "targets [m] for every situation (replace the files' own)", "float",
-                                 optional=True, nargs="+", metavar="D")
-    cells: list | None = param(None, "only these cells: situation names or cell ids NAME@D (e.g. front_040@0.85)",
-                               "str", optional=True, nargs="+")
+    situations: str | None = situations_param()
+    targets: list | None = targets_param()
+    cells: list | None = cells_param()
     out: str | None = out_param("also write the result as JSON here", required=False)
     json: bool = param(False, "print JSON", "bool")
     quiet: bool = quiet_param()

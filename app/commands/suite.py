@@ -6,7 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from search.executors import EXECUTORS
-from throwing.contract import Request, backend_param, param, quiet_param, seed_param, workers_param
+from throwing.contract import (Request, backend_param, cells_param, param, quiet_param, seed_param, situations_param,
+                               targets_param, workers_param)
 from throwing.errors import SEED_MAX
 
 #: search.suite.BUDGET, MAX_SEEDS, MAX_WORKERS and sorted(PRESETS), kept here without importing the
@@ -22,14 +23,9 @@ class SuiteRequest(Request):
     """Every search method on every (situation, target) cell for --seeds seeds under one budget of
     simulated motions."""
 
-    situations: str | None = param(None, "situation TOML files with a 'targets' key (default: the coverage battery; "
-                                         "clutter: the clutter battery; rooms-dev, rooms-test: the certified random "
-                                         "rooms)", "str", optional=True,
-                                   metavar="DIR|battery|clutter|rooms-dev|rooms-test")
-    targets: list | None = param(None, "targets [m] for every situation instead of each file's own", "float",
-                                 optional=True, nargs="+", metavar="D")
-    cells: list | None = param(None, "only these cells: ids NAME@D or situation names", "str", optional=True,
-                               nargs="+")
+    situations: str | None = situations_param()
+    targets: list | None = targets_param("targets [m] for every situation instead of each file's own")
+    cells: list | None = cells_param("only these cells: ids NAME@D or situation names")
     preset: str | None = param(None, "paper: the paper's comparison (l1, l2, compare at 1.0 m; its methods)",
                                "choice", choices=PRESET_NAMES, optional=True)
     methods: list | None = param(None, "methods by name (default all; see --list)", "str", optional=True, nargs="+")
