@@ -129,7 +129,8 @@ def _check_names(checkpoint, allow_host):
 
 def _open_archive(archive):
     """The plans' archive to keep (None for "none"), checked before the generator loads: a file that is
-    no archive, or a path that cannot be written, fails in one line. The default's folder is made, as
+    no archive, a path that cannot be written, or a stored plan the planner would read that does not
+    hold up (text in its target, a cut motion), fails in one line. The default's folder is made, as
     --out-dir defaults are."""
     default_archive = archive == DEFAULT_ARCHIVE
     archive = None if archive.lower() == "none" else archive
@@ -141,7 +142,10 @@ def _open_archive(archive):
         fileio.check_output(archive, what="--archive")
         from search.plan_store import PlanStore
 
-        PlanStore(archive).close()
+        with PlanStore(archive) as store:
+            # the plans the workers' planners read, checked here: a bad row is this one line, not a
+            # traceback from every worker's start-up
+            store.motions(clean_only=True)
     return archive
 
 

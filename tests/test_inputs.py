@@ -551,6 +551,8 @@ def test_losses_on_a_malformed_losses_csv_is_one_line(tmp_path):
     ({"velocity_max": [1e-300, 1e-300, 1e-300]}, "velocity_max"),
     ({"behind_x_min": 2.0}, "behind_x_min"),
     ({"landing_tolerance": float("inf")}, "landing_tolerance"),
+    ({"floor_min_height": 0.9, "ceiling_z": 0.9001}, "leaves less than"),  # thinner than the held ball
+    ({"floor_min_height": 0.9, "ceiling_z": 0.905}, "leaves less than"),
 ])
 def test_impossible_or_nonsense_situations(d, message):
     from throwing import situation

@@ -280,6 +280,29 @@ def test_serve_refuses_bad_arguments(cli):
     assert r.returncode == 2 and "not a shipped generator" in r.stderr
 
 
+def test_serve_refuses_a_tampered_archive_in_one_line(cli, tmp_path):
+    """A clean plan with a blob in its target: one line and exit 2 before any worker starts (the workers'
+    start-up used to print a traceback each and exit 1)."""
+    import sqlite3
+
+    import numpy as np
+
+    from search.plan_store import PlanStore
+
+    path = tmp_path / "a.sqlite"
+    with PlanStore(path) as store:
+        store.record({"situation": {"name": "room"}, "target": 1.0, "motion": np.zeros(33), "solved": True,
+                      "clean_on_mujoco": True, "landing_x": 1.0, "landing_x_mujoco": 1.0, "evaluations": 1,
+                      "method": "plan", "backend": "analytic", "seed": 0, "seconds": 0.1})
+    conn = sqlite3.connect(path)
+    conn.execute("UPDATE plans SET target = x'0102'")
+    conn.commit()
+    conn.close()
+    r = cli("serve", "--archive", path, "--port", "0")
+    assert r.returncode == 2 and "'target' must be a number" in r.stderr, r.stderr[-500:]
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
 def test_load_command_runs_against_a_real_server(cli, tmp_path):
     """`throwing load` (tiny): a real `throwing serve` with worker processes, two clients."""
     out = tmp_path / "load.json"

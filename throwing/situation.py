@@ -435,6 +435,11 @@ def impossibility(s: Situation, spec=DEFAULT_SPEC) -> str | None:
                 f"({top:.2f} m)")
     if s.ceiling_z is not None and s.floor_min_height is not None and s.floor_min_height >= s.ceiling_z:
         return f"floor_min_height ({s.floor_min_height} m) is not below ceiling_z ({s.ceiling_z} m)"
+    gap = max(spec.ball_radius, spec.link_radius)  # the held ball's top is at least r above the tip
+    if s.ceiling_z is not None and s.floor_min_height is not None and s.ceiling_z - s.floor_min_height < gap:
+        return (f"ceiling_z ({s.ceiling_z} m) leaves less than {gap} m above floor_min_height "
+                f"({s.floor_min_height} m): the tip stays above the floor limit and the ball it holds must "
+                "pass under the ceiling")
     if s.velocity_max is not None:
         # Over the whole motion joint i turns at most velocity_max[i] * duration, so the bowl moves at
         # most sum_i velocity_max[i] * duration * (distance from joint i to the tip).
@@ -689,13 +694,13 @@ def load(name_or_path) -> Situation:
     """A built-in situation by name (e.g. 'l1' or 'battery/front_040') or a TOML file by path."""
     s = str(name_or_path)
     path = path_of(s)
+    shown = s if len(s) <= 60 else s[:60] + "..."
     try:
         exists = path.exists()
     except OSError as e:  # a name the system cannot take as a path (too long, a loop of links)
-        shown = s if len(s) <= 60 else s[:60] + "..."
         raise UserError(f"situation '{shown}' is not a usable name or path ({e.strerror})") from None
     if not exists:
-        raise UserError(f"situation '{s}' is neither a built-in ({', '.join(builtin_names())}, "
+        raise UserError(f"situation '{shown}' is neither a built-in ({', '.join(builtin_names())}, "
                         f"battery/NAME, clutter/NAME, rooms-dev/NAME, rooms-test/NAME) nor a file")
     from . import fileio
 
