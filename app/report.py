@@ -570,9 +570,33 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
     inputs, out = Path(inputs), Path(out)
     # every file it reads: the datasets and each stage output under --inputs (none may be replaced)
     read = [data, data_paper, *stage_files(inputs)]
-    _check_out(out, read, figures)
-    fig_dir = out.parent / figures
-    fig_dir.mkdir(parents=True, exist_ok=True)
+    made = _missing_folders(out.parent / figures)  # removed again where the report is refused
+    try:
+        _check_out(out, read, figures)
+        fig_dir = out.parent / figures
+        fig_dir.mkdir(parents=True, exist_ok=True)
+        return _write_report(inputs, out, data, data_paper, title_note, figures, fig_dir, read)
+    except UserError:
+        for folder in made:  # deepest first; only those still empty
+            try:
+                folder.rmdir()
+            except OSError:
+                break
+        raise
+
+
+def _missing_folders(path: Path) -> list:
+    """The folders of `path` (itself included) that do not exist yet, deepest first."""
+    out = []
+    for p in (path, *path.parents):
+        if os.path.lexists(p):
+            break
+        out.append(p)
+    return out
+
+
+def _write_report(inputs, out, data, data_paper, title_note, figures, fig_dir, read) -> Path:
+    """The report's sections, in order, written atomically to `out`."""
     doc = _Doc(fig_dir, figures, read)
     st = _read_stages(inputs)
     _intro(doc, title_note)

@@ -290,6 +290,8 @@ class PlanStore:
         if not stat.S_ISREG(st.st_mode):
             raise UserError(f"archive {self.path} is not a regular file")
         if st.st_size == 0:
+            if not self._create:  # the archive commands read (or prune) an archive: they never make one
+                raise UserError(f"archive {self.path} is an empty file, not a plan archive")
             return  # an empty file is an empty database to SQLite: it becomes a new archive
         try:
             with open(self.path, "rb", opener=lambda p, flags: os.open(p, flags | os.O_NONBLOCK)) as f:

@@ -33,6 +33,9 @@ HUGE = 10**9  # rows of a broadcast view: nothing allocated until someone copies
     (np.ones(3, bool), "bool"),
     (["a", "b"], "text"),
     ({"a": 1}, "real numbers"),
+    (np.array([[1, 2, "3"]], dtype=object), "text"),  # numpy would make 3.0 of '3' (it was simulated)
+    (np.array([1.0, b"2"], dtype=object), "text"),
+    (np.array([1.0, True], dtype=object), "bool"),
 ])
 def test_check_real_array_refuses_what_is_not_real_numbers(value, words):
     refused(lambda: check_real_array(value, "weights"), "weights", words)

@@ -17,7 +17,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from conftest import bad_cli, dataset_file, fake_run, main_cli, random_motions, run_cli, save_motions, \
+from conftest import EXTREME_MOTION, bad_cli, dataset_file, fake_run, main_cli, random_motions, run_cli, save_motions, \
     tensorboard_available
 from throwing import situation as S
 from throwing.errors import SEED_MAX, UserError
@@ -672,3 +672,17 @@ def test_a_huge_hexadecimal_integer_is_one_line(tmp_path):
     with pytest.raises(UserError, match="key 'ceiling_z' must be finite, got an integer of about 4817 digits"):
         S.load(f)
     assert "ceiling_z" in bad_cli(["search", "--situation", f, "--target", "1.0"])
+
+
+def test_an_extreme_motion_is_one_line_to_render_and_quiet_to_simulate(tmp_path):
+    """Finite angles near 1e308 release with an infinite velocity on analytic: render drew a flight with
+    no end (a traceback, exit 1) and simulate printed numpy's "Mean of empty slice" warnings."""
+    import json as _json
+
+    b = _json.loads(EXTREME_MOTION)
+    m = tmp_path / "m.npz"
+    np.savez(m, theta_init=np.array([b["theta_init"]]), weights=np.array([b["weights"]]))
+    err = bad_cli(["render", m, "--backend", "analytic", "--out", tmp_path / "x.png"], leftover=tmp_path / "x.png")
+    assert "not finite" in err
+    r = main_cli("simulate", m, "--out", tmp_path / "s.npz", "--json", check=0)
+    assert r.stderr == "" and _json.loads(r.stdout)["landing_x_mean"] is None

@@ -355,6 +355,17 @@ def test_report_figures_stay_inside_the_reports_folder(tmp_path):
     assert "](pics/v1/primitives.png)" in (reports / "REPORT.md").read_text()
 
 
+def test_a_refused_report_leaves_no_folder(tmp_path):
+    """A dataset refused while the report is written (an object array): the folders the report made
+    for itself go again (it left REPORT's folder and an empty figures/ behind)."""
+    bad = tmp_path / "pick.npz"
+    np.savez(bad, theta_init=np.array([object()], dtype=object))
+    (tmp_path / "inputs").mkdir()
+    for flag in ("--data", "--data-paper"):
+        err = bad_cli(["report", "--inputs", tmp_path / "inputs", "--out", tmp_path / "r" / "REPORT.md", flag, bad])
+        assert "Python objects" in err and not (tmp_path / "r").exists(), err
+
+
 @needs_tb
 def test_losses_figure_never_replaces_what_it_reads(tmp_path):
     run = fake_run(tmp_path / "run")

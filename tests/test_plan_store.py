@@ -263,7 +263,10 @@ def test_missing_file_without_create(tmp_path):
         PlanStore(tmp_path / "no" / "dir" / "a.sqlite")
     one_line(e)
     empty = tmp_path / "empty.sqlite"
-    empty.touch()  # an empty file is an empty database: it becomes an archive
+    empty.touch()  # an empty file is an empty database: it becomes an archive, but not for a reader
+    with pytest.raises(UserError, match="empty file, not a plan archive"):
+        PlanStore(empty, create=False)
+    assert empty.stat().st_size == 0  # `throwing archive list` left a 24 KB database in the file it read
     with PlanStore(empty) as store:
         assert store.count() == 0
 

@@ -30,7 +30,7 @@ pytest.importorskip("uvicorn", reason="the optional package uvicorn is not insta
 from fastapi.testclient import TestClient  # noqa: E402
 
 from app import service  # noqa: E402
-from conftest import bad_cli  # noqa: E402
+from conftest import EXTREME_MOTION, bad_cli  # noqa: E402
 from throwing.errors import UserError  # noqa: E402
 
 LINUX = sys.platform.startswith("linux")
@@ -171,6 +171,14 @@ def test_a_number_too_big_for_a_float_is_422_not_500(client, path, template, fie
     assert r.status_code == 422, r.text[:300]
     d = r.json()["detail"]
     assert d and any(field in e["loc"] for e in d) or field == "no_such_key", d
+
+
+
+
+def test_an_extreme_motion_is_simulated_quietly_not_500(client):
+    r = client.post("/simulate", content=EXTREME_MOTION, headers={"Content-Type": "application/json"})
+    assert r.status_code == 200, r.text[:300]
+    assert r.json()["valid"] is False and r.json()["landing_x"] is None
 
 
 # ---------------------------------------------------------------- a subnormal action_sigma

@@ -107,6 +107,13 @@ def check_real_array(value, what="value", shape=None, finite=False, within=None,
     if kind in "bc" or kind not in "iufO":
         got = {"b": "bool", "c": "complex numbers", "U": "text", "S": "text"}.get(kind, str(a.dtype))
         raise UserError(f"{what} must be real numbers, got {got}")
+    if kind == "O":  # numpy would turn '3' or b'3' into 3.0: each element must be a real number itself
+        import numbers
+
+        for v in a.flat:
+            if isinstance(v, (str, bytes, bool, np.bool_)) or not isinstance(v, numbers.Real):
+                got = "text" if isinstance(v, (str, bytes)) else type(v).__name__
+                raise UserError(f"{what} must be real numbers, got {got}")
     if shape is not None and (a.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, a.shape))):
         want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
         raise UserError(f"{what} must have shape {want}, got {a.shape}")

@@ -79,6 +79,9 @@ def throw_of(theta_init, weights, backend: str, spec: TaskSpec = DEFAULT_SPEC, r
     # possibly past T: its simulated path up to then.
     path = res["ball_path"][0] if "ball_path" in res else None
     released = bool(res["released"][0])
+    if not np.isfinite(q).all() or (released and not (np.isfinite(p0).all() and np.isfinite(v0).all())):
+        # an extreme motion (angles near 1e308): its states overflow, and there is no throw to draw
+        raise UserError("this motion's states are not finite numbers (an extreme motion); nothing to render")
     x_land = float(res["landing_x"][0]) if released else float("nan")
     if released:
         tf = (v0[1] + np.sqrt(v0[1] ** 2 + 2 * g * max(p0[1] - plane, 0.0))) / g

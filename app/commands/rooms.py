@@ -175,6 +175,7 @@ def draw(req: DrawRequest):
         out = Path(req.out_dir)
         if out.exists() and not out.is_dir():
             raise UserError(f"--out-dir {out} exists and is not a directory")
+        fileio.check_parent_folder(out, "--out-dir")  # f/sub with f a file: one line, not NotADirectoryError
     got = rooms.draw(req.n, req.seed, req.prefix, start=req.start)
     if req.out_dir is not None:
         out.mkdir(parents=True, exist_ok=True)

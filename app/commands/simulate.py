@@ -33,7 +33,8 @@ def _summary(result, backend) -> dict:
     import numpy as np
 
     n = len(result["valid"])
-    x = result["landing_x"]
+    x = np.asarray(result["landing_x"], dtype=float)
+    landed = x[np.isfinite(x)]  # an extreme motion may release with no finite landing
     released = result["released"]
     return {
         "backend": backend,
@@ -41,9 +42,9 @@ def _summary(result, backend) -> dict:
         "released": int(released.sum()),
         "valid": int(result["valid"].sum()),
         "valid_fraction": float(result["valid"].mean()) if n else 0.0,
-        "landing_x_mean": float(np.nanmean(x)) if released.any() else None,
-        "landing_x_min": float(np.nanmin(x)) if released.any() else None,
-        "landing_x_max": float(np.nanmax(x)) if released.any() else None,
+        "landing_x_mean": float(landed.mean()) if landed.size else None,
+        "landing_x_min": float(landed.min()) if landed.size else None,
+        "landing_x_max": float(landed.max()) if landed.size else None,
     }
 
 
