@@ -135,6 +135,8 @@ def test_rooms_draw_command(cli, tmp_path):
     assert r.returncode == 0
     bad_cli(["rooms", "draw", "--prefix", "../x"])
     bad_cli(["rooms", "certify", "--split", "mine"])  # a split of one's own needs --seed and --n
+    (tmp_path / "f").write_text("")
+    assert "is not a directory" in bad_cli(["rooms", "draw", "--n", "1", "--out-dir", tmp_path / "f" / "sub"])
 
 
 # ---------------------------------------------------------------- the margin room and the judge
