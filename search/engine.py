@@ -592,7 +592,8 @@ def search(situation: Situation, target, space="latent", backend="analytic", see
         from .gradient import gradient_search
 
         budget = _budget_of(max_evaluations, max_updates, popsize)
-        return gradient_search(sp.generator, ev, seed=seed, max_evaluations=budget, progress=progress, spec=spec), sp
+        return gradient_search(sp.generator, ev, seed=seed, max_evaluations=budget, progress=progress, spec=spec,
+                               deadline=deadline), sp
     if method == "plan":
         from . import planner
 

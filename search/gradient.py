@@ -144,7 +144,7 @@ class _Best:
         self.first = p.first_solved_landing()
         return True
 
-    def result(self, solved, steps, evaluations, seconds, t_solve) -> SearchResult:
+    def result(self, solved, steps, evaluations, seconds, t_solve, timed_out=False) -> SearchResult:
         """The search's result: the kept candidate, the counts, the history."""
         b = self.row
         return SearchResult(
@@ -152,7 +152,8 @@ class _Best:
             extra=b["extra"], landing_x=b["landing"], valid=b["valid"], updates=steps,
             evaluations=evaluations, seconds=seconds, seconds_to_solve=t_solve,
             updates_to_solve=steps if solved else None, restarts=0,
-            stop_reason="solved" if solved else "budget", history={k: np.asarray(v) for k, v in self.hist.items()},
+            stop_reason="solved" if solved else "time limit" if timed_out else "budget",
+            history={k: np.asarray(v) for k, v in self.hist.items()},
             landing_x_first_solved=self.first)
 
 
@@ -237,12 +238,15 @@ class _Descent:
 def gradient_search(generator, evaluator: Evaluator, seed: int = 0, max_evaluations: int = 6400,
                     popsize: int = GRAD_POPSIZE, pool: int = POPSIZE, lr: float = GRAD_LR,
                     residual_lr: float = RESIDUAL_LR, rule: str = "adam+newton", max_step: float = REFINE_MAX_STEP,
-                    patience: int = GRAD_PATIENCE, progress=None, spec: TaskSpec = DEFAULT_SPEC) -> SearchResult:
+                    patience: int = GRAD_PATIENCE, progress=None, spec: TaskSpec = DEFAULT_SPEC,
+                    deadline: float | None = None) -> SearchResult:
     """Gradient-guided latent search until solved or out of budget (see the module docstring).
 
     Args: generator with :meth:`torch_motions`; evaluator: the search backend's judge (its target is
     the generator's condition); max_evaluations: the budget in simulated motions; popsize:
-    candidates moved at once; pool: the first population's size; progress: callable(str) or None.
+    candidates moved at once; pool: the first population's size; progress: callable(str) or None;
+    deadline: a time.perf_counter() value after which no further step is started (the best so far is
+    returned, ``stop_reason`` "time limit"; the service's time limit).
     Returns a :class:`search.engine.SearchResult` (``updates`` counts gradient steps; ``extra`` holds
     the chosen y and z).
     """
@@ -267,7 +271,11 @@ def gradient_search(generator, evaluator: Evaluator, seed: int = 0, max_evaluati
                        evaluator.target, rng, spec)
     t_solve = None if not solved else time.perf_counter() - t0
     # 2.-4. the descent
+    timed_out = False
     while not solved and evaluations + step_cost * popsize <= max_evaluations:
+        if deadline is not None and time.perf_counter() > deadline:
+            timed_out = True
+            break
         x, landing_t, loss = descent.forward(sim, evaluator.situation)
         p = _judge(generator, evaluator, spec, descent.y.detach().numpy().astype(np.float64), x.detach().numpy())
         evaluations += step_cost * popsize
@@ -282,4 +290,4 @@ def gradient_search(generator, evaluator: Evaluator, seed: int = 0, max_evaluati
             break
         descent.step(loss, landing_t, rule, max_step)
         descent.redraw_stalled(loss, patience)
-    return best.result(solved, steps, evaluations, time.perf_counter() - t0, t_solve)
+    return best.result(solved, steps, evaluations, time.perf_counter() - t0, t_solve, timed_out)

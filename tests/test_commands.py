@@ -56,3 +56,15 @@ def test_every_flag_and_its_help_come_from_the_request(leaves):
                 assert flag_of(name, p) in a.option_strings, (path, name)
             if p.kind == "choice":
                 assert tuple(a.choices) == tuple(p.choices), (path, name)
+
+
+def test_numbers_on_the_command_line_are_ascii_and_bounded():
+    """Other scripts' digits are not numbers here ('١' ran as 1), and the service's and load's times have
+    an upper bound (a time limit of 1e23 s switched the hang detection off)."""
+    from conftest import bad_cli
+
+    assert "must be an integer, got" in bad_cli(["sweep", "--n", "\u0661"])
+    assert "must be a number, got" in bad_cli(["evaluate", "--temperature", "\u0661.5"])
+    assert "must be <= 3600" in bad_cli(["serve", "--time-limit", "1e23"])
+    assert "must be <= 3600" in bad_cli(["serve", "--client-timeout", "1e23"])
+    assert "must be <= 86400" in bad_cli(["load", "--max-seconds", "1e23"])

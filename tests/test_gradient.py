@@ -38,6 +38,16 @@ def test_counts_and_determinism(gen):
     assert a.solved == bool(f[0] <= 0 and valid[0])
 
 
+def test_a_deadline_stops_the_descent(gen):
+    """The service's time limit: past the deadline no step starts (the gradient method ignored it, so a
+    worker ran on until it was replaced as hung)."""
+    import time
+
+    ev = engine.Evaluator(cell_defs.cell_situation(FENCE), 1.0)
+    r = gradient_search(gen, ev, seed=3, max_evaluations=64 + 40 * 48, popsize=16, deadline=time.perf_counter())
+    assert r.solved or (r.stop_reason == "time limit" and r.updates == 0 and r.evaluations == 64)
+
+
 def test_the_descent_lowers_the_objective(gen):
     cell = cell_defs.cell_situation(FENCE)
     ev = engine.Evaluator(cell, 1.0)

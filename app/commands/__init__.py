@@ -22,6 +22,8 @@ def arg_type(name, convert, kind, check):
 
     def parse(text):
         try:
+            if not text.isascii():  # int() and float() read other scripts' digits ('١' is 1)
+                raise ValueError(text)
             value = convert(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"must be {kind}, got '{text}'") from None

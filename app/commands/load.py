@@ -22,7 +22,7 @@ class LoadRequest(Request):
     clients: int = param(8, "concurrent clients", "int", lo=1, hi=256)
     plans: int = param(200, "plans per client and phase", "int", lo=1, hi=100_000)
     workers: int = param(2, "the server's search workers", "int", lo=1, hi=64)
-    max_seconds: float = param(300.0, "most seconds per phase", "float", lo=0, lo_open=True)
+    max_seconds: float = param(300.0, "most seconds per phase", "float", lo=0, lo_open=True, hi=86_400)
     l1_only: bool = param(False, "only the warm l1 phase", "bool")
     no_hostile: bool = param(False, "leave out the hostile phases", "bool")
     # a shipped name only (no RUN_DIR)

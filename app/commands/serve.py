@@ -39,10 +39,10 @@ class ServeRequest(Request):
                                           "for the default): every plan is recorded there, and its clean plans join "
                                           "the seed throws the planner starts from; 'none': keep none", "str",
                          metavar="PATH")
-    time_limit: float = param(TIME_LIMIT, "seconds one /plan may search", "float", lo=0, lo_open=True)
+    time_limit: float = param(TIME_LIMIT, "seconds one /plan may search", "float", lo=0, lo_open=True, hi=3600)
     client_timeout: float = param(CLIENT_TIMEOUT, "seconds a client may take to send a request's headers, and again "
                                                   "its body; slower connections are closed", "float", lo=0,
-                                  lo_open=True, metavar="SECONDS")
+                                  lo_open=True, hi=3600, metavar="SECONDS")
     parent_pid: int | None = param(None, "a process the server dies with ('throwing load' passes its own; not "
                                          "shown in --help)", "int", lo=1, hi=2**31, optional=True)
     json: bool = param(False, "unused: the server prints its address and serves", "bool", cli=False)
