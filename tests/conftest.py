@@ -246,6 +246,16 @@ def dataset_file(path, size=24, **change):
     return path
 
 
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    """A 400-throw dataset (seed 5), made once per test file that asks for it (shared within the file)."""
+    from training.dataset import DataConfig, generate
+
+    path = tmp_path_factory.mktemp("data") / "d.npz"
+    generate(DataConfig(size=400, seed=5), path, workers=1, progress=False)
+    return path
+
+
 @pytest.fixture(scope="session")
 def tiny_data(tmp_path_factory):
     """A 300-throw dataset made by `throwing data` (shared: copy it before changing it)."""

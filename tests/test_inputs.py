@@ -25,15 +25,6 @@ from throwing.errors import SEED_MAX, UserError
 needs_tb = pytest.mark.skipif(not tensorboard_available(), reason="the optional package tensorboard is not installed")
 
 
-@pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    from training.dataset import DataConfig, generate
-
-    path = tmp_path_factory.mktemp("data") / "d.npz"
-    generate(DataConfig(size=400, seed=5), path, workers=1, progress=False)
-    return path
-
-
 # ---------------------------------------------------------------- bad values and flags
 def test_workers_must_be_positive(tmp_path):
     assert "--workers" in bad_cli(["data", "--size", 48, "--workers", -1, "--out", tmp_path / "d.npz"])

@@ -21,15 +21,6 @@ from throwing import fileio
 from throwing.errors import Interrupted, UserError
 
 
-@pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    from training.dataset import DataConfig, generate
-
-    path = tmp_path_factory.mktemp("data") / "d.npz"
-    generate(DataConfig(size=400, seed=5), path, workers=1, progress=False)
-    return path
-
-
 # ---------------------------------------------------------------- one run per output
 def _default_sigint():
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})

@@ -54,15 +54,6 @@ def unwritable_dir(tmp_path):
     pytest.skip("no unwritable directory on this machine")
 
 
-@pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    from training.dataset import DataConfig, generate
-
-    path = tmp_path_factory.mktemp("data") / "d.npz"
-    generate(DataConfig(size=400, seed=5), path, workers=1, progress=False)
-    return path
-
-
 def _limited(limit_bytes):
     """A preexec_fn: files of the child may not grow past `limit_bytes` (writes beyond fail with EFBIG)."""
 

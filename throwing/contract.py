@@ -73,6 +73,11 @@ def _problem(exc: UserError) -> str:
     return str(exc).removeprefix("it ")
 
 
+def element_of(p: Param) -> Param:
+    """The declaration of one element of a list field (`p` itself for a single value)."""
+    return dataclasses.replace(p, nargs=None, optional=False) if p.nargs is not None else p
+
+
 def check_value(name: str, p: Param, value):
     """`value` checked and converted by the declaration `p`; FieldError naming `name` otherwise.
     A list field (``nargs``) is checked element by element and comes back as a list."""
@@ -87,7 +92,7 @@ def check_value(name: str, p: Param, value):
             raise FieldError(name, f"must have {p.nargs} values, got {len(value)}", p.flag)
         if p.nargs == "+" and not value:
             raise FieldError(name, "must have at least one value", p.flag)
-        one = dataclasses.replace(p, nargs=None, optional=False)
+        one = element_of(p)
         return [check_value(name, one, v) for v in value]
     try:
         if p.kind == "int":

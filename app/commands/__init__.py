@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 
-from throwing.contract import FieldError, Request, check_value, flag_of
+from throwing.contract import FieldError, Request, check_value, element_of, flag_of
 from throwing.errors import UserError
 
 
@@ -41,13 +41,6 @@ def _cli_check(name, p, value):
         return check_value(name, p, value)
     except FieldError as e:
         raise UserError("it " + e.problem) from None
-
-
-def _element(p):
-    """The declaration of one element of a list field."""
-    import dataclasses
-
-    return dataclasses.replace(p, nargs=None, optional=False) if p.nargs is not None else p
 
 
 def add_arguments(parser, cls: type[Request], skip=(), help_overrides=None):
@@ -82,7 +75,7 @@ def add_arguments(parser, cls: type[Request], skip=(), help_overrides=None):
             kw["action"] = "append"
         elif p.nargs is not None:
             kw["nargs"] = p.nargs
-        one = _element(p)
+        one = element_of(p)
         if p.kind in ("int", "float"):
             convert = int if p.kind == "int" else float
             kind = "an integer" if p.kind == "int" else "a number"
@@ -103,17 +96,13 @@ def _shown(default):
     return " ".join(map(str, default)) if isinstance(default, (list, tuple)) else default
 
 
-def add_request_parser(sub, name, request_cls, call, show, help, description=None, positional=(),
-                       help_overrides=None):
-    """A subparser `name` whose arguments are `request_cls`'s fields (:func:`add_arguments`) plus
-    ``--json``; running it validates the request, calls ``call(request)`` and prints
-    ``show(result, json)``. ``call`` may return (result, exit status). `positional`: fields given by
-    position here although the request declares them as flags."""
+def add_request_parser(sub, name, request_cls, call, show, help, description=None, help_overrides=None):
+    """A subparser `name` whose arguments are `request_cls`'s fields (:func:`add_arguments`; a field
+    declared ``positional`` is an argument by position) plus ``--json``; running it validates the
+    request, calls ``call(request)`` and prints ``show(result, json)``. ``call`` may return (result,
+    exit status)."""
     p = sub.add_parser(name, help=help, description=description or request_cls.__doc__)
-    for field_name in positional:
-        spec, default = request_cls.params()[field_name]
-        p.add_argument(field_name, nargs="?" if default is not None else None, default=default, help=spec.doc)
-    add_arguments(p, request_cls, skip=positional, help_overrides=help_overrides)
+    add_arguments(p, request_cls, help_overrides=help_overrides)
     if "json" not in request_cls.params():
         p.add_argument("--json", action="store_true", help="print the result as JSON")
 
