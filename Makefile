@@ -64,7 +64,7 @@ coverage: install $(OUT)/data_heldout.npz  ## coverage battery of every shipped 
 
 primitives: install  ## figure of the 10 motion primitives -> out/figures/primitives.png
 	@mkdir -p $(OUT)/figures
-	$(PY) -c "from throwing import primitives; primitives.plot('$(OUT)/figures/primitives.png')"
+	$(THROWING) config --primitives $(OUT)/figures/primitives.png > /dev/null
 	@echo "wrote $(OUT)/figures/primitives.png"
 
 $(OUT)/data.npz: | $(STAMP)
@@ -153,12 +153,8 @@ train-flow-corrected: install $(OUT)/data_paper.npz  ## train the shipped defaul
 FLOW_MLE_STEPS = 8727
 
 train-flow-surrogate: install $(OUT)/data_paper.npz  ## train "flow-surrogate": flow-long's likelihood phase (8,727 steps, ~1 h on 1 core), then its landing surrogate (~20 min)
-	@done=$$($(PY) -c "from training.runs import saved_step; print(saved_step('$(OUT)/run-flow-mle/state.pt') or 0)"); \
-	if [ $$done -lt $(FLOW_MLE_STEPS) ]; then \
-	  $(THROWING) train --data $(OUT)/data_paper.npz --out $(OUT)/run-flow-mle --config flow-long --seed $(SEED) \
-	    --device $(or $(DEVICE),cpu) --max-steps $$(( $(FLOW_MLE_STEPS) - $$done )) \
-	    $$(test -f $(OUT)/run-flow-mle/state.pt && echo --resume) || exit $$?; \
-	fi
+	$(THROWING) train --data $(OUT)/data_paper.npz --out $(OUT)/run-flow-mle --config flow-long --seed $(SEED) \
+	  --device $(or $(DEVICE),cpu) --until-step $(FLOW_MLE_STEPS) $$(test -f $(OUT)/run-flow-mle/state.pt && echo --resume)
 	$(THROWING) train --data $(OUT)/data_paper.npz --out $(OUT)/run-flow-surrogate --config flow-surrogate \
 	  --base $(OUT)/run-flow-mle --seed $(SEED) --device $(or $(DEVICE),cpu) \
 	  $$(test -f $(OUT)/run-flow-surrogate/state.pt && echo --resume)
@@ -254,13 +250,13 @@ clutter-table: install $(OUT)/data_paper.npz  ## witness counts of the clutter b
 	$(THROWING) clutter table --data $(OUT)/data_paper.npz
 
 # The shipped generators present (training.generators.shipped_names), for the batteries of `report`.
-SHIPPED_NAMES = $$($(PY) -c "from training.generators import shipped_names; print(' '.join(shipped_names()))")
-DEFAULT_GENERATOR = $(shell $(PY) -c "from training.generators import DEFAULT_NAME; print(DEFAULT_NAME)" 2>/dev/null)
+SHIPPED_NAMES = $$($(THROWING) generators --names)
+DEFAULT_GENERATOR = $(shell $(THROWING) generators --default 2>/dev/null)
 
 R := $(OUT)/report
 report: install $(OUT)/data.npz $(OUT)/data_heldout.npz  ## quick reproduction report from the shipped generators (~5 min plus the coverage and search batteries) -> reports/REPORT.md
 	@mkdir -p $(R)
-	$(PY) -c "from throwing import primitives; primitives.plot('$(R)/primitives.png')"
+	$(THROWING) config --primitives $(R)/primitives.png > /dev/null
 	$(THROWING) evaluate --n 1000 --backend analytic --out-dir $(R)
 	$(THROWING) evaluate --n 1000 --backend mujoco --out-dir $(R)
 	cp training/checkpoints/$(DEFAULT_GENERATOR)/losses.png $(R)/losses.png
@@ -294,7 +290,7 @@ reproduce: install $(OUT)/data_heldout.npz  ## every stage at paper scale (datas
 	test -f $(OUT)/data_paper.npz || $(THROWING) data --size 282500 --seed $(SEED) --out $(OUT)/data_paper.npz
 	$(THROWING) train --data $(OUT)/data_paper.npz --out $(RUN) --config $(PAPER_CONFIG) --seed $(SEED) \
 	  --device $(or $(DEVICE),cpu) $(TRAIN_ARGS) $$(test -f $(RUN)/state.pt && echo --resume)
-	$(PY) -c "from throwing import primitives; primitives.plot('$(P)/primitives.png')"
+	$(THROWING) config --primitives $(P)/primitives.png > /dev/null
 	$(THROWING) evaluate --checkpoint $(RUN) --n 1000 --backend analytic --out-dir $(P)
 	$(THROWING) evaluate --checkpoint $(RUN) --n 1000 --backend mujoco --out-dir $(P)
 	cp $(RUN)/losses.png $(P)/losses.png

@@ -10,7 +10,7 @@ import numpy as np
 from throwing.errors import UserError
 
 from .echo import short
-from .requests import PlanRequest, SimulateRequest, situation_of
+from .requests import PlanRequest, MotionRequest, situation_of
 
 #: Frames per second of the trajectories in an answer.
 FPS = 60
@@ -51,7 +51,7 @@ def plan_answer(req: PlanRequest, res, summary: dict, situation) -> dict:
     return out
 
 
-def simulate_answer(req: SimulateRequest) -> dict:
+def simulate_answer(req: MotionRequest) -> dict:
     """The answer of ``POST /simulate``: the landing and validity of the motion on its backend, the
     objective and terms of its situation (if one is given), and its trajectory for drawing."""
     from throwing import objective
@@ -66,9 +66,7 @@ def simulate_answer(req: SimulateRequest) -> dict:
            "released": bool(sim["released"][0]), "valid": bool(sim["valid"][0]),
            "within_limits": bool(sim["within_limits"][0]), "contact_at_start": bool(sim["contact_at_start"][0])}
     if situation is not None:
-        target = req.target if req.target is not None else situation.default_target
-        if target is None:
-            req.fail("target", "is required with a situation (except one with a basket)")
+        target = req.target if req.target is not None else situation.default_target  # one of them: MotionRequest.check
         total, terms = objective.evaluate(th, w, situation, landing_x=sim["landing_x"], target=float(target),
                                           sim=sim if req.backend == "mujoco" else None)
         contacts = objective.contact_term(sim)  # MuJoCo's contacts with the solids count, as in its verdict
@@ -117,7 +115,7 @@ def trajectory(theta_init, weights, backend="analytic", situation=None, robot="i
             "t_land": float(throw["t_land"])}
 
 
-def motion_npz(req: SimulateRequest) -> bytes:
+def motion_npz(req: MotionRequest) -> bytes:
     """The bytes of a MOTION.npz of one motion (the format of ``throwing search --out``)."""
     import io
 

@@ -29,6 +29,8 @@ COMMANDS = {
     "train": ("app.commands.train", "train a generator (cWGAN-GP or conditional flow)"),
     "losses": ("app.commands.losses", "the training-losses figure of runs, from their TensorBoard files"),
     "generate": ("app.commands.generate", "generate motions with a trained generator"),
+    "generators": ("app.commands.generators", "list the shipped generators and the default one"),
+    "sensitivity": ("app.commands.sensitivity", "how precise a generator must be, and how closely one follows its target"),
     "evaluate": ("app.commands.evaluate", "evaluate a generator (the paper's accuracy figure)"),
     "coverage": ("app.commands.coverage", "the coverage battery: generators vs the data, situation by situation"),
     "ablation": ("app.commands.ablation", "the paper's cWGAN-GP losses alone, one open choice changed per variant"),
@@ -106,6 +108,14 @@ def _command_of(argv):
     return None
 
 
+def _flags(args) -> dict:
+    """{field: flag} of the command's request (an error raised deep in the library names the field)."""
+    from throwing.contract import flag_of
+
+    cls = getattr(args, "request_class", None)
+    return {} if cls is None else {name: flag_of(name, p) for name, (p, _) in cls.params().items()}
+
+
 def _sigterm(signum, frame):
     """SIGTERM and SIGHUP clean up like Ctrl-C (no temporary file left, progress saved). The first one
     starts the clean-up; later ones are ignored, so that a second signal cannot interrupt the
@@ -146,7 +156,7 @@ def main(argv=None):
     except UserError as e:
         from throwing.contract import FieldError
 
-        message = e.for_cli() if isinstance(e, FieldError) else str(e)
+        message = e.for_cli(_flags(args)) if isinstance(e, FieldError) else str(e)
         # one line, whatever it quotes (a path with a newline in it)
         message = message.replace("\r", "\\r").replace("\n", "\\n")
         print(f"throwing {args.command}: error: {message}", file=sys.stderr)

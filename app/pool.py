@@ -18,7 +18,7 @@ from throwing.errors import UserError
 
 from .answers import motion_npz, numpy_quiet, plan_answer, simulate_answer
 from .echo import short
-from .requests import PlanRequest, SimulateRequest, situation_of
+from .requests import PlanRequest, MotionRequest, situation_of
 
 log = logging.getLogger("throwing.serve")
 
@@ -486,7 +486,7 @@ class Planner:
         return plan_answer(req, res, summary, situation)
 
     @numpy_quiet
-    def simulate(self, req: SimulateRequest) -> dict:
+    def simulate(self, req: MotionRequest) -> dict:
         """The answer of a simulation (:func:`app.answers.simulate_answer`)."""
         return simulate_answer(req)
 

@@ -1,14 +1,16 @@
 """The service's typed requests (``POST /plan``, ``POST /simulate``) and its rules for a situation.
 
 :class:`PlanRequest` is ``throwing search``'s request (:class:`search.requests.SearchRequest`)
-with the service's limits; :class:`SimulateRequest` is one motion on one backend. Both check
+with the service's limits; :class:`MotionRequest` is ``throwing simulate``'s request
+(:class:`throwing.backends.SimulateRequest`) for one motion in the body. Both check
 themselves (``validated()``) and raise :class:`throwing.contract.FieldError` naming the field.
 No HTTP in here: the worker processes take these requests as they are."""
 
 from dataclasses import dataclass
 
 from search.requests import SearchRequest
-from throwing.contract import FieldError, Request, param
+from throwing.backends import SimulateRequest, check_robot_applies
+from throwing.contract import FieldError, param
 from throwing.errors import UserError
 
 from .echo import short
@@ -66,33 +68,20 @@ class PlanRequest(SearchRequest):
         if budget > MAX_PLAN_EVALUATIONS:
             self.fail("budget" if self.budget is not None else "max_updates",
                       f"gives {budget:,} evaluations, more than this service's {MAX_PLAN_EVALUATIONS:,}")
-        _check_robot(self)
-
-
-def _check_robot(req):
-    """`robot` servo only on the mujoco backend, as ``throwing simulate --robot servo`` (refused, not ignored)."""
-    from throwing.backends import check_robot_applies
-
-    try:
-        check_robot_applies(req.backend, req.robot)
-    except UserError:
-        req.fail("robot", f"'{req.robot}' applies to the mujoco backend; the analytic one has no robot "
-                          "(send backend \"mujoco\")")
+        check_robot_applies(self.backend, self.robot)  # as `throwing simulate --robot servo`: refused
 
 
 @dataclass(frozen=True)
-class SimulateRequest(Request):
+class MotionRequest(SimulateRequest):
     """``POST /simulate``: one motion on one backend."""
 
+    trajectories: bool = param(True, "include the trajectories for drawing", "bool")
     theta_init: object = param(None, "initial joint angles [rad], 3 numbers", "any")
     weights: object = param(None, "primitive weights [rad], 3 lists of n_primitives numbers", "any")
-    backend: str = param("analytic", "where the throw is simulated", "choice", choices=("analytic", "mujoco"))
-    robot: str = param("ideal", "MuJoCo robot: ideal or servo", "choice", choices=("ideal", "servo"))
     situation: object = param(None, "optional: a situation (object or built-in name) whose objective to report; "
                                     "on MuJoCo its solids are in the scene", "any", optional=True)
     target: float | None = param(None, "optional: the target of the situation's objective [m]", "float",
                                  optional=True)
-    trajectories: bool = param(True, "include the trajectories for drawing", "bool")
 
     def check(self):
         from throwing.errors import check_motion_array
@@ -107,9 +96,11 @@ class SimulateRequest(Request):
                 self.fail(name, str(e).removeprefix("it "))
             if _holds_bool(getattr(self, name)):
                 self.fail(name, "must hold numbers, got true or false")
-        _check_robot(self)  # as `throwing simulate --robot servo` without --backend mujoco: refused, not ignored
+        super().check()  # the robot rule of `throwing simulate`
         if self.situation is not None:
             check_situation_value(self.situation)
+            if self.target is None and situation_of(self.situation).default_target is None:
+                self.fail("target", "is required with a situation (except one with a basket)")
 
 
 def _holds_bool(value) -> bool:

@@ -7,7 +7,7 @@ milliseconds. Endpoints (the OpenAPI page is ``/docs``, its JSON ``/openapi.json
 - ``POST /plan``: :class:`PlanRequest` (the fields of ``throwing search``, one declaration:
   :class:`search.requests.SearchRequest`) -> the found motion, solved, objective and terms,
   landing, evaluations, seconds, trajectories; with ``verify`` the MuJoCo verdict.
-- ``POST /simulate``: :class:`SimulateRequest` -> landing, validity, trajectories (and the
+- ``POST /simulate``: :class:`MotionRequest` -> landing, validity, trajectories (and the
   objective of a situation, if one is given).
 - ``GET /situations``: the built-ins and both batteries, as bodies ``/plan`` takes.
 - ``GET /spec``: the task specification (the studio draws the arm from it).
@@ -33,7 +33,7 @@ tests/test_service.py, tests/test_service_hardening.py):
 """
 
 __all__ = [
-    "create_app", "serve", "Planner", "PlanRequest", "SimulateRequest", "Guard",
+    "create_app", "serve", "Planner", "PlanRequest", "MotionRequest", "Guard",
     # the requests' rules, and the answers' contents
     "check_description", "check_situation_value", "situation_from_toml", "situation_of",
     "motion_npz", "situations_list", "spec_for_drawing", "trajectory",
@@ -58,7 +58,7 @@ from .http.routes import STUDIO_DIR, swagger_assets
 from .http.schemas import SEMANTIC_RULES, SITUATION_REF, plan_schema, simulate_schema, situation_schema
 from .pool import HANG_GRACE, TIME_LIMIT, Cancelled, Overloaded, Planner, Restarting
 from .requests import (MAX_DESCRIPTION, MAX_MUJOCO_POPSIZE, MAX_PLAN_EVALUATIONS, MAX_PLAN_POPSIZE,
-                       MAX_PLAN_RESTARTS, PlanRequest, SimulateRequest, check_description, check_situation_value,
+                       MAX_PLAN_RESTARTS, PlanRequest, MotionRequest, check_description, check_situation_value,
                        situation_from_toml, situation_of)
 from .server import (DEFAULT_ARCHIVE, LOCAL_HOSTS, MAX_CONNECTIONS, MAX_HEADER_BYTES, allowed_hosts_of, bind_socket,
                      serve)

@@ -27,6 +27,7 @@ import numpy as np
 
 from throwing import fileio, geometry
 from throwing.errors import UserError
+from throwing.contract import FieldError
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 #: The shipped seed throws (float32 motions; landings are recomputed on load).
@@ -320,7 +321,7 @@ def build_seed(data, out=SEED_FILE, n: int = SEED_SIZE, seed: int = 0):
 
     th, w, x, meta = load_dataset(data)
     if n > len(x):
-        raise UserError(f"--n {n} is more than the dataset's {len(x)} throws")
+        raise FieldError("n", f"{n} is more than the dataset's {len(x)} throws")
     pick = np.sort(np.random.default_rng(seed).choice(len(x), n, replace=False))
     motions = fileio.flatten(th[pick], w[pick]).astype(np.float32)
     digest = hashlib.sha256(motions.tobytes()).hexdigest()[:16]

@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from throwing import geometry
-from throwing.errors import UserError
+from throwing.contract import FieldError
 
 from throwing import cells as situations
 
@@ -36,7 +36,7 @@ def run(checkpoint=None, refine_steps=None, seeds=20, cells=None, progress=True,
     from training.generators import load_generator
 
     if seeds < 1:
-        raise UserError(f"--seeds must be at least 1, got {seeds}")
+        raise FieldError("seeds", f"must be at least 1, got {seeds}")
     refine = engine.DEFAULT_REFINE_STEPS if refine_steps is None else int(refine_steps)
     todo = situations.resolve_cells(situations_dir, targets, cells)  # bad names -> exit 2 before any work
     gen = load_generator(checkpoint, refine_steps=refine, temperature=temperature)

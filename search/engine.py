@@ -48,6 +48,8 @@ candidate lies far outside the joint limits (the coordinates span [-0.5, 0.5] of
 huge sigma overflows CMA-ES's own arithmetic."""
 POPSIZE = 64
 """Candidates per CMA-ES update (the paper's 64)."""
+MIN_POPSIZE = 2
+"""Smallest population CMA-ES takes (the bound of SearchRequest and of the engine, stated here once)."""
 MAX_UPDATES = 100
 """Default budget in CMA-ES updates (budget in evaluations = updates x popsize)."""
 DEFAULT_REFINE_STEPS = 0
@@ -344,8 +346,8 @@ def _as_field(name, check, value, *bounds):
 def _check_run(space, seed, max_updates, popsize, max_evaluations, restarts):
     """(budget in simulated motions, cost of one candidate, seed) of a CMA-ES run; FieldErrors naming
     the field that is out of bounds, or a UserError where its largest population would not fit in memory."""
-    if popsize < 2:
-        raise FieldError("popsize", f"must be at least 2, got {popsize}")
+    if popsize < MIN_POPSIZE:
+        raise FieldError("popsize", f"must be at least {MIN_POPSIZE}, got {popsize}")
     if max_updates < 1:
         raise FieldError("max_updates", f"must be at least 1, got {max_updates}")
     if max_evaluations is not None and max_evaluations < 1:
@@ -530,9 +532,10 @@ METHODS = ("plan", "cma", "gradient")
 
 
 def with_target_role(situation: Situation, role=None) -> Situation:
-    """`situation` with its ``target_role`` set to `role` (None: as it is). ``"condition"`` drops its
-    ``landing_tolerance`` (the paper's literal objective has no landing term); a basket refuses it
-    (its walls are a window)."""
+    """`situation` with its ``target_role`` set to `role` (None: as it is). ``"condition"`` drops the
+    default landing window (the paper's literal objective has no landing term); a basket refuses it
+    (its walls are a window), and so does a ``landing_tolerance`` the situation states, as a situation
+    file refuses both together."""
     import dataclasses
 
     from throwing.situation import TARGET_ROLES
@@ -543,7 +546,11 @@ def with_target_role(situation: Situation, role=None) -> Situation:
         raise FieldError("target_role", f"must be one of {', '.join(TARGET_ROLES)}, got {str(role)[:60]!r}")
     if role == "condition" and situation.basket is not None:
         raise FieldError("target_role", "condition has no landing window, but a basket is one: leave the basket "
-                                        "out or keep target_role window")
+                                        "out or keep `target_role` window")
+    if role == "condition" and situation.landing_tolerance is not None:
+        raise FieldError("target_role", f"condition has no landing window, but the situation asks for one "
+                                        f"(landing_tolerance {situation.landing_tolerance:g} m): leave it out or "
+                                        "keep `target_role` window")
     return dataclasses.replace(situation, target_role=role,
                                landing_tolerance=None if role == "condition" else situation.landing_tolerance)
 

@@ -8,27 +8,30 @@ job may be resumed on another executor. The caller writes each result atomically
 
 from __future__ import annotations
 
+import contextlib
 import os
 
-from throwing.errors import UserError
+from throwing.errors import Interrupted, UserError
+from throwing.contract import FieldError
 
 EXECUTORS = ("local", "ray")
 """``local``: this machine's processes; ``ray``: Ray tasks on ``RAY_ADDRESS`` (a local instance when unset)."""
 
 
-def check_executor(executor: str, workers=None) -> int:
-    """The worker count for `executor` (default: the core count); UserError before any work where the
-    executor is unknown or unavailable (Ray not installed, ``RAY_ADDRESS`` not answering)."""
+def check_executor(executor: str, workers=None, connect=True) -> int:
+    """The worker count for `executor` (default: the core count); FieldError before any work where the
+    executor is unknown or unavailable (Ray not installed, and with `connect` ``RAY_ADDRESS`` not
+    answering)."""
     if executor not in EXECUTORS:
-        raise UserError(f"unknown --executor '{executor}' (choose {' or '.join(EXECUTORS)})")
+        raise FieldError("executor", f"'{executor}' is unknown (choose {' or '.join(EXECUTORS)})")
     workers = (os.cpu_count() or 1) if workers is None else int(workers)
     if workers < 1:
-        raise UserError(f"--workers must be at least 1, got {workers}")
-    if executor == "ray":
+        raise FieldError("workers", f"must be at least 1, got {workers}")
+    if executor == "ray" and connect:
         try:
             import ray  # noqa: F401
         except ImportError:
-            raise UserError("--executor ray needs Ray: pip install -e \".[cluster]\"") from None
+            raise FieldError("executor", "ray needs Ray: pip install -e \".[cluster]\"") from None
         from throwing.environment import check_ray_reachable
 
         check_ray_reachable()  # a bad RAY_ADDRESS: one line in seconds, not minutes of retries
@@ -88,7 +91,7 @@ def _ray_map(fn, tasks, workers):
     try:
         import ray
     except ImportError:
-        raise UserError("--executor ray needs Ray: pip install -e \".[cluster]\"") from None
+        raise FieldError("executor", "ray needs Ray: pip install -e \".[cluster]\"") from None
     started = not ray.is_initialized()
     if started:
         address = os.environ.get("RAY_ADDRESS", "").strip()
@@ -107,3 +110,15 @@ def _ray_map(fn, tasks, workers):
     finally:
         if started:
             ray.shutdown()
+
+
+@contextlib.contextmanager
+def resumable(what: str, folder):
+    """Ctrl-C or SIGTERM inside the block: :class:`throwing.errors.Interrupted` (exit 130) saying that the
+    finished `what` are kept in `folder` and that the same command resumes (the suite's runs, the
+    rooms' certificates: each is saved as it arrives)."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        raise Interrupted(f"interrupted; the finished {what} are kept in {folder}: rerun the same command to "
+                          "resume") from None

@@ -412,7 +412,10 @@ def plan(space, situation: Situation, target, backend="analytic", seed=0, budget
         carry = share - r.evaluations
         if room.clean(r) or r.stop_reason == "time limit":
             break
-    if not used:  # the budget holds not even one population: the engine's own error
+    if not used:  # the budget holds not even one population: the best screened archived throw
+        best = room.best_screened(spent)
+        if best is not None:
+            return best
         return engine.run_search(space, true_ev, seed=seed, max_evaluations=budget, popsize=popsize)
     return room.answer_of(used, spent)
 
@@ -445,6 +448,16 @@ class _Room:
             return None, verdict.evaluations
         return _answer(verdict.accepted["th"], verdict.accepted["w"], self.true_ev, verdict.info, verdict.evaluations,
                        0, "archive", self.settings, self.judge, seconds=0.0, source="archive"), verdict.evaluations
+
+    def best_screened(self, spent):
+        """The answer of a budget below one population: the screened archived throw of the lowest
+        objective, simulated once on the search backend (None where none was screened finite)."""
+        finite = np.flatnonzero(np.isfinite(self.f))
+        if not len(finite):
+            return None
+        th, w = fileio.unflatten(self.motions[finite[np.argmin(self.f[finite])]][None], self.spec)
+        return _answer(np.ascontiguousarray(th), np.ascontiguousarray(w), self.true_ev, {}, spent + 1, 0, "archive",
+                       self.settings, self.judge, seconds=0.0, source="archive")
 
     def prepare_starts(self):
         """The schedule's starts (distinct screened throws, and their latent codes where the space is a

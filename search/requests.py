@@ -12,8 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from throwing.backends import BACKENDS, ROBOTS
-from throwing.contract import Request, param
+from throwing.contract import Request, backend_param, param, robot_param
 from throwing.errors import COUNT_MAX, MAX_REFINE_STEPS, MAX_RESTARTS, MAX_TEMPERATURE, SEED_MAX
 from throwing.situation import TARGET_ROLES
 
@@ -45,15 +44,14 @@ class SearchRequest(Request):
                                           "paper's literal objective, the target only conditions the generator "
                                           "(default: the situation's own target_role)", "choice",
                                     choices=TARGET_ROLES, optional=True)
-    backend: str = param("analytic", "where throws are simulated", "choice", choices=BACKENDS)
-    robot: str = param("ideal", "MuJoCo robot: ideal (kinematic replay) or servo (a physical arm under "
-                                "computed-torque control with torque limits)", "choice", choices=ROBOTS)
+    backend: str = backend_param(doc="where throws are simulated")
+    robot: str = robot_param()
     seed: int = param(0, "seed of the search", "int", lo=0, hi=SEED_MAX)
     max_updates: int = param(engine.MAX_UPDATES, "budget in CMA-ES updates", "int", lo=1, hi=COUNT_MAX)
     budget: int | None = param(None, "budget in simulated motions (default max_updates x popsize)", "int",
                                lo=1, hi=COUNT_MAX, optional=True, flag="--max-evaluations",
                                metavar="N")
-    popsize: int = param(engine.POPSIZE, "candidates per update", "int", lo=2, hi=COUNT_MAX)
+    popsize: int = param(engine.POPSIZE, "candidates per update", "int", lo=engine.MIN_POPSIZE, hi=COUNT_MAX)
     restarts: int = param(0, "IPOP restarts (popsize doubled) when CMA-ES stops early", "int", lo=0,
                           hi=MAX_RESTARTS)
     action_start: str = param("centre", "method cma in the action space only: centre (centre of the limits, zero weights, "
@@ -87,6 +85,8 @@ class SearchRequest(Request):
             for name in ("checkpoint", "temperature"):
                 if getattr(self, name) is not None:
                     self.fail(name, "applies to the latent space only")
+        # its largest population fits in memory: before any work (the generator's load included)
+        engine.check_population(self.popsize, self.restarts, self.budget or self.max_updates * self.popsize)
 
 
 def summary_of(res, situation, target, args_like, other):
@@ -168,7 +168,6 @@ def run(req: SearchRequest, situation, target: float, generator=None, progress=N
     from .engine import with_target_role
 
     situation = with_target_role(situation, req.target_role)
-    engine.check_population(req.popsize, req.restarts, req.budget or req.max_updates * req.popsize)
     res, _ = engine.search(situation, target, space=req.space, backend=req.backend, seed=req.seed,
                            max_updates=req.max_updates, popsize=req.popsize, generator=generator,
                            max_evaluations=req.budget, restarts=req.restarts, require_valid=req.require_valid,

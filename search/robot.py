@@ -18,7 +18,7 @@ correction table beyond the paper -> reports/ROBOT.md.
 
 from __future__ import annotations
 
-import json
+import os
 import time
 from pathlib import Path
 
@@ -26,6 +26,7 @@ import numpy as np
 
 from throwing import fileio
 from throwing.errors import UserError
+from throwing.contract import FieldError
 from throwing.spec import DEFAULT_SPEC
 
 from throwing import situation as situations
@@ -314,18 +315,56 @@ def write_report(path, res, measure, fig_dir_rel):
     fileio.atomic_write(path, lambda tmp: Path(tmp).write_text("\n".join(lines)), suffix=".md")
 
 
+#: The files robot-experiments writes into OUT_DIR, and those a report copies beside itself.
+OUT_FILES = ("table3_motions.npz", "table4_motions.npz", "table3_row2.png", "table4_row7.png", "robot_experiments.json")
+REPORT_FILES = ("table3_row2.png", "table4_row7.png", "robot.png", "table3_motions.npz", "table4_motions.npz")
+
+
+def read_measure(path) -> dict:
+    """The robot.json of ``throwing robot`` at `path`, checked to hold what the report quotes; FieldError
+    naming ``measure`` otherwise (a FIFO, a folder, not JSON, another JSON)."""
+    from throwing.errors import UserError
+    from throwing.robot import summary_lines
+
+    try:
+        measure = fileio.load_json(path, "it")
+    except UserError as e:
+        raise FieldError("measure", str(e).removeprefix('it ')) from None
+    try:
+        summary_lines(measure)
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as e:
+        raise FieldError("measure", f"{path} is not the robot.json of 'throwing robot' "
+                                    f"({type(e).__name__}: {str(e)[:60]})") from None
+    return measure
+
+
+def check_outputs(out_dir, report, measure_path) -> Path:
+    """Before any work: OUT_DIR, the report and its figures folder may be written, none of them onto
+    an input (the measurement); returns OUT_DIR."""
+    inputs = [measure_path]
+    out = fileio.check_output_dir(out_dir, inputs=inputs, what="--out-dir", names=OUT_FILES)
+    if report is not None:
+        report = fileio.check_output(report, inputs=inputs, what="--report")
+        fig_dir = Path(report).parent / "figures_robot"
+        fileio.check_output_dir(fig_dir, inputs=[*inputs, report], what="the report's figures folder",
+                                names=REPORT_FILES)
+    return out
+
+
+def _same_file(a, b) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # b absent (or a dangling link)
+        return False
+
+
 def run(out_dir="out/robot", report=None, measure_path=None, checkpoint=None, progress=print):
     from training.generators import load_generator
 
     t0 = time.perf_counter()
-    out = Path(out_dir)
+    measure = None if measure_path is None else read_measure(measure_path)
+    out = check_outputs(out_dir, report, measure_path)
     out.mkdir(parents=True, exist_ok=True)
-    measure = None
-    if measure_path is not None:
-        try:
-            measure = json.loads(Path(measure_path).read_text())
-        except (OSError, ValueError) as e:
-            raise UserError(f"--measure {measure_path} cannot be read ({e})") from None
     gen = load_generator(checkpoint)
     progress("Table III: generated motions")
     rows3 = measure_rows(generated_rows(gen), progress)
@@ -352,11 +391,10 @@ def run(out_dir="out/robot", report=None, measure_path=None, checkpoint=None, pr
         fig_dir.mkdir(parents=True, exist_ok=True)
         import shutil
 
-        for name in ("table3_row2.png", "table4_row7.png", "robot.png", "table3_motions.npz",
-                     "table4_motions.npz"):
+        for name in REPORT_FILES:
             src = (out / name) if name != "robot.png" or measure_path is None else Path(measure_path).parent / name
-            if src.exists():
-                shutil.copyfile(src, fig_dir / name)
+            if src.is_file() and not _same_file(src, fig_dir / name):  # a measurement kept in the folder stays
+                fileio.atomic_write(fig_dir / name, lambda tmp, _src=src: shutil.copyfile(_src, tmp))
         write_report(report, res, measure, fig_dir.name)
         progress(f"-> {report}")
     progress(f"-> {out}/robot_experiments.json, table3_row2.png, table4_row7.png ({res['seconds']:.0f} s)")

@@ -36,6 +36,7 @@ import numpy as np
 
 from throwing import fileio
 from throwing.errors import UserError
+from throwing.contract import FieldError
 from throwing.spec import DEFAULT_SPEC
 
 #: Version of the per-room result files; another version is certified again.
@@ -294,11 +295,11 @@ def certify_rooms(rooms, data, out_dir, certifier: Certifier = CERTIFIER, execut
     and how many were read back (resumed)."""
     from throwing.progress import bar as progress_bar
 
-    from .executors import check_executor, map_tasks
+    from .executors import check_executor, map_tasks, resumable
 
     workers = check_executor(executor, workers)
     if not Path(data).is_file():
-        raise UserError(f"dataset {data} does not exist (make data-paper, or pass --data)")
+        raise FieldError("data", f"{data} does not exist (make data-paper, or pass another `data`)")
     certs = Path(out_dir) / "certs"
     certs.mkdir(parents=True, exist_ok=True)
     tasks = room_tasks(rooms, data, certifier)
@@ -318,10 +319,11 @@ def certify_rooms(rooms, data, out_dir, certifier: Certifier = CERTIFIER, execut
     resumed = len(done)
     by_key = {t["key"]: t for t in tasks}
     bar = progress_bar(total=len(tasks), initial=resumed, desc="certifying rooms", unit="room", quiet=not progress)
-    for r in map_tasks(certify_room, todo, executor, workers):
-        fileio.save_json(certs / f"{by_key[r['key']]['name']}.json", r)
-        done[r["key"]] = r
-        bar.update(1)
+    with resumable("certificates", certs):
+        for r in map_tasks(certify_room, todo, executor, workers):
+            fileio.save_json(certs / f"{by_key[r['key']]['name']}.json", r)
+            done[r["key"]] = r
+            bar.update(1)
     bar.close()
     return [done[t["key"]] for t in tasks], resumed
 

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from throwing import fileio
+from throwing.contract import FieldError
 from throwing.errors import UserError
 from throwing.spec import DEFAULT_SPEC
 
@@ -41,7 +42,7 @@ from throwing import cells as situations
 from throwing import situation as situation_mod
 
 from . import engine
-from .executors import EXECUTORS
+from .executors import check_executor
 from throwing.cells import cell_situation, resolve_cells  # noqa: F401 (resolve_cells: re-exported)
 
 #: The default evaluation budget per run (simulated motions): the paper's 100 updates x 64.
@@ -94,7 +95,7 @@ def methods(generators=None) -> dict[str, Method]:
     for g in gens:  # two run folders with one name would make one method and silently drop the other
         lab = generator_label(g)
         if lab in labels and labels[lab] != g:
-            raise UserError(f"--generators {labels[lab]} and {g} both give the method name '{lab}'; "
+            raise FieldError("generators", f"{labels[lab]} and {g} both give the method name '{lab}'; "
                             "rename one of the folders")
         labels[lab] = g
     out = {}
@@ -398,19 +399,15 @@ def _check_settings(method_list, seeds, budget, executor, workers, backend) -> i
     from throwing.backends import get_backend
 
     if seeds < 1:
-        raise UserError(f"--seeds must be at least 1, got {seeds}")
+        raise FieldError("seeds", f"must be at least 1, got {seeds}")
     if budget < engine.POPSIZE:
-        raise UserError(f"--budget must be at least one population ({engine.POPSIZE}), got {budget}")
+        raise FieldError("budget", f"must be at least one population ({engine.POPSIZE}), got {budget}")
     for m in method_list:
         need = _population_cost(m)
         if budget < need:
-            raise UserError(f"--budget {budget} is less than one population of {m.name} "
+            raise FieldError("budget", f"{budget} is less than one population of {m.name} "
                             f"({engine.POPSIZE} candidates x {need // engine.POPSIZE} simulated motions = {need})")
-    if executor not in EXECUTORS:
-        raise UserError(f"unknown --executor '{executor}' (choose {' or '.join(EXECUTORS)})")
-    workers = (os.cpu_count() or 1) if workers is None else int(workers)
-    if workers < 1:
-        raise UserError(f"--workers must be at least 1, got {workers}")
+    workers = check_executor(executor, workers, connect=False)  # Ray's address: after the data (_check_data)
     try:
         get_backend(backend)
     except (ImportError, KeyError, ValueError) as e:
@@ -420,14 +417,12 @@ def _check_settings(method_list, seeds, budget, executor, workers, backend) -> i
 
 def _check_data(method_list, data: Path, executor, workers, require_data):
     """UserError (before any work) where the dataset is missing but read, or Ray does not answer."""
-    from .executors import check_executor
-
     if any(m.kind.startswith("dataset") for m in method_list) and not data.exists():
-        raise UserError(f"dataset {data} does not exist (make data, or pass --data)")
+        raise FieldError("data", f"{data} does not exist (make data, or pass another `data`)")
     if executor == "ray":
         check_executor(executor, workers)  # Ray installed and RAY_ADDRESS answering: before any work
     if require_data and not data.is_file():  # the report ranks every cell's stored throws: before any run
-        raise UserError(f"dataset {data} does not exist or is not a file (make data, or pass --data)")
+        raise FieldError("data", f"{data} does not exist or is not a file (make data, or pass another `data`)")
 
 
 def _generator_weights(method_list) -> dict:
@@ -473,7 +468,7 @@ def _attach_candidates(todo, cells, budget, data, out_dir, executor, workers, pr
     cells' rankings, made on the executors where not cached in OUT_DIR/ranking/."""
     from throwing.progress import bar as progress_bar
 
-    from .executors import map_tasks
+    from .executors import map_tasks, resumable
 
     need = {}  # cell -> stored throws its pending dataset runs may evaluate
     for t in todo:
@@ -489,8 +484,9 @@ def _attach_candidates(todo, cells, budget, data, out_dir, executor, workers, pr
                                                                  need[cid]) is None]
     ranking = progress_bar(total=len(ranked), initial=len(ranked) - len(missing), desc="ranking the dataset per cell",
                            unit="cell", quiet=not progress or not need)
-    for _ in map_tasks(rank_task, missing, executor, workers):  # on the executors: the cells in parallel
-        ranking.update(1)
+    with resumable("rankings", Path(out_dir) / "ranking"):
+        for _ in map_tasks(rank_task, missing, executor, workers):  # on the executors: the cells in parallel
+            ranking.update(1)
     ranking.close()
     cands = {cid: _cached_ranking(out_dir, data, cell_situation(sit), target, need[cid]) for cid, sit, target in ranked}
     for t in todo:
@@ -504,17 +500,18 @@ def _run_tasks(todo, total, results, out_dir, inputs, executor, workers, backend
     added to `results` (key -> run)."""
     from throwing.progress import bar as progress_bar
 
-    from .executors import map_tasks
+    from .executors import map_tasks, resumable
 
     bar = progress_bar(total=total, initial=total - len(todo), desc=f"suite ({backend})", unit="run",
                        quiet=not progress)
     by_key = {t["key"]: t for t in todo}
-    for r in map_tasks(run_one, todo, executor, workers):
-        path = _run_path(out_dir, by_key[r["key"]])
-        path.parent.mkdir(parents=True, exist_ok=True)
-        if os.path.islink(path):  # OUT_DIR/runs is the suite's own: a link there is replaced, never written through
-            os.unlink(path)
-        fileio.save_json(fileio.check_output(path, inputs=inputs, what="a suite run file"), r)
-        results[r["key"]] = r
-        bar.update(1)
+    with resumable("runs", Path(out_dir) / "runs"):
+        for r in map_tasks(run_one, todo, executor, workers):
+            path = _run_path(out_dir, by_key[r["key"]])
+            path.parent.mkdir(parents=True, exist_ok=True)
+            if os.path.islink(path):  # OUT_DIR/runs is the suite's own: a link there is replaced, never written through
+                os.unlink(path)
+            fileio.save_json(fileio.check_output(path, inputs=inputs, what="a suite run file"), r)
+            results[r["key"]] = r
+            bar.update(1)
     bar.close()

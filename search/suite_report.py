@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from throwing import fileio
-from throwing.errors import UserError
+from throwing.contract import FieldError
 
 from .plots import pyplot, save_figure
 
@@ -444,12 +444,12 @@ def figures_folder(report, figures, backend) -> tuple[Path, Path]:
 
 def check_report_outputs(report, figures, backend, inputs) -> None:
     """Before any work: the report and its figures may be written (a figures folder that is a file,
-    or a figure that is one of the command's inputs, is a one-line UserError)."""
+    or a figure that is one of the command's inputs, is a one-line FieldError)."""
     fileio.check_output(report, inputs=inputs, what="--report")
     _, fig_dir = figures_folder(report, figures, backend)
     existing = next((p for p in [fig_dir, *fig_dir.parents] if os.path.lexists(p)), None)
     if existing is not None and not existing.is_dir():
-        raise UserError(f"--figures {figures or fig_dir}: {existing} is not a folder")
+        raise FieldError("figures", f"{figures or fig_dir}: {existing} is not a folder")
     if fig_dir.is_dir():
         for name in FIGURES:
             fileio.check_output(fig_dir / name, inputs=inputs, what="--figures")

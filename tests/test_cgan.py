@@ -150,7 +150,7 @@ def test_resume_gives_the_same_result(data, run, tmp_path):
     part = tmp_path / "part"
     first = cgan.train(data, part, TINY, progress=False, max_steps=summary["steps"] // 2 + 1, evaluate_after=False)
     assert not first["done"]
-    with pytest.raises(UserError, match="--resume"):
+    with pytest.raises(UserError, match="already holds a run; pass `resume`"):
         cgan.train(data, part, TINY, progress=False, evaluate_after=False)
     second = cgan.train(data, part, TINY, resume=True, progress=False, evaluate_after=False)
     assert second["done"] and second["steps"] == summary["steps"]

@@ -7,6 +7,7 @@ import argparse
 import pytest
 
 from app import cli as app_cli
+from conftest import bad_cli
 from app.commands import _shown
 from throwing.contract import flag_of
 
@@ -68,3 +69,63 @@ def test_numbers_on_the_command_line_are_ascii_and_bounded():
     assert "must be <= 3600" in bad_cli(["serve", "--time-limit", "1e23"])
     assert "must be <= 3600" in bad_cli(["serve", "--client-timeout", "1e23"])
     assert "must be <= 86400" in bad_cli(["load", "--max-seconds", "1e23"])
+
+
+# ---------------------------------------------------------------------------- commands the Makefile calls
+# (the shipped generators' names, the primitives figure, a run stopped at a step: no inline python -c)
+def test_generators_lists_the_shipped_ones_and_names_the_default(cli):
+    from training.generators import DEFAULT_NAME, shipped_names
+
+    r = cli("generators", "--names")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == shipped_names() and DEFAULT_NAME in r.stdout.split()
+    assert cli("generators", "--default").stdout.strip() == DEFAULT_NAME
+    import json
+
+    rows = json.loads(cli("generators", "--json").stdout)
+    assert [row["name"] for row in rows if row["default"]] == [DEFAULT_NAME]
+    assert {row["family"] for row in rows} >= {"cwgan-gp", "surrogate"}
+    assert "not allowed with" in cli("generators", "--names", "--default").stderr
+
+
+def test_config_draws_the_primitives_figure(cli, tmp_path):
+    r = cli("config", "--primitives", tmp_path / "p.png")
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "p.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "must end in .png" in bad_cli(["config", "--primitives", tmp_path / "p.pdf"], tmp_path / "p.pdf")
+
+
+def test_sensitivity_measures_a_dataset_and_a_generator(cli, data):
+    assert "DATA.npz or --checkpoint: give at least one" in bad_cli(["sensitivity"])
+    import json
+
+    r = cli("sensitivity", data, "--checkpoint", "flow", "--n", 200, "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    rows = out["sensitivity"][0]["rows"]
+    shifts = [row["median_shift_cm"] for row in rows]
+    assert len(rows) == 5 and shifts[-1] > shifts[0]  # more noise, a larger landing shift
+    assert out["conditioning"][0]["checkpoint"] == "flow" and out["conditioning"][0]["condition_slope"] > 0.5
+
+
+def test_train_until_a_step_counts_the_steps_already_saved(cli, data, tmp_path):
+    run = tmp_path / "r"
+    steps = lambda r: r.stdout.split()[2].split("/")[0]  # noqa: E731 ("flow flow-quick: 2/7 steps ...")
+    args = ["train", "--data", data, "--out", run, "--config", "flow-quick", "--epochs", 5, "--quiet"]
+    r = cli(*args, "--until-step", 2)
+    assert r.returncode == 0 and steps(r) == "2", r.stderr
+    r = cli(*args, "--until-step", 2, "--resume")
+    assert r.returncode == 0 and steps(r) == "2", r.stderr  # already there: no further step
+    r = cli(*args, "--until-step", 4, "--resume")
+    assert r.returncode == 0 and steps(r) == "4", r.stderr
+    assert "not allowed with" in cli(*args, "--until-step", 5, "--max-steps", 1).stderr
+
+
+def test_a_field_error_names_flags_on_the_command_line_and_fields_elsewhere():
+    from throwing.contract import FieldError
+
+    e = FieldError("situations", "rooms: no file has a 'targets' key (give `targets`)")
+    assert e.for_cli() == "--situations rooms: no file has a 'targets' key (give --targets)"
+    assert str(e) == "situations rooms: no file has a 'targets' key (give `targets`)"
+    e = FieldError("resume", ": run holds no checkpoint; start without `resume`")
+    assert e.for_cli() == "--resume: run holds no checkpoint; start without --resume"

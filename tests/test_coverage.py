@@ -207,7 +207,7 @@ def test_coverage_of_the_stand_in_is_deterministic_and_plots(data, tmp_path):
 
 def test_api_bad_input(data):
     path = data[0]
-    with pytest.raises(UserError, match="--n must be positive"):
+    with pytest.raises(UserError, match="^n must be positive"):
         cov.coverage([], path, n=0)
     with pytest.raises(UserError, match="make data-heldout"):
         cov.coverage([], path.parent / "none.npz", n=10)

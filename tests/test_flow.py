@@ -115,7 +115,7 @@ def test_flow_resume_is_identical(data, run, tmp_path):
     part = tmp_path / "part"
     first = flow.train(data, part, TINY, progress=False, max_steps=summary["steps"] // 2, evaluate_after=False)
     assert not first["done"]
-    with pytest.raises(UserError, match="--resume"):
+    with pytest.raises(UserError, match="already holds a run; pass `resume`"):
         flow.train(data, part, TINY, progress=False, evaluate_after=False)
     flow.train(data, part, TINY, resume=True, progress=False, evaluate_after=False)
     a = torch.load(full / "generator.pt", weights_only=True)["state_dict"]

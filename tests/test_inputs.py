@@ -677,3 +677,37 @@ def test_an_extreme_motion_is_one_line_to_render_and_quiet_to_simulate(tmp_path)
     assert "not finite" in err
     r = main_cli("simulate", m, "--out", tmp_path / "s.npz", "--json", check=0)
     assert r.stderr == "" and _json.loads(r.stdout)["landing_x_mean"] is None
+
+
+# ---------------------------------------------------------------- the sixth re-check's input findings
+def test_an_error_from_deep_in_the_library_names_the_command_s_own_flag():
+    """`search --max-evaluations 1` said "--budget of 1 evaluations ...", a flag search does not have."""
+    line = bad_cli(["search", "--situation", "l1", "--target", 1.0, "--method", "cma", "--max-evaluations", 1])
+    assert "--max-evaluations of 1 evaluations" in line and "--budget" not in line
+
+
+def test_target_role_condition_refuses_a_stated_landing_window():
+    """A request's target_role condition dropped the situation's landing_tolerance in silence, while a
+    basket (and the same two keys in one file) were refused."""
+    from search import engine
+    from throwing import situation
+
+    line = bad_cli(["search", "--situation", "compare", "--target", 1.0, "--target-role", "condition"])
+    assert "landing_tolerance 0.1 m" in line and "--target-role window" in line
+    with pytest.raises(UserError, match="landing_tolerance"):
+        engine.with_target_role(situation.load("compare"), "condition")
+    fence = situation.from_dict({"box": [{"x": [0.9, 0.95], "z": [0, 0.6]}]})  # the default window: dropped
+    assert engine.with_target_role(fence, "condition").window(1.0) is None
+
+
+@pytest.mark.parametrize("field", ["bowl_normal_offset", "bowl_wall", "bowl_arc", "ball_spin", "servo_bandwidth",
+                                   "servo_friction_vel", "trial_ball_mass", "trial_ball_radius", "trial_friction",
+                                   "trial_ball_offset", "trial_noise_q", "trial_noise_qd"])
+def test_every_task_spec_field_is_checked(field):
+    """Twelve fields took any value: a NaN bowl_normal_offset gave NaN landings in silence, 'x' numpy's
+    UFuncTypeError, an infinite ball_spin simulated."""
+    from throwing.spec import TaskSpec
+
+    for bad in (float("nan"), float("inf"), -7.0, 1e308, "x", None):
+        with pytest.raises(UserError, match=f"TaskSpec.{field} must be"):
+            TaskSpec(**{field: bad})

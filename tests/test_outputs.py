@@ -251,8 +251,9 @@ def test_links_in_output_folders_never_write_onto_an_input(tmp_path, tiny_data):
     before = (tmp_path / "ck" / "generator.pt").read_bytes()
     (tmp_path / "cov").mkdir()
     os.symlink(tmp_path / "ck" / "generator.pt", tmp_path / "cov" / "coverage.png")
-    assert "is also an input" in bad_cli(["coverage", "--checkpoint", tmp_path / "ck", "--data", tiny_data, "--n", 20,
-                                          "--cells", "plain@0.82", "--out-dir", tmp_path / "cov", "--quiet"])
+    # a link among a command's own files: refused whatever it points at (checked before the inputs)
+    assert "is a symbolic link" in bad_cli(["coverage", "--checkpoint", tmp_path / "ck", "--data", tiny_data, "--n", 20,
+                                            "--cells", "plain@0.82", "--out-dir", tmp_path / "cov", "--quiet"])
     assert (tmp_path / "ck" / "generator.pt").read_bytes() == before
     data = tmp_path / "dS.npz"
     shutil.copy(tiny_data, data)
@@ -604,3 +605,63 @@ def test_robot_with_one_unstable_throw_draws_its_figure(tmp_path, tiny_data):
     np.savez(tmp_path / "ext.npz", theta_init=th, weights=w, landing_x=d["landing_x"][:5])
     main_cli("robot", "--data", tmp_path / "ext.npz", "--n", 5, "--out-dir", tmp_path / "rb", "--json", check=0)
     assert (tmp_path / "rb" / "robot.png").is_file()
+
+
+# ---------------------------------------------------------------- folders a command writes its own files in
+def test_a_link_inside_an_output_folder_is_never_written_through(tmp_path):
+    """`model --dir D` with D/arm.xml a link to a dataset replaced the dataset with XML; `rooms draw`
+    wrote a room file through a link onto another file. A command's own files in its folder are
+    written there: a link among them is refused before any work, its target untouched."""
+    victim = tmp_path / "precious.txt"
+    victim.write_text("keep")
+    (tmp_path / "models").mkdir()
+    (tmp_path / "models" / "arm.xml").symlink_to(victim)
+    assert "is a symbolic link" in bad_cli(["model", "--dir", tmp_path / "models"])
+    assert not (tmp_path / "models" / "scene.xml").exists()
+    from throwing import rooms
+
+    name = rooms.draw(1, seed=5)[0].name
+    (tmp_path / "rooms").mkdir()
+    (tmp_path / "rooms" / f"{name}.toml").symlink_to(victim)
+    assert "is a symbolic link" in bad_cli(["rooms", "draw", "--n", 1, "--seed", 5, "--out-dir", tmp_path / "rooms"])
+    assert victim.read_text() == "keep"
+
+
+def test_rooms_draw_writes_every_room_file_or_none(tmp_path, monkeypatch):
+    """On a full disk `rooms draw --n 400` left 16 of its 400 files in a folder it had made."""
+    from app import cli
+
+    calls = []
+    real = fileio.save_text
+
+    def fills_up(path, text):
+        calls.append(path)
+        if len(calls) == 5:
+            raise UserError(f"cannot write {path}: No space left on device")
+        return real(path, text)
+
+    monkeypatch.setattr(fileio, "save_text", fills_up)
+    assert cli.main(["rooms", "draw", "--n", "8", "--seed", "1", "--out-dir", str(tmp_path / "new")]) == 2
+    assert not (tmp_path / "new").exists()
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "mine.toml").write_text("x")
+    calls.clear()
+    assert cli.main(["rooms", "draw", "--n", "8", "--seed", "1", "--out-dir", str(tmp_path / "old")]) == 2
+    assert sorted(p.name for p in (tmp_path / "old").iterdir()) == ["mine.toml"]
+
+
+def test_model_check_reads_only_regular_files(tmp_path):
+    """`model --check` hung on a FIFO and raised IsADirectoryError / UnicodeDecodeError tracebacks."""
+    d = tmp_path / "m"
+    assert main_cli("model", "--dir", d).returncode == 0
+    assert main_cli("model", "--check", "--dir", d).returncode == 0
+    (d / "arm.xml").unlink()
+    os.mkfifo(d / "arm.xml")
+    assert "is not a regular file" in bad_cli(["model", "--check", "--dir", d])
+    (d / "arm.xml").unlink()
+    (d / "arm.xml").mkdir()
+    assert "is not a regular file" in bad_cli(["model", "--check", "--dir", d])
+    (d / "arm.xml").rmdir()
+    (d / "arm.xml").write_bytes(os.urandom(3000))
+    r = main_cli("model", "--check", "--dir", d)
+    assert r.returncode == 1 and "arm.xml differs" in r.stderr and "Traceback" not in r.stderr, r.stderr

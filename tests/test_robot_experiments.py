@@ -19,3 +19,40 @@ def test_correction_reaims_onto_a_moved_target():
     assert c["final_aim"] > row["target"] - 0.1 and c["motion_change"] > 0
     text = sr.correction_table([c])
     assert f"| 1 | {100 * row['target']:.1f} | {c['trials']} |" in text
+
+
+def test_robot_experiments_checks_every_path_before_any_work(tmp_path):
+    """Its measurement, OUT_DIR, the report and the report's figures folder, before the minutes of work:
+    one line each, nothing written (it overwrote the measurement with its report, took any JSON and
+    failed after the work, raised tracebacks for a file as OUT_DIR and hung on a FIFO)."""
+    import os
+
+    from conftest import bad_cli
+    from throwing import robot, samplers
+
+    th, w = samplers.sample_valid(3, seed=1)
+    good = tmp_path / "robot.json"
+    from throwing.fileio import json_text
+
+    good.write_text(json_text(robot.measure(th, w)))
+    kept = good.read_bytes()
+    (tmp_path / "other.json").write_text('{"a": 1}')
+    (tmp_path / "afile").write_text("x")
+    os.mkfifo(tmp_path / "fifo.json")
+    out = tmp_path / "re"
+    cases = [(["--measure", tmp_path / "other.json"], "is not the robot.json of 'throwing robot'"),
+             (["--measure", tmp_path / "fifo.json"], "is not a regular file"),
+             (["--measure", good, "--report", good], "is also an input"),
+             (["--measure", good, "--out-dir", tmp_path / "afile"], "exists and is not a directory")]
+    for args, words in cases:
+        argv = ["robot-experiments", "--out-dir", out, *args]
+        if "--out-dir" in args[2:]:
+            argv = ["robot-experiments", *args]
+        assert words in bad_cli(argv, out)
+    assert good.read_bytes() == kept
+    # a report's figures folder with a link in it: refused, the file the link names untouched
+    (tmp_path / "rep" / "figures_robot").mkdir(parents=True)
+    (tmp_path / "rep" / "figures_robot" / "robot.png").symlink_to(tmp_path / "afile")
+    assert "is a symbolic link" in bad_cli(["robot-experiments", "--out-dir", out, "--measure", good,
+                                            "--report", tmp_path / "rep" / "R.md"], out)
+    assert (tmp_path / "afile").read_text() == "x"

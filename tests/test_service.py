@@ -266,11 +266,13 @@ def test_field_errors_name_fields_and_the_cli_maps_them_to_flags(cli):
     assert r.returncode == 2 and "--checkpoint applies to the latent space only" in r.stderr
 
 
-def test_robot_choices_are_the_backends():
-    from search import requests
-    from throwing.backends import ROBOTS
+def test_robot_and_backend_choices_are_the_backends_module_s():
+    from app.requests import MotionRequest, PlanRequest
+    from throwing.backends import BACKENDS, ROBOTS
 
-    assert tuple(requests.ROBOTS) == tuple(ROBOTS)
+    for cls in (PlanRequest, MotionRequest):
+        params = cls.params()
+        assert params["robot"][0].choices == ROBOTS and params["backend"][0].choices == BACKENDS
 
 
 def test_serve_refuses_bad_arguments(cli):

@@ -232,6 +232,39 @@ def test_head_is_answered_as_get_without_a_body(client):
         assert head.content == b"" and head.headers["content-length"] == get.headers["content-length"]
 
 
+# ---------------------------------------------------------------- the sixth re-check's service findings
+def test_an_exported_situation_reads_back_whatever_its_description_holds(client):
+    """DEL (U+007F) went into the TOML raw, which TOML refuses: the export answered 200 with a file
+    that neither /import/situation nor `throwing search --situation` could read."""
+    text = "a\x7fb\x00c\x9fd\u2028e"
+    r = client.post("/export/situation", json={"situation": {"name": "x", "description": text}})
+    assert r.status_code == 200, r.text[:300]
+    back = client.post("/import/situation", json={"toml": r.content.decode()})
+    assert back.status_code == 200, back.text[:300]
+    assert back.json()["situation"]["description"] == text
+
+
+def test_export_motion_refuses_what_simulate_refuses(client):
+    """A situation without a target (and no basket): /simulate answered 422, /export/motion 200."""
+    body = {**MOTION, "situation": {"box": [{"x": [0.5, 0.6], "z": [0, 0.3]}]}}
+    for path in ("/simulate", "/export/motion"):
+        r = client.post(path, json=body)
+        assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "target"], (path, r.text[:300])
+
+
+@pytest.mark.parametrize("backend", ["analytic", "mujoco"])
+def test_the_planner_answers_a_budget_below_one_population(client, backend):
+    """The schema says the planner answers with less than a population: on MuJoCo (and on analytic
+    without an archived solution) it answered 422 "less than one population"."""
+    r = client.post("/plan", json={"situation": "l1", "target": 1.0, "backend": backend, "budget": 1,
+                                   "trajectories": False})
+    assert r.status_code == 200, r.text[:300]
+    assert r.json()["evaluations"] <= 2 and r.json()["landing_x"] is not None
+    room = {"name": "tall", "box": [{"x": [0.9, 0.95], "z": [0, 1.6]}]}  # no stored throw clears it
+    r = client.post("/plan", json={"situation": room, "target": 1.2, "budget": 10, "trajectories": False})
+    assert r.status_code == 200 and r.json()["solved"] is False, r.text[:300]
+
+
 # ---------------------------------------------------------------- no 500 echoes internals
 @pytest.mark.parametrize("path, method, body", [("/plan", "plan", SMALL_PLAN), ("/simulate", "simulate", MOTION)])
 def test_an_internal_error_is_500_without_its_message_and_logged(client, planner, monkeypatch, caplog,

@@ -113,6 +113,8 @@ def test_a_hang_up_of_a_suites_process_group_is_clean(tmp_path, tiny_data):
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert err.strip().count("\n") == 0 and "Traceback" not in err and "resource_tracker" not in err, err
+    # the line says how to go on, as `data` and `train` do (it said "throwing suite: interrupted")
+    assert "rerun the same command to resume" in err and str(tmp_path / "sh") in err, err
 
 
 @pytest.mark.usefixtures("no_warnings")

@@ -8,8 +8,10 @@ trajectories=False) -> dict`` returning at least the fields of
 from __future__ import annotations
 
 import functools
+from dataclasses import dataclass
 
 from .errors import UserError
+from .contract import FieldError, Request, backend_param, param, robot_param
 
 BACKENDS = ("analytic", "mujoco")
 #: The MuJoCo robot variants (:mod:`throwing.model` builds each; declared here, where nothing imports MuJoCo).
@@ -58,5 +60,19 @@ def check_robot_applies(backend, robot):
     """A robot other than the ideal one only changes a MuJoCo simulation: refuse it where nothing
     would use it (the analytic backend alone), instead of ignoring it."""
     if robot not in (None, "ideal") and backend == "analytic":
-        raise UserError(f"--robot {robot} applies to the mujoco backend; the analytic one has no robot "
-                        "(use --backend mujoco)")
+        raise FieldError("robot", f"{robot} applies to the mujoco backend; the analytic one has no robot "
+                                  "(use `backend` mujoco)")
+
+
+@dataclass(frozen=True)
+class SimulateRequest(Request):
+    """A simulation of motions: where, on which robot, with or without the trajectories. Both ways in
+    are one of these: ``throwing simulate`` (motions from a file, ``app.commands.simulate``) and the
+    service's ``POST /simulate`` (one motion in the body, ``app.requests.MotionRequest``)."""
+
+    backend: str = backend_param(doc="where the throws are simulated")
+    robot: str = robot_param()
+    trajectories: bool = param(False, "also return the full trajectories", "bool")
+
+    def check(self):
+        check_robot_applies(self.backend, self.robot)  # refused, not ignored

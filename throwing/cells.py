@@ -11,6 +11,7 @@ import math
 from pathlib import Path
 
 from throwing.errors import UserError
+from throwing.contract import FieldError
 from throwing.situation import (BUILTIN_DIR, CLUTTER_DIR, DEFAULT_LANDING_TOLERANCE, Situation, battery_names,
                                 builtin_names, load)
 
@@ -117,18 +118,18 @@ def resolve_cells(source=None, targets=None, cells=None):
     else:
         d = named_folder(source)
         if not d.is_dir():
-            raise UserError(f"--situations {source}: not a folder of situation TOML files "
+            raise FieldError("situations", f"{source}: not a folder of situation TOML files "
                             f"(or {' / '.join(repr(n) for n in ('battery',) + tuple(NAMED_FOLDERS))})")
         files = situation_files(source)
         if not files:
-            raise UserError(f"--situations {source}: the folder holds no .toml files")
+            raise FieldError("situations", f"{source}: the folder holds no .toml files")
         sits = [load(f) for f in files]
     if targets:
         base = [(s, float(t)) for s in sits for t in targets]
     else:
         base = [(s, float(t)) for s in sits for t in s.targets or ()]
         if not base:
-            raise UserError(f"--situations {source}: no file has a 'targets' key (give --targets)")
+            raise FieldError("situations", f"{source}: no file has a 'targets' key (give `targets`)")
     if cells:
         chosen = []
         for c in cells:

@@ -17,6 +17,7 @@ in the core: ``throwing`` imports nothing above numpy here.
 from __future__ import annotations
 
 import dataclasses
+import re
 from dataclasses import dataclass, field
 
 from .errors import UserError, check_integer, check_number
@@ -24,18 +25,37 @@ from .errors import UserError, check_integer, check_number
 
 class FieldError(UserError):
     """A request field with a bad value. ``field``: its name; ``problem``: what is wrong ("must be
-    positive, got 0"); ``flag``: the command line's name of it, where the field has one."""
+    positive, got 0"; one starting with ``:`` follows the name directly); ``flag``: the command
+    line's name of it, where the field has one. A problem names other fields in backquotes ("give
+    `targets`"): the command line shows their flags (``--targets``), the library and the service the
+    names as written."""
 
     def __init__(self, field_name: str, problem: str, flag: str | None = None):
         self.field, self.problem, self.flag = field_name, problem, flag
-        super().__init__(f"{field_name} {problem}")
+        super().__init__(_joined(field_name, problem))
 
     def __reduce__(self):  # crosses process boundaries intact (the service's search workers)
         return (FieldError, (self.field, self.problem, self.flag))
 
-    def for_cli(self) -> str:
-        """The message with the field's flag: ``--popsize must be >= 2, got 1``."""
-        return f"{self.flag or '--' + self.field.replace('_', '-')} {self.problem}"
+    def for_cli(self, flags: dict | None = None) -> str:
+        """The message with the fields' flags: ``--popsize must be >= 2, got 1``. `flags`: {field: flag}
+        of the command that raised it, where a flag is not ``--`` plus the name with dashes (the
+        field ``budget`` of ``throwing search`` is ``--max-evaluations``)."""
+        flags = flags or {}
+        flag = lambda name: flags.get(name) or _flag(name)  # noqa: E731
+        return _joined(self.flag or flag(self.field), _REFERENCE.sub(lambda m: flag(m[1]), self.problem))
+
+
+#: A field named inside a FieldError's problem: `name`.
+_REFERENCE = re.compile(r"`([a-z][a-z0-9_]*)`")
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _joined(name: str, problem: str) -> str:
+    return f"{name}{'' if problem.startswith(':') else ' '}{problem}"
 
 
 @dataclass(frozen=True)
@@ -133,8 +153,11 @@ class Request:
         """Cross-field rules of the operation (raise FieldError); none by default."""
 
     def fail(self, name: str, problem: str):
-        """Raise the FieldError of field `name`."""
-        raise FieldError(name, problem, self.params()[name][0].flag)
+        """Raise the FieldError of field `name` (on the command line: its flag, or a positional
+        argument's metavar)."""
+        p = self.params()[name][0]
+        shown = p.metavar if p.positional and isinstance(p.metavar, str) else name.upper() if p.positional else None
+        raise FieldError(name, problem, p.flag or shown)
 
     @classmethod
     def from_args(cls, args, **overrides):

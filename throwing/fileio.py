@@ -178,12 +178,17 @@ def check_writable(path, inputs=()) -> Path:
 def check_output_dir(path, inputs=(), what="output", names=()) -> Path:
     """The output check for a folder (--out-dir, RUN_DIR): an existing directory, or a new one in an
     existing directory; either way writable; the files `names` it will hold pass
-    :func:`check_output` (against `inputs` too). Creates nothing."""
+    :func:`check_output` (against `inputs` too) and are not symbolic links: a file a command names
+    inside its folder is written there, never through a link to somewhere else (a single output
+    the user names, ``--out LINK``, is written through). Creates nothing."""
     path = _plain_path(path, what)
     for name in names:
         if len(os.fsencode(name)) > _name_max(path if path.is_dir() else path.parent):
             raise UserError(f"{what} name {name[:40]}... is too long")
         if path.is_dir():
+            if os.path.islink(path / name):
+                raise UserError(f"{what} {path}: its {name} is a symbolic link; the command writes its files in "
+                                "the folder itself, never through a link (remove the link)")
             check_output(path / name, inputs, what)
     for inp in inputs:
         if inp is not None and _same_file(path, inp):

@@ -411,20 +411,27 @@ def _model_texts(spec: TaskSpec):
 
 def write_model_files(spec: TaskSpec = DEFAULT_SPEC, model_dir=MODELS_DIR):
     """(Re)write arm.xml, arm_servo.xml and scene.xml in `model_dir` from `spec`."""
-    from .fileio import atomic_write
+    from . import fileio
 
-    model_dir = Path(model_dir)
+    texts = _model_texts(spec)
+    model_dir = fileio.check_output_dir(model_dir, what="--dir", names=[name for name, _ in texts])
     model_dir.mkdir(parents=True, exist_ok=True)
-    for name, text in _model_texts(spec):
-        atomic_write(model_dir / name, lambda tmp, text=text: Path(tmp).write_text(text))
+    with fileio.outputs_together():  # the three files are one model: all of them or none
+        for name, text in texts:
+            fileio.save_text(model_dir / name, text)
 
 
 def check_model_files(spec: TaskSpec = DEFAULT_SPEC, model_dir=MODELS_DIR) -> list[str]:
-    """Names of the model files in `model_dir` that differ from what `spec` generates."""
+    """Names of the model files in `model_dir` that differ from what `spec` generates (one that is
+    absent differs; one that is not a regular file, a FIFO or a folder, is a UserError)."""
+    import os
+
+    from .fileio import read_regular
+
     bad = []
     for name, text in _model_texts(spec):
         path = Path(model_dir) / name
-        if not path.exists() or path.read_text() != text:
+        if not os.path.lexists(path) or read_regular(path, "model file", 64 * 1024 * 1024) != text.encode():
             bad.append(str(path))
     return bad
 

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from .errors import UserError
+from .contract import FieldError
 from .spec import DEFAULT_SPEC, TaskSpec
 
 
@@ -30,7 +30,7 @@ def trials(theta_init, weights, k: int, seed: int = 0, robot: str = "servo", sca
     from . import mujoco_backend, servo
 
     if int(k) < 1:
-        raise UserError(f"--trials must be at least 1, got {k}")
+        raise FieldError("trials", f"must be at least 1, got {k}")
     k = int(k)
     th = np.repeat(np.asarray(theta_init, dtype=np.float64), k, axis=0)
     w = np.repeat(np.asarray(weights, dtype=np.float64), k, axis=0)

@@ -523,7 +523,8 @@ def _toml_value(v) -> str:
     if isinstance(v, (int, float)):
         return repr(float(v)) if isinstance(v, float) else str(v)
     if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)  # JSON's string escapes are TOML's
+        # JSON's string escapes are TOML's; TOML also refuses DEL raw, which JSON leaves as it is
+        return json.dumps(v, ensure_ascii=False).replace("\x7f", "\\u007f")
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     raise TypeError(type(v).__name__)

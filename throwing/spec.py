@@ -227,6 +227,12 @@ class TaskSpec:
             if x is None or not 0 < x <= hi:
                 raise UserError(f"TaskSpec.{name} must be in (0, {hi:g}], got {shown(v)}")
 
+        def within(name, lo, hi):
+            v = getattr(self, name)
+            x = real(v)
+            if x is None or not lo <= x <= hi:
+                raise UserError(f"TaskSpec.{name} must be in [{lo:g}, {hi:g}], got {shown(v)}")
+
         def count(name, hi):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= hi:
@@ -238,8 +244,15 @@ class TaskSpec:
             raise UserError(f"TaskSpec.link_lengths must be in (0, 10] m each, got {shown(self.link_lengths)}")
         for name, hi in (("shoulder_height", 20.0), ("gravity", 1e3), ("duration", MAX_DURATION),
                          ("dt", 1.0), ("ball_radius", 1.0), ("ball_mass", 1e3), ("bowl_radius", 1.0),
-                         ("mj_timestep", 1.0), ("link_radius", 1.0), ("basket_wall", 1.0)):
+                         ("mj_timestep", 1.0), ("link_radius", 1.0), ("basket_wall", 1.0), ("bowl_wall", 1.0),
+                         ("bowl_arc", math.pi / 2), ("servo_bandwidth", 1e4), ("servo_friction_vel", 100.0)):
             positive(name, hi)
+        for name, hi in (("trial_ball_mass", 0.99), ("trial_ball_radius", 0.99), ("trial_friction", 0.99),
+                         ("trial_ball_offset", 1.0), ("trial_noise_q", 1.0), ("trial_noise_qd", 100.0)):
+            within(name, 0.0, hi)  # a trial's variation: 0 is none; a relative half-width below 1 keeps it positive
+        within("bowl_normal_offset", -2 * math.pi, 2 * math.pi)
+        if not isinstance(self.ball_spin, bool):
+            raise UserError(f"TaskSpec.ball_spin must be true or false, got {shown(self.ball_spin)}")
         count("n_primitives", MAX_PRIMITIVES)
         count("bowl_segments", MAX_BOWL_SEGMENTS)
         if self.duration / self.dt > MAX_SAMPLES:
@@ -254,13 +267,13 @@ class TaskSpec:
         check_target_range(self.target_range, "TaskSpec.target_range")
         if self.shoulder_height <= self.reach:
             # The analytic landing solve assumes the tip never goes below the floor.
-            raise ValueError("shoulder_height must exceed the arm's reach")
+            raise UserError("TaskSpec.shoulder_height must exceed the arm's reach")
         steps = self.duration / self.dt
         if abs(steps - round(steps)) > 1e-9:
-            raise ValueError("duration must be a whole number of dt")
+            raise UserError("TaskSpec.duration must be a whole number of dt")
         sub = self.dt / self.mj_timestep
         if abs(sub - round(sub)) > 1e-9:
-            raise ValueError("dt must be a whole number of mj_timestep")
+            raise UserError("TaskSpec.dt must be a whole number of mj_timestep")
 
 
 #: The tuple fields of a TaskSpec and their lengths (each entry a finite number; a list is taken as its tuple).

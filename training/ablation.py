@@ -212,7 +212,7 @@ def run(variants, data, heldout, out_dir, wide_data=None, seed=0, max_steps=None
         t0 = time.perf_counter()
         if not _finished(run_dir):
             # this command resumes its runs itself: an interrupted one says to rerun it, not `train --resume`
-            with run_words("--out-dir", "", f"the same 'throwing ablation' command (with --out-dir {out_dir} it "
+            with run_words("out_dir", None, f"the same 'throwing ablation' command (with --out-dir {out_dir} it "
                                             f"resumes {run_dir})"):
                 summary = cgan.train(source, run_dir, config, resume=(run_dir / STATE_FILE).exists(),
                                      device=device, progress=progress, max_steps=max_steps, evaluate_after=False)
@@ -274,7 +274,7 @@ def sensitivity(data, levels=(0.001, 0.003, 0.01, 0.03, 0.1), n=2000, seed=0) ->
     """How precise a generator must be: stored throws of `data` moved by Gaussian noise of each level
     (a fraction of each dimension's range in the data), simulated on the analytic backend; the
     median landing shift, the mean landing error relative to the throw's own landing (never
-    released = landing at 0) and the share still valid. ``python -m training.ablation sensitivity DATA``."""
+    released = landing at 0) and the share still valid. ``throwing sensitivity DATA``."""
     import numpy as np
 
     from throwing import analytic
@@ -297,21 +297,3 @@ def sensitivity(data, levels=(0.001, 0.003, 0.01, 0.03, 0.1), n=2000, seed=0) ->
                      "mean_error_pct": float(np.mean(err / land[idx]) * 100), "valid_pct": float(np.mean(r["valid"]) * 100)})
     return rows
 
-
-if __name__ == "__main__":  # python -m training.ablation sensitivity DATA.npz ... | conditioning NAME|RUN_DIR ...
-    import sys
-
-    if len(sys.argv) < 3 or sys.argv[1] not in ("sensitivity", "conditioning"):
-        sys.exit("usage: python -m training.ablation sensitivity DATA.npz [...] | conditioning NAME|RUN_DIR [...]")
-    if sys.argv[1] == "conditioning":
-        from .generators import load_generator
-
-        for name in sys.argv[2:]:
-            c = conditioning(load_generator(name))
-            print(f"{name}: landing vs target over 1000 generated throws: corr {c['condition_corr']:.3f}, "
-                  f"slope {c['condition_slope']:.3f}")
-        sys.exit(0)
-    for path in sys.argv[2:]:
-        for row in sensitivity(path):
-            print(f"{path}: noise {row['noise_fraction_of_range'] * 100:g} % of range -> median shift "
-                  f"{row['median_shift_cm']:.1f} cm, mean error {row['mean_error_pct']:.1f} %, valid {row['valid_pct']:.0f} %")

@@ -618,12 +618,8 @@ def _save_generator(path, G, arch, lo, hi, target_range, spec, config, step, tot
     runs.atomic_torch_save(path, obj)
 
 
-def plot_losses(path, rows, config):
+def draw_losses(col, s, smooth, axes, config):
     """The paper's Fig. "Training losses": L_D and L_G per generator step (smoothed)."""
-    figure = runs.loss_figure(rows, CSV_FIELDS)
-    if figure is None:
-        return
-    col, s, smooth, fig, axes = figure
     axes[0].plot(s, smooth(col["loss_d"]), label="discriminator $L_D$")
     axes[0].plot(s, smooth(col["loss_g"]), label="generator $L_G$ (adversarial part)")
     axes[0].set(xlabel="generator step", ylabel="loss", title=f"Training losses ({config.name})")
@@ -635,7 +631,9 @@ def plot_losses(path, rows, config):
     axes[1].set(xlabel="generator step", yscale="log" if positive else "linear",
                 title="Wasserstein estimate / consistency")
     axes[1].legend()
-    runs.save_figure(path, fig)
+
+
+plot_losses = runs.loss_plot(CSV_FIELDS, draw_losses)
 
 
 # ====================================================================== 6. the generator interface

@@ -271,12 +271,8 @@ def save_generator(path, model: Correction, arch, base_obj, mean, std, lo, hi, t
     runs.atomic_torch_save(path, obj)
 
 
-def plot_losses(path, rows, config):
+def draw_losses(col, s, smooth, axes, config):
     """The corrected samples' landing error and validity, and the two move terms, per step (smoothed)."""
-    figure = runs.loss_figure(rows, CSV_FIELDS)
-    if figure is None:
-        return
-    col, s, smooth, fig, axes = figure
     axes[0].plot(s, smooth(col["consistency"] * 100), label="consistency |x_land - p_g| [cm] (corrected samples)")
     axes[0].plot(s, smooth(col["validity"]), label="validity hinge (corrected samples)")
     axes[0].set(xlabel="step", yscale="log", title=f"Corrector ({config.name}, base {config.base})")
@@ -285,7 +281,9 @@ def plot_losses(path, rows, config):
     axes[1].plot(s, smooth(col["data"]), label="|C|^2 on data throws")
     axes[1].set(xlabel="step", yscale="log", title="Moves (standardised units)")
     axes[1].legend()
-    runs.save_figure(path, fig)
+
+
+plot_losses = runs.loss_plot(CSV_FIELDS, draw_losses)
 
 
 # ====================================================================== the generator interface

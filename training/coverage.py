@@ -32,6 +32,7 @@ import numpy as np
 from throwing.cells import WINDOW, cell_id, select_cells  # noqa: F401 (WINDOW: re-exported)
 from throwing import analytic, fileio
 from throwing.errors import UserError
+from throwing.contract import FieldError
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 #: Generated motions per cell (default of --n).
@@ -224,7 +225,7 @@ def coverage(generators, data_path=DEFAULT_DATA, cells=None, n=N_SAMPLES, seed=0
     from .generators import load_generator
 
     if int(n) <= 0:
-        raise UserError(f"--n must be positive, got {n}")
+        raise FieldError("n", f"must be positive, got {n}")
     if int(m) <= k:
         raise UserError(f"prdc needs more than k = {k} throws per bin, got m = {m}")
     cells = select_cells(cells)

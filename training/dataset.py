@@ -31,6 +31,7 @@ import numpy as np
 from throwing import analytic, fileio, primitives
 from throwing.analytic import sample_candidates
 from throwing.errors import Interrupted, UserError
+from throwing.contract import FieldError
 from throwing.spec import DEFAULT_SPEC, PAPER_WEIGHT_RANGE, TaskSpec
 
 #: Weight ranges by recipe name; "uniform" is the project's default (see docs/task.md, "Geometry, bowl normal and weight range").
@@ -334,13 +335,13 @@ def generate(config: DataConfig, out, workers: int | None = None, spec: TaskSpec
              progress: bool = True) -> dict:
     """Build the levelled dataset and write it atomically to `out`; returns its metadata."""
     if isinstance(config.size, bool) or not isinstance(config.size, int) or config.size <= 0:
-        raise UserError(f"--size must be a positive integer, got {config.size}")
+        raise FieldError("size", f"must be a positive integer, got {config.size}")
     if config.n_bins <= 0 or config.size < config.n_bins:
-        raise UserError(f"--size ({config.size}) must be at least the number of bins ({config.n_bins})")
+        raise FieldError("size", f"({config.size}) must be at least the number of bins ({config.n_bins})")
     if config.recipe not in RECIPES:
         raise UserError(f"unknown recipe '{config.recipe}' (choose from {', '.join(RECIPES)})")
     if workers is not None and not 1 <= workers <= MAX_WORKERS:
-        raise UserError(f"--workers must be between 1 and {MAX_WORKERS}, got {workers}")
+        raise FieldError("workers", f"must be between 1 and {MAX_WORKERS}, got {workers}")
     workers = workers or min(os.cpu_count() or 1, MAX_WORKERS)
     fileio.check_memory(config.size * BYTES_PER_KEPT + workers * BYTES_PER_WORKER,
                         f"a dataset of {config.size:,} motions with {workers} workers")

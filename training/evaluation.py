@@ -13,7 +13,7 @@ import numpy as np
 
 from throwing import fileio
 from throwing.backends import check_batch
-from throwing.errors import UserError
+from throwing.contract import FieldError
 from throwing.spec import DEFAULT_SPEC, TaskSpec
 
 from .generators import check_targets, checkpoint_files, load_generator, sample_inputs
@@ -22,9 +22,9 @@ def generate(checkpoint, n, out, target=None, target_range=None, seed=0, allow_e
              device="cpu"):
     """Write n generated motions (theta_init, weights, target, z) to `out`; returns the path."""
     if n <= 0:
-        raise UserError(f"--n must be positive, got {n}")
+        raise FieldError("n", f"must be positive, got {n}")
     if target_range is not None and not target_range[0] <= target_range[1]:
-        raise UserError(f"--target-range A B needs A <= B, got {target_range}")
+        raise FieldError("target_range", f"A B needs A <= B, got {target_range}")
     out = fileio.check_output(out, inputs=[checkpoint, *checkpoint_files(checkpoint)])
     fileio.check_memory(n * BYTES_PER_GENERATED, f"generating {n:,} motions")
     gen = load_generator(checkpoint, device)
@@ -77,7 +77,7 @@ def evaluate(checkpoint=None, n=1000, backend="analytic", seed=0, out_dir=None, 
     from throwing.backends import get_backend
 
     if n <= 0:
-        raise UserError(f"--n must be positive, got {n}")
+        raise FieldError("n", f"must be positive, got {n}")
     simulate = get_backend(backend, robot)
     name = "evaluation.json" if backend == "analytic" else f"evaluation_{backend}.json"
     if backend == "mujoco" and robot != "ideal":

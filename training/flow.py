@@ -324,12 +324,8 @@ def save_generator(path, flow, arch, mean, std, lo, hi, target_range, spec, conf
     runs.atomic_torch_save(path, obj)
 
 
-def plot_losses(path, rows, config):
+def draw_losses(col, s, smooth, axes, config):
     """Negative log-likelihood and the sample terms per step (smoothed)."""
-    figure = runs.loss_figure(rows, CSV_FIELDS)
-    if figure is None:
-        return
-    col, s, smooth, fig, axes = figure
     axes[0].plot(s, smooth(col["nll"]), label="negative log-likelihood (standardised motion)")
     axes[0].set(xlabel="step", ylabel="nats per throw", title=f"Training loss ({config.name})")
     axes[0].legend()
@@ -339,7 +335,9 @@ def plot_losses(path, rows, config):
         axes[1].set(yscale="log")
         axes[1].legend()
     axes[1].set(xlabel="step", title="Sample terms")
-    runs.save_figure(path, fig)
+
+
+plot_losses = runs.loss_plot(CSV_FIELDS, draw_losses)
 
 
 # ====================================================================== 4. the generator interface

@@ -27,6 +27,22 @@ def loss_figure(rows, fields, points=200):
     return columns, columns["step"][k - 1:], lambda v: np.convolve(v, np.ones(k) / k, mode="valid"), fig, axes
 
 
+def loss_plot(fields, draw):
+    """A family's ``plot_losses(path, rows, config)``, from the function that draws on the figure's two
+    axes, ``draw(columns, steps, smooth, axes, config)`` (:func:`loss_figure`'s parts): no figure
+    without rows; otherwise drawn, then written by :func:`save_figure`."""
+
+    def plot_losses(path, rows, config):
+        figure = loss_figure(rows, fields)
+        if figure is None:
+            return
+        columns, steps, smooth, fig, axes = figure
+        draw(columns, steps, smooth, axes, config)
+        save_figure(path, fig)
+
+    return plot_losses
+
+
 def save_figure(path, fig):
     """Grid on every axis, write the PNG atomically, close the figure."""
     import matplotlib.pyplot as plt

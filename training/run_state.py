@@ -19,6 +19,7 @@ from typing import NamedTuple
 import numpy as np
 
 from throwing import fileio
+from throwing.contract import FieldError
 from throwing.errors import UserError
 
 from .generators import GENERATOR_FILE, STATE_FILE
@@ -33,10 +34,10 @@ RUN_FILES = (GENERATOR_FILE, STATE_FILE, "config.json", "dataset_meta.json", "lo
 class RunWords(NamedTuple):
     """How the messages of a run name its folder and its resumption."""
 
-    out_flag: str
-    """The RUN_DIR flag, e.g. '--out'."""
-    resume_prefix: str
-    """What refusals of a resume start with ('' where the command resumes by itself)."""
+    out_field: str
+    """The RUN_DIR field, e.g. 'out' (the command line shows its flag)."""
+    resume_field: str | None
+    """The field that resumes a run (None where the command resumes by itself)."""
     resume_hint: str
     """What continues an interrupted run."""
 
@@ -44,15 +45,15 @@ class RunWords(NamedTuple):
 #: The words of ``throwing train``; ``throwing ablation``, which trains into OUT_DIR/NAME and
 #: resumes by itself, sets its own with :func:`run_words`.
 _WORDS = contextvars.ContextVar("throwing_run_words", default=RunWords(
-    "--out", "--resume: ", "'throwing train --resume' and the same arguments"))
+    "out", "resume", "'throwing train --resume' and the same arguments"))
 
 
 @contextlib.contextmanager
-def run_words(out_flag: str, resume_prefix: str, resume_hint: str):
-    """Meanwhile a run's messages name its folder `out_flag` (e.g. '--out-dir'), refusals of a resume
-    start with `resume_prefix` ('' where the command resumes by itself) and an interrupted run says
-    to continue with `resume_hint`."""
-    token = _WORDS.set(RunWords(out_flag, resume_prefix, resume_hint))
+def run_words(out_field: str, resume_field: str | None, resume_hint: str):
+    """Meanwhile a run's messages name its folder the field `out_field` (e.g. 'out_dir'), refusals of
+    a resume name `resume_field` (None where the command resumes by itself) and an interrupted run
+    says to continue with `resume_hint`."""
+    token = _WORDS.set(RunWords(out_field, resume_field, resume_hint))
     try:
         yield
     finally:
@@ -151,8 +152,9 @@ def restore(path, st, n_fields, noise, **targets):
     the networks: a one-line UserError naming the file, never a traceback."""
 
     def bad(why):
-        raise UserError(f"training state {path} is damaged or not this run's ({why}); "
-                        f"start a new run (another {current_words().out_flag}) or restore the file")
+        out = current_words().out_field
+        raise FieldError(out, f": training state {path} is damaged or not this run's ({why}); "
+                              f"start a new run (another `{out}`) or restore the file")
 
     why = _state_problem(st, n_fields, targets)
     if why is not None:
@@ -199,16 +201,17 @@ def same_run(saved_key: dict, key: dict, config_defaults: dict) -> bool:
 def check_run_dir(run_dir, state_path, resume):
     """A RUN_DIR can be (re)used: a directory (or absent) in an existing folder, holding a state
     exactly when resuming. One-line UserError otherwise, before any work."""
-    out_flag = current_words().out_flag
+    words = current_words()
     if run_dir.exists() and not run_dir.is_dir():
-        raise UserError(f"{out_flag} {run_dir} exists and is not a directory")
+        raise FieldError(words.out_field, f"{run_dir} exists and is not a directory")
     if not run_dir.parent.is_dir():
         raise UserError(f"output directory {run_dir.parent} does not exist")
     if resume and not state_path.exists():
-        raise UserError(f"--resume: {run_dir} holds no checkpoint ({state_path.name}); start without --resume")
+        raise FieldError(words.resume_field or words.out_field,
+                         f": {run_dir} holds no checkpoint ({state_path.name}); start without `resume`")
     if not resume and state_path.exists():
-        raise UserError(f"{run_dir} already holds a run; pass --resume to continue it or choose another "
-                        f"{out_flag}")
+        raise FieldError(words.out_field, f": {run_dir} already holds a run; pass `resume` to continue it or "
+                                          "choose another")
 
 
 def generator_checkpoint(family, fmt, spec, arch, module, config, step, total, **fields) -> dict:
@@ -262,8 +265,9 @@ class Run:
             if not same_run(st["key"], self.key, saved_dict(type(self.config)())):
                 what = "config, base, spec or dataset" if "base_sha256" in self.key else "config, spec or dataset"
                 words = current_words()
-                raise UserError(f"{words.resume_prefix}{self.dir} was trained with another {what}; "
-                                f"rerun with those or choose another {words.out_flag}")
+                raise FieldError(words.resume_field or words.out_field,
+                                 f": {self.dir} was trained with another {what}; "
+                                 f"rerun with those or choose another `{words.out_field}`")
             self.step, self.elapsed, self.rows = restore(self.state_path, st, len(self.fields), noise, **parts)
         else:
             fileio.save_json(self.dir / "config.json", {"config": saved_dict(self.config), **record,

@@ -16,6 +16,7 @@ import numpy as np
 
 from throwing import fileio
 from throwing.errors import UserError
+from throwing.contract import FieldError
 
 from .run_csv import read_losses_csv
 
@@ -43,7 +44,7 @@ class TrainLog:
         self.logdir = None
         if not tensorboard_available():
             if logdir is not None:
-                raise UserError("--logdir needs the optional package tensorboard "
+                raise FieldError("logdir", "needs the optional package tensorboard "
                                 "(pip install 'throwing-cgan[tensorboard]')")
             return
         from torch.utils.tensorboard import SummaryWriter

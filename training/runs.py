@@ -35,7 +35,7 @@ from throwing.errors import Interrupted, UserError
 from .generators import GENERATOR_FILE
 from .heldout import HELDOUT_EVERY, HELDOUT_N, HeldOut
 from .run_csv import MAX_CSV_BYTES, LossColumns, csv_row, read_losses_csv, write_csv
-from .run_figures import loss_figure, losses_figure, save_figure
+from .run_figures import loss_figure, loss_plot, losses_figure, save_figure
 from .run_state import (MAX_STEP, RUN_FILES, Run, RunWords, atomic_torch_save, check_run_dir, current_words,
                         data_fingerprint, data_ranges, generator_checkpoint, load_state, restore, run_key, run_words,
                         same_run, saved_step, set_threads)
@@ -52,7 +52,7 @@ __all__ = [
     "data_fingerprint", "run_key", "atomic_torch_save", "load_state", "restore", "saved_step", "same_run",
     "check_run_dir", "generator_checkpoint",
     # training.run_csv, training.run_figures
-    "MAX_CSV_BYTES", "write_csv", "read_losses_csv", "LossColumns", "csv_row", "loss_figure", "save_figure",
+    "MAX_CSV_BYTES", "write_csv", "read_losses_csv", "LossColumns", "csv_row", "loss_figure", "loss_plot", "save_figure",
     "losses_figure",
     # training.run_tensorboard, training.heldout
     "TB_EVERY", "MAX_EVENT_BYTES", "MAX_EVENT_FILES", "MAX_EVENT_TOTAL_BYTES", "tensorboard_available", "TrainLog",

@@ -326,12 +326,8 @@ def save_generator(path, model: Landing, arch, base_ref, target_range, lo, hi, s
     runs.atomic_torch_save(path, obj)
 
 
-def plot_losses(path, rows, config):
+def draw_losses(col, s, smooth, axes, config):
     """The training loss and the held-out error of the surrogate [cm], per step."""
-    figure = runs.loss_figure(rows, CSV_FIELDS)
-    if figure is None:
-        return
-    col, s, smooth, fig, axes = figure
     axes[0].plot(s, smooth(col["loss"] * 100), label="|L(x) - landing| [cm], batch")
     axes[0].set(xlabel="step", yscale="log", title=f"Landing surrogate ({config.name}, base {Path(config.base).name})")
     axes[0].legend()
@@ -341,7 +337,9 @@ def plot_losses(path, rows, config):
     axes[1].plot(step[measured], mae[measured] * 100, marker=".", label="held-out mean |error| [cm]")
     axes[1].set(xlabel="step", yscale="log", title="Surrogate error on held-out samples")
     axes[1].legend()
-    runs.save_figure(path, fig)
+
+
+plot_losses = runs.loss_plot(CSV_FIELDS, draw_losses)
 
 
 # ====================================================================== the generator interface

@@ -118,3 +118,15 @@ def add_request_parser(sub, name, request_cls, call, show, help, description=Non
     # the --help test (tests/test_commands.py) reads these
     p.set_defaults(func=run, request_class=request_cls, help_overrides=dict(help_overrides or {}))
     return p
+
+
+def add_action_parsers(sub, name, help, doc, actions):
+    """A command `name` of several actions (``throwing archive list``): `actions` are (action, request
+    class, call, show, help) as :func:`add_request_parser` takes them; the command's description is
+    the first paragraph of `doc` and the list of its actions."""
+    p = sub.add_parser(name, help=help, description=doc.split("\n\n")[0] + " Actions: "
+                       + ", ".join(a[0] for a in actions) + ".")
+    parsers = p.add_subparsers(dest="action", required=True, metavar="ACTION")
+    for action, request_cls, call, show, action_help in actions:
+        add_request_parser(parsers, action, request_cls, call, show, help=action_help)
+    return p

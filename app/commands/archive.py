@@ -197,14 +197,11 @@ def show_seed(result, as_json):
 
 
 def register(sub):
-    from . import add_request_parser
+    from . import add_action_parsers
 
-    p = sub.add_parser("archive", help="the planner's archive of plans: list, export, prune, seed",
-                       description=__doc__.split("\n\n")[0] + " Actions: list, export, prune, seed.")
-    actions = p.add_subparsers(dest="action", required=True, metavar="ACTION")
-    add_request_parser(actions, "list", ListRequest, list_plans, show_list, help="the newest plans and the counts")
-    add_request_parser(actions, "export", ExportRequest, export, show_export,
-                       help="every plan to a JSON-lines or .npz file")
-    add_request_parser(actions, "prune", PruneRequest, prune, show_prune,
-                       help="remove plans by count, age or MuJoCo's verdict")
-    add_request_parser(actions, "seed", SeedRequest, seed, show_seed, help="write the planner's seed throws")
+    add_action_parsers(sub, "archive", "the planner's archive of plans: list, export, prune, seed", __doc__, [
+        ("list", ListRequest, list_plans, show_list, "the newest plans and the counts"),
+        ("export", ExportRequest, export, show_export, "every plan to a JSON-lines or .npz file"),
+        ("prune", PruneRequest, prune, show_prune, "remove plans by count, age or MuJoCo's verdict"),
+        ("seed", SeedRequest, seed, show_seed, "write the planner's seed throws"),
+    ])

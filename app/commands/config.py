@@ -5,12 +5,19 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from throwing.contract import Request
+from throwing.contract import Request, out_param
 
 
 @dataclass(frozen=True)
 class ConfigRequest(Request):
     """Print the task specification (SI units, radians)."""
+
+    primitives: str | None = out_param("also draw the spec's S-curve primitives and their velocities (the paper's "
+                                       "figure) to this PNG", required=False, metavar="PNG")
+
+    def check(self):
+        if self.primitives is not None and not self.primitives.lower().endswith(".png"):
+            self.fail("primitives", f"{self.primitives} must end in .png")
 
 
 def run(req: ConfigRequest) -> dict:
@@ -20,6 +27,10 @@ def run(req: ConfigRequest) -> dict:
     d["reach"] = DEFAULT_SPEC.reach
     d["n_samples"] = DEFAULT_SPEC.n_samples
     d["fingerprint"] = DEFAULT_SPEC.fingerprint()
+    if req.primitives is not None:
+        from throwing import fileio, primitives
+
+        primitives.plot(fileio.check_output(req.primitives, what="--primitives"), DEFAULT_SPEC)
     return d
 
 

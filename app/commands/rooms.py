@@ -167,20 +167,26 @@ def show_tune(result, as_json):
 
 
 def draw(req: DrawRequest):
+    import shutil
+
     from throwing import fileio, rooms
 
     if req.distribution:
         return {"distribution": rooms.DISTRIBUTION.to_dict()}
-    if req.out_dir is not None:
-        out = Path(req.out_dir)
-        if out.exists() and not out.is_dir():
-            raise UserError(f"--out-dir {out} exists and is not a directory")
-        fileio.check_parent_folder(out, "--out-dir")  # f/sub with f a file: one line, not NotADirectoryError
     got = rooms.draw(req.n, req.seed, req.prefix, start=req.start)
     if req.out_dir is not None:
+        fileio.check_parent_folder(req.out_dir, "--out-dir")  # f/sub with f a file: one line, not NotADirectoryError
+        out = fileio.check_output_dir(req.out_dir, what="--out-dir", names=[f"{r.name}.toml" for r in got])
+        made = not out.exists()
         out.mkdir(parents=True, exist_ok=True)
-        for r in got:
-            fileio.save_text(fileio.check_output(out / f"{r.name}.toml", what="a room file"), r.situation.to_toml())
+        try:
+            with fileio.outputs_together():  # every room file, or none (a full disk leaves no part of the set)
+                for r in got:
+                    fileio.save_text(out / f"{r.name}.toml", r.situation.to_toml())
+        except BaseException:
+            if made:
+                shutil.rmtree(out, ignore_errors=True)
+            raise
     return {"rooms": [{"name": r.name, "target": r.target, "kinds": list(r.kinds) + (["flat"] if r.flat else []),
                        "description": r.situation.description, "situation": r.situation.to_toml_dict()} for r in got],
             "out_dir": req.out_dir}
@@ -319,19 +325,15 @@ def show_gap(result, as_json):
 
 
 def register(sub):
-    from . import add_request_parser
+    from . import add_action_parsers
 
-    p = sub.add_parser("rooms", help="random rooms: draw, certify, list the splits, the simulators' gap",
-                       description=__doc__.split("\n\n")[0] + " Actions: draw, certify, list, gap, tune, improve.")
-    actions = p.add_subparsers(dest="action", required=True, metavar="ACTION")
-    add_request_parser(actions, "draw", DrawRequest, draw, show_draw, help="draw random rooms")
-    add_request_parser(actions, "certify", CertifyRequest, certify, show_certify,
-                       help="certify a split's rooms (resumable) and write its folder")
-    add_request_parser(actions, "list", ListRequest, list_split, show_list, help="a shipped split's rooms")
-    add_request_parser(actions, "gap", GapRequest, gap, show_gap,
-                       help="analytic vs MuJoCo on throws in rooms, term by term")
-    add_request_parser(actions, "tune", TuneRequest, tune, show_tune,
-                       help="the planner's variants on rooms-dev (never rooms-test), beside suite baselines")
-    add_request_parser(actions, "improve", ImproveRequest, improve, show_improve,
-                       help="self-improvement over rounds: plan training rooms, keep the clean plans, measure on "
-                            "rooms-dev")
+    add_action_parsers(sub, "rooms", "random rooms: draw, certify, list the splits, the simulators' gap", __doc__, [
+        ("draw", DrawRequest, draw, show_draw, "draw random rooms"),
+        ("certify", CertifyRequest, certify, show_certify, "certify a split's rooms (resumable) and write its folder"),
+        ("list", ListRequest, list_split, show_list, "a shipped split's rooms"),
+        ("gap", GapRequest, gap, show_gap, "analytic vs MuJoCo on throws in rooms, term by term"),
+        ("tune", TuneRequest, tune, show_tune,
+         "the planner's variants on rooms-dev (never rooms-test), beside suite baselines"),
+        ("improve", ImproveRequest, improve, show_improve,
+         "self-improvement over rounds: plan training rooms, keep the clean plans, measure on rooms-dev"),
+    ])

@@ -45,7 +45,7 @@ class SearchCommand(SearchRequest):
 def run(cmd: SearchCommand):
     import sys
 
-    from search import engine, requests
+    from search import requests
     from throwing import fileio
     from throwing import situation as situations
     from throwing.errors import UserError
@@ -67,7 +67,6 @@ def run(cmd: SearchCommand):
         fileio.check_output(cmd.out, inputs=inputs, what="--out")
     if cmd.plot:
         fileio.check_output(cmd.plot, inputs=inputs + [cmd.out], what="--plot")
-    engine.check_population(req.popsize, req.restarts, req.budget or req.max_updates * req.popsize)
     target = requests.resolve_target(req, situation)
     gen = None
     if req.space == "latent":

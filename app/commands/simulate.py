@@ -5,28 +5,28 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from throwing.contract import (Request, backend_param, out_param, param, robot_param, seed_param)
+from throwing.backends import SimulateRequest
+from throwing.contract import out_param, param, seed_param
 from throwing.errors import COUNT_MAX
 
 
 @dataclass(frozen=True)
-class SimulateRequest(Request):
+class SimulateCommand(SimulateRequest):
     """Simulate the motions in MOTIONS.npz (theta_init (N, 3), weights (N, 3, J), radians) and write
     per-motion results."""
 
     motions: str = param(None, "input MOTIONS.npz", "str", positional=True)
-    backend: str = backend_param()
     out: str = out_param("output RESULT.npz")
     trajectories: bool = param(False, "also store the full trajectories", "bool")
-    robot: str = robot_param()
     trials: int | None = param(None, "run every motion K times with randomised ball, friction, start offset and "
                                      "sensor noise (the spec's trial_* ranges); writes landing mean / std (MuJoCo "
                                      "only)", "int", lo=1, hi=COUNT_MAX, optional=True, metavar="K")
     seed: int = seed_param("seed of the trial variation")
 
     def check(self):
+        super().check()
         if self.trials is not None and self.backend != "mujoco":
-            self.fail("trials", "needs --backend mujoco (the analytic backend has no variation)")
+            self.fail("trials", "needs `backend` mujoco (the analytic backend has no variation)")
 
 
 def _summary(result, backend) -> dict:
@@ -48,12 +48,11 @@ def _summary(result, backend) -> dict:
     }
 
 
-def run(req: SimulateRequest) -> dict:
+def run(req: SimulateCommand) -> dict:
     from throwing import fileio
-    from throwing.backends import check_batch, check_robot_applies, get_backend
+    from throwing.backends import check_batch, get_backend
     from throwing.spec import DEFAULT_SPEC
 
-    check_robot_applies(req.backend, req.robot)
     simulate = get_backend(req.backend, req.robot)
     fileio.check_output(req.out, inputs=[req.motions])
     th, w, _ = fileio.load_motions(req.motions)
@@ -68,7 +67,7 @@ def run(req: SimulateRequest) -> dict:
     return summary
 
 
-def _trials(req: SimulateRequest, th, w) -> dict:
+def _trials(req: SimulateCommand, th, w) -> dict:
     import numpy as np
 
     from throwing import fileio
@@ -111,4 +110,4 @@ def show(result: dict, as_json: bool) -> str:
 def register(sub):
     from . import add_request_parser
 
-    add_request_parser(sub, "simulate", SimulateRequest, run, show, help="simulate motions from an .npz file")
+    add_request_parser(sub, "simulate", SimulateCommand, run, show, help="simulate motions from an .npz file")

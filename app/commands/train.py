@@ -41,7 +41,10 @@ class TrainRequest(Request):
     epochs: float | None = param(None, "override the config's epochs (> 0)", "float", lo=0, lo_open=True,
                                  hi=MAX_EPOCHS, optional=True)
     max_steps: int | None = param(None, "stop (resumably) after this many steps", "int", lo=1, hi=COUNT_MAX,
-                                  optional=True)
+                                  optional=True, group="stop")
+    until_step: int | None = param(None, "stop (resumably) once the run has reached this step, the steps of earlier "
+                                         "calls included (with --resume, a run already there trains no further)",
+                                   "int", lo=1, hi=COUNT_MAX, optional=True, group="stop", metavar="STEP")
     logdir: str | None = param(None, "TensorBoard event files (default RUN_DIR/tb; needs the optional package "
                                      "tensorboard)", "str", optional=True)
     quiet: bool = quiet_param()
@@ -116,10 +119,16 @@ def run(req: TrainRequest) -> dict:
     elif (run_dir / "tb").exists() or (run_dir / "tb").is_symlink():  # the default TensorBoard folder
         fileio.check_output_dir(run_dir / "tb", inputs=inputs, what="RUN_DIR/tb")
     fresh = not run_dir.exists()
+    max_steps = req.max_steps
+    if req.until_step is not None:  # what is left to it, after the steps the saved state holds
+        from training.run_state import saved_step
+
+        done = saved_step(run_dir / STATE_FILE) if req.resume else None
+        max_steps = max(0, req.until_step - (done or 0))
     with fileio.output_lock(run_dir):  # two runs on one RUN_DIR would mix their files
         try:
             summary = mod.train(req.data, run_dir, config, resume=req.resume, device=req.device,
-                                progress=not req.quiet, max_steps=req.max_steps, logdir=logdir)
+                                progress=not req.quiet, max_steps=max_steps, logdir=logdir)
         except BaseException:
             # A run that stopped before its first checkpoint leaves nothing to resume: no half-made RUN_DIR.
             if fresh and run_dir.is_dir() and not (run_dir / STATE_FILE).exists():

@@ -6,7 +6,7 @@ import json
 
 from throwing.situation import MAX_TOML_BYTES
 
-from ..requests import PlanRequest, SimulateRequest
+from ..requests import PlanRequest, MotionRequest
 from .schemas import plan_schema, simulate_schema, situation_property
 
 
@@ -90,5 +90,5 @@ def plan_model(default_family=None):
 
 
 def simulate_model():
-    """The model of a ``POST /simulate`` (and ``/export/motion``) body (:class:`app.requests.SimulateRequest`)."""
-    return pydantic_model(SimulateRequest, "SimulateRequest", simulate_schema())
+    """The model of a ``POST /simulate`` (and ``/export/motion``) body (:class:`app.requests.MotionRequest`)."""
+    return pydantic_model(MotionRequest, "SimulateRequest", simulate_schema())

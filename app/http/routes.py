@@ -15,7 +15,7 @@ from throwing.situation import MAX_TOML_BYTES
 
 from ..answers import situations_list, spec_for_drawing
 from ..echo import json_bytes
-from ..requests import PlanRequest, SimulateRequest, situation_from_toml, situation_of
+from ..requests import PlanRequest, MotionRequest, situation_from_toml, situation_of
 from .errors import json_response_class, problem_responses
 from .models import export_situation_model, import_situation_model, plan_model, simulate_model
 
@@ -50,7 +50,7 @@ def add_work_routes(app, planner):
 
     @app.post("/simulate", summary="simulate one motion", responses=posts)
     async def simulate(body: SimulateBody, request: HTTPRequest):  # type: ignore[valid-type]
-        return await answer("simulate", SimulateRequest(**body.model_dump()).validated(), request)
+        return await answer("simulate", MotionRequest(**body.model_dump()).validated(), request)
 
     binary = {200: {"description": "MOTION.npz", "content": {"application/octet-stream": {
         "schema": {"type": "string", "format": "binary"}}}}}
@@ -58,7 +58,7 @@ def add_work_routes(app, planner):
     @app.post("/export/motion", summary="a motion as MOTION.npz (what 'throwing render MOTION.npz' replays)",
               response_class=Response, responses={**binary, **posts})
     async def export_motion(body: SimulateBody, request: HTTPRequest):  # type: ignore[valid-type]
-        req = SimulateRequest(**body.model_dump()).validated()
+        req = MotionRequest(**body.model_dump()).validated()
         if req.situation is not None:  # parsed here: a bad one answers 422 before it queues
             req = dataclasses.replace(req, situation=situation_of(req.situation))
         # built on a worker, not the event loop

@@ -6,7 +6,7 @@ from search.planner import SETTINGS as PLANNER_SETTINGS
 from throwing.errors import UserError
 
 from ..requests import (MAX_DESCRIPTION, MAX_MUJOCO_POPSIZE, MAX_PLAN_EVALUATIONS, MAX_PLAN_POPSIZE,
-                        MAX_PLAN_RESTARTS, PlanRequest, SimulateRequest)
+                        MAX_PLAN_RESTARTS, PlanRequest, MotionRequest)
 
 #: What JSON Schema cannot state, and the service still refuses with 422 naming the field: the
 #: OpenAPI schema lists them (a request valid by the schema may still be refused for one of these).
@@ -20,7 +20,8 @@ SEMANTIC_RULES = (
     f"{MAX_PLAN_EVALUATIONS:,} evaluations; for method cma it holds at least one population (popsize "
     "candidates of 1 + 2 x refine_steps simulated motions each in the latent space), for method gradient the "
     "first population (64) and one gradient step (popsize x (1 + 2 x refine_steps)); the planner (method plan) "
-    "answers with less, from its archive, or with the best it found",
+    "answers with less: with an archived throw that solves the room, or else the archived throw closest to "
+    "solving it",
     "the largest population the search may reach (popsize, doubled at each IPOP restart, which the planner "
     f"allows up to {PLANNER_SETTINGS.restarts} times within a phase, and never beyond the budget) fits in the server's free memory at "
     f"{BYTES_PER_CANDIDATE // 1024} KiB per candidate",
@@ -193,7 +194,7 @@ def simulate_schema() -> dict:
     """The JSON Schema of a /simulate (and /export/motion) body."""
     from throwing.spec import DEFAULT_SPEC as spec
 
-    schema = SimulateRequest.json_schema()
+    schema = MotionRequest.json_schema()
     props = schema["properties"]
     num = {"type": "number"}
     props["theta_init"] = {"type": "array", "items": num, "minItems": spec.n_joints, "maxItems": spec.n_joints,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from throwing.errors import UserError
+from throwing.contract import FieldError
 
 
 def pick_device(name):
@@ -15,5 +16,5 @@ def pick_device(name):
     if name not in ("cpu", "cuda"):
         raise UserError(f"unknown device '{name}' (choose cpu or cuda)")
     if name == "cuda" and not torch.cuda.is_available():
-        raise UserError("--device cuda: no CUDA GPU is available here (use --device cpu)")
+        raise FieldError("device", "cuda: no CUDA GPU is available here (use `device` cpu)")
     return torch.device(name)
