@@ -175,9 +175,9 @@ def _wall(args, reps=3) -> float:
     return float(np.median(times))
 
 
-#: Cold commands and their wall-time goals [s] on a quiet 2-core machine (issue 21).
+#: Cold commands and their wall-time goals [s] on a quiet 2-core machine (issue 21; the search's 1.0 s: issue 28).
 COLD = (("throwing --help", ["--help"], 0.3), ("throwing config", ["config"], 0.3),
-        ("throwing search l1 1.0", ["search", "--situation", "l1", "--target", "1.0", "--quiet"], 1.5))
+        ("throwing search l1 1.0", ["search", "--situation", "l1", "--target", "1.0", "--quiet"], 1.0))
 
 
 def bench_cold(quick=False):
