@@ -9,6 +9,7 @@ a ``show(result, json)``; the module's ``register(subparsers)`` builds its flags
 from __future__ import annotations
 
 import argparse
+import re
 import errno
 import importlib
 import os
@@ -60,6 +61,14 @@ COMMAND_MODULES = tuple(dict.fromkeys(module for module, _ in COMMANDS.values())
 
 
 class _Parser(argparse.ArgumentParser):
+    #: What argparse takes for a negative number rather than an option: its own forms, and e-notation
+    #: (``--behind-x-min -1e-1``; argparse's pattern knows only ``-1`` and ``-.5``).
+    NEGATIVE_NUMBER = re.compile(r"^-\d+$|^-\d*\.\d+$|^-(\d+\.?\d*|\.\d+)[eE][-+]?\d+$")
+
+    def __init__(self, *args, **kw):
+        super().__init__(*args, **kw)
+        self._negative_number_matcher = self.NEGATIVE_NUMBER
+
     def error(self, message):  # one line, exit 2 (argparse's own usage errors)
         self.exit(2, f"{self.prog}: error: {message}\n")
 

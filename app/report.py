@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from throwing import fileio
-from throwing.errors import UserError
+from throwing.errors import UserError, WriteError
 
 PAPER = {
     "dataset_size": 282_500,
@@ -58,8 +58,9 @@ class _Doc:
         if not src.exists():
             self(f"*(figure {name} not produced: {src} missing)*", "")
             return
-        dest = fileio.check_output(self.figures_dir / name, inputs=self.inputs, what="a report figure")
-        fileio.atomic_write(dest, lambda tmp: shutil.copyfile(src, tmp), suffix=src.suffix)
+        dest = self.figures_dir / name
+        fileio.check_output(dest, inputs=self.inputs, what="a report figure")
+        fileio.atomic_write(dest, lambda tmp: shutil.copyfile(src, tmp), suffix=src.suffix)  # a link: refused
         self(f"![{caption}]({self.rel}/{name})", f"*{caption}*", "")
 
 
@@ -506,6 +507,8 @@ def _guarded(doc, what, fn, *args):
     mark = len(doc.lines)
     try:
         fn(doc, *args)
+    except WriteError:  # an output that cannot be written ends the report (its inputs may be unreadable)
+        raise
     except _READ_ERRORS as e:
         del doc.lines[mark:]
         if what:
@@ -570,29 +573,11 @@ def build(inputs="out/report", out="reports/REPORT.md", data="out/data.npz", dat
     inputs, out = Path(inputs), Path(out)
     # every file it reads: the datasets and each stage output under --inputs (none may be replaced)
     read = [data, data_paper, *stage_files(inputs)]
-    made = _missing_folders(out.parent / figures)  # removed again where the report is refused
-    try:
-        _check_out(out, read, figures)
-        fig_dir = out.parent / figures
-        fig_dir.mkdir(parents=True, exist_ok=True)
+    made = next((p for p in reversed([out.parent, *out.parent.parents]) if not os.path.lexists(p)), None)
+    _check_out(out, read, figures)  # makes the report's folder (removed again where refused)
+    # the report and its figures land together or not at all; a folder it made is removed on an error
+    with fileio.outputs_in(out.parent / figures, made=made) as fig_dir:
         return _write_report(inputs, out, data, data_paper, title_note, figures, fig_dir, read)
-    except UserError:
-        for folder in made:  # deepest first; only those still empty
-            try:
-                folder.rmdir()
-            except OSError:
-                break
-        raise
-
-
-def _missing_folders(path: Path) -> list:
-    """The folders of `path` (itself included) that do not exist yet, deepest first."""
-    out = []
-    for p in (path, *path.parents):
-        if os.path.lexists(p):
-            break
-        out.append(p)
-    return out
 
 
 def _write_report(inputs, out, data, data_paper, title_note, figures, fig_dir, read) -> Path:

@@ -76,8 +76,9 @@ MOTION_SIZE = 33
 MAX_ROWS = 1_000_000
 #: Largest archive file [bytes] a record may grow (pages in use; 1M rows of plain rooms need ~1 GiB).
 MAX_BYTES = 8 * 1024 ** 3
-#: Largest situation JSON [bytes] of one row (a room of 16 boxes is about 1 KiB).
-MAX_SITUATION_BYTES = 64 * 1024
+#: Largest situation JSON [bytes] of one row: above any situation a file or a body may hold (a TOML file
+#: of at most 64 KiB, whose escapes JSON may write six times longer; a room of 16 boxes is about 1 KiB).
+MAX_SITUATION_BYTES = 8 * 64 * 1024
 #: Longest method / backend name, and the longest generator text (a checkpoint path).
 MAX_NAME_CHARS = 64
 MAX_GENERATOR_CHARS = 1024
@@ -257,6 +258,8 @@ class PlanStore:
     store is made and again by every process that opens it."""
 
     def __init__(self, path, create: bool = True):
+        if not isinstance(path, (str, os.PathLike)):
+            raise UserError(f"an archive's path must be a path, got {type(path).__name__}")
         self.path = Path(path)
         self._create = create
         self._lock = threading.RLock()

@@ -81,6 +81,12 @@ class SearchRequest(Request):
             self.fail("method", "gradient moves latent points: it needs space latent")
         if self.method != "cma" and self.action_sigma is not None:
             self.fail("action_sigma", "applies to method cma (the planner sets its own steps)")
+        if self.method != "cma" and self.action_start != "centre":
+            self.fail("action_start", "applies to method cma (the planner chooses its own starts)")
+        if self.space != "action":
+            for name, unset in (("action_sigma", None), ("action_start", "centre")):
+                if getattr(self, name) != unset:
+                    self.fail(name, "applies to the action space only (`space` action)")
         if self.space != "latent":
             for name in ("checkpoint", "temperature"):
                 if getattr(self, name) is not None:

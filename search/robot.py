@@ -332,6 +332,8 @@ def read_measure(path) -> dict:
         raise FieldError("measure", str(e).removeprefix('it ')) from None
     try:
         summary_lines(measure)
+        if isinstance(measure["n"], bool) or not isinstance(measure["n"], int) or measure["n"] < 1:
+            raise ValueError(f"n = {str(measure['n'])[:20]} is not a count of throws")
     except (KeyError, TypeError, ValueError, IndexError, AttributeError) as e:
         raise FieldError("measure", f"{path} is not the robot.json of 'throwing robot' "
                                     f"({type(e).__name__}: {str(e)[:60]})") from None
@@ -351,6 +353,33 @@ def check_outputs(out_dir, report, measure_path) -> Path:
     return out
 
 
+def _write_outputs(out, res, rows3, rows4, sit, t0):
+    for name, rows in (("table3_motions.npz", rows3), ("table4_motions.npz", rows4)):
+        fileio.save_npz(out / name, meta={"trial_seed": TRIAL_SEED, "trials": TRIALS},
+                        theta_init=np.array([r["theta_init"] for r in rows]),
+                        weights=np.array([r["weights"] for r in rows]),
+                        target=np.array([r["target"] for r in rows]), no=np.array([r["no"] for r in rows]))
+    render_sheet(rows3[1], out / "table3_row2.png", title=f"Table III row {rows3[1]['no']}")
+    render_sheet(rows4[0], out / "table4_row7.png", situation=sit, title=f"Table IV row {rows4[0]['no']} (l1)")
+    res["seconds"] = time.perf_counter() - t0
+    fileio.save_json(out / "robot_experiments.json", res)
+
+
+def _write_report_files(report: Path, out, res, measure, measure_path):
+    """The report and, beside it in figures_robot/, copies of OUT_DIR's figures and motions (and the
+    measurement's robot.png), inside the caller's :func:`throwing.fileio.outputs_in` block."""
+    import shutil
+
+    fig_dir = report.parent / "figures_robot"
+    with fileio.outputs_in(fig_dir):
+        for name in REPORT_FILES:
+            src = (out / name) if name != "robot.png" or measure_path is None else Path(measure_path).parent / name
+            src = fileio.written(src)  # OUT_DIR's files are staged until the block ends
+            if src.is_file() and not _same_file(src, fig_dir / name):  # a measurement kept in the folder stays
+                fileio.atomic_write(fig_dir / name, lambda tmp, _src=src: shutil.copyfile(_src, tmp))
+    write_report(report, res, measure, fig_dir.name)
+
+
 def _same_file(a, b) -> bool:
     try:
         return os.path.samefile(a, b)
@@ -364,7 +393,6 @@ def run(out_dir="out/robot", report=None, measure_path=None, checkpoint=None, pr
     t0 = time.perf_counter()
     measure = None if measure_path is None else read_measure(measure_path)
     out = check_outputs(out_dir, report, measure_path)
-    out.mkdir(parents=True, exist_ok=True)
     gen = load_generator(checkpoint)
     progress("Table III: generated motions")
     rows3 = measure_rows(generated_rows(gen), progress)
@@ -376,26 +404,10 @@ def run(out_dir="out/robot", report=None, measure_path=None, checkpoint=None, pr
     res = {"generator": str(getattr(gen, "name", gen.checkpoint)), "table_III": rows3, "table_IV": rows4,
            "correction": corr, "summary": summary_numbers(rows3, rows4),
            "paper_III": PAPER_III, "paper_IV": PAPER_IV, "trials": TRIALS}
-    for name, rows in (("table3_motions.npz", rows3), ("table4_motions.npz", rows4)):
-        fileio.save_npz(out / name, meta={"trial_seed": TRIAL_SEED, "trials": TRIALS},
-                        theta_init=np.array([r["theta_init"] for r in rows]),
-                        weights=np.array([r["weights"] for r in rows]),
-                        target=np.array([r["target"] for r in rows]), no=np.array([r["no"] for r in rows]))
-    render_sheet(rows3[1], out / "table3_row2.png", title=f"Table III row {rows3[1]['no']}")
-    render_sheet(rows4[0], out / "table4_row7.png", situation=sit, title=f"Table IV row {rows4[0]['no']} (l1)")
-    res["seconds"] = time.perf_counter() - t0
-    fileio.save_json(out / "robot_experiments.json", res)
-    if report is not None:
-        report = Path(report)
-        fig_dir = report.parent / "figures_robot"
-        fig_dir.mkdir(parents=True, exist_ok=True)
-        import shutil
-
-        for name in REPORT_FILES:
-            src = (out / name) if name != "robot.png" or measure_path is None else Path(measure_path).parent / name
-            if src.is_file() and not _same_file(src, fig_dir / name):  # a measurement kept in the folder stays
-                fileio.atomic_write(fig_dir / name, lambda tmp, _src=src: shutil.copyfile(_src, tmp))
-        write_report(report, res, measure, fig_dir.name)
-        progress(f"-> {report}")
+    with fileio.outputs_in(out):  # OUT_DIR's files and the report's, all of them or none
+        _write_outputs(out, res, rows3, rows4, sit, t0)
+        if report is not None:
+            _write_report_files(Path(report), out, res, measure, measure_path)
+            progress(f"-> {report}")
     progress(f"-> {out}/robot_experiments.json, table3_row2.png, table4_row7.png ({res['seconds']:.0f} s)")
     return res

@@ -367,6 +367,7 @@ def run_suite(cells, method_list, seeds=20, backend="analytic", budget=BUDGET, o
     data = Path(data) if data is not None else default_data()
     inputs = [data, *inputs]
     _check_data(method_list, data, executor, workers, require_data)
+    _check_own_folders(out_dir)
     weights = _generator_weights(method_list)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -413,6 +414,22 @@ def _check_settings(method_list, seeds, budget, executor, workers, backend) -> i
     except (ImportError, KeyError, ValueError) as e:
         raise UserError(f"backend '{backend}' is not available ({e})") from None
     return workers
+
+
+def _check_own_folders(out_dir):
+    """UserError (before any work) where OUT_DIR/runs or OUT_DIR/ranking, or a folder inside them, is a
+    symbolic link: the suite writes its run files and rankings inside OUT_DIR, never through a link
+    to a folder elsewhere (a link in place of a file is replaced)."""
+    for sub in ("runs", "ranking"):
+        top = Path(out_dir) / sub
+        if os.path.islink(top):
+            raise UserError(f"{top} is a symbolic link; the suite keeps its {sub} inside {out_dir} itself, never "
+                            "through a link (remove the link)")
+        for root, dirs, _ in os.walk(top):
+            for d in dirs:
+                if os.path.islink(os.path.join(root, d)):
+                    raise UserError(f"{os.path.join(root, d)} is a symbolic link; the suite keeps its {sub} "
+                                    f"inside {out_dir} itself, never through a link (remove the link)")
 
 
 def _check_data(method_list, data: Path, executor, workers, require_data):

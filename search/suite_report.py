@@ -450,22 +450,31 @@ def check_report_outputs(report, figures, backend, inputs) -> None:
     existing = next((p for p in [fig_dir, *fig_dir.parents] if os.path.lexists(p)), None)
     if existing is not None and not existing.is_dir():
         raise FieldError("figures", f"{figures or fig_dir}: {existing} is not a folder")
-    if fig_dir.is_dir():
-        for name in FIGURES:
-            fileio.check_output(fig_dir / name, inputs=inputs, what="--figures")
+    if fig_dir.is_dir():  # its figures: not inputs, and not links to files elsewhere
+        fileio.check_output_dir(fig_dir, inputs=inputs, what="--figures", names=FIGURES)
 
 
 def write_markdown(result, runs, cells, report, figures=None):
     """The report (markdown) at `report` with its figures in the folder `figures` beside it."""
     report = Path(report)
     fig_rel, fig_dir = figures_folder(report, figures, result["backend"])
-    fig_dir.mkdir(parents=True, exist_ok=True)
+    with fileio.outputs_in(fig_dir):  # the figures and the report, all of them or none
+        has_no_witness, has_sheet = _write_figures(result, runs, cells, fig_dir)
+        _write_report_text(result, runs, report, fig_rel, has_no_witness, has_sheet)
+    return report
+
+
+def _write_figures(result, runs, cells, fig_dir) -> tuple[bool, bool]:
+    """The report's figures in `fig_dir`; (whether it drew the no-witness ECDF, whether a sheet)."""
     ecdf_figure(result, runs, fig_dir / "ecdf.png")
     has_no_witness = any(not c["feasible"] for c in result["cells"])
     if has_no_witness:
         ecdf_figure(result, runs, fig_dir / "ecdf_no_witness.png", witnessed=False)
     heatmap_figure(result, fig_dir / "heatmap.png")
-    has_sheet = sheet_figure(result, runs, cells, fig_dir / "sheet.png")
+    return has_no_witness, sheet_figure(result, runs, cells, fig_dir / "sheet.png")
+
+
+def _write_report_text(result, runs, report, fig_rel, has_no_witness, has_sheet):
     n_feas = sum(c["feasible"] for c in result["cells"])
     d = result["definition"]
     md = [f"# Search suite ({result['backend']} backend)", "",
@@ -497,4 +506,3 @@ def write_markdown(result, runs, cells, report, figures=None):
     md += ["## Per cell", "", *cell_tables(result)]
     text = "\n".join(md) + "\n"
     fileio.atomic_write(report, lambda tmp: Path(tmp).write_text(text))
-    return report

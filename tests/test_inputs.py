@@ -711,3 +711,46 @@ def test_every_task_spec_field_is_checked(field):
     for bad in (float("nan"), float("inf"), -7.0, 1e308, "x", None):
         with pytest.raises(UserError, match=f"TaskSpec.{field} must be"):
             TaskSpec(**{field: bad})
+
+
+# ---------------------------------------------------------------- the seventh re-check's input findings
+def test_action_space_options_are_refused_where_nothing_reads_them():
+    """`--action-sigma` and `--action-start` were ignored in silence in the latent space."""
+    base = ["search", "--situation", "l1", "--target", 1.0, "--method", "cma"]
+    assert "--action-sigma applies to the action space only (--space action)" in bad_cli([*base, "--action-sigma", 0.01])
+    assert "--action-start applies to the action space only" in bad_cli([*base, "--action-start", "zero"])
+    assert "--action-start applies to method cma" in bad_cli(["search", "--situation", "l1", "--target", 1.0,
+                                                              "--space", "action", "--action-start", "zero"])
+
+
+def test_a_situation_holds_at_most_max_targets():
+    """20,000 targets made a room too big for the archive: 422 after the search, only with --archive."""
+    from throwing import situation
+
+    with pytest.raises(UserError, match="more than a situation may"):
+        situation.from_dict({"targets": [1.0] * (situation.MAX_TARGETS + 1)})
+    assert len(situation.from_dict({"targets": [1.0] * situation.MAX_TARGETS}).targets) == situation.MAX_TARGETS
+
+
+def test_rooms_draw_checks_its_arguments_in_python_too():
+    """The command line refused them; `throwing.rooms.draw` took them (colliding names, no bound, raw errors)."""
+    from throwing import rooms
+
+    for kw, words in ((dict(n=3, prefix="a" * 70), "prefix"), (dict(n=-1), "n must be positive"),
+                      (dict(n=2.5), "n must be an integer"), (dict(n=2, seed=float("nan")), "seed"),
+                      (dict(n=10 ** 12), "n must be <="), (dict(n=1, prefix="../x"), "prefix")):
+        with pytest.raises(UserError, match=words):
+            rooms.draw(**kw)
+    with pytest.raises(UserError, match="index must be >= 0"):
+        rooms.draw_one(0, -5)
+
+
+def test_small_python_and_command_line_edges():
+    from search.plan_store import PlanStore
+
+    for bad in (None, 5):
+        with pytest.raises(UserError, match="must be a path"):
+            PlanStore(bad)
+    # a negative number in e-notation is a value, not an option (argparse knew only -1 and -.5)
+    line = bad_cli(["search", "--situation", "l1", "--target", 1.0, "--seed", "-1e3"])
+    assert "must be an integer, got '-1e3'" in line and "expected one argument" not in line

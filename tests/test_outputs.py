@@ -665,3 +665,78 @@ def test_model_check_reads_only_regular_files(tmp_path):
     (d / "arm.xml").write_bytes(os.urandom(3000))
     r = main_cli("model", "--check", "--dir", d)
     assert r.returncode == 1 and "arm.xml differs" in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_outputs_in_a_folder_land_together_or_not_at_all(tmp_path):
+    """The one rule behind evaluate, compare, report, suite's report, robot-experiments, model and rooms
+    draw (a full disk left half-made folders and old files beside new ones)."""
+    from throwing.errors import WriteError
+
+    new = tmp_path / "a" / "new"
+    with pytest.raises(UserError, match="disk full"):
+        with fileio.outputs_in(new) as out:
+            fileio.save_text(out / "one.txt", "1")
+            raise WriteError("disk full")
+    assert not (tmp_path / "a").exists()
+    old = tmp_path / "old"
+    old.mkdir()
+    for name in ("one.txt", "two.txt"):
+        (old / name).write_text("old")
+    with pytest.raises(UserError):
+        with fileio.outputs_in(old):
+            fileio.save_text(old / "one.txt", "new")
+            raise WriteError("disk full")
+    assert [(old / n).read_text() for n in ("one.txt", "two.txt")] == ["old", "old"]
+    (old / "two.txt").unlink()
+    (old / "two.txt").symlink_to(tmp_path / "elsewhere.txt")
+    with pytest.raises(UserError, match="is a symbolic link"):
+        with fileio.outputs_in(old):
+            fileio.save_text(old / "one.txt", "new")
+            fileio.save_text(old / "two.txt", "new")
+    assert (old / "one.txt").read_text() == "old" and not (tmp_path / "elsewhere.txt").exists()
+    with fileio.outputs_in(old):
+        fileio.save_text(old / "one.txt", "new")
+        assert (old / "one.txt").read_text() == "old"  # staged until the block ends
+        assert fileio.written(old / "one.txt").read_text() == "new"
+    assert (old / "one.txt").read_text() == "new"
+
+
+def test_evaluate_and_compare_write_all_their_files_or_none(tmp_path, monkeypatch, tiny_data):
+    from throwing import compare as compare_mod
+    from throwing.errors import WriteError
+    from training import evaluation
+
+    def full(*a, **k):
+        raise WriteError("cannot write the figure: No space left on device")
+
+    monkeypatch.setattr(evaluation, "plot_accuracy", full)
+    with pytest.raises(UserError, match="No space left"):
+        evaluation.evaluate("flow", n=20, out_dir=tmp_path / "ev")
+    assert not (tmp_path / "ev").exists()
+    (tmp_path / "ev2").mkdir()
+    (tmp_path / "ev2" / "evaluation.json").write_text("old")
+    with pytest.raises(UserError, match="No space left"):
+        evaluation.evaluate("flow", n=20, out_dir=tmp_path / "ev2")
+    assert (tmp_path / "ev2" / "evaluation.json").read_text() == "old"
+    monkeypatch.setattr(compare_mod, "plot", full)
+    assert "No space left" in bad_cli(["compare", "--data", tiny_data, "--n", 5, "--out-dir", tmp_path / "c", "--quiet"])
+    assert not (tmp_path / "c").exists()
+
+
+def test_the_suite_writes_nothing_through_a_link(tmp_path, tiny_data):
+    """A suite figure linked to a file elsewhere was replaced by a PNG; OUT_DIR/runs linked to a folder
+    elsewhere received the run files."""
+    victim = tmp_path / "v.txt"
+    victim.write_text("keep")
+    (tmp_path / "figs").mkdir()
+    (tmp_path / "figs" / "ecdf.png").symlink_to(victim)
+    suite = ["suite", "--cells", "l1@1.00", "--methods", "action-centre", "--seeds", 1, "--budget", 64, "--data",
+             tiny_data, "--workers", 1, "--quiet", "--no-verify"]
+    assert "is a symbolic link" in bad_cli([*suite, "--out-dir", tmp_path / "s", "--report", tmp_path / "S.md",
+                                            "--figures", "figs"])
+    assert victim.read_text() == "keep"
+    (tmp_path / "s2").mkdir()
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "s2" / "runs").symlink_to(tmp_path / "elsewhere")
+    assert "is a symbolic link" in bad_cli([*suite, "--out-dir", tmp_path / "s2"])
+    assert list((tmp_path / "elsewhere").iterdir()) == []

@@ -107,7 +107,7 @@ def test_schema_is_documented_and_wal(tmp_path):
     ({"motion": np.zeros(32)}, "shape (33,)"),
     ({"motion": [0.0] * 32 + [float("nan")]}, "finite"),
     ({"motion": ["a"] * 33}, "real numbers"),
-    ({"situation": {"name": "r", "description": "x" * 70_000}}, "more than a room may be"),
+    ({"situation": {"name": "r", "description": "x" * (plan_store.MAX_SITUATION_BYTES + 1)}}, "more than a room may be"),
     ({"situation": {"name": "r", "wat": 1}}, "unknown key"),
     ({"situation": {"name": float("nan")}}, "not plain JSON"),
     ({"situation": "l1"}, "must be a dict"),

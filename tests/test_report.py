@@ -107,3 +107,31 @@ def test_report_without_coverage_says_not_run(tmp_path):
     text = report.build(inputs, tmp_path / "REPORT.md", data=None).read_text()
     assert "*not run (`throwing search-battery" in _section(text, "Latent search on the battery")
     assert "*not run (" in _section(text, "Generator comparison")
+
+
+def test_a_figure_that_cannot_be_written_ends_the_report(tmp_path, monkeypatch):
+    """A full disk while copying a figure was swallowed as "could not read the inputs" and the report
+    exited 0; a figure linked to a file elsewhere was written through."""
+    import pytest
+
+    from throwing.errors import UserError
+
+    inputs = _inputs(tmp_path)
+    (inputs / "coverage" / "coverage.png").write_bytes(b"\x89PNG fake")
+    out = tmp_path / "rep" / "REPORT.md"
+
+    def full(src, dst):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(report.shutil, "copyfile", full)
+    with pytest.raises(UserError, match="No space left"):
+        report.build(inputs, out, data=None)
+    assert not (tmp_path / "rep").exists()  # nothing half-made
+    monkeypatch.undo()
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep")
+    (tmp_path / "rep2" / "figures").mkdir(parents=True)
+    (tmp_path / "rep2" / "figures" / "coverage.png").symlink_to(victim)
+    with pytest.raises(UserError, match="is a symbolic link"):
+        report.build(inputs, tmp_path / "rep2" / "REPORT.md", data=None)
+    assert victim.read_text() == "keep" and not (tmp_path / "rep2" / "REPORT.md").exists()

@@ -56,3 +56,32 @@ def test_robot_experiments_checks_every_path_before_any_work(tmp_path):
     assert "is a symbolic link" in bad_cli(["robot-experiments", "--out-dir", out, "--measure", good,
                                             "--report", tmp_path / "rep" / "R.md"], out)
     assert (tmp_path / "afile").read_text() == "x"
+
+
+def test_robot_experiments_writes_all_its_files_or_none(tmp_path, monkeypatch):
+    """A full disk left replaced motions beside old tables (and a new OUT_DIR holding two files)."""
+    import pytest
+
+    from throwing.errors import UserError, WriteError
+
+    row = {"no": 1, "target": 1.0, "theta_init": [0.1, 0.2, 0.3], "weights": [[0.0] * 10] * 3}
+    monkeypatch.setattr("training.generators.load_generator", lambda c: type("G", (), {"name": "g", "checkpoint": "g"})())
+    for name, value in (("generated_rows", lambda g: [row, row]), ("searched_rows", lambda g, p: ([row], None)),
+                        ("measure_rows", lambda rows, p: rows), ("correct", lambda r, s, p: {}),
+                        ("summary_numbers", lambda a, b: {})):
+        monkeypatch.setattr(sr, name, value)
+
+    def full(*a, **k):
+        raise WriteError("cannot write table3_row2.png: No space left on device")
+
+    monkeypatch.setattr(sr, "render_sheet", full)
+    with pytest.raises(UserError, match="No space left"):
+        sr.run(tmp_path / "new", progress=lambda s: None)
+    assert not (tmp_path / "new").exists()
+    old = tmp_path / "old"
+    old.mkdir()
+    for name in sr.OUT_FILES:
+        (old / name).write_text("OLD")
+    with pytest.raises(UserError, match="No space left"):
+        sr.run(old, progress=lambda s: None)
+    assert all((old / name).read_text() == "OLD" for name in sr.OUT_FILES)

@@ -265,6 +265,21 @@ def test_the_planner_answers_a_budget_below_one_population(client, backend):
     assert r.status_code == 200 and r.json()["solved"] is False, r.text[:300]
 
 
+def test_a_situation_too_big_for_the_archive_is_422_before_the_search_on_every_endpoint(client):
+    """20,000 targets: 422 from the archive after the search (with --archive), 200 without, and 200 on
+    /simulate. The schema states the bound (maxItems) and every endpoint refuses it first."""
+    from throwing.situation import MAX_TARGETS
+
+    room = {"targets": [1.0] * (MAX_TARGETS + 1)}
+    for path, body in (("/plan", {"situation": room, "target": 1.0, "budget": 64, "trajectories": False}),
+                       ("/simulate", {**MOTION, "situation": room, "target": 1.0}),
+                       ("/export/motion", {**MOTION, "situation": room, "target": 1.0})):
+        r = client.post(path, json=body)
+        assert r.status_code == 422 and r.json()["detail"][0]["loc"][:2] == ["body", "situation"], (path, r.text[:300])
+    assert client.get("/openapi.json").json()["components"]["schemas"]["Situation"]["properties"]["targets"][
+        "maxItems"] == MAX_TARGETS
+
+
 # ---------------------------------------------------------------- no 500 echoes internals
 @pytest.mark.parametrize("path, method, body", [("/plan", "plan", SMALL_PLAN), ("/simulate", "simulate", MOTION)])
 def test_an_internal_error_is_500_without_its_message_and_logged(client, planner, monkeypatch, caplog,

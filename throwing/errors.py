@@ -18,6 +18,11 @@ class UserError(ValueError):
     exit_code = 2
 
 
+class WriteError(UserError):
+    """An output could not be written (a full disk, a read-only folder, a file-size limit): never a
+    reason to go on, even where a command tolerates unreadable inputs (``throwing report``'s sections)."""
+
+
 class Interrupted(UserError):
     """Ctrl-C / SIGTERM on a long job; progress was saved. Exit status 130, like the shell's."""
 

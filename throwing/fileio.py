@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import UserError
+from .errors import UserError, WriteError
 from .spec import DEFAULT_SPEC, TaskSpec
 
 #: Longest part of the output name kept in its temporary name (so a legal name always has a legal
@@ -104,13 +104,13 @@ def _probe_writable(directory: Path, what: str):
     try:
         fd, probe = tempfile.mkstemp(prefix=".throwing-probe-", dir=directory)
     except OSError as e:
-        raise UserError(f"{what} directory {directory} is not writable ({e.strerror})") from None
+        raise UserError(f"{what}: the folder {directory} is not writable ({e.strerror})") from None
     os.close(fd)
     os.unlink(probe)
     try:
         st = os.statvfs(directory)
         if st.f_bavail * st.f_frsize == 0:
-            raise UserError(f"{what} directory {directory} has no free space")
+            raise UserError(f"{what}: the folder {directory} has no free space")
     except OSError:  # pragma: no cover - statvfs unsupported
         pass
 
@@ -217,8 +217,15 @@ def atomic_write(path, write_fn, suffix=""):
     """Call write_fn(tmp_path) and move the result into place; never leaves a partial or a
     temporary file. A symlink is written through (its target is replaced). OSError (disk full,
     read-only, a file-size limit) becomes a one-line UserError. Inside :func:`outputs_together`
-    the finished temporary file is staged and moved into place when the block ends."""
-    real = check_output(path)
+    the finished temporary file is staged and moved into place when the block ends; inside
+    :func:`outputs_in` a link among the folder's files is refused."""
+    _check_not_a_link_in_a_folder(path)
+    try:
+        real = check_output(path)
+    except WriteError:
+        raise
+    except UserError as e:  # an output refused here is a write error (never taken for a bad input)
+        raise WriteError(str(e)) from None
     stage = _STAGE.get()
     tmp = None
     try:
@@ -233,7 +240,7 @@ def atomic_write(path, write_fn, suffix=""):
             os.replace(tmp, real)
         tmp = None
     except OSError as e:
-        raise UserError(f"cannot write {path}: {e.strerror or e}") from None
+        raise WriteError(f"cannot write {path}: {e.strerror or e}") from None
     finally:
         if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
@@ -289,7 +296,7 @@ class _Staged:
                 try:
                     os.replace(tmp, real)
                 except OSError as e:
-                    raise UserError(f"cannot write {shown}: {e.strerror or e}") from None
+                    raise WriteError(f"cannot write {shown}: {e.strerror or e}") from None
                 del self.items[real]
         finally:
             self.discard()
@@ -325,6 +332,57 @@ def outputs_together():
         raise
     _STAGE.reset(token)
     stage.commit()
+
+
+def written(path) -> Path:
+    """Where the newest content of `path` is: inside :func:`outputs_together` the staged temporary
+    file of an output written in the block (it is moved into place when the block ends), else `path`."""
+    stage = _STAGE.get()
+    item = None if stage is None else stage.items.get(os.path.realpath(path))
+    return Path(item[0]) if item else Path(path)
+
+
+#: The folders of the :func:`outputs_in` blocks that are open (their real paths).
+_FOLDERS: contextvars.ContextVar = contextvars.ContextVar("throwing_output_folders", default=())
+
+
+@contextlib.contextmanager
+def outputs_in(folder, made=None):
+    """A command's files in its output `folder`, together or not at all (:func:`outputs_together`):
+    the folder (and any parent it needs) is made where absent and removed again, with what the block
+    put there, on an error or an interrupt; inside the block a file of the folder that is a symbolic
+    link is refused, never written through (a file the user names on its own, ``--out LINK``, is).
+    `made`: the topmost folder above `folder` that the caller made for these outputs (removed too).
+
+        with fileio.outputs_in(out_dir) as out:
+            fileio.save_json(out / "a.json", ...)
+            plots.figure(..., out / "a.png")
+    """
+    import shutil
+
+    folder = Path(folder)
+    top = made or next((p for p in reversed([folder, *folder.parents]) if not os.path.lexists(p)), None)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UserError(f"cannot make {folder}: {e.strerror or e}") from None
+    token = _FOLDERS.set(_FOLDERS.get() + (os.path.realpath(folder),))
+    try:
+        with outputs_together():
+            yield folder
+    except BaseException:
+        if top is not None:
+            shutil.rmtree(top, ignore_errors=True)
+        raise
+    finally:
+        _FOLDERS.reset(token)
+
+
+def _check_not_a_link_in_a_folder(path):
+    """UserError where `path` is a symbolic link in the folder of an open :func:`outputs_in` block."""
+    if os.path.islink(path) and os.path.realpath(Path(path).parent) in _FOLDERS.get():
+        raise WriteError(f"{path} is a symbolic link; the command writes its files in {Path(path).parent} itself, "
+                        "never through a link (remove the link)")
 
 
 def check_parent_folder(path, what="output"):

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .contract import FieldError
 from .situation import Situation, from_dict, room_problem
 from .spec import DEFAULT_SPEC
 
@@ -225,8 +226,39 @@ def describe(situation: Situation, target: float) -> str:
     return "; ".join(parts) + f"; target {target:.2f} m."
 
 
+#: Most rooms of one draw (``throwing rooms draw --n``; about 1 ms each).
+MAX_DRAW = 100_000
+
+
+def check_prefix(prefix) -> str:
+    """A room name's prefix: 1-16 ASCII letters and digits (so that every name stays a distinct, path-safe
+    situation name); FieldError naming ``prefix`` otherwise."""
+    if not (isinstance(prefix, str) and 1 <= len(prefix) <= 16 and prefix.isalnum() and prefix.isascii()):
+        raise FieldError("prefix", f"must be 1-16 ASCII letters and digits, got {str(prefix)[:40]!r}")
+    return prefix
+
+
+def _check_draw(seed, index, prefix):
+    from .errors import COUNT_MAX, check_integer, check_seed
+
+    _as_field("seed", check_seed, seed)
+    _as_field("index", lambda v, what: check_integer(v, what, 0, COUNT_MAX), index)
+    check_prefix(prefix)
+
+
+def _as_field(name, check, value):
+    from .errors import UserError
+
+    try:
+        return check(value, "it")
+    except UserError as e:
+        raise FieldError(name, str(e).removeprefix("it ")) from None
+
+
 def draw_one(seed: int, index: int, prefix: str = "room", dist: RoomDistribution = DISTRIBUTION) -> Room:
-    """Room `index` of the split with seed `seed` (independent of the other rooms)."""
+    """Room `index` of the split with seed `seed` (independent of the other rooms); FieldError naming
+    the argument that is out of bounds."""
+    _check_draw(seed, index, prefix)
     rng = np.random.default_rng(np.random.SeedSequence((int(seed), int(index))))
     weights = np.asarray(dist.kind_weights, dtype=float)
     for _ in range(dist.max_tries):
@@ -259,5 +291,10 @@ def draw_one(seed: int, index: int, prefix: str = "room", dist: RoomDistribution
 
 
 def draw(n: int, seed: int = 0, prefix: str = "room", dist: RoomDistribution = DISTRIBUTION, start: int = 0) -> list[Room]:
-    """Rooms ``start .. start + n - 1`` of the split with seed `seed`."""
-    return [draw_one(seed, i, prefix, dist) for i in range(int(start), int(start) + int(n))]
+    """Rooms ``start .. start + n - 1`` of the split with seed `seed` (n from 1 to :data:`MAX_DRAW`)."""
+    from .errors import COUNT_MAX, check_integer
+
+    n = _as_field("n", lambda v, what: check_integer(v, what, 1, MAX_DRAW), n)
+    start = _as_field("start", lambda v, what: check_integer(v, what, 0, COUNT_MAX), start)
+    _check_draw(seed, start, prefix)
+    return [draw_one(seed, i, prefix, dist) for i in range(start, start + n)]

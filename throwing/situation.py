@@ -42,6 +42,8 @@ from throwing.spec import DEFAULT_SPEC
 
 #: Most boxes one situation may hold (bounds the work of every term; the envs observe 4).
 MAX_BOXES = 16
+#: Most ``targets`` of a situation (a battery cell's targets; the batteries use 1-4).
+MAX_TARGETS = 100
 #: Characters a situation's name may use: it becomes a part of file paths (suite runs, reports).
 NAME_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-.+")
 
@@ -381,6 +383,8 @@ def _check(s: "Situation", spec=DEFAULT_SPEC) -> None:
     if not isinstance(s.target_role, str) or s.target_role not in TARGET_ROLES:
         raise UserError(f"key 'target_role' must be one of {', '.join(TARGET_ROLES)}, got {_shown(s.target_role)}")
     if s.targets is not None:
+        if isinstance(s.targets, (list, tuple)) and len(s.targets) > MAX_TARGETS:
+            raise UserError(f"key 'targets' holds {len(s.targets):,} targets, more than a situation may ({MAX_TARGETS})")
         put("targets", _numbers("targets", s.targets, what="numbers [m]"))
         lo, hi = spec.target_range
         if not all(lo <= v <= hi for v in s.targets):

@@ -134,9 +134,9 @@ def evaluate(checkpoint=None, n=1000, backend="analytic", seed=0, out_dir=None, 
     if backend == "mujoco":
         result["robot"] = robot
     if out_dir is not None:
-        out_dir.mkdir(exist_ok=True)
-        fileio.save_json(out_dir / name, result)
-        plot_accuracy(out_dir / (name.replace(".json", ".png")), t, xl, released, valid, result)
+        with fileio.outputs_in(out_dir):  # the JSON and its figure, or neither
+            fileio.save_json(out_dir / name, result)
+            plot_accuracy(out_dir / (name.replace(".json", ".png")), t, xl, released, valid, result)
         result["out"] = str(out_dir / name)
     return result
 

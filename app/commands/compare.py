@@ -70,14 +70,13 @@ def run(req: CompareRequest) -> dict:
 
         check_batch(req.n if req.data else 70 * req.n, trajectories=False, what="comparing")
     th, w, target, source = _motions(req)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    fileio.check_writable(out_dir / "compare.json")
     summary, arrays = compare(th, w, target, DEFAULT_SPEC, progress=not (req.json or req.quiet), robot=req.robot)
     summary["source"] = source
     summary["seed"] = req.seed
-    plot(arrays, out_dir / "compare.png")
-    fileio.save_npz(out_dir / "compare.npz", meta={"summary": summary, "spec": DEFAULT_SPEC.to_dict()}, **arrays)
-    fileio.save_json(out_dir / "compare.json", summary)
+    with fileio.outputs_in(out_dir):  # the three files, or none (and no folder left)
+        plot(arrays, out_dir / "compare.png")
+        fileio.save_npz(out_dir / "compare.npz", meta={"summary": summary, "spec": DEFAULT_SPEC.to_dict()}, **arrays)
+        fileio.save_json(out_dir / "compare.json", summary)
     return {"summary": summary, "out_dir": str(out_dir)}
 
 

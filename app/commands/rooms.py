@@ -20,6 +20,7 @@ from pathlib import Path
 
 from throwing.contract import Request, param
 from throwing.errors import COUNT_MAX, SEED_MAX, UserError
+from throwing.rooms import MAX_DRAW
 
 SPLIT_NAMES = ("rooms-dev", "rooms-test")
 EXECUTORS = ("local", "ray")  # search.executors.EXECUTORS (tests hold them equal)
@@ -30,7 +31,7 @@ class DrawRequest(Request):
     """Draw random rooms from the documented distribution (docs/rooms.md) and print them; with
     --out-dir, write each as a situation TOML file (a folder every --situations option reads)."""
 
-    n: int = param(10, "rooms to draw", "int", lo=1, hi=100_000)
+    n: int = param(10, "rooms to draw", "int", lo=1, hi=MAX_DRAW)
     seed: int = param(0, "seed of the draw (room i depends only on the seed and i)", "int", lo=0, hi=SEED_MAX)
     start: int = param(0, "index of the first room", "int", lo=0, hi=COUNT_MAX)
     prefix: str = param("room", "name prefix of the rooms (letters and digits)", "str")
@@ -39,8 +40,9 @@ class DrawRequest(Request):
     distribution: bool = param(False, "print the distribution's parameters instead", "bool")
 
     def check(self):
-        if not (1 <= len(self.prefix) <= 16 and self.prefix.isalnum() and self.prefix.isascii()):
-            self.fail("prefix", f"must be 1-16 ASCII letters and digits, got {self.prefix[:40]!r}")
+        from throwing.rooms import check_prefix
+
+        check_prefix(self.prefix)
 
 
 @dataclass(frozen=True)
@@ -167,8 +169,6 @@ def show_tune(result, as_json):
 
 
 def draw(req: DrawRequest):
-    import shutil
-
     from throwing import fileio, rooms
 
     if req.distribution:
@@ -177,16 +177,9 @@ def draw(req: DrawRequest):
     if req.out_dir is not None:
         fileio.check_parent_folder(req.out_dir, "--out-dir")  # f/sub with f a file: one line, not NotADirectoryError
         out = fileio.check_output_dir(req.out_dir, what="--out-dir", names=[f"{r.name}.toml" for r in got])
-        made = not out.exists()
-        out.mkdir(parents=True, exist_ok=True)
-        try:
-            with fileio.outputs_together():  # every room file, or none (a full disk leaves no part of the set)
-                for r in got:
-                    fileio.save_text(out / f"{r.name}.toml", r.situation.to_toml())
-        except BaseException:
-            if made:
-                shutil.rmtree(out, ignore_errors=True)
-            raise
+        with fileio.outputs_in(out):  # every room file, or none (a full disk leaves no part of the set)
+            for r in got:
+                fileio.save_text(out / f"{r.name}.toml", r.situation.to_toml())
     return {"rooms": [{"name": r.name, "target": r.target, "kinds": list(r.kinds) + (["flat"] if r.flat else []),
                        "description": r.situation.description, "situation": r.situation.to_toml_dict()} for r in got],
             "out_dir": req.out_dir}

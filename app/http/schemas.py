@@ -58,7 +58,7 @@ def situation_schema() -> dict:
     :func:`throwing.situation.from_dict` checks one key at a time (the workspace, and what one number
     alone makes impossible: a wall beyond the elbow's reach, a box or basket thinner than allowed).
     The rules between numbers (:data:`SEMANTIC_RULES`) are in its description."""
-    from throwing.situation import MAX_BOXES, MAX_LANDING_TOLERANCE, MIN_SOLID_SIZE, TARGET_ROLES, WORKSPACE
+    from throwing.situation import MAX_BOXES, MAX_LANDING_TOLERANCE, MAX_TARGETS, MIN_SOLID_SIZE, TARGET_ROLES, WORKSPACE
     from throwing.spec import DEFAULT_SPEC as spec
 
     num = {"type": "number"}
@@ -99,7 +99,8 @@ def situation_schema() -> dict:
         "front_x_max": coord(lo=max(-w, -l1)),
         "landing_tolerance": {"type": "number", "minimum": 0, "maximum": MAX_LANDING_TOLERANCE},
         "target_role": {"type": "string", "enum": list(TARGET_ROLES)},
-        "targets": {"type": "array", "items": {"type": "number", "minimum": lo, "maximum": hi}, "minItems": 1},
+        "targets": {"type": "array", "items": {"type": "number", "minimum": lo, "maximum": hi}, "minItems": 1,
+                    "maxItems": MAX_TARGETS},
         "box": {"anyOf": [{"type": "array", "items": box, "maxItems": MAX_BOXES}, box],
                 "description": f"solid boxes (a list of at most {MAX_BOXES}, or one)"},
         "ceiling_z": coord(lo=shoulder, lo_open=True),
@@ -128,6 +129,17 @@ def _situation_of_kind(with_basket, nullable=False) -> dict:
                                                                            "not": {"required": ["basket"]}}
     kinds = ([{"type": "string", "enum": names}] if names else []) + [obj]
     return {"anyOf": kinds + ([{"type": "null"}] if nullable else [])}
+
+
+def _situation_without_window() -> dict:
+    """A situation that states no landing window (no basket, no landing_tolerance): what a request's
+    ``target_role: condition`` takes (:func:`search.engine.with_target_role`)."""
+    from throwing.situation import load, named
+
+    names = [n for n in named() if load(n).basket is None and load(n).landing_tolerance is None]
+    stated = lambda key: {"required": [key], "properties": {key: {"not": {"type": "null"}}}}  # noqa: E731
+    obj = {"type": "object", "not": {"anyOf": [stated("basket"), stated("landing_tolerance")]}}
+    return {"anyOf": ([{"type": "string", "enum": names}] if names else []) + [obj]}
 
 
 def situation_property(doc, nullable=False) -> dict:
@@ -166,8 +178,12 @@ def plan_schema(default_family=None) -> dict:
         # the action space: no generator, so no checkpoint or temperature, and no gradient method
         _when("space", {"const": "action"}, {"properties": {"checkpoint": null, "temperature": null,
                                                             "method": {"enum": ["plan", "cma"]}}}),
-        # action_sigma is method cma's
-        _when("action_sigma", number, {"properties": {"method": {"const": "cma"}}, "required": ["method"]}),
+        # action_sigma and action_start are method cma's in the action space
+        _when("action_sigma", number, {"properties": {"method": {"const": "cma"}, "space": {"const": "action"}},
+                                       "required": ["method", "space"]}),
+        _when("action_start", {"const": "zero"}, {"properties": {"method": {"const": "cma"},
+                                                                 "space": {"const": "action"}},
+                                                  "required": ["method", "space"]}),
         # a temperature is a flow's (the base distribution's scale)
         _when("temperature", number, {"properties": {"checkpoint": flow_checkpoint}} if default_family in FLOW_FAMILIES
               else {"properties": {"checkpoint": {"enum": flows}}, "required": ["checkpoint"]}),
@@ -179,7 +195,7 @@ def plan_schema(default_family=None) -> dict:
         {"anyOf": [{"properties": {"target": number, "target_role": {"anyOf": [null, {"const": "window"}]}},
                     "required": ["target"]},
                    {"properties": {"target": number, "target_role": {"const": "condition"},
-                                   "situation": _situation_of_kind(False)}, "required": ["target", "target_role"]},
+                                   "situation": _situation_without_window()}, "required": ["target", "target_role"]},
                    {"properties": {"target": null, "target_role": {"anyOf": [null, {"const": "window"}]},
                                    "situation": _situation_of_kind(True)}}]},
     ]
