@@ -197,51 +197,34 @@ class TaskSpec:
     def __post_init__(self):
         from .errors import UserError, check_target_range
 
-        def real(x):
-            """x as a finite float, or None (not a number, a bool, NaN, infinite or beyond the floats)."""
-            if isinstance(x, bool) or not isinstance(x, (int, float)):
-                return None
-            try:
-                x = float(x)
-            except OverflowError:
-                return None
-            return x if math.isfinite(x) else None
-
-        def shown(v):
-            try:
-                text = repr(v)
-            except ValueError:  # an integer of more than 4,300 digits
-                text = "an integer too long to print"
-            return text if len(text) <= 80 else text[:77] + "..."
-
         def numbers(name, n):
             """The tuple field `name`: n finite numbers (a list is taken as its tuple)."""
             v = getattr(self, name)
-            if not isinstance(v, (tuple, list)) or len(v) != n or any(real(x) is None for x in v):
-                raise UserError(f"TaskSpec.{name} must be {n} finite numbers, got {shown(v)}")
+            if not isinstance(v, (tuple, list)) or len(v) != n or any(_real(x) is None for x in v):
+                raise UserError(f"TaskSpec.{name} must be {n} finite numbers, got {_shown(v)}")
             object.__setattr__(self, name, tuple(v))
 
         def positive(name, hi):
             v = getattr(self, name)
-            x = real(v)
+            x = _real(v)
             if x is None or not 0 < x <= hi:
-                raise UserError(f"TaskSpec.{name} must be in (0, {hi:g}], got {shown(v)}")
+                raise UserError(f"TaskSpec.{name} must be in (0, {hi:g}], got {_shown(v)}")
 
         def within(name, lo, hi):
             v = getattr(self, name)
-            x = real(v)
+            x = _real(v)
             if x is None or not lo <= x <= hi:
-                raise UserError(f"TaskSpec.{name} must be in [{lo:g}, {hi:g}], got {shown(v)}")
+                raise UserError(f"TaskSpec.{name} must be in [{lo:g}, {hi:g}], got {_shown(v)}")
 
         def count(name, hi):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= hi:
-                raise UserError(f"TaskSpec.{name} must be an integer in [1, {hi}], got {shown(v)}")
+                raise UserError(f"TaskSpec.{name} must be an integer in [1, {hi}], got {_shown(v)}")
 
         for name, n in TUPLE_FIELDS.items():
             numbers(name, n)
         if not all(0 < x <= 10.0 for x in self.link_lengths):
-            raise UserError(f"TaskSpec.link_lengths must be in (0, 10] m each, got {shown(self.link_lengths)}")
+            raise UserError(f"TaskSpec.link_lengths must be in (0, 10] m each, got {_shown(self.link_lengths)}")
         for name, hi in (("shoulder_height", 20.0), ("gravity", 1e3), ("duration", MAX_DURATION),
                          ("dt", 1.0), ("ball_radius", 1.0), ("ball_mass", 1e3), ("bowl_radius", 1.0),
                          ("mj_timestep", 1.0), ("link_radius", 1.0), ("basket_wall", 1.0), ("bowl_wall", 1.0),
@@ -252,7 +235,7 @@ class TaskSpec:
             within(name, 0.0, hi)  # a trial's variation: 0 is none; a relative half-width below 1 keeps it positive
         within("bowl_normal_offset", -2 * math.pi, 2 * math.pi)
         if not isinstance(self.ball_spin, bool):
-            raise UserError(f"TaskSpec.ball_spin must be true or false, got {shown(self.ball_spin)}")
+            raise UserError(f"TaskSpec.ball_spin must be true or false, got {_shown(self.ball_spin)}")
         count("n_primitives", MAX_PRIMITIVES)
         count("bowl_segments", MAX_BOWL_SEGMENTS)
         if self.duration / self.dt > MAX_SAMPLES:
@@ -260,10 +243,10 @@ class TaskSpec:
         for lo_name, hi_name in (("joint_min", "joint_max"), ("velocity_min", "velocity_max")):
             if not all(a < b for a, b in zip(getattr(self, lo_name), getattr(self, hi_name))):
                 raise UserError(f"TaskSpec.{lo_name} must lie below {hi_name} for every joint, got "
-                                f"{shown(getattr(self, lo_name))} and {shown(getattr(self, hi_name))}")
+                                f"{_shown(getattr(self, lo_name))} and {_shown(getattr(self, hi_name))}")
         if not self.weight_range[0] < self.weight_range[1]:
             raise UserError(f"TaskSpec.weight_range must be two finite increasing numbers, got "
-                            f"{shown(self.weight_range)}")
+                            f"{_shown(self.weight_range)}")
         check_target_range(self.target_range, "TaskSpec.target_range")
         if self.shoulder_height <= self.reach:
             # The analytic landing solve assumes the tip never goes below the floor.
@@ -274,6 +257,26 @@ class TaskSpec:
         sub = self.dt / self.mj_timestep
         if abs(sub - round(sub)) > 1e-9:
             raise UserError("TaskSpec.dt must be a whole number of mj_timestep")
+
+
+def _real(x):
+    """x as a finite float, or None (not a number, a bool, NaN, infinite or beyond the floats)."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return None
+    try:
+        x = float(x)
+    except OverflowError:
+        return None
+    return x if math.isfinite(x) else None
+
+
+def _shown(v) -> str:
+    """A value as an error message quotes it: its repr, at most 80 characters."""
+    try:
+        text = repr(v)
+    except ValueError:  # an integer of more than 4,300 digits
+        text = "an integer too long to print"
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 #: The tuple fields of a TaskSpec and their lengths (each entry a finite number; a list is taken as its tuple).
