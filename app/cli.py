@@ -117,6 +117,12 @@ def _command_of(argv):
     return None
 
 
+def _name(args) -> str:
+    """The command as its error lines name it: with its action (``rooms draw``), as argparse's own do."""
+    action = getattr(args, "action", None)
+    return f"{args.command} {action}" if isinstance(action, str) else args.command
+
+
 def _flags(args) -> dict:
     """{field: flag} of the command's request (an error raised deep in the library names the field)."""
     from throwing.contract import flag_of
@@ -168,12 +174,12 @@ def main(argv=None):
         message = e.for_cli(_flags(args)) if isinstance(e, FieldError) else str(e)
         # one line, whatever it quotes (a path with a newline in it)
         message = message.replace("\r", "\\r").replace("\n", "\\n")
-        print(f"throwing {args.command}: error: {message}", file=sys.stderr)
+        print(f"throwing {_name(args)}: error: {message}", file=sys.stderr)
         return e.exit_code
     except KeyboardInterrupt:
         if main_thread:  # the clean-up is done; a further Ctrl-C while this line prints is not an error
             signal.signal(signal.SIGINT, signal.SIG_IGN)
-        print(f"throwing {args.command}: interrupted", file=sys.stderr)
+        print(f"throwing {_name(args)}: interrupted", file=sys.stderr)
         return 130
     except OSError as e:
         if isinstance(e, BrokenPipeError):
@@ -181,13 +187,13 @@ def main(argv=None):
         if e.errno in PATH_ERRORS:  # a path the system cannot take (too long, a loop of links), wherever it is used
             name = str(e.filename or "")
             shown = (name[:60] + "...") if len(name) > 60 else name
-            print(f"throwing {args.command}: error: {e.strerror}: {shown!r}", file=sys.stderr)
+            print(f"throwing {_name(args)}: error: {e.strerror}: {shown!r}", file=sys.stderr)
             return 2
         if e.errno not in WRITE_ERRORS:
             raise
         # a full disk or a dead terminal under stdout (`> /dev/full`): files are written atomically, so
         # nothing partial is left; say so in one line
-        print(f"throwing {args.command}: error: cannot write its output ({e.strerror})", file=sys.stderr)
+        print(f"throwing {_name(args)}: error: cannot write its output ({e.strerror})", file=sys.stderr)
         return 2
     finally:
         for sig, handler in old.items():

@@ -345,7 +345,10 @@ def check_outputs(out_dir, report, measure_path) -> Path:
     an input (the measurement); returns OUT_DIR."""
     inputs = [measure_path]
     out = fileio.check_output_dir(out_dir, inputs=inputs, what="--out-dir", names=OUT_FILES)
-    if report is not None:
+    if report is not None:  # neither an input nor one of OUT_DIR's own files
+        own = [Path(out) / name for name in OUT_FILES]
+        if any(fileio.same_file(report, p) for p in own):
+            raise FieldError("report", f"{report} is one of the files `out_dir` gets; choose another path")
         report = fileio.check_output(report, inputs=inputs, what="--report")
         fig_dir = Path(report).parent / "figures_robot"
         fileio.check_output_dir(fig_dir, inputs=[*inputs, report], what="the report's figures folder",

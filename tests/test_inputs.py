@@ -754,3 +754,26 @@ def test_small_python_and_command_line_edges():
     # a negative number in e-notation is a value, not an option (argparse knew only -1 and -.5)
     line = bad_cli(["search", "--situation", "l1", "--target", 1.0, "--seed", "-1e3"])
     assert "must be an integer, got '-1e3'" in line and "expected one argument" not in line
+
+
+def test_a_task_spec_the_simulators_cannot_model_is_refused():
+    """The eighth re-check: a duration shorter than dt (NaN landings on both simulators), a ball bigger
+    than the bowl (the simulators disagreed, servo NaN), a zero torque limit and a 1 nm ball (MJCF
+    errors naming no field) were accepted; numpy numbers were refused with a misleading rule."""
+    import numpy as np
+
+    from throwing.spec import DEFAULT_SPEC, TaskSpec
+
+    for kw, words in ((dict(duration=1e-12), "duration must be at least one dt"),
+                      (dict(ball_radius=0.5), r"ball_radius \(0.5 m\) must be smaller than bowl_radius"),
+                      (dict(servo_torque_limit=(0, 30, 8)), "servo_torque_limit must be > 0"),
+                      (dict(ball_radius=1e-9, bowl_radius=1e-9), "ball_radius must be at least")):
+        with pytest.raises(UserError, match=words):
+            TaskSpec(**kw)
+    spec = TaskSpec(link_lengths=np.array([0.3, 0.3, 0.18]), dt=np.float64(0.005))
+    assert spec.fingerprint() == DEFAULT_SPEC.fingerprint() and type(spec.dt) is float
+
+
+def test_model_check_of_a_missing_folder_and_an_action_s_error_line(tmp_path):
+    assert bad_cli(["model", "--check", "--dir", tmp_path / "none"]).startswith("throwing model: error: --dir")
+    assert bad_cli(["rooms", "draw", "--prefix", "../x"]).startswith("throwing rooms draw: error:")

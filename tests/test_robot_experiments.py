@@ -43,7 +43,9 @@ def test_robot_experiments_checks_every_path_before_any_work(tmp_path):
     cases = [(["--measure", tmp_path / "other.json"], "is not the robot.json of 'throwing robot'"),
              (["--measure", tmp_path / "fifo.json"], "is not a regular file"),
              (["--measure", good, "--report", good], "is also an input"),
-             (["--measure", good, "--out-dir", tmp_path / "afile"], "exists and is not a directory")]
+             (["--measure", good, "--out-dir", tmp_path / "afile"], "exists and is not a directory"),
+             # the report onto one of OUT_DIR's own files (it replaced robot_experiments.json, exit 0)
+             (["--measure", good, "--report", out / "robot_experiments.json"], "is one of the files --out-dir gets")]
     for args, words in cases:
         argv = ["robot-experiments", "--out-dir", out, *args]
         if "--out-dir" in args[2:]:

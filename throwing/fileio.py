@@ -123,6 +123,12 @@ def _same_file(a, b) -> bool:
         return False
 
 
+def same_file(a, b) -> bool:
+    """Whether paths `a` and `b` name one file (the same real path, or the same file under two names);
+    either may not exist yet."""
+    return _same_file(a, b)
+
+
 def _path_max() -> int:
     try:
         return os.pathconf("/", "PC_PATH_MAX")

@@ -200,21 +200,25 @@ class TaskSpec:
         def numbers(name, n):
             """The tuple field `name`: n finite numbers (a list is taken as its tuple)."""
             v = getattr(self, name)
+            if hasattr(v, "tolist") and getattr(v, "ndim", None) == 1:  # a numpy array: its numbers
+                v = v.tolist()
             if not isinstance(v, (tuple, list)) or len(v) != n or any(_real(x) is None for x in v):
                 raise UserError(f"TaskSpec.{name} must be {n} finite numbers, got {_shown(v)}")
-            object.__setattr__(self, name, tuple(v))
+            object.__setattr__(self, name, tuple(float(x) if not isinstance(x, int) else x for x in v))
 
         def positive(name, hi):
             v = getattr(self, name)
             x = _real(v)
             if x is None or not 0 < x <= hi:
                 raise UserError(f"TaskSpec.{name} must be in (0, {hi:g}], got {_shown(v)}")
+            object.__setattr__(self, name, x)  # a plain float (a numpy scalar would not write as JSON)
 
         def within(name, lo, hi):
             v = getattr(self, name)
             x = _real(v)
             if x is None or not lo <= x <= hi:
                 raise UserError(f"TaskSpec.{name} must be in [{lo:g}, {hi:g}], got {_shown(v)}")
+            object.__setattr__(self, name, x)
 
         def count(name, hi):
             v = getattr(self, name)
@@ -238,6 +242,18 @@ class TaskSpec:
             raise UserError(f"TaskSpec.ball_spin must be true or false, got {_shown(self.ball_spin)}")
         count("n_primitives", MAX_PRIMITIVES)
         count("bowl_segments", MAX_BOWL_SEGMENTS)
+        if self.duration < self.dt:  # no sample step at all: both simulators would answer NaN
+            raise UserError(f"TaskSpec.duration must be at least one dt ({self.dt:g} s), got {self.duration:g}")
+        for name in ("ball_radius", "bowl_radius", "link_radius"):
+            if getattr(self, name) < MIN_SIZE:  # MuJoCo refuses bodies that small (mass and inertia)
+                raise UserError(f"TaskSpec.{name} must be at least {MIN_SIZE:g} m, got {getattr(self, name):g}")
+        if self.ball_radius >= self.bowl_radius:
+            raise UserError(f"TaskSpec.ball_radius ({self.ball_radius:g} m) must be smaller than bowl_radius "
+                            f"({self.bowl_radius:g} m): the ball sits in the bowl")
+        for name, lo, lo_open, hi in SERVO_BOUNDS:
+            if not all((lo < x if lo_open else lo <= x) and x <= hi for x in getattr(self, name)):
+                raise UserError(f"TaskSpec.{name} must be {'>' if lo_open else '>='} {lo:g} and <= {hi:g} for every "
+                                f"joint, got {_shown(getattr(self, name))}")
         if self.duration / self.dt > MAX_SAMPLES:
             raise UserError(f"TaskSpec: duration / dt = {self.duration / self.dt:.3g} samples, more than {MAX_SAMPLES:,}")
         for lo_name, hi_name in (("joint_min", "joint_max"), ("velocity_min", "velocity_max")):
@@ -260,8 +276,11 @@ class TaskSpec:
 
 
 def _real(x):
-    """x as a finite float, or None (not a number, a bool, NaN, infinite or beyond the floats)."""
-    if isinstance(x, bool) or not isinstance(x, (int, float)):
+    """x as a finite float, or None (not a real number, a bool, NaN, infinite or beyond the floats);
+    numpy's real scalars count."""
+    import numbers
+
+    if isinstance(x, bool) or not isinstance(x, numbers.Real) or type(x).__name__ == "bool_":
         return None
     try:
         x = float(x)
@@ -278,6 +297,13 @@ def _shown(v) -> str:
         text = "an integer too long to print"
     return text if len(text) <= 80 else text[:77] + "..."
 
+
+#: Smallest ball, bowl and link radius [m].
+MIN_SIZE = 1e-3
+#: The servo robot's per-joint numbers: (field, lower bound, whether it is open, upper bound).
+SERVO_BOUNDS = (("servo_link_mass", 0.0, True, 1e3), ("servo_link_com", 0.0, True, 1.0),
+                ("servo_armature", 0.0, False, 1e3), ("servo_damping", 0.0, False, 1e4),
+                ("servo_friction", 0.0, False, 1e4), ("servo_torque_limit", 0.0, True, 1e5))
 
 #: The tuple fields of a TaskSpec and their lengths (each entry a finite number; a list is taken as its tuple).
 TUPLE_FIELDS = {"link_lengths": 3, "joint_min": 3, "joint_max": 3, "velocity_min": 3, "velocity_max": 3,

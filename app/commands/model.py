@@ -28,6 +28,12 @@ def run(req: ModelRequest):
 
     folder = str(model.MODELS_DIR) if req.dir is None else req.dir
     if req.check_only:
+        from pathlib import Path
+
+        from throwing.errors import UserError
+
+        if not Path(folder).is_dir():  # nothing to compare with: bad input, not "every file differs"
+            raise UserError(f"--dir {folder} is not a folder")
         bad = model.check_model_files(DEFAULT_SPEC, folder)
         for b in bad:
             print(f"{b} differs from the task specification", file=sys.stderr)
