@@ -38,7 +38,11 @@ def _run(cmd, log, dry_run, commands):
     if dry_run:
         return 0, "{}"
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "throwing", *map(str, cmd)], capture_output=True, text=True)
+    from throwing.environment import exec_dies_with_parent
+
+    # each step dies with the demo (kill -9 of the demo left its step running under PID 1)
+    proc = subprocess.run([sys.executable, "-m", "throwing", *map(str, cmd)], capture_output=True, text=True,
+                          preexec_fn=exec_dies_with_parent)
     log.write(f"$ {line}\n{proc.stderr}\n")
     print(f"  ({time.perf_counter() - t0:.1f} s, exit {proc.returncode})", file=sys.stderr, flush=True)
     if proc.returncode not in (0, 1):

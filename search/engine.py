@@ -250,9 +250,11 @@ def check_population(popsize, restarts=0, budget=None):
     where its doubled population fits in what is left of the budget)."""
     from throwing import fileio
 
-    largest = int(popsize) * 2 ** int(restarts)
-    if budget is not None:
-        largest = min(largest, max(int(popsize), int(budget)))
+    largest = int(popsize)
+    for _ in range(int(restarts)):  # a restart doubles it, and runs only where it fits the budget
+        if budget is not None and 2 * largest > max(int(popsize), int(budget)):
+            break
+        largest *= 2
     fileio.check_memory(largest * BYTES_PER_CANDIDATE, f"a CMA-ES population of {largest:,} candidates")
 
 

@@ -542,8 +542,8 @@ def test_losses_on_a_malformed_losses_csv_is_one_line(tmp_path):
     ({"velocity_max": [1e-300, 1e-300, 1e-300]}, "velocity_max"),
     ({"behind_x_min": 2.0}, "behind_x_min"),
     ({"landing_tolerance": float("inf")}, "landing_tolerance"),
-    ({"floor_min_height": 0.9, "ceiling_z": 0.9001}, "leaves less than"),  # thinner than the held ball
-    ({"floor_min_height": 0.9, "ceiling_z": 0.905}, "leaves less than"),
+    ({"floor_min_height": 0.93, "ceiling_z": 0.9301}, "leaves less than"),  # thinner than the held ball
+    ({"floor_min_height": 0.93, "ceiling_z": 0.935}, "leaves less than"),
 ])
 def test_impossible_or_nonsense_situations(d, message):
     from throwing import situation
@@ -777,3 +777,37 @@ def test_a_task_spec_the_simulators_cannot_model_is_refused():
 def test_model_check_of_a_missing_folder_and_an_action_s_error_line(tmp_path):
     assert bad_cli(["model", "--check", "--dir", tmp_path / "none"]).startswith("throwing model: error: --dir")
     assert bad_cli(["rooms", "draw", "--prefix", "../x"]).startswith("throwing rooms draw: error:")
+
+
+def test_the_ninth_re_check_s_inputs(tmp_path, monkeypatch):
+    """A ceiling or box within the link radius of the shoulder (never clean, searched to the end), a
+    MuJoCo step that overruns the backend's chunk (IndexError) or exceeds dt, links MuJoCo refuses,
+    `search --archive none` (it made a file called none), and the memory bound of a population that
+    cannot occur (popsize 4,096, budget 200,000: 200,000 candidates counted)."""
+    from search import engine
+    from throwing import situation
+    from throwing.spec import TaskSpec
+
+    for room, words in (({"ceiling_z": 0.91}, "not above the shoulder"),
+                        ({"box": [{"x": [0.005, 0.3], "z": [0, 1.5]}]}, "within the link radius")):
+        with pytest.raises(UserError, match=words):
+            situation.from_dict(room)
+    situation.from_dict({"ceiling_z": 0.93})
+    for kw, words in ((dict(mj_timestep=1e-5), "mj_timestep must give"), (dict(mj_timestep=0.9), "mj_timestep"),
+                      (dict(link_lengths=(0.3, 0.3, 0.05)), "link_lengths must be at least")):
+        with pytest.raises(UserError, match=words):
+            TaskSpec(**kw)
+    monkeypatch.chdir(tmp_path)
+    r = main_cli("search", "--situation", "l1", "--target", 1.0, "--archive", "none", "--quiet", "--json")
+    assert r.returncode in (0, 1) and not (tmp_path / "none").exists() and "archive_id" not in r.stdout, r.stderr
+    seen = []
+    monkeypatch.setattr("throwing.fileio.check_memory", lambda n, what: seen.append(what))
+    engine.check_population(4096, restarts=4, budget=200_000)
+    assert seen == ["a CMA-ES population of 65,536 candidates"]  # 4,096 x 2^4, the largest that fits
+
+
+def test_a_float_refused_for_its_range_is_shown_as_it_is():
+    from throwing.errors import check_real_array
+
+    with pytest.raises(UserError, match="got 1.0000001"):
+        check_real_array([1.0000001], "z", within=(-1, 1))

@@ -740,3 +740,13 @@ def test_the_suite_writes_nothing_through_a_link(tmp_path, tiny_data):
     (tmp_path / "s2" / "runs").symlink_to(tmp_path / "elsewhere")
     assert "is a symbolic link" in bad_cli([*suite, "--out-dir", tmp_path / "s2"])
     assert list((tmp_path / "elsewhere").iterdir()) == []
+
+
+def test_train_never_writes_through_a_linked_tb_folder(tmp_path, tiny_data):
+    """`train --out RUN` with RUN/tb a link wrote its TensorBoard files into the folder it named."""
+    (tmp_path / "run").mkdir()
+    (tmp_path / "else").mkdir()
+    (tmp_path / "run" / "tb").symlink_to(tmp_path / "else")
+    assert "its tb is a symbolic link" in bad_cli(["train", "--data", tiny_data, "--out", tmp_path / "run",
+                                                   "--config", "flow-quick", "--max-steps", 1, "--quiet"])
+    assert list((tmp_path / "else").iterdir()) == []

@@ -317,9 +317,10 @@ def test_cli_search_reports_its_updates_on_stderr(cli, tmp_path):
 
 
 def test_the_memory_check_counts_the_largest_population_that_can_run(monkeypatch):
-    """popsize doubled per restart, capped by the budget (a restart runs only where its doubled
-    population fits in what is left): the planner's 6 restarts of 4,096 with a budget of 196,608 ask
-    for 196,608 candidates, not 262,144 (the re-check's 24 GiB refusal of a request the schema allows)."""
+    """popsize doubled per restart while it fits the budget (a restart runs only where its doubled
+    population fits in what is left): the planner's 6 restarts of 4,096 with a budget of 196,608 reach
+    at most 131,072 candidates (4,096 x 2^5), not 262,144 (the second re-check's 24 GiB refusal of a
+    request the schema allows) nor the budget itself (the ninth's)."""
     from throwing import fileio
 
     asked = []
@@ -328,5 +329,5 @@ def test_the_memory_check_counts_the_largest_population_that_can_run(monkeypatch
     engine.check_population(64, 2)
     engine.check_population(4096, 0, 100)  # one population is always asked for
     per = engine.BYTES_PER_CANDIDATE
-    assert [n // per for n, _ in asked] == [196_608, 256, 4096]
-    assert "196,608 candidates" in asked[0][1]
+    assert [n // per for n, _ in asked] == [131_072, 256, 4096]
+    assert "131,072 candidates" in asked[0][1]

@@ -298,3 +298,33 @@ def test_a_killed_load_leaves_no_server_behind():
     p.kill()
     p.communicate(timeout=60)
     assert not _orphans(kids, 5), "throwing load's server outlived it"
+
+
+def test_a_program_a_command_runs_dies_with_it():
+    """`throwing demo` runs its steps as `python -m throwing ...`; kill -9 of the demo left the step
+    running under PID 1. A child started with `exec_dies_with_parent` ends with its parent."""
+    if not sys.platform.startswith("linux"):
+        pytest.skip("PR_SET_PDEATHSIG is Linux's")
+    parent = subprocess.Popen([sys.executable, "-c", (
+        "import subprocess, sys\n"
+        "from throwing.environment import exec_dies_with_parent\n"
+        "p = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)'], preexec_fn=exec_dies_with_parent)\n"
+        "print(p.pid, flush=True)\n"
+        "p.wait()\n")], stdout=subprocess.PIPE, text=True)
+    child = int(parent.stdout.readline())
+    os.kill(parent.pid, signal.SIGKILL)
+    parent.wait(timeout=30)
+    for _ in range(100):
+        try:
+            os.kill(child, 0)
+        except ProcessLookupError:
+            return
+        try:
+            with open(f"/proc/{child}/stat") as f:
+                if f.read().rsplit(")", 1)[1].split()[0] == "Z":
+                    return  # gone, waiting for its new parent to reap it
+        except OSError:
+            return
+        time.sleep(0.1)
+    os.kill(child, signal.SIGKILL)
+    pytest.fail("the child outlived its parent")

@@ -152,6 +152,22 @@ def children_ignore_hangup():
         signal.signal(signal.SIGHUP, old)
 
 
+def exec_dies_with_parent():
+    """A ``preexec_fn`` for a child that runs another program (``python -m throwing ...``): the kernel
+    kills it when this process dies, even by kill -9 (``PR_SET_PDEATHSIG`` survives exec; Linux only,
+    elsewhere nothing)."""
+    import signal
+    import sys
+
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+
+
 def die_with_parent(parent_pid: int | None = None):
     """End this (worker) process when its parent dies, even by kill -9: on Linux at once
     (``prctl(PR_SET_PDEATHSIG, SIGKILL)``: the kernel kills it when the parent's thread that started

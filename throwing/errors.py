@@ -141,7 +141,7 @@ def check_real_array(value, what="value", shape=None, finite=False, within=None,
             outside = (out < lo) | (out > hi)
         if outside.any():
             bad = out[outside].flat[0]
-            raise UserError(f"{what} must lie in [{lo:g}, {hi:g}], got {bad:g}")
+            raise UserError(f"{what} must lie in [{lo:g}, {hi:g}], got {float(bad)!r}")
     return out
 
 

@@ -60,7 +60,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import analytic, geometry, kinematics
-from .spec import DEFAULT_SPEC, TaskSpec
+from .spec import DEFAULT_SPEC, MAX_SUBSTEPS, TaskSpec
 
 
 class _QuietUnstable(logging.Filter):
@@ -101,7 +101,7 @@ def _install_warning_callback():
     mujoco.set_mju_user_warning(_WARNING_CALLBACK)
 
 #: Steps per rollout call; finished motions leave the batch between calls.
-CHUNK = 50
+CHUNK = MAX_SUBSTEPS  # a chunk holds at least one sample dt (throwing.spec.MAX_SUBSTEPS MuJoCo steps)
 #: Motions per rollout batch (bounds memory: BATCH x CHUNK x nstate doubles).
 BATCH = 512
 #: Simulated time after the end of the motion T for the ball to clear the arm [s].

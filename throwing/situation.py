@@ -399,12 +399,14 @@ def _check(s: "Situation", spec=DEFAULT_SPEC) -> None:
     for i, b in enumerate(s.box):
         if b.z1 <= 0:
             raise UserError(f"box[{i}] lies below the floor (z1 = {b.z1} m)")
-        if b.x0 <= 0 <= b.x1 and b.z0 <= spec.shoulder_height <= b.z1:
-            raise UserError(f"box[{i}] contains the shoulder (0, {spec.shoulder_height}) m")
-    if s.ceiling_z is not None and s.ceiling_z <= spec.shoulder_height:
+        r = spec.link_radius  # the arm's base is a capsule of this radius around the shoulder
+        if b.x0 - r <= 0 <= b.x1 + r and b.z0 - r <= spec.shoulder_height <= b.z1 + r:
+            raise UserError(f"box[{i}] contains the shoulder (0, {spec.shoulder_height}) m or lies within the link "
+                            f"radius ({r} m) of it: the arm's base always touches it")
+    if s.ceiling_z is not None and s.ceiling_z <= spec.shoulder_height + spec.link_radius:
         # the ceiling is a solid (everything above it): at or below the shoulder it holds the arm's base
-        raise UserError(f"a ceiling_z of {s.ceiling_z} m is impossible: it is not above the shoulder "
-                        f"({spec.shoulder_height} m)")
+        raise UserError(f"a ceiling_z of {s.ceiling_z} m is impossible: it is not above the shoulder and the arm's "
+                        f"link radius ({spec.shoulder_height} + {spec.link_radius} m)")
     if s.basket is not None:
         put("basket", _basket(s.basket))
         bk = s.basket

@@ -247,6 +247,13 @@ class TaskSpec:
         for name in ("ball_radius", "bowl_radius", "link_radius"):
             if getattr(self, name) < MIN_SIZE:  # MuJoCo refuses bodies that small (mass and inertia)
                 raise UserError(f"TaskSpec.{name} must be at least {MIN_SIZE:g} m, got {getattr(self, name):g}")
+        shortest = max(MIN_LINK_LENGTH, 4 * self.link_radius)  # shorter: MuJoCo's inertia rules refuse the model
+        if min(self.link_lengths) < shortest:
+            raise UserError(f"TaskSpec.link_lengths must be at least {shortest:g} m each ({MIN_LINK_LENGTH:g} m, and 4 "
+                            f"link radii), got {_shown(self.link_lengths)}")
+        if not MIN_SUBSTEPS <= self.dt / self.mj_timestep <= MAX_SUBSTEPS + 1e-9:
+            raise UserError(f"TaskSpec.mj_timestep must give 1-{MAX_SUBSTEPS} MuJoCo steps per dt "
+                            f"({self.dt:g} s), got {self.mj_timestep:g}")
         if self.ball_radius >= self.bowl_radius:
             raise UserError(f"TaskSpec.ball_radius ({self.ball_radius:g} m) must be smaller than bowl_radius "
                             f"({self.bowl_radius:g} m): the ball sits in the bowl")
@@ -300,6 +307,10 @@ def _shown(v) -> str:
 
 #: Smallest ball, bowl and link radius [m].
 MIN_SIZE = 1e-3
+#: Shortest link [m] (and at least 4 link radii): MuJoCo's inertia rules refuse shorter ones (0.05 m did).
+MIN_LINK_LENGTH = 0.06
+#: MuJoCo steps per sample dt: at least one, at most what one of the backend's chunks holds.
+MIN_SUBSTEPS, MAX_SUBSTEPS = 1, 50
 #: The servo robot's per-joint numbers: (field, lower bound, whether it is open, upper bound).
 SERVO_BOUNDS = (("servo_link_mass", 0.0, True, 1e3), ("servo_link_com", 0.0, True, 1.0),
                 ("servo_armature", 0.0, False, 1e3), ("servo_damping", 0.0, False, 1e4),

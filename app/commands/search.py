@@ -29,8 +29,8 @@ class SearchCommand(SearchRequest):
     plot: str | None = out_param("also write the convergence curve to this PNG", required=False)
     archive: str | None = param(None, "the planner's archive (an SQLite file): its clean plans join the shipped "
                                       "seed throws the planner starts from, and this plan is recorded in it "
-                                      "(default: none; the seed throws only, so that the same seed gives the same "
-                                      "plan)", "str", optional=True, metavar="PATH")
+                                      "(default, or none: no archive; the seed throws only, so that the same seed "
+                                      "gives the same plan)", "str", optional=True, metavar="PATH")
     quiet: bool = quiet_param("no per-update progress lines")
 
     def check(self):
@@ -77,7 +77,7 @@ def run(cmd: SearchCommand):
         gen = load(req.checkpoint, device="cpu", refine_steps=req.refine_steps, temperature=req.temperature)
     progress = None if cmd.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     store = arch = None
-    if cmd.archive is not None:
+    if cmd.archive is not None and cmd.archive.lower() != "none":  # "none": no archive, as for serve
         from search import archive as archive_mod
         from search.plan_store import PlanStore
 

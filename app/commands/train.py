@@ -117,6 +117,9 @@ def run(req: TrainRequest) -> dict:
         fileio.check_parent_folder(req.logdir, "--logdir")
         logdir = fileio.check_output_dir(req.logdir, inputs=inputs, what="--logdir")
     elif (run_dir / "tb").exists() or (run_dir / "tb").is_symlink():  # the default TensorBoard folder
+        if (run_dir / "tb").is_symlink():  # the run's own folder: written in RUN_DIR, never through a link
+            raise UserError(f"--out {req.out}: its tb is a symbolic link; the run writes its TensorBoard files in "
+                            "RUN_DIR itself (remove the link, or name the folder with --logdir)")
         fileio.check_output_dir(run_dir / "tb", inputs=inputs, what="RUN_DIR/tb")
     fresh = not run_dir.exists()
     max_steps = req.max_steps

@@ -22,7 +22,8 @@ from .models import export_situation_model, import_situation_model, plan_model, 
 STUDIO_DIR = Path(__file__).parent.with_name("studio")
 #: The statuses a POST may answer besides 200 and 422, and a GET besides 200.
 POST_PROBLEMS = (400, 408, 413, 500, 503)
-GET_PROBLEMS = (400, 500)
+#: A GET may carry a body too (the Guard bounds it: 408, 413) and meets the same in-flight limit (503).
+GET_PROBLEMS = (400, 408, 413, 500, 503)
 
 
 def add_work_routes(app, planner):
@@ -106,7 +107,7 @@ def add_health_route(app, planner):
     """``GET /health``: `planner`'s state (:meth:`app.pool.Planner.health`); 503 unless ``ok``."""
 
     @app.get("/health", summary="the service's state: ok, restarting or degraded (503), and its workers",
-             responses={**problem_responses(*GET_PROBLEMS), **problem_responses(503)})
+             responses=problem_responses(*GET_PROBLEMS))
     async def health():
         h = planner.health()
         if h["status"] == "ok":

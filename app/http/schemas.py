@@ -11,7 +11,7 @@ from ..requests import (MAX_DESCRIPTION, MAX_MUJOCO_POPSIZE, MAX_PLAN_EVALUATION
 #: What JSON Schema cannot state, and the service still refuses with 422 naming the field: the
 #: OpenAPI schema lists them (a request valid by the schema may still be refused for one of these).
 SEMANTIC_RULES = (
-    "a situation's box has x and z increasing, its top above the floor and the shoulder (0, 0.9) m outside it; "
+    "a situation's box has x and z increasing, its top above the floor and the shoulder (0, 0.9) m outside it by more than the link radius (0.015 m); "
     "a basket's walls leave room for the ball; the room is not impossible on its face (walls crossing, a "
     "floor or ceiling the arm cannot clear, speed limits too low) nor a basket under a box or above the ceiling",
     "the target's landing window is not wholly under solids; without a target, the basket's centre (the "
@@ -103,7 +103,7 @@ def situation_schema() -> dict:
                     "maxItems": MAX_TARGETS},
         "box": {"anyOf": [{"type": "array", "items": box, "maxItems": MAX_BOXES}, box],
                 "description": f"solid boxes (a list of at most {MAX_BOXES}, or one)"},
-        "ceiling_z": coord(lo=shoulder, lo_open=True),
+        "ceiling_z": coord(lo=shoulder + spec.link_radius, lo_open=True),  # above the arm's base
         "basket": basket,
     }
     return {"title": "Situation", "type": "object", "additionalProperties": False, "properties": props,
