@@ -59,7 +59,9 @@ SELF_SAMPLE = 500
 
 def _verify(runs, backend, situations=None):
     """Re-simulate every run's motion on the other backend (one batched call per situation with
-    clutter, one for the rest): (name, x, valid, error, contacts). situations: {cell id: Situation};
+    clutter, one for the rest): (name, x, valid, error, contacts); error: None, the error where no
+    batch could be simulated, or {run index: error} of the batches that failed (their runs are left
+    unjudged, the others keep their verdicts). situations: {cell id: Situation};
     MuJoCo then has the cell's solids in its scene, and contacts (M,) int are its contacts per run
     (arm steps + 1 where the ball touched a solid before landing; None where the other backend is
     the analytic one)."""
@@ -76,18 +78,34 @@ def _verify(runs, backend, situations=None):
         keys = [s if s is not None and s.has_clutter else None
                 for s in (situations.get(r["cell"]) for r in runs)]
     x, v, contacts = np.full(len(runs), np.nan), np.zeros(len(runs), bool), np.zeros(len(runs), np.int64)
-    other = None
+    other, failed = None, {}
     for key in dict.fromkeys(keys):
         idx = np.array([i for i, k in enumerate(keys) if k == key])
         other, xi, vi, err, ci = other_backend_landing(th[idx], w[idx], backend, situation=key, with_contacts=True)
-        if err is not None:
-            return other, None, None, err, None
+        if err is not None:  # this batch's runs are not judged; the others keep their verdicts
+            failed.update((int(i), f"{getattr(key, 'name', 'the rooms without clutter')}: {err}") for i in idx)
+            continue
         x[idx] = np.atleast_1d(np.asarray(xi, dtype=float))
         v[idx] = np.atleast_1d(np.asarray(vi, dtype=bool))
         if ci is not None:
             contacts[idx] = (np.atleast_1d(ci["arm_obstacle_contacts"])
                              + np.atleast_1d(ci["ball_obstacle_contact"]).astype(np.int64))
-    return other, x, v, None, (contacts if other == "mujoco" else None)
+    if len(failed) == len(runs):  # nothing judged: one error for all, as before
+        return other, None, None, next(iter(failed.values())), None
+    return other, x, v, failed or None, (contacts if other == "mujoco" else None)
+
+
+def _run_error(err, i) -> str | None:
+    """The verification error of run `i` (:func:`_verify`'s error: None, one for all, or per run)."""
+    return err.get(i) if isinstance(err, dict) else err
+
+
+def _error_text(err) -> str | None:
+    """The report's line on verification errors: the one error, or how many runs a failed batch left."""
+    if isinstance(err, dict):
+        first = next(iter(err.values()))
+        return f"{len(err):,} runs not re-simulated ({first[:200]})"
+    return err
 
 
 def _in_window(x, situation, cell) -> bool:
@@ -134,13 +152,14 @@ def summarise(runs, cells, method_list, data, backend, budget, seeds, seed=0, ve
         c = cell_info[r["cell"]]
         r["landing_error_cm"] = None if r["landing_x"] is None else abs(r["landing_x"] - c["target"]) * 100
         r["other_backend"] = other
-        xo = None if oerr is not None or not np.isfinite(ox[i]) else float(ox[i])
+        bad = _run_error(oerr, i)
+        xo = None if bad or not np.isfinite(ox[i]) else float(ox[i])
         r["landing_x_other"] = xo
         r["landing_error_other_cm"] = None if xo is None else abs(xo - c["target"]) * 100
         # Still solved there: the kinematic terms do not depend on the backend, the landing does, and
         # on MuJoCo (the physical judge of a cell's solids) no contact with a solid is allowed.
-        r["contacts_other"] = None if oerr is not None or ocontacts is None else int(ocontacts[i])
-        r["solved_other"] = (None if oerr is not None else
+        r["contacts_other"] = None if bad or ocontacts is None else int(ocontacts[i])
+        r["solved_other"] = (None if bad else
                              bool(r["solved"] and ov[i] and xo is not None and _in_window(xo, sits[r["cell"]], c)
                                   and not r["contacts_other"]))
         r["dataset_distance"] = None if not np.isfinite(dist[i]) else float(dist[i])
@@ -155,7 +174,7 @@ def summarise(runs, cells, method_list, data, backend, budget, seeds, seed=0, ve
         base = totals[ref]["ert_witnessed"] if ref else None
         t["ert_ratio"] = t["ert_witnessed"] / base if base and t["ert_witnessed"] is not None else None
         t["ert_reference"] = ref
-    return {"kind": "throwing-suite", "backend": backend, "other_backend": other, "other_backend_error": oerr,
+    return {"kind": "throwing-suite", "backend": backend, "other_backend": other, "other_backend_error": _error_text(oerr),
             "budget": budget, "seeds": seeds, "first_seed": seed, "data": str(data), "dataset_nn_median": self_nn,
             "methods": {m.name: m.description for m in method_list}, "cells": list(cell_info.values()),
             "rows": rows, "totals": totals,

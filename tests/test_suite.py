@@ -272,3 +272,28 @@ def test_the_command_s_constants_are_the_suite_s():
 
     assert command.BUDGET == suite.BUDGET and command.MAX_SEEDS == suite.MAX_SEEDS
     assert command.MAX_WORKERS == suite.MAX_WORKERS and command.PRESET_NAMES == tuple(sorted(suite.PRESETS))
+
+
+def test_a_batch_that_cannot_be_re_simulated_leaves_the_other_verdicts(monkeypatch):
+    """One failed MuJoCo batch (a room's) made the report drop every verdict ("-" in its column)."""
+    import numpy as np
+
+    from search import suite_report
+    from throwing import situation
+
+    room_a = situation.from_dict({"name": "a", "box": [{"x": [1.5, 1.6], "z": [0, 0.2]}]})
+    room_b = situation.from_dict({"name": "b", "box": [{"x": [1.6, 1.7], "z": [0, 0.2]}]})
+    runs = [{"cell": c, "motion": [0.0] * 33} for c in ("a@1.00", "a@1.00", "b@1.00")]
+
+    def other_backend_landing(th, w, backend, situation=None, with_contacts=False):
+        if situation is not None and situation.name == "b":
+            return "mujoco", None, None, "UserError: out of memory", None
+        n = len(th)
+        return "mujoco", np.ones(n), np.ones(n, bool), None, {"arm_obstacle_contacts": np.zeros(n, int),
+                                                              "ball_obstacle_contact": np.zeros(n, bool)}
+
+    monkeypatch.setattr("search.engine.other_backend_landing", other_backend_landing)
+    other, x, v, err, contacts = suite_report._verify(runs, "analytic", {"a@1.00": room_a, "b@1.00": room_b})
+    assert list(x[:2]) == [1.0, 1.0] and set(err) == {2} and "b: UserError" in err[2]
+    assert suite_report._run_error(err, 0) is None and suite_report._run_error(err, 2)
+    assert suite_report._error_text(err).startswith("1 runs not re-simulated (b: ")
