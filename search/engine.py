@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from throwing.contract import FieldError
+from throwing.contract import as_field as _as_field
 from throwing.errors import MAX_RESTARTS, UserError, check_integer, check_number, check_seed
 from throwing.objective import validity_term
 from throwing.spec import DEFAULT_SPEC, TaskSpec
@@ -334,15 +335,6 @@ def _evaluate(space, evaluator: Evaluator, X, require_valid) -> Population:
     fit = np.where(np.isnan(fit), np.inf, fit)
     ok = (f <= 0) & (valid if require_valid else True)
     return Population(th, w, extra, f, terms, landing, valid, fit, ok)
-
-
-def _as_field(name, check, value, *bounds):
-    """``check(value, "it", *bounds)`` (a :mod:`throwing.errors` check), its UserError raised again as a
-    FieldError naming `name`."""
-    try:
-        return check(value, "it", *bounds)
-    except UserError as e:
-        raise FieldError(name, str(e).removeprefix("it ")) from None
 
 
 def _check_run(space, seed, max_updates, popsize, max_evaluations, restarts):

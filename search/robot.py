@@ -18,7 +18,6 @@ correction table beyond the paper -> reports/ROBOT.md.
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
@@ -323,13 +322,10 @@ REPORT_FILES = ("table3_row2.png", "table4_row7.png", "robot.png", "table3_motio
 def read_measure(path) -> dict:
     """The robot.json of ``throwing robot`` at `path`, checked to hold what the report quotes; FieldError
     naming ``measure`` otherwise (a FIFO, a folder, not JSON, another JSON)."""
-    from throwing.errors import UserError
+    from throwing.contract import as_field
     from throwing.robot import summary_lines
 
-    try:
-        measure = fileio.load_json(path, "it")
-    except UserError as e:
-        raise FieldError("measure", str(e).removeprefix('it ')) from None
+    measure = as_field("measure", fileio.load_json, path)
     try:
         summary_lines(measure)
         if isinstance(measure["n"], bool) or not isinstance(measure["n"], int) or measure["n"] < 1:
@@ -378,16 +374,9 @@ def _write_report_files(report: Path, out, res, measure, measure_path):
         for name in REPORT_FILES:
             src = (out / name) if name != "robot.png" or measure_path is None else Path(measure_path).parent / name
             src = fileio.written(src)  # OUT_DIR's files are staged until the block ends
-            if src.is_file() and not _same_file(src, fig_dir / name):  # a measurement kept in the folder stays
+            if src.is_file() and not fileio.same_file(src, fig_dir / name):  # a measurement kept in the folder stays
                 fileio.atomic_write(fig_dir / name, lambda tmp, _src=src: shutil.copyfile(_src, tmp))
     write_report(report, res, measure, fig_dir.name)
-
-
-def _same_file(a, b) -> bool:
-    try:
-        return os.path.samefile(a, b)
-    except OSError:  # b absent (or a dangling link)
-        return False
 
 
 def run(out_dir="out/robot", report=None, measure_path=None, checkpoint=None, progress=print):

@@ -89,6 +89,15 @@ def param(default, doc, kind, **kw):
     return field(default=default, metadata={"param": Param(doc=doc, kind=kind, **kw)})
 
 
+def as_field(name: str, check, value, *bounds):
+    """``check(value, "it", *bounds)`` (a :mod:`throwing.errors` check), its UserError raised again as a
+    FieldError naming `name`: a library function's argument checked with the request fields' rules."""
+    try:
+        return check(value, "it", *bounds)
+    except UserError as e:
+        raise FieldError(name, str(e).removeprefix("it ")) from None
+
+
 def _problem(exc: UserError) -> str:
     return str(exc).removeprefix("it ")
 

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .contract import FieldError
+from .contract import FieldError, as_field
 from .situation import Situation, from_dict, room_problem
 from .spec import DEFAULT_SPEC
 
@@ -241,18 +241,9 @@ def check_prefix(prefix) -> str:
 def _check_draw(seed, index, prefix):
     from .errors import COUNT_MAX, check_integer, check_seed
 
-    _as_field("seed", check_seed, seed)
-    _as_field("index", lambda v, what: check_integer(v, what, 0, COUNT_MAX), index)
+    as_field("seed", check_seed, seed)
+    as_field("index", check_integer, index, 0, COUNT_MAX)
     check_prefix(prefix)
-
-
-def _as_field(name, check, value):
-    from .errors import UserError
-
-    try:
-        return check(value, "it")
-    except UserError as e:
-        raise FieldError(name, str(e).removeprefix("it ")) from None
 
 
 def draw_one(seed: int, index: int, prefix: str = "room", dist: RoomDistribution = DISTRIBUTION) -> Room:
@@ -294,7 +285,7 @@ def draw(n: int, seed: int = 0, prefix: str = "room", dist: RoomDistribution = D
     """Rooms ``start .. start + n - 1`` of the split with seed `seed` (n from 1 to :data:`MAX_DRAW`)."""
     from .errors import COUNT_MAX, check_integer
 
-    n = _as_field("n", lambda v, what: check_integer(v, what, 1, MAX_DRAW), n)
-    start = _as_field("start", lambda v, what: check_integer(v, what, 0, COUNT_MAX), start)
+    n = as_field("n", check_integer, n, 1, MAX_DRAW)
+    start = as_field("start", check_integer, start, 0, COUNT_MAX)
     _check_draw(seed, start, prefix)
     return [draw_one(seed, i, prefix, dist) for i in range(start, start + n)]
